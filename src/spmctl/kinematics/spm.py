@@ -1,0 +1,626 @@
+"""The coaxial 3-RRR spherical parallel manipulator.
+
+Geometry (docs/conventions.md has the figure in words):
+
+* All three base joints turn about one axis, ``u = (0, 0, -1)``: the actuators are a coaxial stack
+  under the platform. Limb ``i`` (0, 1, 2) sits at ``eta_i = 2 pi i / 3``.
+* Intermediate joint axis of limb ``i`` for actuator angle ``theta_i`` (rad)::
+
+      w_i = (sin a1 cos(eta_i - theta_i), sin a1 sin(eta_i - theta_i), -cos a1)
+
+  so a positive actuator angle turns the limb clockwise seen from above, and adding ``c`` to
+  all three actuator angles turns the platform by ``-c`` about z (the yaw decoupling).
+* Platform joint axis of limb ``i`` at home (platform frame = base frame)::
+
+      v_i0 = (-sin eta_i sin b, cos eta_i sin b, cos b);   v_i = R v_i0
+
+* Loop closure of limb ``i``: ``w_i . v_i = cos a2``.
+
+Each limb closes for two actuator angles. The device uses the one for which
+``B_i = (u x w_i) . v_i < 0`` (the root that gives actuator angle 0 at home for the textbook
+geometry); for the device geometry (50°, 75°, 100°) that puts the home pose at
+-11.25° on every actuator (``actuator_origin``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from spmctl.errors import GeometryError, KinematicsError, UnreachableError
+
+__all__ = ["CoaxialSPM"]
+
+_EZ = np.array([0.0, 0.0, 1.0])
+_U = np.array([0.0, 0.0, -1.0])
+ETA = 2.0 * np.pi * np.arange(3) / 3.0
+
+# Newton on SO(3) stops when every loop-closure residual is below this (dimensionless, |cos|).
+_NEWTON_TOL = 1e-14
+_NEWTON_MAX_ITER = 12
+# A converged pose must close every loop to this.
+_RESIDUAL_ACCEPT = 1e-10
+# Samples of the first limb's cone in the global solve (0.5° apart).
+_GLOBAL_SAMPLES = 720
+
+
+def _wrap(a):
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _quat_xyzw_from_matrix(m: np.ndarray) -> np.ndarray:
+    """Quaternions (x, y, z, w) of proper rotation matrices (..., 3, 3), Shepperd's method.
+
+    scipy's ``Rotation.from_matrix`` re-orthonormalises and costs 50 µs for one matrix; ours are
+    orthonormal to rounding already, so this is the cheap, exact path.
+    """
+    m = np.asarray(m)
+    tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
+    diag = np.stack([m[..., 0, 0], m[..., 1, 1], m[..., 2, 2], tr], axis=-1)
+    k = np.argmax(diag, axis=-1)
+    q = np.empty(m.shape[:-2] + (4,))
+    # case w largest
+    qw = np.stack(
+        [m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1],
+         1.0 + tr], axis=-1)
+    qx = np.stack(
+        [1.0 + 2 * m[..., 0, 0] - tr, m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0],
+         m[..., 2, 1] - m[..., 1, 2]], axis=-1)
+    qy = np.stack(
+        [m[..., 0, 1] + m[..., 1, 0], 1.0 + 2 * m[..., 1, 1] - tr, m[..., 1, 2] + m[..., 2, 1],
+         m[..., 0, 2] - m[..., 2, 0]], axis=-1)
+    qz = np.stack(
+        [m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1], 1.0 + 2 * m[..., 2, 2] - tr,
+         m[..., 1, 0] - m[..., 0, 1]], axis=-1)
+    q = np.where((k == 3)[..., None], qw, np.where((k == 0)[..., None], qx,
+                                                   np.where((k == 1)[..., None], qy, qz)))
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def _quat_xyzw_from_matrix_single(m) -> list[float]:
+    """Scalar version of ``_quat_xyzw_from_matrix`` for one matrix given as 9 floats (row-major)."""
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = m
+    tr = m00 + m11 + m22
+    big = max(m00, m11, m22, tr)
+    if big == tr:
+        q = [m21 - m12, m02 - m20, m10 - m01, 1.0 + tr]
+    elif big == m00:
+        q = [1.0 + 2 * m00 - tr, m01 + m10, m02 + m20, m21 - m12]
+    elif big == m11:
+        q = [m01 + m10, 1.0 + 2 * m11 - tr, m12 + m21, m02 - m20]
+    else:
+        q = [m02 + m20, m12 + m21, 1.0 + 2 * m22 - tr, m10 - m01]
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    return [x / n for x in q]
+
+
+def _rotation_from_matrix(m: np.ndarray) -> Rotation:
+    return Rotation.from_quat(_quat_xyzw_from_matrix(m))
+
+
+def _expmap(delta: np.ndarray) -> np.ndarray:
+    """Rotation matrices exp(hat(delta)) for rotation vectors (N, 3)."""
+    th2 = np.einsum("ni,ni->n", delta, delta)
+    th = np.sqrt(th2)
+    small = th2 < 1e-12
+    safe = np.where(small, 1.0, th)
+    a = np.where(small, 1.0 - th2 / 6.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
+    x, y, z = delta[:, 0], delta[:, 1], delta[:, 2]
+    zero = np.zeros_like(x)
+    k = np.stack([np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1),
+                  np.stack([-y, x, zero], -1)], -2)
+    return np.eye(3) + a[:, None, None] * k + b[:, None, None] * (k @ k)
+
+
+@dataclass(frozen=True)
+class _Solve:
+    """Result of a batch Newton solve: matrices (N,3,3), converged (N,), max residual (N,)."""
+
+    matrix: np.ndarray
+    converged: np.ndarray
+    residual: np.ndarray
+
+
+class CoaxialSPM:
+    """Kinematic model of a coaxial 3-RRR SPM with link angles ``alpha1``, ``alpha2``, ``beta``.
+
+    Parameters
+    ----------
+    alpha1:
+        Angle (rad) between the actuator axis and each intermediate joint axis (proximal link).
+    alpha2:
+        Angle (rad) between intermediate and platform joint axes (distal link).
+    beta:
+        Angle (rad) between the platform normal and each platform joint axis.
+    """
+
+    def __init__(self, alpha1: float, alpha2: float, beta: float):
+        for name, value in (("alpha1", alpha1), ("alpha2", alpha2), ("beta", beta)):
+            if not isinstance(value, (int, float, np.floating, np.integer)):
+                raise GeometryError(f"{name} must be a number of radians, got {value!r}")
+            if not math.isfinite(value):
+                raise GeometryError(f"{name} must be finite, got {value!r}")
+            if not 0.0 < value < math.pi:
+                raise GeometryError(
+                    f"{name} = {math.degrees(value):.6g}° cannot be built: link angles must lie "
+                    "strictly between 0° and 180°")
+        self.alpha1 = float(alpha1)
+        self.alpha2 = float(alpha2)
+        self.beta = float(beta)
+        self._s1, self._c1 = math.sin(alpha1), math.cos(alpha1)
+        self._c2 = math.cos(alpha2)
+        self.v_home = np.stack(
+            [-np.sin(ETA) * math.sin(beta), np.cos(ETA) * math.sin(beta),
+             np.full(3, math.cos(beta))], axis=-1)  # (limb, xyz), platform frame
+        # Can the platform be assembled at home at all?  Limb i closes iff rho^2 >= k^2.
+        k_home = (self._c2 + self._c1 * math.cos(beta)) / self._s1
+        if k_home**2 > math.sin(beta) ** 2 * (1.0 - 1e-9):
+            raise GeometryError(
+                f"geometry alpha1={math.degrees(alpha1):.6g}°, alpha2={math.degrees(alpha2):.6g}°, "
+                f"beta={math.degrees(beta):.6g}° cannot be built: the limbs cannot close at the "
+                "home pose (|cos alpha2 + cos alpha1 cos beta| must be < sin alpha1 sin beta); "
+                "change alpha2")
+        home = self.ipk(Rotation.identity())
+        self.actuator_origin = float(home[0])
+        """Actuator angle (rad) of every limb at the home pose (the same for all three)."""
+        self._home_det_sign = float(np.sign(np.linalg.det(self._a_matrix(
+            np.eye(3)[None], home[None])[0])))
+        if self._home_det_sign == 0.0:
+            raise GeometryError("geometry is singular at the home pose (det A = 0); change beta")
+        # Basis for the global solve: home triad [v0, v1, v0 x v1] and its inverse.
+        h = np.stack([self.v_home[0], self.v_home[1],
+                      np.cross(self.v_home[0], self.v_home[1])], axis=-1)
+        self._home_basis_inv = np.linalg.inv(h)
+        self._cos_v01 = float(self.v_home[0] @ self.v_home[1])
+        self._eta_list = ETA.tolist()
+        self._v_home_list = [tuple(row) for row in self.v_home.tolist()]
+
+    # ------------------------------------------------------------------ constructors
+    @classmethod
+    def from_degrees(cls, alpha1: float, alpha2: float, beta: float) -> "CoaxialSPM":
+        """Build from link angles in degrees."""
+        for name, value in (("alpha1", alpha1), ("alpha2", alpha2), ("beta", beta)):
+            if not isinstance(value, (int, float, np.floating, np.integer)):
+                raise GeometryError(f"{name} must be a number of degrees, got {value!r}")
+        return cls(math.radians(alpha1), math.radians(alpha2), math.radians(beta))
+
+    @classmethod
+    def device(cls) -> "CoaxialSPM":
+        """The thesis's device as built: alpha1 = 50°, alpha2 = 75°, beta = 100°."""
+        return cls.from_degrees(50.0, 75.0, 100.0)
+
+    @classmethod
+    def textbook(cls) -> "CoaxialSPM":
+        """The textbook geometry: alpha1 = 45°, alpha2 = 90°, beta = 90°."""
+        return cls.from_degrees(45.0, 90.0, 90.0)
+
+    def __repr__(self) -> str:
+        return (f"CoaxialSPM.from_degrees({math.degrees(self.alpha1):.6g}, "
+                f"{math.degrees(self.alpha2):.6g}, {math.degrees(self.beta):.6g})")
+
+    @property
+    def link_angles(self) -> tuple[float, float, float]:
+        """(alpha1, alpha2, beta) in rad."""
+        return (self.alpha1, self.alpha2, self.beta)
+
+    # ------------------------------------------------------------------ joint axes
+    def intermediate_axes(self, theta) -> np.ndarray:
+        """Unit intermediate joint axes w_i (base frame) for actuator angles (..., 3) -> (..., 3, 3)."""
+        phi = ETA - np.asarray(theta, dtype=float)
+        return np.stack([self._s1 * np.cos(phi), self._s1 * np.sin(phi),
+                         np.full(phi.shape, -self._c1)], axis=-1)
+
+    def platform_axes(self, rot: Rotation) -> np.ndarray:
+        """Unit platform joint axes v_i (base frame) of orientation(s) -> (3, 3) or (N, 3, 3)."""
+        m = rot.as_matrix()
+        return np.einsum("...ij,kj->...ki", m, self.v_home)
+
+    # ------------------------------------------------------------------ inverse kinematics
+    @staticmethod
+    def _matrices(rot: Rotation) -> tuple[np.ndarray, bool]:
+        if not isinstance(rot, Rotation):
+            raise TypeError(f"expected a scipy Rotation, got {type(rot).__name__}")
+        m = rot.as_matrix()
+        single = m.ndim == 2
+        return (m[None] if single else m), single
+
+    def _ipk_matrices(self, m: np.ndarray, raise_unreachable: bool = True):
+        """Actuator angles (N, 3) and discriminants for rotation matrices (N, 3, 3)."""
+        v = np.einsum("nij,kj->nki", m, self.v_home)
+        vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
+        k = (self._c2 + self._c1 * vz) / self._s1
+        disc = vx * vx + vy * vy - k * k
+        if raise_unreachable and np.any(disc < 0.0):
+            bad = np.argwhere(disc < 0.0)[0]
+            n, limb = int(bad[0]), int(bad[1])
+            where = f"pose {n}: " if m.shape[0] > 1 else ""
+            raise UnreachableError(
+                f"{where}limb {limb} cannot close (its platform joint is out of the reach of "
+                "its links); the orientation is outside the workspace", limb=limb, index=n)
+        # phi = psi - acos(k / rho), written with atan2 so it is well conditioned everywhere.
+        phi = np.arctan2(vy, vx) - np.arctan2(np.sqrt(np.maximum(disc, 0.0)), k)
+        return _wrap(ETA - phi), disc
+
+    def ipk(self, rot: Rotation, reference=None) -> np.ndarray:
+        """Actuator angles (rad) of the device's working mode for orientation(s) ``rot``.
+
+        Returns shape (3,) for a single rotation, (N, 3) for a stacked one, wrapped to
+        [-pi, pi), or, with ``reference`` (same shape), the representative nearest to it (to
+        follow an actuator through full turns). Raises ``UnreachableError`` naming the limb.
+        """
+        m, single = self._matrices(rot)
+        theta, _ = self._ipk_matrices(m)
+        if reference is not None:
+            ref = np.asarray(reference, dtype=float).reshape(theta.shape)
+            theta = ref + _wrap(theta - ref)
+        return theta[0] if single else theta
+
+    def is_reachable(self, rot: Rotation) -> np.ndarray | bool:
+        """Whether every limb closes for each orientation (bool or (N,) bool)."""
+        m, single = self._matrices(rot)
+        _, disc = self._ipk_matrices(m, raise_unreachable=False)
+        ok = np.all(disc >= 0.0, axis=-1)
+        return bool(ok[0]) if single else ok
+
+    # ------------------------------------------------------------------ velocity kinematics
+    def _a_matrix(self, m: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        v = np.einsum("nij,kj->nki", m, self.v_home)
+        return np.cross(self.intermediate_axes(theta), v)
+
+    def _jacobian_matrices(self, m: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        v = np.einsum("nij,kj->nki", m, self.v_home)
+        w = self.intermediate_axes(theta)
+        a = np.cross(w, v)
+        b = np.einsum("nki,nki->nk", np.cross(_U, w), v)
+        if np.any(np.abs(b) < 1e-12):
+            n, limb = (int(x) for x in np.argwhere(np.abs(b) < 1e-12)[0])
+            raise UnreachableError(
+                f"limb {limb} is at a serial singularity (pose {n}); the Jacobian is unbounded",
+                limb=limb, index=n)
+        return a / b[..., None]
+
+    def jacobian(self, rot: Rotation) -> np.ndarray:
+        """Inverse velocity Jacobian J with theta_dot = J @ omega (omega in the base frame).
+
+        Shape (3, 3) for one rotation, (N, 3, 3) for a stacked one. J = B^-1 A with rows of A
+        ``w_i x v_i`` and B = diag((u x w_i) . v_i).
+        """
+        m, single = self._matrices(rot)
+        theta, _ = self._ipk_matrices(m)
+        j = self._jacobian_matrices(m, theta)
+        return j[0] if single else j
+
+    def condition_number(self, rot: Rotation) -> np.ndarray | float:
+        """Dexterity measure: 2-norm condition number of J (1 is isotropic, inf is singular)."""
+        j = self.jacobian(rot)
+        c = np.linalg.cond(j)
+        return float(c) if np.ndim(c) == 0 else c
+
+    def actuator_rates(self, rot: Rotation, omega) -> np.ndarray:
+        """Actuator rates (rad/s) for base-frame angular velocities (rad/s) at orientation(s)."""
+        j = self.jacobian(rot)
+        return np.einsum("...ij,...j->...i", j, np.asarray(omega, dtype=float))
+
+    def angular_velocity(self, rot: Rotation, theta_dot) -> np.ndarray:
+        """Base-frame angular velocity (rad/s) produced by actuator rates (rad/s): J^-1 theta_dot."""
+        j = self.jacobian(rot)
+        return np.linalg.solve(j, np.asarray(theta_dot, dtype=float)[..., None])[..., 0]
+
+    # ------------------------------------------------------------------ yaw decoupling
+    @staticmethod
+    def yaw_shift(theta, dyaw) -> np.ndarray:
+        """Actuator angles that turn the platform by a further ``dyaw`` (rad) about base z.
+
+        ``ipk(Rz(dyaw) * R) == ipk(R) - dyaw`` and ``fpk(theta - dyaw) == Rz(dyaw) * fpk(theta)``.
+        """
+        return np.asarray(theta, dtype=float) - np.asarray(dyaw, dtype=float)[..., None]
+
+    # ------------------------------------------------------------------ forward kinematics
+    def _check_theta(self, theta) -> tuple[np.ndarray, bool]:
+        t = np.asarray(theta, dtype=float)
+        if t.shape[-1:] != (3,) or t.ndim not in (1, 2):
+            raise ValueError(f"actuator angles must have shape (3,) or (N, 3), got {t.shape}")
+        if not np.all(np.isfinite(t)):
+            raise ValueError("actuator angles contain NaN or infinite values")
+        return (t[None] if t.ndim == 1 else t), t.ndim == 1
+
+    def _residual(self, m: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        v = np.einsum("nij,kj->nki", m, self.v_home)
+        return np.einsum("nki,nki->nk", w, v) - self._c2, v
+
+    def _newton(self, theta: np.ndarray, m0: np.ndarray) -> _Solve:
+        """Newton on SO(3), R <- exp(delta^) R, for all poses at once (theta (N,3), m0 (N,3,3))."""
+        w = self.intermediate_axes(theta)
+        m = m0.copy()
+        converged = np.zeros(len(m), dtype=bool)
+        active = np.arange(len(m))
+        res_max = np.full(len(m), np.inf)
+        for _ in range(_NEWTON_MAX_ITER):
+            r, v = self._residual(m[active], w[active])
+            rmax = np.max(np.abs(r), axis=1)
+            res_max[active] = rmax
+            done = rmax < _NEWTON_TOL
+            converged[active[done]] = True
+            keep = ~done & (rmax < 10.0)  # a residual that large has diverged
+            active, r, v = active[keep], r[keep], v[keep]
+            if active.size == 0:
+                break
+            jac = np.cross(v, w[active])  # d r_i / d delta = v_i x w_i
+            try:
+                delta = -np.linalg.solve(jac, r[..., None])[..., 0]
+            except np.linalg.LinAlgError:
+                # singular somewhere: solve one by one and drop the singular poses
+                delta = np.zeros_like(r)
+                good = np.ones(len(active), dtype=bool)
+                for j in range(len(active)):
+                    try:
+                        delta[j] = -np.linalg.solve(jac[j], r[j])
+                    except np.linalg.LinAlgError:
+                        good[j] = False
+                active, delta = active[good], delta[good]
+            # limit the step so a far start cannot jump across the workspace
+            norm = np.linalg.norm(delta, axis=1)
+            delta *= np.minimum(1.0, 0.5 / np.maximum(norm, 1e-300))[:, None]
+            m[active] = _expmap(delta) @ m[active]
+        # a last residual after the final step
+        r, _ = self._residual(m, w)
+        res_max = np.max(np.abs(r), axis=1)
+        converged |= res_max < _RESIDUAL_ACCEPT
+        return _Solve(m, converged & (res_max < _RESIDUAL_ACCEPT), res_max)
+
+    def _newton_single(self, theta: np.ndarray, m0: np.ndarray) -> list[float] | None:
+        """Scalar Newton for one pose in plain floats (numpy's per-call cost dominates at 3x3).
+
+        Returns the solved matrix (9 floats, row-major) when it converged to the device's assembly mode, else None.
+        """
+        s1, c1, c2 = self._s1, self._c1, self._c2
+        phis = [e - t for e, t in zip(self._eta_list, theta.tolist())]
+        w = [(s1 * math.cos(p), s1 * math.sin(p), -c1) for p in phis]
+        vh = self._v_home_list
+        m = np.asarray(m0).ravel().tolist()
+        for _ in range(_NEWTON_MAX_ITER + 1):
+            v = [(m[0] * a + m[1] * b + m[2] * c, m[3] * a + m[4] * b + m[5] * c,
+                  m[6] * a + m[7] * b + m[8] * c) for a, b, c in vh]
+            r = [wi[0] * vi[0] + wi[1] * vi[1] + wi[2] * vi[2] - c2 for wi, vi in zip(w, v)]
+            # rows of d r / d delta: v_i x w_i
+            j = [(vi[1] * wi[2] - vi[2] * wi[1], vi[2] * wi[0] - vi[0] * wi[2],
+                  vi[0] * wi[1] - vi[1] * wi[0]) for vi, wi in zip(v, w)]
+            det = (j[0][0] * (j[1][1] * j[2][2] - j[1][2] * j[2][1])
+                   - j[0][1] * (j[1][0] * j[2][2] - j[1][2] * j[2][0])
+                   + j[0][2] * (j[1][0] * j[2][1] - j[1][1] * j[2][0]))
+            if max(abs(r[0]), abs(r[1]), abs(r[2])) < _NEWTON_TOL * 10:
+                break
+            if abs(det) < 1e-14:
+                return None
+            # delta = -J^-1 r by Cramer's rule
+            c0 = (j[1][1] * j[2][2] - j[1][2] * j[2][1], j[0][2] * j[2][1] - j[0][1] * j[2][2],
+                  j[0][1] * j[1][2] - j[0][2] * j[1][1])
+            c1_ = (j[1][2] * j[2][0] - j[1][0] * j[2][2], j[0][0] * j[2][2] - j[0][2] * j[2][0],
+                   j[0][2] * j[1][0] - j[0][0] * j[1][2])
+            c2_ = (j[1][0] * j[2][1] - j[1][1] * j[2][0], j[0][1] * j[2][0] - j[0][0] * j[2][1],
+                   j[0][0] * j[1][1] - j[0][1] * j[1][0])
+            dx = -(c0[0] * r[0] + c0[1] * r[1] + c0[2] * r[2]) / det
+            dy = -(c1_[0] * r[0] + c1_[1] * r[1] + c1_[2] * r[2]) / det
+            dz = -(c2_[0] * r[0] + c2_[1] * r[1] + c2_[2] * r[2]) / det
+            th2 = dx * dx + dy * dy + dz * dz
+            if th2 > 0.25:  # limit the step to 0.5 rad
+                sc = 0.5 / math.sqrt(th2)
+                dx, dy, dz, th2 = dx * sc, dy * sc, dz * sc, 0.25
+            if th2 < 1e-12:
+                a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+            else:
+                th = math.sqrt(th2)
+                a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+            # E = I + a K + b K^2, K = hat(d)
+            e = (1.0 - b * (dy * dy + dz * dz), -a * dz + b * dx * dy, a * dy + b * dx * dz,
+                 a * dz + b * dx * dy, 1.0 - b * (dx * dx + dz * dz), -a * dx + b * dy * dz,
+                 -a * dy + b * dx * dz, a * dx + b * dy * dz, 1.0 - b * (dx * dx + dy * dy))
+            m = [e[3 * i] * m[k] + e[3 * i + 1] * m[3 + k] + e[3 * i + 2] * m[6 + k]
+                 for i in range(3) for k in range(3)]
+        else:
+            return None
+        if max(abs(r[0]), abs(r[1]), abs(r[2])) > _RESIDUAL_ACCEPT or m[8] <= 0.0:
+            return None
+        # working mode: B_i = (u x w_i) . v_i < 0 with u x w_i = s1 (sin phi, -cos phi, 0)
+        for p, vi in zip(phis, v):
+            if s1 * (math.sin(p) * vi[0] - math.cos(p) * vi[1]) >= 0.0:
+                return None
+        # det A = det(w_i x v_i) = -det(v_i x w_i)
+        if math.copysign(1.0, -det) != self._home_det_sign:
+            return None
+        return m
+
+    def _device_mode(self, m: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """Which solved poses are the device's assembly mode: (N,) bool.
+
+        Platform up, every limb in the working mode of ``ipk`` (B_i < 0, so ``ipk`` gives back
+        ``theta``), and on the home side of the parallel singularity (sign det A as at home).
+        """
+        v = np.einsum("nij,kj->nki", m, self.v_home)
+        w = self.intermediate_axes(theta)
+        b = np.einsum("nki,nki->nk", np.cross(_U, w), v)
+        det_a = np.linalg.det(np.cross(w, v))
+        up = m[:, 2, 2] > 0.0
+        return up & np.all(b < 0.0, axis=1) & (np.sign(det_a) == self._home_det_sign)
+
+    def _yaw_guess(self, theta: np.ndarray) -> np.ndarray:
+        """Start for a solve without a guess: the home pose turned by the mean actuator offset."""
+        c = -np.angle(np.mean(np.exp(1j * (theta - self.actuator_origin)), axis=1))
+        cz, sz = np.cos(c), np.sin(c)
+        m = np.zeros((len(theta), 3, 3))
+        m[:, 0, 0], m[:, 0, 1], m[:, 1, 0], m[:, 1, 1], m[:, 2, 2] = cz, -sz, sz, cz, 1.0
+        return m
+
+    def fpk(self, theta, guess: Rotation | None = None) -> Rotation:
+        """Platform orientation of the device's assembly mode for actuator angles (rad).
+
+        ``theta`` of shape (3,) gives a single ``Rotation``, (N, 3) a stacked one. With ``guess``
+        (the previous pose, single or stacked) a local Newton solve is run from it; without one,
+        from the yaw-decoupled home pose. Any pose that does not converge to the device's
+        assembly mode (platform up, the working mode whose ``ipk`` reproduces ``theta``) is
+        solved again globally. Raises ``KinematicsError`` when no such pose exists.
+        """
+        t, single = self._check_theta(theta)
+        if guess is not None:
+            if not isinstance(guess, Rotation):
+                raise TypeError(f"guess must be a scipy Rotation, got {type(guess).__name__}")
+            m0 = guess.as_matrix()
+            m0 = np.broadcast_to(m0[None] if m0.ndim == 2 else m0, (len(t), 3, 3))
+            if m0.shape[0] != len(t):
+                raise ValueError(f"guess holds {len(guess)} rotations for {len(t)} actuator sets")
+        else:
+            m0 = self._yaw_guess(t)
+        if single:
+            m1 = self._newton_single(t[0], m0[0])
+            if m1 is not None:
+                return Rotation.from_quat(_quat_xyzw_from_matrix_single(m1))
+        sol = self._newton(t, np.array(m0))
+        ok = sol.converged & self._device_mode(sol.matrix, t)
+        m = sol.matrix
+        if not np.all(ok):
+            bad = np.flatnonzero(~ok)
+            m_bad, found = self._global_device(t[bad])
+            if not np.all(found):
+                n = int(bad[np.flatnonzero(~found)[0]])
+                where = f"actuator set {n}: " if not single else ""
+                raise KinematicsError(
+                    f"{where}no platform pose in the device's assembly mode exists for actuator "
+                    f"angles {np.round(np.degrees(t[n]), 4).tolist()}°")
+            m[bad] = m_bad
+        return _rotation_from_matrix(m[0] if single else m)
+
+    def fpk_all(self, theta) -> Rotation:
+        """Every real assembly mode (proper rotations) for one set of actuator angles (3,).
+
+        Returns a stacked ``Rotation``, possibly empty; the device's own mode is among them when
+        it exists. Mirror-image triads (improper, det -1) are not rotations and never appear.
+        """
+        t, single = self._check_theta(theta)
+        if not single:
+            raise ValueError("fpk_all takes one set of actuator angles, shape (3,)")
+        poses = self._global_all(t)[0]
+        return _rotation_from_matrix(poses.reshape(-1, 3, 3))
+
+    def fpk_mask(self, theta) -> tuple[Rotation | None, np.ndarray]:
+        """Batch ``fpk`` that flags instead of raising: (poses or None, ok (N,) bool).
+
+        Poses where ``ok`` is False hold the identity.
+        """
+        t, _ = self._check_theta(theta)
+        sol = self._newton(t, self._yaw_guess(t))
+        ok = sol.converged & self._device_mode(sol.matrix, t)
+        m = sol.matrix
+        if not np.all(ok):
+            bad = np.flatnonzero(~ok)
+            m_bad, found = self._global_device(t[bad])
+            m[bad] = np.where(found[:, None, None], m_bad, np.eye(3))
+            ok[bad] = found
+        return _rotation_from_matrix(m), ok
+
+    # ------------------------------------------------------------------ global solve
+    def _global_device(self, theta: np.ndarray, chunk: int = 256):
+        """Device-mode pose (N,3,3) and found flag (N,) from the global solve."""
+        out = np.tile(np.eye(3), (len(theta), 1, 1))
+        found = np.zeros(len(theta), dtype=bool)
+        for start in range(0, len(theta), chunk):
+            sl = slice(start, start + chunk)
+            for j, poses in enumerate(self._global_all(theta[sl]), start=start):
+                if len(poses) == 0:
+                    continue
+                mode = self._device_mode(poses, np.broadcast_to(theta[j], (len(poses), 3)))
+                if np.any(mode):
+                    cand = poses[mode]
+                    # several device-mode poses would be ambiguous: take the least tilted
+                    out[j] = cand[np.argmax(cand[:, 2, 2])]
+                    found[j] = True
+        return out, found
+
+    def _global_all(self, theta: np.ndarray) -> list[np.ndarray]:
+        """All proper-rotation solutions for each actuator set (N,3) -> list of (k,3,3).
+
+        Limb 0's platform axis v0 lies on the cone of half-angle alpha2 about w0; for each point
+        of that cone, v1 lies on the cone about w1 at the fixed angle from v0 (0, 1 or 2
+        points), which fixes the rotation; the roots of limb 2's closure along these curves are
+        bracketed on a grid and polished by Newton on SO(3).
+        """
+        n = len(theta)
+        w = self.intermediate_axes(theta)  # (n, 3, 3)
+        w0, w1, w2 = w[:, 0], w[:, 1], w[:, 2]
+        e1 = np.cross(_EZ, w0)
+        e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+        e2 = np.cross(w0, e1)
+        ts = np.linspace(0.0, 2.0 * np.pi, _GLOBAL_SAMPLES, endpoint=False)
+        s2 = math.sin(self.alpha2)
+        c2 = self._c2
+        v0 = (c2 * w0[:, None, :] + s2 * (np.cos(ts)[None, :, None] * e1[:, None, :]
+                                          + np.sin(ts)[None, :, None] * e2[:, None, :]))
+        w1b = np.broadcast_to(w1[:, None, :], v0.shape)
+        d = np.einsum("nti,nti->nt", w1b, v0)
+        cg = self._cos_v01
+        den = 1.0 - d * d
+        den = np.where(den < 1e-12, np.nan, den)
+        a = (c2 - d * cg) / den
+        b = (cg - d * c2) / den
+        disc = 1.0 - (a * a + b * b + 2.0 * a * b * d)
+        valid = disc >= 0.0
+        c = np.sqrt(np.where(valid, disc, 0.0) / den)
+        cross = np.cross(w1b, v0)
+        base = a[..., None] * w1b + b[..., None] * v0
+        v20 = self.v_home[2]
+        hinv = self._home_basis_inv
+        mats, fvals = [], []
+        for sign in (1.0, -1.0):
+            v1 = base + sign * c[..., None] * cross
+            tri = np.stack([v0, v1, np.cross(v0, v1)], axis=-1)  # columns
+            mat = tri @ hinv
+            f = np.einsum("nti,nti->nt", w2[:, None, :] * np.ones_like(v0),
+                          mat @ v20) - c2
+            f = np.where(valid, f, np.nan)
+            mats.append(mat)
+            fvals.append(f)
+        # candidate brackets: sign change between neighbours on one branch (cyclic), and
+        # between the branches where they meet at the edge of the valid range
+        cand_n, cand_m = [], []
+        for br in (0, 1):
+            f = fvals[br]
+            fn = np.roll(f, -1, axis=1)
+            hit = (f * fn <= 0.0) & np.isfinite(f) & np.isfinite(fn)
+            idx = np.argwhere(hit)
+            if len(idx):
+                i, j = idx[:, 0], idx[:, 1]
+                jn = (j + 1) % _GLOBAL_SAMPLES
+                fa, fb = f[i, j], fn[i, j]
+                s = np.where(fa == fb, 0.5, fa / (fa - fb))
+                m = mats[br][i, j] * (1 - s)[:, None, None] + mats[br][i, jn] * s[:, None, None]
+                cand_n.append(i)
+                cand_m.append(m)
+        vn = np.roll(valid, -1, axis=1)
+        vp = np.roll(valid, 1, axis=1)
+        edge = valid & ~(vn & vp)
+        junction = edge & (fvals[0] * fvals[1] <= 0.0)
+        idx = np.argwhere(junction)
+        if len(idx):
+            i, j = idx[:, 0], idx[:, 1]
+            cand_n.append(i)
+            cand_m.append(0.5 * (mats[0][i, j] + mats[1][i, j]))
+        if not cand_n:
+            return [np.empty((0, 3, 3)) for _ in range(n)]
+        cn = np.concatenate(cand_n)
+        cm = np.concatenate(cand_m)
+        # project the interpolated matrices back onto SO(3) before polishing
+        u_, _, vt = np.linalg.svd(cm)
+        cm = u_ @ vt
+        sol = self._newton(theta[cn], cm)
+        out: list[np.ndarray] = []
+        for k in range(n):
+            sel = sol.matrix[(cn == k) & sol.converged]
+            uniq: list[np.ndarray] = []
+            for mk in sel:
+                if all(np.linalg.norm(mk - u) > 1e-7 for u in uniq):
+                    uniq.append(mk)
+            out.append(np.array(uniq).reshape(-1, 3, 3))
+        return out

@@ -1,0 +1,1 @@
+"""Analysis: error metrics, motion-capture import, time alignment, tables, figures, reports."""

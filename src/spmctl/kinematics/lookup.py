@@ -29,6 +29,14 @@ NO_POSE = -999.0
 """Marker of a cell without a pose in the C header (the seed's convention)."""
 
 
+def _c_float(value: float) -> str:
+    """A C float literal (always with a decimal point or exponent, so the suffix is legal)."""
+    text = f"{value:.8g}"
+    if not any(ch in text for ch in ".en"):
+        text += ".0"
+    return text + "f"
+
+
 @dataclass(frozen=True)
 class YawTable:
     """A periodic yaw table over actuators 1, 2 with actuator 0 at ``origin``.
@@ -116,7 +124,7 @@ class YawTable:
         ]
         vals = np.where(np.isfinite(self.yaw), self.yaw, NO_POSE)
         for i, row in enumerate(vals):
-            body = ", ".join(f"{v:.7g}f" for v in row)
+            body = ", ".join(_c_float(v) for v in row)
             lines.append(f"  {{{body}}}{',' if i < self.n - 1 else ''}")
         lines += ["};", "", f"#endif /* {up}_H */", ""]
         return "\n".join(lines)

@@ -1,0 +1,75 @@
+"""Actuator rate limits and the direction-preserving saturation of actuator rates."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from spmctl.errors import ConfigError
+
+__all__ = ["ActuatorLimits", "saturate_rates", "DEVICE_LIMITS"]
+
+
+@dataclass(frozen=True)
+class ActuatorLimits:
+    """The stepper drive of one actuator and its speed limit (defaults: the seed's device).
+
+    steps_per_rev: full steps per motor revolution. Default 200.
+    microsteps: microsteps per full step. Default 4 (hard-wired on the device).
+    pulley_ratio: motor revolutions per actuator revolution. Default 5.2.
+    max_step_rate: the fastest step rate the firmware sets (microsteps/s). Default 5000.
+    """
+
+    steps_per_rev: int = 200
+    microsteps: int = 4
+    pulley_ratio: float = 5.2
+    max_step_rate: float = 5000.0
+
+    def __post_init__(self):
+        for name in ("steps_per_rev", "microsteps"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ConfigError(f"{name} must be an integer >= 1, got {v!r}")
+        for name in ("pulley_ratio", "max_step_rate"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) \
+                    or v <= 0.0:
+                raise ConfigError(f"{name} must be a finite number > 0, got {v!r}")
+
+    @property
+    def step_angle(self) -> float:
+        """Actuator angle of one microstep (rad): 2π / (steps_per_rev·microsteps·pulley_ratio)."""
+        return 2.0 * math.pi / (self.steps_per_rev * self.microsteps * self.pulley_ratio)
+
+    @property
+    def max_rate(self) -> float:
+        """Fastest actuator rate (rad/s): max_step_rate · step_angle (≈ 7.55 rad/s by default)."""
+        return self.max_step_rate * self.step_angle
+
+
+DEVICE_LIMITS = ActuatorLimits()
+"""The seed's drive: 200 steps/rev, 4× microstepping, pulley 5.2, 5000 steps/s."""
+
+
+def saturate_rates(rates, max_rate: float) -> tuple[np.ndarray, float]:
+    """Scale a vector of actuator rates (rad/s, shape (3,)) so that none exceeds ``max_rate``.
+
+    The whole vector is scaled by one factor, so the direction of motion (the platform's
+    angular-velocity direction, since ω = J⁻¹ θ̇ is linear) is unchanged; clipping each
+    actuator on its own would turn the platform about another axis. Returns
+    ``(saturated_rates, scale)`` with ``0 < scale <= 1`` (1 when nothing was limited).
+    """
+    r = np.asarray(rates, dtype=float)
+    if r.shape != (3,):
+        raise ValueError(f"actuator rates must have shape (3,), got {r.shape}")
+    if not np.all(np.isfinite(r)):
+        raise ValueError(f"actuator rates must be finite, got {r.tolist()}")
+    if not (isinstance(max_rate, (int, float)) and max_rate > 0.0):
+        raise ValueError(f"max_rate must be a number > 0 rad/s, got {max_rate!r}")
+    peak = float(np.max(np.abs(r)))
+    if peak <= max_rate:
+        return r.copy(), 1.0
+    scale = max_rate / peak
+    return r * scale, scale

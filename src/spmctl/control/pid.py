@@ -1,0 +1,166 @@
+"""A discrete PID with output and integrator limits, anti-windup and an averaged derivative.
+
+One update per control tick, with the tick's own ``dt`` (s): nothing assumes the loop runs at
+its nominal rate. The same class runs one loop (``size=None``, floats in and out) or several
+independent loops side by side (``size=n``, arrays of shape (n,)): the trajectory compensator
+is three of them, one per rotation-vector component.
+
+Update rule for error ``e_k`` (unit of the error, e.g. rad) over ``dt_k`` (s)::
+
+    d_k   = (e_k - e_{k-1}) / dt_k                 # 0 on the first update after reset
+    D_k   = mean of the last min(k, window) values d_k (window = 3 by default)
+    I'    = clip(I + ki * e_k * dt_k, -integrator_limit, integrator_limit)
+    u'    = kp * e_k + I' + kd * D_k
+    if |u'| <= output_limit:  I = I',  u = u'
+    else:                     I unchanged (frozen), u = clip(kp e_k + I + kd D_k, ±output_limit)
+
+The integrator term ``I`` is stored in output units (it already carries ``ki``), so
+``integrator_limit`` is in the same unit as ``output_limit``. Anti-windup is the seed's rule:
+the integrator does not move on a tick whose output would saturate. Per component in the
+vector case.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from spmctl.errors import ConfigError
+
+__all__ = ["PIDSettings", "PID", "TRAJECTORY_PID", "check_dt"]
+
+
+def check_dt(dt) -> float:
+    """Validate a time step (s): finite and > 0. Returns it as float."""
+    try:
+        value = float(dt)
+    except (TypeError, ValueError):
+        raise ValueError(f"dt must be a number of seconds, got {dt!r}") from None
+    if not math.isfinite(value) or value <= 0.0:
+        raise ValueError(f"dt must be a finite time step > 0 s, got {dt!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class PIDSettings:
+    """Gains and limits of one PID loop (the defaults are the seed's trajectory compensator).
+
+    With the error in rad and the output in rad/s:
+
+    kp: proportional gain (rad/s per rad = 1/s). Default 3.
+    ki: integral gain (rad/s per rad·s = 1/s²). Default 25.
+    kd: derivative gain (rad/s per rad/s, dimensionless). Default 0.15.
+    output_limit: symmetric output limit (output unit, rad/s); ``inf`` for none. Default 1.
+    integrator_limit: symmetric limit of the integral term ``I`` (output unit, rad/s; the
+        term already includes ``ki``); ``inf`` for none. Default 0.3.
+    derivative_window: how many of the latest backward differences are averaged (>= 1).
+        Default 3.
+    """
+
+    kp: float = 3.0
+    ki: float = 25.0
+    kd: float = 0.15
+    output_limit: float = 1.0
+    integrator_limit: float = 0.3
+    derivative_window: int = 3
+
+    def __post_init__(self):
+        for name in ("kp", "ki", "kd"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or isinstance(value, bool) \
+                    or not math.isfinite(value) or value < 0.0:
+                raise ConfigError(f"PID {name} must be a finite number >= 0, got {value!r}")
+        for name in ("output_limit", "integrator_limit"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or isinstance(value, bool) \
+                    or math.isnan(value) or value < 0.0:
+                raise ConfigError(f"PID {name} must be a number >= 0 (inf for none), "
+                                  f"got {value!r}")
+        if self.output_limit == 0.0:
+            raise ConfigError("PID output_limit must be > 0 (inf for none), got 0")
+        w = self.derivative_window
+        if not isinstance(w, int) or isinstance(w, bool) or w < 1:
+            raise ConfigError(f"PID derivative_window must be an integer >= 1, got {w!r}")
+
+
+TRAJECTORY_PID = PIDSettings()
+"""The seed's trajectory compensator: kp 3, ki 25, kd 0.15, output ±1 rad/s, integrator ±0.3."""
+
+
+class PID:
+    """Discrete PID (see the module docstring for the exact update rule).
+
+    Parameters
+    ----------
+    settings: gains and limits (``PIDSettings``); the seed's trajectory compensator by default.
+    size: ``None`` for one loop (``update`` takes and returns a float), or ``n`` for ``n``
+        independent loops (``update`` takes and returns arrays of shape (n,)).
+    """
+
+    def __init__(self, settings: PIDSettings = TRAJECTORY_PID, size: int | None = None):
+        if not isinstance(settings, PIDSettings):
+            raise TypeError(f"settings must be PIDSettings, got {type(settings).__name__}")
+        if size is not None and (not isinstance(size, int) or isinstance(size, bool)
+                                 or size < 1):
+            raise ValueError(f"size must be None or an integer >= 1, got {size!r}")
+        self.settings = settings
+        self.size = size
+        self._shape = () if size is None else (size,)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the integrator, the previous error and the derivative history."""
+        self._integral = np.zeros(self._shape)
+        self._prev_error: np.ndarray | None = None
+        self._diffs: deque[np.ndarray] = deque(maxlen=self.settings.derivative_window)
+        self._saturated = np.zeros(self._shape, dtype=bool)
+        self._derivative = np.zeros(self._shape)
+
+    # ------------------------------------------------------------------ state, read-only
+    @property
+    def integral(self):
+        """Integral term ``I`` (output unit), float or (n,) array (a copy)."""
+        return self._out(self._integral)
+
+    @property
+    def derivative(self):
+        """Averaged derivative of the error used on the last update (error unit per s)."""
+        return self._out(self._derivative)
+
+    @property
+    def saturated(self):
+        """Whether the last update saturated, i.e. the integrator was frozen (bool or (n,))."""
+        return bool(self._saturated) if self.size is None else self._saturated.copy()
+
+    def _out(self, x: np.ndarray):
+        return float(x) if self.size is None else x.copy()
+
+    # ------------------------------------------------------------------ the update
+    def update(self, error, dt):
+        """One control tick: the error (float or (n,)) over ``dt`` seconds -> output."""
+        dt = check_dt(dt)
+        e = np.asarray(error, dtype=float)
+        if e.shape != self._shape:
+            raise ValueError(f"error must have shape {self._shape or 'scalar'}, got {e.shape}")
+        if not np.all(np.isfinite(e)):
+            raise ValueError(f"error must be finite, got {error!r}")
+        s = self.settings
+        if self._prev_error is not None:
+            self._diffs.append((e - self._prev_error) / dt)
+        self._prev_error = e.copy()
+        deriv = np.mean(np.stack(list(self._diffs)), axis=0) if self._diffs \
+            else np.zeros(self._shape)
+        self._derivative = deriv
+        base = s.kp * e + s.kd * deriv
+        candidate = np.clip(self._integral + s.ki * e * dt, -s.integrator_limit,
+                            s.integrator_limit)
+        out = base + candidate
+        saturated = np.abs(out) > s.output_limit
+        # anti-windup: on a saturating tick the integrator keeps its old value
+        self._integral = np.where(saturated, self._integral, candidate)
+        out = np.clip(base + self._integral, -s.output_limit, s.output_limit)
+        self._saturated = saturated
+        return self._out(out)

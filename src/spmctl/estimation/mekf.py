@@ -1,0 +1,316 @@
+"""Our estimator: a multiplicative (error-state) EKF with gyro-bias states.
+
+Nominal state: the rotation matrix R (body -> base) and the gyro bias b (rad/s, body frame).
+Error state (6,): delta_theta, a body-frame rotation vector with R_true = R exp([delta_theta]x),
+and delta_b = b_true - b. Working on the matrix and a 3-D attitude error keeps the filter
+free of any quaternion sign (and of the unit-norm constraint that a 4-D state carries).
+
+Per sample, dt (s) from the timestamps:
+
+1. predict: omega = (gyro_prev + gyro)/2 - b; R <- R exp(omega dt);
+   F = [[exp(-omega dt), -dt I], [0, I]], Q = diag(gyro_noise^2 dt I, gyro_bias_walk^2 dt I);
+2. accelerometer as a gravity direction: f_c = f - omega x (omega x r) - alpha x r with the
+   lever arm r (body frame, m) from the centre of rotation to the IMU and alpha the finite
+   difference of omega; z = f_c/|f_c| against h = R^T e_z, H = [[h]x, 0]; the sample is
+   rejected when | |f_c| - g | > accel_norm_gate, or when its normalised innovation squared
+   exceeds accel_chi2_gate (the chi-square gate is bypassed after gate_recovery_s without an
+   accepted sample, so a filter that is off cannot lock itself out); the direction noise grows
+   with | |f_c| - g | (adaptive noise);
+3. yaw (optional, rad): innovation wrap(yaw_meas - yaw(R)) in [-pi, pi), with the analytic
+   Jacobian of atan2(R10, R00); skipped near pitch = ±90° where yaw is undefined.
+
+Each update leaves an ``MekfStep`` record (innovations, NIS, accept/reject reasons, covariance).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from spmctl.errors import ConfigError
+from spmctl.estimation.base import STANDARD_GRAVITY, Estimator, expmap, skew, tilt_rotation
+
+__all__ = ["MekfSettings", "MekfStep", "Mekf"]
+
+_EX = np.array([1.0, 0.0, 0.0])
+_EZ = np.array([0.0, 0.0, 1.0])
+_SKEW_EX = skew(_EX)
+
+
+@dataclass(frozen=True)
+class MekfSettings:
+    """Settings of the MEKF, with units. Defaults suit a MEMS IMU (BROAD, the LSM6DSO).
+
+    Attributes
+    ----------
+    gyro_noise: gyro white noise density (rad/s/sqrt(Hz) = rad/sqrt(s)); it also covers
+        unmodelled gyro errors (scale factor, misalignment).
+    gyro_bias_walk: bias random walk density (rad/s/sqrt(s)).
+    accel_noise: direction noise (rad, i.e. unitless on the unit vector) of the gravity
+        measurement when |f_c| = g.
+    accel_adaptive: extra direction noise (rad per m/s^2) per m/s^2 of | |f_c| - g |.
+    accel_norm_gate: reject the accelerometer when | |f_c| - g | exceeds this (m/s^2);
+        math.inf = off.
+    accel_chi2_gate: reject when the innovation's NIS (3 dof) exceeds this; math.inf = off.
+    gate_recovery_s: after this long (s) without an accepted accelerometer sample the
+        chi-square gate is bypassed for the next sample that passes the norm gate.
+    yaw_noise: yaw measurement noise (rad).
+    yaw_chi2_gate: reject a yaw sample whose NIS (1 dof) exceeds this; math.inf = off.
+    lever_arm_m: position (m) of the IMU relative to the centre of rotation, body frame;
+        (0, 0, 0) turns the centripetal/tangential compensation off.
+    gravity: magnitude of gravity (m/s^2).
+    initial_attitude_std: standard deviation (rad) of the initial attitude error, per axis.
+    initial_bias_std: standard deviation (rad/s) of the initial bias error, per axis.
+    initial_bias: initial gyro bias (rad/s, body frame).
+    """
+
+    gyro_noise: float = 2e-3
+    gyro_bias_walk: float = 2e-4
+    accel_noise: float = 0.05
+    accel_adaptive: float = 0.2
+    accel_norm_gate: float = 3.0
+    accel_chi2_gate: float = 50.0
+    gate_recovery_s: float = 2.0
+    yaw_noise: float = 0.01
+    yaw_chi2_gate: float = math.inf
+    lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gravity: float = STANDARD_GRAVITY
+    initial_attitude_std: float = 0.1
+    initial_bias_std: float = 0.02
+    initial_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        positive = ("gyro_noise", "accel_noise", "yaw_noise", "gravity", "initial_attitude_std",
+                    "initial_bias_std", "accel_norm_gate", "accel_chi2_gate", "yaw_chi2_gate")
+        for name in positive:
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and v > 0) or math.isnan(v):
+                raise ConfigError(f"MekfSettings.{name} must be a positive number, got {v!r}")
+        for name in ("gyro_bias_walk", "accel_adaptive", "gate_recovery_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and v >= 0 and math.isfinite(v)):
+                raise ConfigError(f"MekfSettings.{name} must be a finite number >= 0, got {v!r}")
+        for name in ("lever_arm_m", "initial_bias"):
+            v = getattr(self, name)
+            if np.shape(v) != (3,) or not np.all(np.isfinite(np.asarray(v, dtype=float))):
+                raise ConfigError(f"MekfSettings.{name} must be 3 finite numbers, got {v!r}")
+
+
+@dataclass(frozen=True)
+class MekfStep:
+    """What one MEKF update did.
+
+    t: sample time (s); dt: interval used (s, 0 for the first sample).
+    accel_innovation: z - h (3,), unit-vector difference (~rad); accel_nis: its normalised
+    innovation squared; accel_sigma: direction noise used (rad); accel_status: "accepted",
+    "norm-gate", "chi2-gate" or "initial".
+    yaw_innovation: wrapped innovation (rad, NaN without a measurement); yaw_nis;
+    yaw_status: "accepted", "absent", "chi2-gate", "singular" or "initial".
+    covariance: error-state covariance after the update (6, 6): rad^2 and (rad/s)^2 blocks.
+    bias: gyro-bias estimate after the update (rad/s, body frame).
+    """
+
+    t: float
+    dt: float
+    accel_innovation: np.ndarray
+    accel_nis: float
+    accel_sigma: float
+    accel_status: str
+    yaw_innovation: float
+    yaw_nis: float
+    yaw_status: str
+    covariance: np.ndarray = field(repr=False)
+    bias: np.ndarray = field(repr=False)
+
+    @property
+    def accel_rejected(self) -> bool:
+        return self.accel_status in ("norm-gate", "chi2-gate")
+
+    @property
+    def yaw_rejected(self) -> bool:
+        return self.yaw_status in ("chi2-gate", "singular")
+
+
+class Mekf(Estimator):
+    """Multiplicative EKF with gyro-bias states (see the module docstring).
+
+    ``record=True`` keeps every ``MekfStep`` in ``history``; ``last`` is always the latest.
+    Attributes: ``bias`` (3,) rad/s, ``covariance`` (6, 6), ``rejected_accel`` and
+    ``rejected_yaw`` (counts since reset).
+    """
+
+    method = "mekf"
+    settings_type = MekfSettings
+
+    def __init__(self, settings=None, record: bool = False, **overrides):
+        self.record = bool(record)
+        super().__init__(settings, **overrides)
+
+    # --------------------------------------------------------------- state access
+    @property
+    def bias(self) -> np.ndarray:
+        return self._b.copy()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        return self._p.copy()
+
+    def history_arrays(self) -> dict[str, np.ndarray]:
+        """The recorded history as arrays (needs ``record=True``)."""
+        h = self.history
+        if not h:
+            return {}
+        return {
+            "t": np.array([s.t for s in h]),
+            "accel_innovation": np.array([s.accel_innovation for s in h]),
+            "accel_nis": np.array([s.accel_nis for s in h]),
+            "accel_rejected": np.array([s.accel_rejected for s in h]),
+            "yaw_innovation": np.array([s.yaw_innovation for s in h]),
+            "yaw_rejected": np.array([s.yaw_rejected for s in h]),
+            "covariance": np.array([s.covariance for s in h]),
+            "bias": np.array([s.bias for s in h]),
+        }
+
+    # ------------------------------------------------------------------ internals
+    def _reset(self, rotation: Rotation | None) -> None:
+        s = self.settings
+        if rotation is not None and (not isinstance(rotation, Rotation) or not rotation.single):
+            raise ValueError("reset(rotation) needs a single Rotation")
+        self._init_rotation = None if rotation is None else rotation.as_matrix()
+        self._r = None
+        self._b = np.asarray(s.initial_bias, dtype=float).copy()
+        self._p = np.diag([s.initial_attitude_std ** 2] * 3 + [s.initial_bias_std ** 2] * 3)
+        self._lever = np.asarray(s.lever_arm_m, dtype=float)
+        self._use_lever = bool(np.any(self._lever != 0.0))
+        self._gyro_prev = None
+        self._omega_prev = None
+        self._t_accepted = None
+        self.rejected_accel = 0
+        self.rejected_yaw = 0
+        self.history: list[MekfStep] = []
+        self.last: MekfStep | None = None
+
+    def _first(self, t, gyro, accel, yaw):
+        if self._init_rotation is not None:
+            r = self._init_rotation.copy()
+        else:
+            r = tilt_rotation(accel, 0.0 if math.isnan(yaw) else yaw)
+        # re-orthonormalise whatever came in
+        u, _, vt = np.linalg.svd(r)
+        self._r = u @ vt
+        self._gyro_prev = gyro.copy()
+        self._omega_prev = gyro - self._b
+        self._t_accepted = t
+        self._record(t, 0.0, np.zeros(3), math.nan, math.nan, "initial", math.nan, math.nan,
+                     "initial")
+        return self._r
+
+    def _record(self, *args):
+        step = MekfStep(*args, covariance=self._p.copy(), bias=self._b.copy())
+        self.last = step
+        if self.record:
+            self.history.append(step)
+
+    def _inject(self, dx: np.ndarray) -> None:
+        dth = dx[:3]
+        self._r = self._r @ expmap(dth)
+        self._b = self._b + dx[3:]
+        # covariance reset for the moved linearisation point (first order)
+        g = np.eye(6)
+        g[:3, :3] -= 0.5 * skew(dth)
+        self._p = g @ self._p @ g.T
+
+    def _kalman(self, h: np.ndarray, y: np.ndarray, rn: np.ndarray, s_inv: np.ndarray) -> None:
+        p = self._p
+        k = p @ h.T @ s_inv
+        ikh = np.eye(6) - k @ h
+        self._p = ikh @ p @ ikh.T + k @ rn @ k.T  # Joseph form
+        self._inject(k @ y)
+
+    def _step(self, t, dt, gyro, accel, yaw):
+        s = self.settings
+        # ---- predict
+        omega_mid = 0.5 * (gyro + self._gyro_prev) - self._b
+        phi = expmap(omega_mid * dt)
+        self._r = self._r @ phi
+        f = np.eye(6)
+        f[:3, :3] = phi.T
+        f[:3, 3:] = -dt * np.eye(3)
+        p = f @ self._p @ f.T
+        qa, qb = s.gyro_noise ** 2 * dt, s.gyro_bias_walk ** 2 * dt
+        p[0, 0] += qa
+        p[1, 1] += qa
+        p[2, 2] += qa
+        p[3, 3] += qb
+        p[4, 4] += qb
+        p[5, 5] += qb
+        self._p = p
+        omega = gyro - self._b
+        # ---- accelerometer
+        fc = accel
+        if self._use_lever:
+            alpha = (omega - self._omega_prev) / dt
+            r = self._lever
+            fc = accel - np.cross(omega, np.cross(omega, r)) - np.cross(alpha, r)
+        self._gyro_prev = gyro.copy()
+        self._omega_prev = omega
+        norm = float(np.linalg.norm(fc))
+        dev = abs(norm - s.gravity)
+        sigma = s.accel_noise + s.accel_adaptive * dev
+        a_innov = np.zeros(3)
+        a_nis = math.nan
+        if norm == 0.0 or dev > s.accel_norm_gate:
+            a_status = "norm-gate"
+        else:
+            hvec = self._r[2, :]  # R^T e_z
+            z = fc / norm
+            a_innov = z - hvec
+            h = np.zeros((3, 6))
+            h[:, :3] = skew(hvec)
+            rn = sigma * sigma * np.eye(3)
+            s_mat = h @ self._p @ h.T + rn
+            s_inv = np.linalg.inv(s_mat)
+            a_nis = float(a_innov @ s_inv @ a_innov)
+            recovering = t - self._t_accepted > s.gate_recovery_s
+            if a_nis > s.accel_chi2_gate and not recovering:
+                a_status = "chi2-gate"
+            else:
+                a_status = "accepted"
+                self._kalman(h, a_innov, rn, s_inv)
+                self._t_accepted = t
+        if a_status != "accepted":
+            self.rejected_accel += 1
+        # ---- yaw
+        y_innov, y_nis = math.nan, math.nan
+        if math.isnan(yaw):
+            y_status = "absent"
+        else:
+            m = self._r
+            den = m[0, 0] ** 2 + m[1, 0] ** 2
+            if den < 1e-6:  # |pitch| within ~0.06 deg of 90 deg: yaw undefined
+                y_status = "singular"
+            else:
+                pred = math.atan2(m[1, 0], m[0, 0])
+                y_innov = (yaw - pred + math.pi) % (2.0 * math.pi) - math.pi
+                d = -(m @ _SKEW_EX)  # rows: d(R[:, 0])/d(delta_theta)
+                jac = (m[0, 0] * d[1] - m[1, 0] * d[0]) / den
+                h = np.zeros((1, 6))
+                h[0, :3] = jac
+                rn = np.array([[s.yaw_noise ** 2]])
+                s_val = float(jac @ self._p[:3, :3] @ jac) + s.yaw_noise ** 2
+                y_nis = y_innov * y_innov / s_val
+                if y_nis > s.yaw_chi2_gate:
+                    y_status = "chi2-gate"
+                    self.rejected_yaw += 1
+                else:
+                    y_status = "accepted"
+                    self._kalman(h, np.array([y_innov]), rn, np.array([[1.0 / s_val]]))
+        # keep R orthonormal against round-off
+        if not np.allclose(self._r.T @ self._r, np.eye(3), atol=1e-10):
+            u, _, vt = np.linalg.svd(self._r)
+            self._r = u @ vt
+        self._record(t, dt, a_innov, a_nis, sigma, a_status, y_innov, y_nis, y_status)
+        return self._r

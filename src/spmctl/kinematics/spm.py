@@ -156,6 +156,13 @@ class CoaxialSPM:
         self.v_home = np.stack(
             [-np.sin(ETA) * math.sin(beta), np.cos(ETA) * math.sin(beta),
              np.full(3, math.cos(beta))], axis=-1)  # (limb, xyz), platform frame
+        # flattened R (row-major, index 3 i + j) -> v components (index 3 i + limb)
+        self._v_map = np.zeros((9, 9))
+        for i in range(3):
+            for j in range(3):
+                self._v_map[3 * i + j, 3 * i:3 * i + 3] = self.v_home[:, j]
+        self._v_map_t = np.ascontiguousarray(self._v_map.T)
+        self._cos_eta_c, self._sin_eta_c = np.cos(ETA)[:, None], np.sin(ETA)[:, None]
         # Can the platform be assembled at home at all?  Limb i closes iff rho^2 >= k^2.
         k_home = (self._c2 + self._c1 * math.cos(beta)) / self._s1
         if k_home**2 > math.sin(beta) ** 2 * (1.0 - 1e-9):
@@ -229,27 +236,43 @@ class CoaxialSPM:
         return (m[None] if single else m), single
 
     def _ipk_matrices(self, m: np.ndarray, raise_unreachable: bool = True):
-        """Actuator angles (N, 3) and discriminants for rotation matrices (N, 3, 3)."""
-        v = np.einsum("nij,kj->nki", m, self.v_home)
-        vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
-        k = (self._c2 + self._c1 * vz) / self._s1
-        disc = vx * vx + vy * vy - k * k
+        """Actuator angles (N, 3) and discriminants (N, 3) for rotation matrices (N, 3, 3)."""
+        # all nine components of v_i = R v_i0 in one product, laid out (component, pose) so that
+        # the element-wise work below runs on contiguous rows: rows x0 x1 x2 y0 .. z2
+        v = self._v_map_t @ m.reshape(len(m), 9).T
+        vx, vy, vz = v[0:3], v[3:6], v[6:9]
+        k = vz * (self._c1 / self._s1)
+        k += self._c2 / self._s1
+        disc = vx * vx
+        disc += vy * vy
+        disc -= k * k
         if raise_unreachable and np.any(disc < 0.0):
-            bad = np.argwhere(disc < 0.0)[0]
-            n, limb = int(bad[0]), int(bad[1])
+            limb, n = (int(x) for x in np.argwhere(disc < 0.0)[np.argmin(
+                np.argwhere(disc < 0.0)[:, 1])])
             where = f"pose {n}: " if m.shape[0] > 1 else ""
             raise UnreachableError(
                 f"{where}limb {limb} cannot close (its platform joint is out of the reach of "
                 "its links); the orientation is outside the workspace", limb=limb, index=n)
-        # phi = psi - acos(k / rho), written with atan2 so it is well conditioned everywhere.
-        phi = np.arctan2(vy, vx) - np.arctan2(np.sqrt(np.maximum(disc, 0.0)), k)
-        return _wrap(ETA - phi), disc
+        # rho cos(phi - psi) = k  ->  phi = psi - chi with cos chi = k / rho, sin chi = s / rho.
+        # (cos phi, sin phi) ~ (vx k + vy s, vy k - vx s); theta = eta - phi in one atan2, so the
+        # result keeps full precision everywhere (no acos of a ratio near +-1, no cancellation).
+        sq = np.sqrt(np.maximum(disc, 0.0))
+        cx = vx * k
+        cx += vy * sq
+        sx = vy * k
+        sx -= vx * sq
+        y = self._sin_eta_c * cx
+        y -= self._cos_eta_c * sx
+        x = self._cos_eta_c * cx
+        x += self._sin_eta_c * sx
+        theta = np.arctan2(y, x).T
+        disc = disc.T
+        return theta, disc
 
     def ipk(self, rot: Rotation, reference=None) -> np.ndarray:
         """Actuator angles (rad) of the device's working mode for orientation(s) ``rot``.
 
-        Returns shape (3,) for a single rotation, (N, 3) for a stacked one, wrapped to
-        [-pi, pi), or, with ``reference`` (same shape), the representative nearest to it (to
+        Returns shape (3,) for a single rotation, (N, 3) for a stacked one, in [-pi, pi], or, with ``reference`` (same shape), the representative nearest to it (to
         follow an actuator through full turns). Raises ``UnreachableError`` naming the limb.
         """
         m, single = self._matrices(rot)

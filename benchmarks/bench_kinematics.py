@@ -14,6 +14,9 @@ angle uniform in [0°, 40°], kept only when reachable):
   ``repeats`` times and the median kept, then the median and 95th percentile over the poses are
   reported. The four methods are timed pose by pose, interleaved, so that load from other jobs
   on a shared machine falls on all of them alike.
+  The seed's acceptance check runs ``seed_fpk.SeedFPK.ipk_matrix``, a closed form equivalent to
+  ``CoaxialSPM.ipk`` written on raw matrices (a mirror image is not a ``Rotation``); it skips the
+  seed's yaw-pitch-roll unwinding, so the baseline is if anything faster than the seed's code.
 * Batch throughput (poses/s), ``n_batch`` poses in one vectorised call, median over repeats:
   ``fpk`` cold and warm (guess 1° off), and ``ipk``. Compared with the reference figures of the
   fastest open SPM implementation (a compiled Rust library, one pose per call,
@@ -112,22 +115,27 @@ def perturb(rot: Rotation, angle: float, rng: np.random.Generator) -> Rotation:
     return Rotation.from_rotvec(angle * axis) * rot
 
 
-def _timed(fn, repeats: int) -> tuple[float, object]:
-    """Median wall time (s) of ``repeats`` calls of fn() with the garbage collector off; the
-    last result."""
-    times = []
+def _timed(fn, repeats: int) -> tuple[float, float, object]:
+    """Median wall time and median CPU time of this process (s) over ``repeats`` calls of fn(),
+    with the garbage collector off; and the last result. CPU time leaves out the time the
+    process waited for the core, so it is the steadier figure on a shared machine."""
+    wall, cpu = [], []
     out = None
     enabled = gc.isenabled()
     gc.disable()
     try:
         for _ in range(repeats):
+            c0 = time.process_time()
             t0 = time.perf_counter()
             out = fn()
-            times.append(time.perf_counter() - t0)
+            t1 = time.perf_counter()
+            c1 = time.process_time()
+            wall.append(t1 - t0)
+            cpu.append(c1 - c0)
     finally:
         if enabled:
             gc.enable()
-    return float(np.median(times)), out
+    return float(np.median(wall)), float(np.median(cpu)), out
 
 
 def _classify_seed(result_matrix, truth: Rotation) -> str:
@@ -151,7 +159,7 @@ def _per_solve(model: CoaxialSPM, cfg: BenchConfig, rng: np.random.Generator) ->
     seeds = {"seed": SeedFPK(model, filtered=False),
              "seed-filtered": SeedFPK(model, filtered=True)}
     labels = ("seed", "seed-filtered", "ours cold", "ours warm")
-    out = {label: {"times": [], "kinds": Counter(), "calls": []} for label in labels}
+    out = {label: {"times": [], "cpu": [], "kinds": Counter(), "calls": []} for label in labels}
 
     def ours(j: int, guess):
         try:
@@ -161,13 +169,15 @@ def _per_solve(model: CoaxialSPM, cfg: BenchConfig, rng: np.random.Generator) ->
 
     for j in range(cfg.n_poses):
         for label, solver in seeds.items():
-            t, res = _timed(lambda: solver.solve(theta[j]), cfg.seed_repeats)
+            t, c, res = _timed(lambda: solver.solve(theta[j]), cfg.seed_repeats)
             out[label]["times"].append(t)
+            out[label]["cpu"].append(c)
             out[label]["kinds"][_classify_seed(res.matrix, truth[j])] += 1
             out[label]["calls"].append(res.n_calls)
         for label, guess in (("ours cold", None), ("ours warm", guesses[j])):
-            t, res = _timed(lambda: ours(j, guess), cfg.single_repeats)
+            t, c, res = _timed(lambda: ours(j, guess), cfg.single_repeats)
             out[label]["times"].append(t)
+            out[label]["cpu"].append(c)
             if res is None:
                 out[label]["kinds"]["none"] += 1
             else:
@@ -175,6 +185,7 @@ def _per_solve(model: CoaxialSPM, cfg: BenchConfig, rng: np.random.Generator) ->
                 out[label]["kinds"]["correct" if err < CORRECT_TOL else "wrong"] += 1
     for label in labels:
         out[label]["times"] = np.array(out[label]["times"])
+        out[label]["cpu"] = np.array(out[label]["cpu"])
         out[label]["calls"] = np.array(out[label]["calls"])
         if label.startswith("ours"):
             del out[label]["calls"]
@@ -189,7 +200,7 @@ def _batch(model: CoaxialSPM, cfg: BenchConfig, rng: np.random.Generator) -> dic
     for label, fn in (("fpk cold", lambda: model.fpk(theta)),
                       ("fpk warm", lambda: model.fpk(theta, guess=guesses)),
                       ("ipk", lambda: model.ipk(truth))):
-        t, value = _timed(fn, cfg.batch_repeats)
+        t, _, value = _timed(fn, cfg.batch_repeats)
         if label == "ipk":
             correct = float(np.mean(np.all(np.abs(value - theta) < 1e-12, axis=1)))
         else:
@@ -217,6 +228,7 @@ def run(quick: bool) -> list[dict]:
     seed_med = float(np.median(single["seed"]["times"]))
     seed_p95 = float(np.percentile(single["seed"]["times"], 95))
     seed_desc = f"seed, median {_us(seed_med):.0f} µs"
+    seed_cpu_med = float(np.median(single["seed"]["cpu"]))
     for label in ("seed", "seed-filtered", "ours cold", "ours warm"):
         d = single[label]
         k = d["kinds"]
@@ -232,10 +244,13 @@ def run(quick: bool) -> list[dict]:
         })
         med = float(np.median(d["times"]))
         p95 = float(np.percentile(d["times"], 95))
-        extra = ""
+        cpu_med = float(np.median(d["cpu"]))
+        extra = f"CPU time: median {_us(cpu_med):.1f} µs"
+        if label != "seed":
+            extra += f" ({seed_cpu_med / cpu_med:.1f}× vs seed's {_us(seed_cpu_med):.0f} µs)"
         if "calls" in d:
-            extra = (f"fsolve calls per solve: median {np.median(d['calls']):.0f}, "
-                     f"max {np.max(d['calls'])}")
+            extra += (f"; fsolve calls per solve: median {np.median(d['calls']):.0f}, "
+                      f"max {np.max(d['calls'])}")
         rows.append({
             "section": sec1, "name": f"{label}: median time per solve", "value": _us(med),
             "unit": "µs", "baseline": seed_desc if label != "seed" else None,

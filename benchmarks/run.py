@@ -17,6 +17,7 @@ Every ``benchmarks/bench_<name>.py`` is picked up (``--only <name>`` runs a subs
 * exposes ``run(quick: bool) -> list[dict]``; ``quick=True`` must finish in well under a minute
   and may use fewer repeats or smaller sizes (the report says it was a quick run);
 * may define ``TITLE`` (str, the section heading; default: the first line of its docstring);
+  the rest of its docstring is copied under the heading as the method description;
 * imports the project as ``spmctl`` and its sibling helpers by bare name (``benchmarks/`` is
   on ``sys.path``); draws every random number from a ``numpy.random.Generator`` with a fixed
   seed; measures its baselines in the same run;
@@ -159,7 +160,7 @@ def _ratio(value) -> str:
     return f"{v:,.0f}×" if v >= 100 else f"{v:.2f}×" if v < 10 else f"{v:.1f}×"
 
 
-def render(results: list[tuple[str, str, list[dict] | None, str | None, float]],
+def render(results: list[tuple[str, str, str, list[dict] | None, str | None, float]],
            info: dict[str, str], quick: bool, command: str) -> str:
     """The Markdown report: machine, then one section per module, one table per row section."""
     out = ["# Benchmarks", "",
@@ -172,8 +173,10 @@ def render(results: list[tuple[str, str, list[dict] | None, str | None, float]],
     out += [f"- {k}: {v}" for k, v in info.items()]
     out += ["", "The machine may be shared with other jobs while this runs: timings are medians "
             "over repeats, and single runs can be noisy.", ""]
-    for module, title, rows, error, wall in results:
+    for module, title, description, rows, error, wall in results:
         out += [f"## {title}", "", f"Module `benchmarks/{module}.py`, {wall:.1f} s.", ""]
+        if description:
+            out += [description, ""]
         if error is not None:
             out += ["**Failed:**", "", "```", error.rstrip(), "```", ""]
             continue
@@ -212,10 +215,12 @@ def main(argv: list[str] | None = None) -> int:
         module = path.stem
         print(f"running {module} ...", flush=True)
         t0 = time.perf_counter()
-        rows, error, title = None, None, module
+        rows, error, title, description = None, None, module, ""
         try:
             mod = _load(path)
-            title = getattr(mod, "TITLE", None) or (mod.__doc__ or module).strip().splitlines()[0]
+            doc = (mod.__doc__ or module).strip().splitlines()
+            title = getattr(mod, "TITLE", None) or doc[0]
+            description = "\n".join(doc[1:]).strip()
             rows = _check_rows(mod.run(args.quick), module)
             if any(r.get("met") is False for r in rows):
                 status = 1
@@ -223,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
             error = traceback.format_exc()
             status = 1
         wall = time.perf_counter() - t0
-        results.append((module, title, rows, error, wall))
+        results.append((module, title, description, rows, error, wall))
         print(f"  {module}: {'FAILED' if error else f'{len(rows)} rows'} in {wall:.1f} s",
               flush=True)
         for r in rows or []:

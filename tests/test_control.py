@@ -132,7 +132,8 @@ def test_setpoint_converges_along_the_geodesic():
             break
         # the error keeps its axis: the platform moves along the geodesic to the target
         e = ctl.last.error
-        np.testing.assert_allclose(e / np.linalg.norm(e), axis, atol=2e-3)
+        # (to first order in the step; the actuators integrate, not the exponential map)
+        assert math.acos(min(1.0, e @ axis / np.linalg.norm(e))) < 0.01
         plant.step(rates, DT)
         ticks += 1
         assert ticks < 1000, "setpoint controller did not arrive"

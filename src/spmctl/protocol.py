@@ -538,7 +538,11 @@ class ErrorReply(Reply):
     @classmethod
     def make(cls, code: ErrorCode, message: str) -> ErrorReply:
         """An error line from any text: escaped to printable ASCII, cut to fit one line."""
-        text = _sanitize(str(message))
+        return cls._fit(code, _sanitize(str(message)))
+
+    @classmethod
+    def _fit(cls, code: ErrorCode, text: str) -> ErrorReply:
+        """An error line from printable text, cut (with "...") to fit MAX_LINE_BYTES."""
         room = MAX_LINE_BYTES - len(f"#E{int(code)} ")
         if len(text) > room:
             text = text[: room - 3] + "..."
@@ -679,7 +683,7 @@ def out_of_bounds_error() -> ErrorReply:
 
 def fifo_overflow_error(line: bytes, held: int, capacity: int) -> ErrorReply:
     """The ``#E9`` line for a command dropped because the FIFO could not hold it."""
-    return ErrorReply.make(
+    return ErrorReply._fit(
         ErrorCode.FIFO_OVERFLOW,
         f"FIFO full ({held}/{capacity} bytes), dropped {_excerpt(line)}",
     )
@@ -699,7 +703,8 @@ def _excerpt(data: bytes | str) -> str:
 
 
 def _err(code: ErrorCode, detail: str, line) -> ErrorReply:
-    return ErrorReply.make(code, f"{detail} in {_excerpt(line)}")
+    """``detail`` must be printable ASCII already; the excerpt of ``line`` is escaped here."""
+    return ErrorReply._fit(code, f"{detail} in {_excerpt(line)}")
 
 
 class _Scanner:
@@ -757,13 +762,14 @@ def _field(sc: _Scanner, name: str, lo: int, hi: int, unit: str, line) -> int:
         raise _Fail(_err(ErrorCode.MALFORMED,
                          f"expected an integer for {name}, got {_describe(got)}", line))
     if not lo <= value <= hi:
+        unit = f" {unit}" if unit else ""
         raise _Fail(_err(ErrorCode.OUT_OF_RANGE,
-                         f"{name} = {value} {unit} outside [{lo}, {hi}]", line))
+                         f"{name} = {value}{unit} outside [{lo}, {hi}]", line))
     return value
 
 
 def _describe(ch: str) -> str:
-    return "end of line" if ch == "" else f"'{ch}'"
+    return "end of line" if ch == "" else f"'{_sanitize(ch)}'"
 
 
 def _parse_move(sc: _Scanner, line) -> Command:
@@ -1160,7 +1166,7 @@ def command_from_event(event: SplitEvent) -> Command | ErrorReply | None:
         return parse_command(event.data)
     if isinstance(event, OverlongLine):
         head = _sanitize(event.head.decode("latin-1"))
-        return ErrorReply.make(
+        return ErrorReply._fit(
             ErrorCode.LINE_TOO_LONG,
             f'line of {event.n_bytes} bytes exceeds {MAX_LINE_BYTES} in "{head}..."',
         )

@@ -17,6 +17,12 @@ angle uniform in [0°, 40°], kept only when reachable):
   The seed's acceptance check runs ``seed_fpk.SeedFPK.ipk_matrix``, a closed form equivalent to
   ``CoaxialSPM.ipk`` written on raw matrices (a mirror image is not a ``Rotation``); it skips the
   seed's yaw-pitch-roll unwinding, so the baseline is if anything faster than the seed's code.
+  Which start the seed accepts is sensitive to rounding (a 1e-15 rad change of the actuator
+  angles changed the accepted start on 8 of 30 poses in our check), so the split between mirror
+  and upside-down failures moves between library versions; the fraction correct stays near half.
+  Beside wall time each median row notes the process's CPU time; where the two agree, the
+  spread between runs on a shared machine comes from contention for the core and its caches
+  (which slows every method), not from waiting for the core.
 * Batch throughput (poses/s), ``n_batch`` poses in one vectorised call, median over repeats:
   ``fpk`` cold and warm (guess 1° off), and ``ipk``. Compared with the reference figures of the
   fastest open SPM implementation (a compiled Rust library, one pose per call,

@@ -65,6 +65,11 @@ class MekfSettings:
     initial_attitude_std: standard deviation (rad) of the initial attitude error, per axis.
     initial_bias_std: standard deviation (rad/s) of the initial bias error, per axis.
     initial_bias: initial gyro bias (rad/s, body frame).
+    rest_gyro_threshold, rest_accel_threshold, rest_min_s: rest detection: when for at least
+        rest_min_s (s) every sample had |gyro| below rest_gyro_threshold (rad/s) and
+        | |f| - g | below rest_accel_threshold (m/s^2), the gyro sample is used as a direct
+        measurement of the bias (zero-rate update, noise gyro_noise/sqrt(dt)); rest_min_s = inf
+        turns it off.
     """
 
     gyro_noise: float = 2e-3
@@ -81,6 +86,9 @@ class MekfSettings:
     initial_attitude_std: float = 0.1
     initial_bias_std: float = 0.02
     initial_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rest_gyro_threshold: float = 0.05
+    rest_accel_threshold: float = 0.5
+    rest_min_s: float = 1.0
 
     def __post_init__(self):
         positive = ("gyro_noise", "accel_noise", "yaw_noise", "gravity", "initial_attitude_std",
@@ -89,6 +97,10 @@ class MekfSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v > 0) or math.isnan(v):
                 raise ConfigError(f"MekfSettings.{name} must be a positive number, got {v!r}")
+        for name in ("rest_gyro_threshold", "rest_accel_threshold", "rest_min_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and v >= 0) or math.isnan(v):
+                raise ConfigError(f"MekfSettings.{name} must be a number >= 0, got {v!r}")
         for name in ("gyro_bias_walk", "accel_adaptive", "gate_recovery_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v >= 0 and math.isfinite(v)):
@@ -109,6 +121,7 @@ class MekfStep:
     "norm-gate", "chi2-gate" or "initial".
     yaw_innovation: wrapped innovation (rad, NaN without a measurement); yaw_nis;
     yaw_status: "accepted", "absent", "chi2-gate", "singular" or "initial".
+    at_rest: whether the rest detector fired (and a zero-rate update was made).
     covariance: error-state covariance after the update (6, 6): rad^2 and (rad/s)^2 blocks.
     bias: gyro-bias estimate after the update (rad/s, body frame).
     """
@@ -122,6 +135,7 @@ class MekfStep:
     yaw_innovation: float
     yaw_nis: float
     yaw_status: str
+    at_rest: bool
     covariance: np.ndarray = field(repr=False)
     bias: np.ndarray = field(repr=False)
 
@@ -170,6 +184,7 @@ class Mekf(Estimator):
             "accel_rejected": np.array([s.accel_rejected for s in h]),
             "yaw_innovation": np.array([s.yaw_innovation for s in h]),
             "yaw_rejected": np.array([s.yaw_rejected for s in h]),
+            "at_rest": np.array([s.at_rest for s in h]),
             "covariance": np.array([s.covariance for s in h]),
             "bias": np.array([s.bias for s in h]),
         }
@@ -188,6 +203,7 @@ class Mekf(Estimator):
         self._gyro_prev = None
         self._omega_prev = None
         self._t_accepted = None
+        self._t_still = None
         self.rejected_accel = 0
         self.rejected_yaw = 0
         self.history: list[MekfStep] = []
@@ -204,9 +220,15 @@ class Mekf(Estimator):
         self._gyro_prev = gyro.copy()
         self._omega_prev = gyro - self._b
         self._t_accepted = t
+        self._t_still = t if self._still(gyro, accel) else None
         self._record(t, 0.0, np.zeros(3), math.nan, math.nan, "initial", math.nan, math.nan,
-                     "initial")
+                     "initial", False)
         return self._r
+
+    def _still(self, gyro: np.ndarray, accel: np.ndarray) -> bool:
+        s = self.settings
+        return (float(gyro @ gyro) < s.rest_gyro_threshold ** 2 and
+                abs(float(np.linalg.norm(accel)) - s.gravity) < s.rest_accel_threshold)
 
     def _record(self, *args):
         step = MekfStep(*args, covariance=self._p.copy(), bias=self._b.copy())
@@ -248,6 +270,19 @@ class Mekf(Estimator):
         p[4, 4] += qb
         p[5, 5] += qb
         self._p = p
+        # ---- rest: the gyro measures the bias directly (zero-rate update)
+        if self._still(gyro, accel):
+            if self._t_still is None:
+                self._t_still = t
+        else:
+            self._t_still = None
+        at_rest = self._t_still is not None and t - self._t_still >= s.rest_min_s
+        if at_rest:
+            h = np.zeros((3, 6))
+            h[:, 3:] = np.eye(3)
+            rn = (s.gyro_noise ** 2 / dt) * np.eye(3)
+            s_inv = np.linalg.inv(self._p[3:, 3:] + rn)
+            self._kalman(h, gyro - self._b, rn, s_inv)
         omega = gyro - self._b
         # ---- accelerometer
         fc = accel
@@ -312,5 +347,5 @@ class Mekf(Estimator):
         if not np.allclose(self._r.T @ self._r, np.eye(3), atol=1e-10):
             u, _, vt = np.linalg.svd(self._r)
             self._r = u @ vt
-        self._record(t, dt, a_innov, a_nis, sigma, a_status, y_innov, y_nis, y_status)
+        self._record(t, dt, a_innov, a_nis, sigma, a_status, y_innov, y_nis, y_status, at_rest)
         return self._r

@@ -1,0 +1,96 @@
+"""The run folder: every line sent and received, with host timestamps, flushed as it goes.
+
+Files in a run folder:
+
+* ``serial.csv``: ``t_host,dir,text``, one row per line or flow-control byte, ``dir`` is
+  ``tx`` (host to device), ``rx`` (device to host), ``xon``/``xoff`` (flow bytes) or ``note``
+  (a host event: a timeout, a lost link). Text is escaped to printable ASCII.
+* ``telemetry.csv``: ``t_host,t_device,state,qw,qx,qy,qz,n0,n1,n2,fifo`` for every ``#S`` line.
+* ``clock.csv``: ``t_host_send,t_host_recv,tag,t_device`` for every ``#Q`` reply.
+* ``meta.json``: what the session was (port, trial, mode, start time, outcome).
+
+Every row is flushed to the operating system at once, so a crash or a pulled cable loses nothing
+already received.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+__all__ = ["Recorder"]
+
+
+def _escape(text: str) -> str:
+    out = []
+    for ch in text:
+        if " " <= ch <= "~" and ch != "\\":
+            out.append(ch)
+        elif ch == "\\":
+            out.append("\\\\")
+        else:
+            out.append(f"\\x{ord(ch):02x}" if ord(ch) < 256 else f"\\u{ord(ch):04x}")
+    return "".join(out)
+
+
+class Recorder:
+    """Writes a run folder; use as a context manager or call ``close``."""
+
+    def __init__(self, folder: str | Path, meta: dict | None = None):
+        self.folder = Path(folder)
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OSError(f"cannot create run folder {self.folder}: {exc.strerror}") from None
+        self._files = {}
+        self._writers = {}
+        self._open("serial", ["t_host", "dir", "text"])
+        self._open("telemetry", ["t_host", "t_device", "state", "qw", "qx", "qy", "qz", "n0",
+                                 "n1", "n2", "fifo"])
+        self._open("clock", ["t_host_send", "t_host_recv", "tag", "t_device"])
+        self.meta = dict(meta or {})
+        self.write_meta()
+
+    def _open(self, name: str, header: list[str]) -> None:
+        fh = open(self.folder / f"{name}.csv", "w", newline="", buffering=1)
+        self._files[name] = fh
+        self._writers[name] = csv.writer(fh)
+        self._writers[name].writerow(header)
+        fh.flush()
+
+    def _row(self, name: str, row) -> None:
+        self._writers[name].writerow(row)
+        self._files[name].flush()
+
+    def line(self, t_host: float, direction: str, text: str | bytes) -> None:
+        if isinstance(text, (bytes, bytearray)):
+            text = bytes(text).decode("latin-1")
+        self._row("serial", [f"{t_host:.6f}", direction, _escape(text)])
+
+    def telemetry(self, t_host: float, reply) -> None:
+        w, x, y, z = reply.quat_wxyz
+        self._row("telemetry", [f"{t_host:.6f}", f"{reply.t_device_us * 1e-6:.6f}",
+                                int(reply.state), w, x, y, z, *reply.counts, reply.fifo_bytes])
+
+    def clock(self, t_send: float, t_recv: float, tag: int, t_device: float) -> None:
+        self._row("clock", [f"{t_send:.6f}", f"{t_recv:.6f}", tag, f"{t_device:.6f}"])
+
+    def write_meta(self, **updates) -> None:
+        self.meta.update(updates)
+        tmp = self.folder / "meta.json.tmp"
+        tmp.write_text(json.dumps(self.meta, indent=2, default=str))
+        tmp.replace(self.folder / "meta.json")
+
+    def close(self) -> None:
+        for fh in self._files.values():
+            try:
+                fh.close()
+            except OSError:
+                pass
+
+    def __enter__(self) -> "Recorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

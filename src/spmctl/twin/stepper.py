@@ -1,0 +1,249 @@
+"""Steppers and the firmware's step generator, computed a chunk of speed updates at a time.
+
+Model (docs/twin.md has the reasoning):
+
+* **Step generator.** Each channel is a phase accumulator ``phi`` in microsteps, run on the MCU
+  clock: a speed ``s`` (microsteps per device second) set at device time ``u`` holds until the
+  next update, ``phi(t_d) = phi(u) + s (t_d - u)``. The timer rounds the half-period between pin
+  toggles to whole ticks, so the rate actually produced is ``f / (2 round(f / 2|s|))``. The
+  firmware's count is the whole microstep ``round(phi)`` (it counts rising edges).
+* **Faulty generator** (the seed's ``setSpeed``): a compare value written at or behind the
+  running counter fires only after a timer wrap, so the channel falls silent (``phi`` frozen)
+  until the next update. Whether a write lands behind follows the seed's rule: the new compare
+  is ``last edge + new half-period``; when that lies ahead of the counter by less than the
+  write's latency (``race_window_s``) it is missed; when it already lies behind, the firmware
+  writes ``counter + 1``, which is missed when the counter ticks during the write (probability
+  ``race_window_s * timer_hz``, drawn from the generator). Steps not generated are not counted
+  either: the count stays true to the rotor, but the motion falls short of the command.
+* **Rotor.** The rotor follows the step train's phase (its inertia smooths the microstep
+  staircase), so the true actuator angle is ``phi`` plus the slips. At every jump of the step
+  rate (a speed update, or a stalled channel resuming) the rotor accelerates at most
+  ``max_accel``; it lags by ``dv^2 / (2 a)`` before it catches up (or by the area between the
+  rates when it cannot within the segment). A lag beyond the pull-out angle (1 full step,
+  90° electrical) makes it slip back by whole electrical cycles (16 microsteps each) to the next
+  stable equilibrium; then it runs synchronised again. Slips move the rotor, not the count.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from spmctl.twin.clock import McuClock
+from spmctl.twin.settings import StepGeneratorSettings, StepperSettings
+
+__all__ = ["StepperBank", "Motion", "StepEvent"]
+
+_HALT = 1e-5  # |speed| below this halts a channel (the seed's threshold), microsteps/s
+
+
+@dataclass(frozen=True)
+class StepEvent:
+    """A stall of the faulty generator (kind "stall") or a loss of synchronism ("slip").
+
+    t_device: when it started (s, MCU clock); motor: 0, 1, 2; microsteps: the rotor's loss
+    (slip: signed, whole electrical cycles) or the steps not generated (stall, >= 0, rounded);
+    duration_s: how long a stall lasted (device s), 0 for a slip.
+    """
+
+    kind: str
+    t_device: float
+    motor: int
+    microsteps: float
+    duration_s: float
+
+
+class Motion:
+    """Stepper motion over one chunk: evaluate the generator phase and the rotor at device times."""
+
+    def __init__(self, starts, phase0, rate, hold, slip_t, slip_v, slip0):
+        self.starts = starts      # (S,) segment start device times
+        self.phase0 = phase0      # (S, 3) generator phase at segment starts (microsteps)
+        self.rate = rate          # (S, 3) effective rate (microsteps / device s), 0 if halted
+        self.hold = hold          # (S, 3) silent time at the segment start (device s)
+        self.slip_t = slip_t      # list of 3 arrays: device times of slips
+        self.slip_v = slip_v      # list of 3 arrays: cumulative slip after each (microsteps)
+        self.slip0 = slip0        # (3,) cumulative slip before the chunk
+
+    def phase(self, t_device) -> np.ndarray:
+        """Generator phase (microsteps) at sorted device times (N,) -> (N, 3)."""
+        td = np.asarray(t_device, dtype=float)
+        seg = np.clip(np.searchsorted(self.starts, td, side="right") - 1, 0, len(self.starts) - 1)
+        dt = td[:, None] - self.starts[seg][:, None] - self.hold[seg]
+        return self.phase0[seg] + self.rate[seg] * np.maximum(dt, 0.0)
+
+    def slip(self, t_device) -> np.ndarray:
+        """Cumulative rotor slip (microsteps, rotor minus count) at device times (N,) -> (N, 3)."""
+        td = np.asarray(t_device, dtype=float)
+        out = np.empty((len(td), 3))
+        for k in range(3):
+            i = np.searchsorted(self.slip_t[k], td, side="right")
+            vals = np.concatenate([[self.slip0[k]], self.slip_v[k]])
+            out[:, k] = vals[i]
+        return out
+
+    def counts(self, t_device) -> np.ndarray:
+        """The firmware's step counts (int64) at device times (N,) -> (N, 3)."""
+        return np.floor(self.phase(t_device) + 0.5).astype(np.int64)
+
+    def rotor(self, t_device) -> np.ndarray:
+        """Rotor position (microsteps from count 0) at device times (N,) -> (N, 3)."""
+        return self.phase(t_device) + self.slip(t_device)
+
+
+class StepperBank:
+    """Three steppers driven by a step generator; holds their state between chunks."""
+
+    def __init__(self, stepper: StepperSettings, generator: StepGeneratorSettings,
+                 rng: np.random.Generator):
+        self.stepper = stepper
+        self.generator = generator
+        self._rng = rng
+        self.phase = np.zeros(3)          # microsteps
+        self.rate = np.zeros(3)           # effective, microsteps / device s
+        self.halted = np.ones(3, dtype=bool)
+        self.stalled = np.zeros(3, dtype=bool)
+        self.rotor_rate = np.zeros(3)     # microsteps / true s at the end of the last chunk
+        self.slip_total = np.zeros(3)     # microsteps
+        self.enabled = False
+        self.events: list[StepEvent] = []
+
+    # ------------------------------------------------------------------ helpers
+    def effective_rate(self, speed: np.ndarray) -> np.ndarray:
+        """The rate (microsteps/device s) the timer produces for commanded speeds (..., 3)."""
+        s = np.asarray(speed, dtype=float)
+        f = self.generator.timer_hz
+        if f <= 0:
+            return np.where(np.abs(s) < _HALT, 0.0, s)
+        tps = self.generator.toggles_per_step
+        with np.errstate(divide="ignore"):
+            ticks = np.round(f / (tps * np.abs(s)))
+        ticks = np.maximum(ticks, 1.0)
+        return np.where(np.abs(s) < _HALT, 0.0, np.sign(s) * f / (tps * ticks))
+
+    # ------------------------------------------------------------------ one chunk
+    def run(self, d0: float, updates: np.ndarray, speeds: np.ndarray, d_end: float,
+            clock: McuClock) -> Motion:
+        """Advance from device time ``d0`` to ``d_end`` with speed updates at device times
+        ``updates`` (K,) (d0 <= u < ... <= d_end) to commanded ``speeds`` (K, 3) microsteps per
+        device second. Returns the chunk's ``Motion``; the bank's state moves to ``d_end``."""
+        g = self.generator
+        k = len(updates)
+        starts = np.concatenate([[d0], updates])
+        ends = np.concatenate([updates, [d_end]])
+        seg_len = np.maximum(ends - starts, 0.0)
+        n_seg = k + 1
+        if self.enabled:
+            new_rate = self.effective_rate(speeds) if k else np.zeros((0, 3))
+        else:
+            new_rate = np.zeros((k, 3))
+        rate = np.vstack([self.rate[None], new_rate])
+        hold = np.zeros((n_seg, 3))
+        # a channel that was stalled before this chunk stays silent until its first update
+        hold[0] = np.where(self.stalled, seg_len[0], 0.0)
+        wrap = (2.0 ** g.timer_bits) / g.timer_hz if g.timer_hz > 0 else math.inf
+        u_draw = self._rng.random((k, 3))  # drawn always, so the stream does not depend on faults
+
+        def phases_from(j0: int, ph0: np.ndarray) -> np.ndarray:
+            """Phase at segment starts j0..n_seg-1 given the phase at start j0."""
+            adv = rate[j0:] * np.maximum(seg_len[j0:, None] - hold[j0:], 0.0)
+            return ph0 + np.vstack([np.zeros((1, 3)), np.cumsum(adv[:-1], axis=0)])
+
+        phase0 = np.empty((n_seg, 3))
+        phase0[:] = phases_from(0, self.phase)
+        if g.faulty and k and self.enabled:
+            tps = g.toggles_per_step
+            p_tick = g.race_window_s * g.timer_hz if g.timer_hz > 0 else 0.0
+            halted = np.vstack([self.halted[None], np.abs(new_rate) == 0.0])
+            j = 1
+            while j < n_seg:
+                # race outcome at updates j..: vectorised under "no further stall"
+                old_rate = rate[j - 1:-1]
+                new = rate[j:]
+                ph = phase0[j:]
+                was_stalled = (hold[j - 1:-1] >= seg_len[j - 1:-1, None] - 1e-15) & (
+                    hold[j - 1:-1] > 0)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    edge = np.where(old_rate > 0, np.floor(ph * tps) / tps,
+                                    np.ceil(ph * tps) / tps)
+                    since = np.abs(ph - edge) / np.abs(old_rate)
+                    half = 1.0 / (tps * np.abs(new))
+                ahead = half - since
+                from_halt = halted[j - 1:-1] | was_stalled | (old_rate == 0)
+                miss_if = (~from_halt) & (ahead > 0) & (ahead <= g.race_window_s)
+                miss_else = (from_halt | (ahead <= 0)) & (u_draw[j - 1:] < p_tick)
+                miss = (new != 0) & (miss_if | miss_else)
+                hits = np.argwhere(miss)
+                if hits.size == 0:
+                    break
+                jj = j + int(hits[0, 0])
+                motors = np.flatnonzero(miss[hits[0, 0]])
+                hold[jj, motors] = np.minimum(seg_len[jj], wrap)
+                phase0[jj:] = phases_from(jj, phase0[jj])
+                for mtr in motors:
+                    self.events.append(StepEvent("stall", float(starts[jj]), int(mtr),
+                                                 float(round(abs(rate[jj, mtr]) * hold[jj, mtr])),
+                                                 float(hold[jj, mtr])))
+                j = jj + 1
+
+        # ---------------------------------------------------------- loss of synchronism
+        st = self.stepper
+        amax = st.max_accel_steps_s2
+        scale = 1.0 / (1.0 + clock.period_error(starts))  # device -> true rates
+        true_rate = rate * scale[:, None]
+        # rate discontinuities: at each segment start, and where a stalled channel resumes
+        t_list, dv_list, avail_list, motor_list = [], [], [], []
+        prev_end = np.concatenate([self.rotor_rate[None],
+                                   np.where(hold[:-1] >= seg_len[:-1, None], 0.0, true_rate[:-1])])
+        start_rate = np.where(hold > 0, 0.0, true_rate)
+        dv0 = start_rate - prev_end
+        run_after = np.where(hold > 0, hold, seg_len[:, None])
+        for mtr in range(3):
+            t_list.append(starts)
+            dv_list.append(dv0[:, mtr])
+            avail_list.append(run_after[:, mtr])
+            motor_list.append(np.full(n_seg, mtr))
+            res = (hold[:, mtr] > 0) & (hold[:, mtr] < seg_len)
+            if np.any(res):
+                t_list.append(starts[res] + hold[res, mtr])
+                dv_list.append(true_rate[res, mtr])
+                avail_list.append(seg_len[res] - hold[res, mtr])
+                motor_list.append(np.full(int(res.sum()), mtr))
+        t_all = np.concatenate(t_list)
+        dv_all = np.concatenate(dv_list)
+        av_all = np.maximum(np.concatenate(avail_list), 1e-9)
+        mo_all = np.concatenate(motor_list)
+        adv = np.abs(dv_all)
+        t_acc = adv / amax
+        lag = np.where(t_acc <= av_all, adv * adv / (2.0 * amax),
+                       adv * av_all - 0.5 * amax * av_all * av_all)
+        over = lag > st.pullout_lag_microsteps
+        slip_t = [np.empty(0)] * 3
+        slip_v = [np.empty(0)] * 3
+        slip0 = self.slip_total.copy()
+        if np.any(over):
+            n_cyc = np.ceil((lag[over] - st.pullout_lag_microsteps) / st.slip_microsteps)
+            amount = -np.sign(dv_all[over]) * n_cyc * st.slip_microsteps
+            te = t_all[over] + np.minimum(t_acc[over], av_all[over])
+            mo = mo_all[over]
+            for mtr in range(3):
+                sel = mo == mtr
+                if np.any(sel):
+                    order = np.argsort(te[sel], kind="stable")
+                    slip_t[mtr] = te[sel][order]
+                    slip_v[mtr] = slip0[mtr] + np.cumsum(amount[sel][order])
+                    for tt, aa in zip(te[sel][order], amount[sel][order]):
+                        self.events.append(StepEvent("slip", float(tt), mtr, float(aa), 0.0))
+                    self.slip_total[mtr] = slip_v[mtr][-1]
+
+        motion = Motion(starts, phase0, rate, hold, slip_t, slip_v, slip0)
+        # ---------------------------------------------------------- state at d_end
+        self.phase = motion.phase(np.array([d_end]))[0]
+        self.rate = rate[-1].copy()
+        if k:
+            self.halted = np.abs(new_rate[-1]) == 0.0
+        self.stalled = (hold[-1] > 0) & (hold[-1] >= seg_len[-1])
+        self.rotor_rate = np.where(self.stalled, 0.0, true_rate[-1])
+        return motion

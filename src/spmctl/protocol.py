@@ -1139,7 +1139,7 @@ class LineSplitter:
                 out.append(FlowByte(b))
             elif b == _LF:
                 if self._after_cr:
-                    self._after_cr = False  # second half of \r\n
+                    self._end_line(out)
                 else:
                     self._end_line(out)
             else:  # CR

@@ -9,13 +9,15 @@ Per sample, dt (s) from the timestamps:
 
 1. predict: omega = (gyro_prev + gyro)/2 - b; R <- R exp(omega dt);
    F = [[exp(-omega dt), -dt I], [0, I]], Q = diag(gyro_noise^2 dt I, gyro_bias_walk^2 dt I);
-2. accelerometer as a gravity direction: f_c = f - omega x (omega x r) - alpha x r with the
-   lever arm r (body frame, m) from the centre of rotation to the IMU and alpha the finite
-   difference of omega; z = f_c/|f_c| against h = R^T e_z, H = [[h]x, 0]; the sample is
+2. accelerometer as gravity: f_c = f - omega x (omega x r) - alpha x r with the lever arm r
+   (body frame, m) from the centre of rotation to the IMU and alpha the finite difference of
+   omega; f_c is compared with g R^T e_z (innovation in m/s^2, H = [g [R^T e_z]x, 0]). The
+   measurement is linear in f_c, not normalised: dynamic acceleration then averages out
+   instead of biasing the tilt (normalising a specific force that swings through zero does
+   not). Adaptive noise: the variance grows with the recent innovation power; the sample is
    rejected when | |f_c| - g | > accel_norm_gate, or when its normalised innovation squared
    exceeds accel_chi2_gate (the chi-square gate is bypassed after gate_recovery_s without an
-   accepted sample, so a filter that is off cannot lock itself out); the direction noise grows
-   with | |f_c| - g | (adaptive noise);
+   accepted sample, so a filter that is off cannot lock itself out);
 3. yaw (optional, rad): innovation wrap(yaw_meas - yaw(R)) in [-pi, pi), with the analytic
    Jacobian of atan2(R10, R00); skipped near pitch = ±90° where yaw is undefined.
 
@@ -49,9 +51,12 @@ class MekfSettings:
     gyro_noise: gyro white noise density (rad/s/sqrt(Hz) = rad/sqrt(s)); it also covers
         unmodelled gyro errors (scale factor, misalignment).
     gyro_bias_walk: bias random walk density (rad/s/sqrt(s)).
-    accel_noise: direction noise (rad, i.e. unitless on the unit vector) of the gravity
-        measurement when |f_c| = g.
-    accel_adaptive: extra direction noise (rad per m/s^2) per m/s^2 of | |f_c| - g |.
+    accel_noise: accelerometer noise (m/s^2 per axis) without dynamic acceleration; it also
+        covers calibration errors.
+    accel_adaptive: weight (unitless) of the dynamic-acceleration power in the measurement
+        variance: var = accel_noise^2 + accel_adaptive * D, with D the innovation power
+        |f_c - g R^T e_z|^2 / 3 (m^2/s^4) low-passed over accel_adaptive_tau_s; 0 = fixed noise.
+    accel_adaptive_tau_s: time constant (s) of that low-pass.
     accel_norm_gate: reject the accelerometer when | |f_c| - g | exceeds this (m/s^2);
         math.inf = off.
     accel_chi2_gate: reject when the innovation's NIS (3 dof) exceeds this; math.inf = off.
@@ -74,8 +79,9 @@ class MekfSettings:
 
     gyro_noise: float = 2e-3
     gyro_bias_walk: float = 2e-4
-    accel_noise: float = 0.05
-    accel_adaptive: float = 0.2
+    accel_noise: float = 0.5
+    accel_adaptive: float = 1.0
+    accel_adaptive_tau_s: float = 0.5
     accel_norm_gate: float = 3.0
     accel_chi2_gate: float = 50.0
     gate_recovery_s: float = 2.0
@@ -91,7 +97,7 @@ class MekfSettings:
     rest_min_s: float = 1.0
 
     def __post_init__(self):
-        positive = ("gyro_noise", "accel_noise", "yaw_noise", "gravity", "initial_attitude_std",
+        positive = ("gyro_noise", "accel_noise", "accel_adaptive_tau_s", "yaw_noise", "gravity", "initial_attitude_std",
                     "initial_bias_std", "accel_norm_gate", "accel_chi2_gate", "yaw_chi2_gate")
         for name in positive:
             v = getattr(self, name)
@@ -116,8 +122,8 @@ class MekfStep:
     """What one MEKF update did.
 
     t: sample time (s); dt: interval used (s, 0 for the first sample).
-    accel_innovation: z - h (3,), unit-vector difference (~rad); accel_nis: its normalised
-    innovation squared; accel_sigma: direction noise used (rad); accel_status: "accepted",
+    accel_innovation: f_c - g R^T e_z (3,), m/s^2; accel_nis: its normalised innovation
+    squared; accel_sigma: noise used (m/s^2 per axis); accel_status: "accepted",
     "norm-gate", "chi2-gate" or "initial".
     yaw_innovation: wrapped innovation (rad, NaN without a measurement); yaw_nis;
     yaw_status: "accepted", "absent", "chi2-gate", "singular" or "initial".
@@ -204,6 +210,7 @@ class Mekf(Estimator):
         self._omega_prev = None
         self._t_accepted = None
         self._t_still = None
+        self._dyn = 0.0
         self.rejected_accel = 0
         self.rejected_yaw = 0
         self.history: list[MekfStep] = []
@@ -294,20 +301,21 @@ class Mekf(Estimator):
         self._omega_prev = omega
         norm = float(np.linalg.norm(fc))
         dev = abs(norm - s.gravity)
-        sigma = s.accel_noise + s.accel_adaptive * dev
-        a_innov = np.zeros(3)
+        hvec = self._r[2, :]  # R^T e_z: predicted body-frame up
+        a_innov = fc - s.gravity * hvec
+        # dynamic-acceleration power (m^2/s^4 per axis), low-passed over accel_adaptive_tau_s
+        lam = min(1.0, dt / s.accel_adaptive_tau_s)
+        self._dyn += lam * (float(a_innov @ a_innov) / 3.0 - self._dyn)
+        var = s.accel_noise ** 2 + s.accel_adaptive * self._dyn
+        sigma = math.sqrt(var)
         a_nis = math.nan
-        if norm == 0.0 or dev > s.accel_norm_gate:
+        if dev > s.accel_norm_gate:
             a_status = "norm-gate"
         else:
-            hvec = self._r[2, :]  # R^T e_z
-            z = fc / norm
-            a_innov = z - hvec
             h = np.zeros((3, 6))
-            h[:, :3] = skew(hvec)
-            rn = sigma * sigma * np.eye(3)
-            s_mat = h @ self._p @ h.T + rn
-            s_inv = np.linalg.inv(s_mat)
+            h[:, :3] = s.gravity * skew(hvec)
+            rn = var * np.eye(3)
+            s_inv = np.linalg.inv(h @ self._p @ h.T + rn)
             a_nis = float(a_innov @ s_inv @ a_innov)
             recovering = t - self._t_accepted > s.gate_recovery_s
             if a_nis > s.accel_chi2_gate and not recovering:

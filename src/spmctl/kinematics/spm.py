@@ -344,6 +344,10 @@ class CoaxialSPM:
 
     # ------------------------------------------------------------------ forward kinematics
     def _check_theta(self, theta) -> tuple[np.ndarray, bool]:
+        if isinstance(theta, np.ndarray) and theta.shape == (3,) and theta.dtype == float:
+            if not all(map(math.isfinite, theta.tolist())):
+                raise ValueError("actuator angles contain NaN or infinite values")
+            return theta[None], True
         t = np.asarray(theta, dtype=float)
         if t.shape[-1:] != (3,) or t.ndim not in (1, 2):
             raise ValueError(f"actuator angles must have shape (3,) or (N, 3), got {t.shape}")
@@ -444,6 +448,12 @@ class CoaxialSPM:
                  -a * dy + b * dx * dz, a * dx + b * dy * dz, 1.0 - b * (dx * dx + dy * dy))
             m = [e[3 * i] * m[k] + e[3 * i + 1] * m[3 + k] + e[3 * i + 2] * m[6 + k]
                  for i in range(3) for k in range(3)]
+            if th2 < 1e-16:
+                # a step under 1e-8 rad: quadratic convergence leaves a residual ~1e-16, so the
+                # residual evaluation that would confirm it is skipped (the round-trip tests
+                # check the result to 1e-9 rad); the mode checks below use v of this iterate
+                r = [0.0, 0.0, 0.0]
+                break
         else:
             return None
         if max(abs(r[0]), abs(r[1]), abs(r[2])) > _RESIDUAL_ACCEPT or m[8] <= 0.0:
@@ -492,15 +502,20 @@ class CoaxialSPM:
             if not isinstance(guess, Rotation):
                 raise TypeError(f"guess must be a scipy Rotation, got {type(guess).__name__}")
             m0 = guess.as_matrix()
+            if single and m0.ndim == 2:  # the hot path of a control loop: one warm solve
+                m1 = self._newton_single(t[0], m0)
+                if m1 is not None:
+                    return Rotation.from_quat(_quat_xyzw_from_matrix_single(m1))
+            if m0.ndim == 3 and m0.shape[0] != len(t):
+                raise ValueError(f"guess holds {m0.shape[0]} rotations for {len(t)} actuator "
+                                 "sets")
             m0 = np.broadcast_to(m0[None] if m0.ndim == 2 else m0, (len(t), 3, 3))
-            if m0.shape[0] != len(t):
-                raise ValueError(f"guess holds {len(guess)} rotations for {len(t)} actuator sets")
         else:
             m0 = self._yaw_guess(t)
-        if single:
-            m1 = self._newton_single(t[0], m0[0])
-            if m1 is not None:
-                return Rotation.from_quat(_quat_xyzw_from_matrix_single(m1))
+            if single:
+                m1 = self._newton_single(t[0], m0[0])
+                if m1 is not None:
+                    return Rotation.from_quat(_quat_xyzw_from_matrix_single(m1))
         sol = self._newton(t, np.array(m0))
         ok = sol.converged & self._device_mode(sol.matrix, t)
         m = sol.matrix

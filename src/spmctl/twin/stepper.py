@@ -153,33 +153,42 @@ class StepperBank:
 
         phase0 = np.empty((n_seg, 3))
         phase0[:] = phases_from(0, self.phase)
+        stall_set = np.zeros((n_seg, 3), dtype=bool)
+        stall_set[0] = self.stalled
+
+        def silent_end() -> np.ndarray:
+            """Whether each channel is silent at the end of each segment (n_seg, 3)."""
+            out = stall_set & (hold >= seg_len[:, None])
+            out[0] = self.stalled
+            return out
+
         if g.faulty and k and self.enabled:
             tps = g.toggles_per_step
             p_tick = g.race_window_s * g.timer_hz if g.timer_hz > 0 else 0.0
             halted = np.vstack([self.halted[None], np.abs(new_rate) == 0.0])
             j = 1
             while j < n_seg:
-                # race outcome at updates j..: vectorised under "no further stall"
+                # race outcome at updates j.. : vectorised under "no further stall"
                 old_rate = rate[j - 1:-1]
                 new = rate[j:]
                 ph = phase0[j:]
-                was_stalled = (hold[j - 1:-1] >= seg_len[j - 1:-1, None] - 1e-15) & (
-                    hold[j - 1:-1] > 0)
+                was_stalled = silent_end()[j - 1:-1]
                 with np.errstate(divide="ignore", invalid="ignore"):
                     edge = np.where(old_rate > 0, np.floor(ph * tps) / tps,
                                     np.ceil(ph * tps) / tps)
                     since = np.abs(ph - edge) / np.abs(old_rate)
                     half = 1.0 / (tps * np.abs(new))
-                ahead = half - since
-                from_halt = halted[j - 1:-1] | was_stalled | (old_rate == 0)
-                miss_if = (~from_halt) & (ahead > 0) & (ahead <= g.race_window_s)
-                miss_else = (from_halt | (ahead <= 0)) & (u_draw[j - 1:] < p_tick)
+                    ahead = half - since
+                    from_halt = halted[j - 1:-1] | was_stalled | (old_rate == 0)
+                    miss_if = (~from_halt) & (ahead > 0) & (ahead <= g.race_window_s)
+                    miss_else = (from_halt | ~(ahead > 0)) & (u_draw[j - 1:] < p_tick)
                 miss = (new != 0) & (miss_if | miss_else)
                 hits = np.argwhere(miss)
                 if hits.size == 0:
                     break
                 jj = j + int(hits[0, 0])
                 motors = np.flatnonzero(miss[hits[0, 0]])
+                stall_set[jj, motors] = True
                 hold[jj, motors] = np.minimum(seg_len[jj], wrap)
                 phase0[jj:] = phases_from(jj, phase0[jj])
                 for mtr in motors:
@@ -187,24 +196,27 @@ class StepperBank:
                                                  float(round(abs(rate[jj, mtr]) * hold[jj, mtr])),
                                                  float(hold[jj, mtr])))
                 j = jj + 1
+        silent = silent_end()
 
         # ---------------------------------------------------------- loss of synchronism
         st = self.stepper
         amax = st.max_accel_steps_s2
         scale = 1.0 / (1.0 + clock.period_error(starts))  # device -> true rates
         true_rate = rate * scale[:, None]
+        start_rate = np.where((hold > 0) | (stall_set & (seg_len[:, None] == 0)), 0.0, true_rate)
+        start_rate[0] = np.where(self.stalled, 0.0, start_rate[0])
+        end_rate = np.where(silent, 0.0, true_rate)
+        nz = np.flatnonzero(seg_len > 0)
+        prev_end = np.vstack([self.rotor_rate[None], end_rate[nz[:-1]]])
+        dv0 = start_rate[nz] - prev_end
+        run_after = np.where(hold[nz] > 0, hold[nz], seg_len[nz, None])
         # rate discontinuities: at each segment start, and where a stalled channel resumes
         t_list, dv_list, avail_list, motor_list = [], [], [], []
-        prev_end = np.concatenate([self.rotor_rate[None],
-                                   np.where(hold[:-1] >= seg_len[:-1, None], 0.0, true_rate[:-1])])
-        start_rate = np.where(hold > 0, 0.0, true_rate)
-        dv0 = start_rate - prev_end
-        run_after = np.where(hold > 0, hold, seg_len[:, None])
         for mtr in range(3):
-            t_list.append(starts)
+            t_list.append(starts[nz])
             dv_list.append(dv0[:, mtr])
             avail_list.append(run_after[:, mtr])
-            motor_list.append(np.full(n_seg, mtr))
+            motor_list.append(np.full(len(nz), mtr))
             res = (hold[:, mtr] > 0) & (hold[:, mtr] < seg_len)
             if np.any(res):
                 t_list.append(starts[res] + hold[res, mtr])
@@ -244,6 +256,7 @@ class StepperBank:
         self.rate = rate[-1].copy()
         if k:
             self.halted = np.abs(new_rate[-1]) == 0.0
-        self.stalled = (hold[-1] > 0) & (hold[-1] >= seg_len[-1])
-        self.rotor_rate = np.where(self.stalled, 0.0, true_rate[-1])
+        self.stalled = silent[-1].copy()
+        if len(nz):
+            self.rotor_rate = end_rate[nz[-1]].copy()
         return motion

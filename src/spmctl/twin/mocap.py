@@ -1,0 +1,98 @@
+"""Motion capture: markers on the platform seen at 100 Hz on the mocap's own clock.
+
+A frame ``k`` is taken when the mocap clock reads ``start + k / rate``. Marker ``m`` at platform
+position ``p_m`` is seen at ``x = R_lab (R p_m) + o_lab + n`` (lab frame, noise ``n``), or not at
+all during a dropout (a two-state chain: a visible marker drops with ``dropout_prob`` per frame,
+a dropped one returns with ``1 / dropout_mean_frames``). ``write_vicon_csv`` writes the frames as
+VICON Nexus exports them: a "Trajectories" section, the frame rate, ``subject:marker`` names,
+``Frame, Sub Frame, X, Y, Z, ...``, units in mm, and empty cells for a dropped marker.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from spmctl.twin.settings import MocapSettings
+
+__all__ = ["MocapFrames", "MocapModel", "write_vicon_csv"]
+
+
+@dataclass(frozen=True)
+class MocapFrames:
+    """Motion-capture frames.
+
+    frame: frame numbers (N,) (1-based, as Nexus writes them); t_mocap: mocap clock (s) (N,);
+    t_true: true time (s) (N,); names: marker names (M,); position: lab-frame marker
+    positions (m) (N, M, 3), NaN where a marker dropped out.
+    """
+
+    frame: np.ndarray
+    t_mocap: np.ndarray
+    t_true: np.ndarray
+    names: tuple[str, ...]
+    position: np.ndarray
+
+
+class MocapModel:
+    """Marker geometry, noise and the dropout chain (state kept between chunks)."""
+
+    def __init__(self, settings: MocapSettings, rng: np.random.Generator):
+        self.settings = settings
+        self._rng = rng
+        self.names = tuple(m[0] for m in settings.markers)
+        self.markers = np.array([m[1:] for m in settings.markers], dtype=float)  # (M, 3) m
+        self.lab = Rotation.from_euler("z", settings.lab_yaw_rad)
+        self.lab_offset = np.asarray(settings.lab_offset_m, dtype=float)
+        self._dropped = np.zeros(len(self.names), dtype=bool)
+
+    def observe(self, rot: Rotation) -> np.ndarray:
+        """Marker positions (N, M, 3) in m, lab frame, for platform poses ``rot`` (N)."""
+        s = self.settings
+        m = rot.as_matrix().reshape(-1, 3, 3)
+        base = np.einsum("nij,mj->nmi", m, self.markers)
+        lab = base @ self.lab.as_matrix().T + self.lab_offset
+        n = len(m)
+        noise = self._rng.standard_normal(lab.shape) * s.marker_noise_m
+        u = self._rng.random((n, len(self.names)))
+        if s.dropout_prob > 0:
+            back = 1.0 / s.dropout_mean_frames
+            dropped = np.empty((n, len(self.names)), dtype=bool)
+            state = self._dropped.copy()
+            for i in range(n):  # a short chain: frames per chunk are few
+                state = np.where(state, u[i] >= back, u[i] < s.dropout_prob)
+                dropped[i] = state
+            self._dropped = state
+            lab = np.where(dropped[..., None], np.nan, lab + noise)
+        else:
+            lab = lab + noise
+        return lab
+
+
+def write_vicon_csv(path: str | Path, frames: MocapFrames, subject: str = "SPM") -> Path:
+    """Write frames as a VICON Nexus "Trajectories" CSV (positions in mm, 6 decimals)."""
+    path = Path(path)
+    rate = 0.0
+    if len(frames.t_mocap) > 1:
+        rate = 1.0 / float(np.median(np.diff(frames.t_mocap)))
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["Trajectories"])
+        w.writerow([f"{rate:.0f}"])
+        names_row = ["", ""]
+        for name in frames.names:
+            names_row += [f"{subject}:{name}", "", ""]
+        w.writerow(names_row)
+        w.writerow(["Frame", "Sub Frame"] + ["X", "Y", "Z"] * len(frames.names))
+        w.writerow(["", ""] + ["mm"] * (3 * len(frames.names)))
+        mm = frames.position * 1000.0
+        for i in range(len(frames.frame)):
+            row = [str(int(frames.frame[i])), "0"]
+            for v in mm[i].ravel():
+                row.append("" if np.isnan(v) else f"{v:.6f}")
+            w.writerow(row)
+    return path

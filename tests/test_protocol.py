@@ -168,6 +168,8 @@ def test_whitespace_signs_and_leading_zeros():
         ("MY1P2R3y4p5r6x", ErrorCode.MALFORMED),
         ("MY1P2R3Y4", ErrorCode.MALFORMED),
         ("MY1.5P0R0", ErrorCode.MALFORMED),
+        ("MY+.5P0R0", ErrorCode.MALFORMED),
+        ("MY+P0R0", ErrorCode.MALFORMED),
         ("MY1e3P0R0", ErrorCode.MALFORMED),
         ("MY1 2P0R0", ErrorCode.MALFORMED),
         ("MY- 1P0R0", ErrorCode.MALFORMED),
@@ -429,8 +431,31 @@ def mutated_line(draw):
     return "".join(chars).encode("latin-1")
 
 
+_TOKENS = ["", " ", "\t", "+", "-", ".", "1.5", "--1", "+-1", "-+1", "0x1F", "1e3", "12", "-7",
+           "+0", "007", "2147483647", "2147483648", "-2147483648", "-2147483649", "9" * 30, ",",
+           "\x00", "\x11", "\r", "\xff", "Y", "P", "R", "y", "p", "r"]
+
+
+@st.composite
+def field_soup(draw):
+    """A prefix followed by (mostly well-ordered) field letters and tricky number tokens, so
+    that the number scanner is reached with every kind of malformed number."""
+    prefix = draw(st.sampled_from(["M", "f", "S", "Q", " M", "E"]))
+    text = prefix
+    token = st.one_of(st.sampled_from(_TOKENS),
+                      st.from_regex(r"[-+. \t0-9ex]{0,6}", fullmatch=True))
+    expected = iter("YPRypr" if "M" in prefix else ",,")
+    for _ in range(draw(st.integers(0, 7))):
+        letter = next(expected, "")
+        if draw(st.integers(0, 9)) == 0:
+            letter = draw(st.sampled_from(["Y", "P", "R", "y", "p", "r", ",", ""]))
+        text += letter + "".join(draw(st.lists(token, min_size=1, max_size=2)))
+    return text.encode("latin-1")
+
+
 lines = st.one_of(
     mutated_line(),
+    field_soup(),
     st.binary(max_size=160),
     st.text(alphabet=st.characters(min_codepoint=0, max_codepoint=0x7F), max_size=60)
     .map(lambda s: s.encode("ascii")),

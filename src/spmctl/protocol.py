@@ -529,6 +529,8 @@ class ErrorReply(Reply):
         object.__setattr__(self, "code", code)
         if not isinstance(self.message, str) or not _printable(self.message):
             raise ValueError(f"error message must be printable ASCII, got {self.message!r}")
+        # the line is read back with trailing blanks removed: keep the message as it will be read
+        object.__setattr__(self, "message", self.message.strip(" "))
         if len(self._text()) > MAX_LINE_BYTES:
             raise ValueError(f"error line longer than {MAX_LINE_BYTES} bytes: {self._text()!r}")
 
@@ -537,8 +539,17 @@ class ErrorReply(Reply):
 
     @classmethod
     def make(cls, code: ErrorCode, message: str) -> ErrorReply:
-        """An error line from any text: escaped to printable ASCII, cut to fit one line."""
-        return cls._fit(code, _sanitize(str(message)))
+        """An error line from any text: escaped to printable ASCII, cut to fit one line.
+
+        An empty (or blank) message is replaced by the code's description.
+        """
+        text = _sanitize(str(message)).strip(" ")
+        if not text:
+            try:
+                text = ERROR_DESCRIPTIONS[ErrorCode(code)]
+            except ValueError:
+                text = "error"
+        return cls._fit(code, text)
 
     @classmethod
     def _fit(cls, code: ErrorCode, text: str) -> ErrorReply:
@@ -1139,7 +1150,7 @@ class LineSplitter:
                 out.append(FlowByte(b))
             elif b == _LF:
                 if self._after_cr:
-                    self._end_line(out)
+                    self._after_cr = False  # second half of \r\n
                 else:
                     self._end_line(out)
             else:  # CR

@@ -11,7 +11,6 @@ phases (``movement`` = 1, ground truth present).
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -145,6 +144,3 @@ def evaluate_trial(trial: BroadTrial, methods=("mekf", "vqf", "imufusion", "seed
     out["_mask"] = mask
     return out
 
-
-def _dump(results) -> str:
-    return json.dumps(results, indent=2)

@@ -50,6 +50,9 @@ class MekfSettings:
     ----------
     gyro_noise: gyro white noise density (rad/s/sqrt(Hz) = rad/sqrt(s)); it also covers
         unmodelled gyro errors (scale factor, misalignment).
+    gyro_rate_noise: extra attitude noise density per unit rate (sqrt(s)): the attitude
+        process noise is (gyro_noise^2 + (gyro_rate_noise |omega|)^2) dt, for gyro errors that
+        grow with the rate (scale factor, misalignment, timing).
     gyro_bias_walk: bias random walk density (rad/s/sqrt(s)).
     accel_noise: accelerometer noise (m/s^2 per axis) without dynamic acceleration; it also
         covers calibration errors.
@@ -57,6 +60,10 @@ class MekfSettings:
         variance: var = accel_noise^2 + accel_adaptive * D, with D the innovation power
         |f_c - g R^T e_z|^2 / 3 (m^2/s^4) low-passed over accel_adaptive_tau_s; 0 = fixed noise.
     accel_adaptive_tau_s: time constant (s) of that low-pass.
+    accel_prefilter_hz: cut-off (Hz) of a second-order Butterworth low-pass applied to the
+        specific force in a gyro-integrated (strapdown) frame before the update; gravity is
+        constant in that frame, dynamic acceleration is attenuated at 40 dB per decade (the
+        idea of VQF's inclination correction). 0 = off.
     accel_norm_gate: reject the accelerometer when | |f_c| - g | exceeds this (m/s^2);
         math.inf = off.
     accel_chi2_gate: reject when the innovation's NIS (3 dof) exceeds this; math.inf = off.
@@ -77,13 +84,15 @@ class MekfSettings:
         turns it off.
     """
 
-    gyro_noise: float = 2e-3
-    gyro_bias_walk: float = 2e-4
-    accel_noise: float = 0.5
+    gyro_noise: float = 1e-3
+    gyro_rate_noise: float = 0.0
+    gyro_bias_walk: float = 5e-5
+    accel_noise: float = 0.3
     accel_adaptive: float = 1.0
     accel_adaptive_tau_s: float = 0.5
-    accel_norm_gate: float = 3.0
-    accel_chi2_gate: float = 50.0
+    accel_prefilter_hz: float = 0.1
+    accel_norm_gate: float = math.inf
+    accel_chi2_gate: float = math.inf
     gate_recovery_s: float = 2.0
     yaw_noise: float = 0.01
     yaw_chi2_gate: float = math.inf
@@ -107,7 +116,7 @@ class MekfSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v >= 0) or math.isnan(v):
                 raise ConfigError(f"MekfSettings.{name} must be a number >= 0, got {v!r}")
-        for name in ("gyro_bias_walk", "accel_adaptive", "gate_recovery_s"):
+        for name in ("accel_prefilter_hz", "gyro_rate_noise", "gyro_bias_walk", "accel_adaptive", "gate_recovery_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v >= 0 and math.isfinite(v)):
                 raise ConfigError(f"MekfSettings.{name} must be a finite number >= 0, got {v!r}")
@@ -211,6 +220,9 @@ class Mekf(Estimator):
         self._t_accepted = None
         self._t_still = None
         self._dyn = 0.0
+        self._rs = np.eye(3)  # strapdown frame of the pre-filter
+        self._z1 = None
+        self._z2 = None
         self.rejected_accel = 0
         self.rejected_yaw = 0
         self.history: list[MekfStep] = []
@@ -236,6 +248,23 @@ class Mekf(Estimator):
         s = self.settings
         return (float(gyro @ gyro) < s.rest_gyro_threshold ** 2 and
                 abs(float(np.linalg.norm(accel)) - s.gravity) < s.rest_accel_threshold)
+
+    def _prefilter(self, f: np.ndarray, phi: np.ndarray, dt: float) -> np.ndarray:
+        """Second-order Butterworth low-pass of f (body, m/s^2) in the strapdown frame."""
+        self._rs = self._rs @ phi
+        x = self._rs @ f
+        wc = math.tan(math.pi * min(self.settings.accel_prefilter_hz * dt, 0.49))
+        k1, k2 = math.sqrt(2.0) * wc, wc * wc
+        a0 = 1.0 + k1 + k2
+        b0, b1, b2 = k2 / a0, 2.0 * k2 / a0, k2 / a0
+        a1, a2 = 2.0 * (k2 - 1.0) / a0, (1.0 - k1 + k2) / a0
+        if self._z1 is None:  # start in steady state on the first sample
+            self._z1 = (1.0 - b0) * x
+            self._z2 = (b2 - a2) * x
+        y = b0 * x + self._z1
+        self._z1 = b1 * x - a1 * y + self._z2
+        self._z2 = b2 * x - a2 * y
+        return self._rs.T @ y
 
     def _record(self, *args):
         step = MekfStep(*args, covariance=self._p.copy(), bias=self._b.copy())
@@ -269,7 +298,8 @@ class Mekf(Estimator):
         f[:3, :3] = phi.T
         f[:3, 3:] = -dt * np.eye(3)
         p = f @ self._p @ f.T
-        qa, qb = s.gyro_noise ** 2 * dt, s.gyro_bias_walk ** 2 * dt
+        qa = (s.gyro_noise ** 2 + s.gyro_rate_noise ** 2 * float(omega_mid @ omega_mid)) * dt
+        qb = s.gyro_bias_walk ** 2 * dt
         p[0, 0] += qa
         p[1, 1] += qa
         p[2, 2] += qa
@@ -299,6 +329,8 @@ class Mekf(Estimator):
             fc = accel - np.cross(omega, np.cross(omega, r)) - np.cross(alpha, r)
         self._gyro_prev = gyro.copy()
         self._omega_prev = omega
+        if s.accel_prefilter_hz > 0.0:
+            fc = self._prefilter(fc, phi, dt)
         norm = float(np.linalg.norm(fc))
         dev = abs(norm - s.gravity)
         hvec = self._r[2, :]  # R^T e_z: predicted body-frame up

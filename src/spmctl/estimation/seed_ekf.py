@@ -22,10 +22,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from spmctl.errors import ConfigError
+from spmctl.errors import ConfigError, SpmError
 from spmctl.estimation.base import STANDARD_GRAVITY, Estimator
 
-__all__ = ["SeedEkfSettings", "SeedEkf", "seed_accel_pitch_roll", "seed_quat_wxyz_from_ypr"]
+__all__ = ["EstimatorDivergedError", "SeedEkfSettings", "SeedEkf", "seed_accel_pitch_roll", "seed_quat_wxyz_from_ypr"]
+
+
+class EstimatorDivergedError(SpmError, ArithmeticError):
+    """The seed's EKF state quaternion was pulled through zero (norm 0 after a correction)."""
 
 
 @dataclass(frozen=True)
@@ -158,11 +162,14 @@ class SeedEkf(Estimator):
         self.measurement_wxyz = z
         x = self.state_wxyz + k @ self.innovation
         self.covariance = (np.eye(4) - k) @ p
-        n = np.linalg.norm(x)
-        # the seed divided by the norm unconditionally; a zero norm gives NaN, as on the MCU
-        with np.errstate(invalid="ignore", divide="ignore"):
-            self.state_wxyz = x / n
-        return _matrix_from_wxyz(self.state_wxyz) if n > 0 else np.full((3, 3), np.nan)
+        n = float(np.linalg.norm(x))
+        if not n > 1e-12:
+            # the MCU divided by the norm unconditionally and went on with NaN
+            raise EstimatorDivergedError(
+                f"seed-ekf: the state quaternion has zero norm ({n:.3g}) after the correction: "
+                f"the measurement {np.round(z, 6).tolist()} is the opposite sign of the state")
+        self.state_wxyz = x / n
+        return _matrix_from_wxyz(self.state_wxyz)
 
     def _first(self, t, gyro, accel, yaw):
         return self._correct(gyro - self._bias, accel, yaw)

@@ -3,7 +3,8 @@
 True time ``t`` (s) is the twin's physics time. The MCU clock reads ``t_device(t)``; its period
 error is ``e(t) = e0 + k * dT(t)`` (dimensionless) with the board warming as
 ``dT(t) = dT_inf (1 - exp(-t / tau))``, and ``d t / d t_device = 1 + e``: every device second
-lasts ``1 + e`` true seconds, so ``t(t_d) = t_d + e0 t_d + k dT_inf (t_d - tau (1 - exp(-t_d/tau)))``
+lasts ``1 + e`` true seconds, so
+``t(t_d) = t_d + e0 t_d + k dT_inf (t_d - tau (1 - exp(-t_d/tau)))``
 (the drift is written against device time, which makes this map closed form; its inverse is
 solved by Newton).
 """
@@ -42,7 +43,7 @@ class McuClock:
         td = t / (1.0 + self._e0)
         if self._k == 0.0:
             return td
-        for _ in range(4):  # Newton; the map is smooth and its slope is 1 + e
+        for _ in range(2):  # Newton: the slope 1 + e barely changes, two steps reach rounding
             td = td - (self.true_from_device(td) - t) / (1.0 + self.period_error(td))
         return td
 

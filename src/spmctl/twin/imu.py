@@ -81,21 +81,27 @@ class ImuModel:
         q = np.clip(np.round(x / lsb), -(2 ** (bits - 1)), 2 ** (bits - 1) - 1)
         return q * lsb
 
-    def true_signals(self, rot_prev: Rotation, rot: Rotation, omega_prev: np.ndarray,
+    def true_signals(self, m_prev: np.ndarray, m: np.ndarray, omega_prev: np.ndarray,
                      dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Error-free gyro and accelerometer signals (platform frame) for N samples.
 
-        rot_prev, rot: poses at the start and end of each sample interval (N); omega_prev:
-        mean body rate (rad/s) of the interval before the first (3,); dt: interval (s).
-        Returns (omega_body (N, 3) rad/s, specific_force_body (N, 3) m/s^2).
+        m_prev, m: rotation matrices (N, 3, 3) (platform -> base) at the start and end of each
+        sample interval; omega_prev: mean body rate (rad/s) of the interval before the first
+        (3,); dt: interval (s). Returns (omega_body (N, 3) rad/s, specific force (N, 3) m/s^2).
         """
-        omega = (rot_prev.inv() * rot).as_rotvec().reshape(-1, 3) / dt
+        rel = np.swapaxes(m_prev, 1, 2) @ m  # body-frame increment R_prev^T R
+        vee = 0.5 * np.stack([rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0],
+                              rel[:, 1, 0] - rel[:, 0, 1]], axis=-1)
+        cos = np.clip(0.5 * (rel[:, 0, 0] + rel[:, 1, 1] + rel[:, 2, 2] - 1.0), -1.0, 1.0)
+        sin = np.linalg.norm(vee, axis=1)
+        ang = np.arctan2(sin, cos)
+        factor = np.where(sin > 1e-12, ang / np.maximum(sin, 1e-300), 1.0)
+        omega = vee * factor[:, None] / dt
         alpha = np.diff(np.vstack([omega_prev[None], omega]), axis=0) / dt
         r = self.lever_arm
-        g_body = rot.inv().apply(np.array([0.0, 0.0, self.gravity])).reshape(-1, 3)
-        g_prev = rot_prev.inv().apply(np.array([0.0, 0.0, self.gravity])).reshape(-1, 3)
-        f = (0.5 * (g_body + g_prev) + np.cross(alpha, r)
-             + np.cross(omega, np.cross(omega, r)))
+        # R^T (0, 0, g) is g times the third row of R; the interval's mean is taken
+        g_body = 0.5 * self.gravity * (m[:, 2, :] + m_prev[:, 2, :])
+        f = g_body + np.cross(alpha, r) + np.cross(omega, np.cross(omega, r))
         return omega, f
 
     def measure(self, omega_body: np.ndarray, force_body: np.ndarray) -> tuple[np.ndarray,

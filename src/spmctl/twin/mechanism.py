@@ -16,19 +16,17 @@ firmware's count is 0 (``TrueMechanism.zero_offset``), applied by the twin.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.errors import KinematicsError, UnreachableError
-from spmctl.kinematics.spm import CoaxialSPM
+from spmctl.kinematics.spm import CoaxialSPM, _quat_xyzw_from_matrix
 
 __all__ = ["TrueMechanism"]
 
 _ETA = 2.0 * np.pi * np.arange(3) / 3.0
 _U = np.array([0.0, 0.0, -1.0])
-_TOL = 1e-13
+_TOL = 1e-11  # |residual| at which Newton stops (quadratic: the pose is then good to ~1e-11 rad)
 _MAX_ITER = 20
 _COARSE = 16  # a long batch is first solved on every 16th sample, for warm starts
 
@@ -50,6 +48,22 @@ def _expmap(delta: np.ndarray) -> np.ndarray:
     k[:, 1, 0], k[:, 1, 2] = delta[:, 2], -delta[:, 0]
     k[:, 2, 0], k[:, 2, 1] = -delta[:, 1], delta[:, 0]
     return np.eye(3) + a[:, None, None] * k + b[:, None, None] * (k @ k)
+
+
+def _matrix_from_quat_xyzw(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (N, 3, 3) of unit quaternions (N, 4) in (x, y, z, w) order."""
+    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    m = np.empty((len(q), 3, 3))
+    m[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    m[:, 0, 1] = 2 * (x * y - z * w)
+    m[:, 0, 2] = 2 * (x * z + y * w)
+    m[:, 1, 0] = 2 * (x * y + z * w)
+    m[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    m[:, 1, 2] = 2 * (y * z - x * w)
+    m[:, 2, 0] = 2 * (x * z - y * w)
+    m[:, 2, 1] = 2 * (y * z + x * w)
+    m[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return m
 
 
 class TrueMechanism:
@@ -96,12 +110,13 @@ class TrueMechanism:
         deg = np.degrees
         return (f"TrueMechanism(alpha1={deg(self.alpha1).round(4).tolist()}°, "
                 f"alpha2={deg(self.alpha2).round(4).tolist()}°, "
-                f"beta={deg(self.beta).round(4).tolist()}°, eta={deg(self.eta).round(4).tolist()}°, "
+                f"beta={deg(self.beta).round(4).tolist()}°, "
+                f"eta={deg(self.eta).round(4).tolist()}°, "
                 f"zero_offset={deg(self.zero_offset).round(4).tolist()}°)")
 
     # ------------------------------------------------------------------ kinematics
     def intermediate_axes(self, theta) -> np.ndarray:
-        """Unit intermediate joint axes w_i (base frame) for actuator angles (..., 3) -> (..., 3, 3)."""
+        """Unit intermediate joint axes w_i (base frame), angles (..., 3) -> (..., 3, 3)."""
         phi = _ETA - np.asarray(theta, dtype=float)
         return np.stack([self._s1 * np.cos(phi), self._s1 * np.sin(phi),
                          np.broadcast_to(-self._c1, phi.shape)], axis=-1)
@@ -134,48 +149,90 @@ class TrueMechanism:
         return np.einsum("nki,nki->nk", w, v) - self._c2
 
     def _newton(self, theta: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        w = self.intermediate_axes(theta)
-        m = m.copy()
-        active = np.arange(len(m))
+        """Newton on SO(3), R <- exp(delta^) R, for N poses at once: (N,3) angles, (N,3,3)
+        starts -> (solved matrices (N,3,3), ok flags: converged to the device's assembly mode).
+
+        Written on component arrays of shape (N,) (layout (3, 3, N)): for the batch sizes of a
+        trial this is several times faster than stacked 3x3 matrix operations.
+        """
+        w = np.ascontiguousarray(np.moveaxis(self.intermediate_axes(theta), 0, -1))  # (3,3,N)
+        wx, wy, wz = w[:, 0], w[:, 1], w[:, 2]  # each (3 limbs, N)
+        mm = np.ascontiguousarray(np.moveaxis(np.asarray(m, dtype=float), 0, -1))  # (3,3,N)
+        vh = self.v_home
+        c2 = self._c2[:, None]
+
+        def platform_axes(mm):
+            # v[i, a] = sum_j m[a, j] vh[i, j]  ->  (3 limbs, 3 xyz, N)
+            return np.stack([vh @ mm[a_] for a_ in range(3)], axis=1)
+
         for _ in range(_MAX_ITER):
-            v = np.einsum("nij,kj->nki", m[active], self.v_home)
-            r = np.einsum("nki,nki->nk", w[active], v) - self._c2
-            keep = np.max(np.abs(r), axis=1) >= _TOL
-            active, r, v = active[keep], r[keep], v[keep]
-            if active.size == 0:
+            v = platform_axes(mm)
+            vx, vy, vz = v[:, 0], v[:, 1], v[:, 2]
+            r = wx * vx + wy * vy + wz * vz - c2
+            if np.max(np.abs(r)) < _TOL:
                 break
-            jac = np.cross(v, w[active])
-            det = np.linalg.det(jac)
-            ok = np.abs(det) > 1e-12
-            active, r, jac = active[ok], r[ok], jac[ok]
-            delta = -np.linalg.solve(jac, r[..., None])[..., 0]
-            norm = np.linalg.norm(delta, axis=1)
-            delta *= np.minimum(1.0, 0.3 / np.maximum(norm, 1e-300))[:, None]
-            m[active] = _expmap(delta) @ m[active]
-        v = np.einsum("nij,kj->nki", m, self.v_home)
-        r = np.max(np.abs(np.einsum("nki,nki->nk", w, v) - self._c2), axis=1)
-        b = np.einsum("nki,nki->nk", np.cross(_U, w), v)
-        det_a = np.linalg.det(np.cross(w, v))
-        ok = ((r < 1e-10) & (m[:, 2, 2] > 0.0) & np.all(b < 0.0, axis=1)
-              & (np.sign(det_a) == self._home_det_sign))
-        return m, ok
+            jx, jy, jz = vy * wz - vz * wy, vz * wx - vx * wz, vx * wy - vy * wx
+            a0, a1, a2 = jx[0], jy[0], jz[0]
+            b0, b1, b2 = jx[1], jy[1], jz[1]
+            e0, e1, e2 = jx[2], jy[2], jz[2]
+            bc = (b1 * e2 - b2 * e1, b2 * e0 - b0 * e2, b0 * e1 - b1 * e0)
+            ca = (e1 * a2 - e2 * a1, e2 * a0 - e0 * a2, e0 * a1 - e1 * a0)
+            ab = (a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0)
+            det = a0 * bc[0] + a1 * bc[1] + a2 * bc[2]
+            det = np.where(np.abs(det) < 1e-300, 1e-300, det)
+            r0, r1, r2 = r[0] / det, r[1] / det, r[2] / det
+            dx = -(bc[0] * r0 + ca[0] * r1 + ab[0] * r2)
+            dy = -(bc[1] * r0 + ca[1] * r1 + ab[1] * r2)
+            dz = -(bc[2] * r0 + ca[2] * r1 + ab[2] * r2)
+            th2 = dx * dx + dy * dy + dz * dz
+            lim = np.minimum(1.0, 0.3 / np.sqrt(np.maximum(th2, 1e-300)))
+            dx, dy, dz, th2 = dx * lim, dy * lim, dz * lim, th2 * lim * lim
+            small = th2 < 1e-12
+            th = np.sqrt(np.where(small, 1.0, th2))
+            ka = np.where(small, 1.0 - th2 / 6.0, np.sin(th) / th)
+            kb = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(th)) / (th * th))
+            e = ((1.0 - kb * (dy * dy + dz * dz), -ka * dz + kb * dx * dy, ka * dy + kb * dx * dz),
+                 (ka * dz + kb * dx * dy, 1.0 - kb * (dx * dx + dz * dz), -ka * dx + kb * dy * dz),
+                 (-ka * dy + kb * dx * dz, ka * dx + kb * dy * dz, 1.0 - kb * (dx * dx + dy * dy)))
+            mm = np.stack([e[a_][0] * mm[0] + e[a_][1] * mm[1] + e[a_][2] * mm[2]
+                           for a_ in range(3)])
+        v = platform_axes(mm)
+        vx, vy, vz = v[:, 0], v[:, 1], v[:, 2]
+        res = np.max(np.abs(wx * vx + wy * vy + wz * vz - c2), axis=0)
+        # working mode: B_i = (u x w_i) . v_i < 0 with u = -z: u x w = (w_y, -w_x, 0)
+        b_i = wy * vx - wx * vy
+        jx, jy, jz = vy * wz - vz * wy, vz * wx - vx * wz, vx * wy - vy * wx
+        det_vw = (jx[0] * (jy[1] * jz[2] - jz[1] * jy[2])
+                  - jy[0] * (jx[1] * jz[2] - jz[1] * jx[2])
+                  + jz[0] * (jx[1] * jy[2] - jy[1] * jx[2]))
+        ok = ((res < 1e-9) & (mm[2, 2] > 0.0) & np.all(b_i < 0.0, axis=0)
+              & (np.sign(-det_vw) == self._home_det_sign))
+        return np.moveaxis(mm, -1, 0), ok
 
     def fpk(self, theta, guess: Rotation | None = None) -> Rotation:
         """Platform orientation(s) of the device's assembly mode for physical actuator angles
         ``theta`` (rad, (3,) or (N, 3), time-ordered for a batch).
 
         A batch is warm-started: from ``guess`` (a single Rotation near the first sample) when
-        it is short, else from a coarse solve of every 16th sample through the nominal model.
+        it is short, else from a coarse solve of every 16th sample through the nominal model
+        (fast when the batch is time-ordered); samples that do not converge are solved again
+        from the nominal model's pose.
         Raises ``KinematicsError`` when a pose does not converge to the assembly mode.
         """
         t = np.asarray(theta, dtype=float)
         single = t.ndim == 1
-        t = t.reshape(-1, 3)
-        n = len(t)
-        if n == 0:
+        if t.reshape(-1, 3).shape[0] == 0:
             return Rotation.from_quat(np.empty((0, 4)))
+        g = None if guess is None else guess.as_matrix().reshape(-1, 3, 3)[-1]
+        rot = Rotation.from_quat(_quat_xyzw_from_matrix(self.fpk_matrices(t.reshape(-1, 3), g)))
+        return rot[0] if single else rot
+
+    def fpk_matrices(self, t: np.ndarray, guess: np.ndarray | None = None) -> np.ndarray:
+        """``fpk`` on arrays: actuator angles (N, 3) rad, optional guess: one matrix (3, 3) for
+        all or one per sample (N, 3, 3) -> rotation matrices (N, 3, 3)."""
+        n = len(t)
         if guess is not None and n <= 2 * _COARSE:
-            m0 = np.broadcast_to(guess.as_matrix().reshape(-1, 3, 3)[-1], (n, 3, 3))
+            m0 = np.broadcast_to(guess, (n, 3, 3))
         else:
             idx = np.arange(0, n, _COARSE)
             coarse = self.nominal.fpk(t[idx]).as_matrix().reshape(-1, 3, 3)
@@ -183,11 +240,23 @@ class TrueMechanism:
             if not np.all(okc):
                 raise KinematicsError("built mechanism: forward kinematics failed for actuator "
                                       f"angles {np.degrees(t[idx][~okc][0]).round(3).tolist()}°")
-            m0 = mc[np.minimum(np.arange(n) // _COARSE, len(idx) - 1)]
+            # guesses: the coarse solutions interpolated (normalised quaternion lerp)
+            q = _quat_xyzw_from_matrix(mc)
+            flip = np.concatenate([[1.0], np.sign(np.einsum("ni,ni->n", q[1:], q[:-1]))])
+            q = q * np.cumprod(np.where(flip == 0, 1.0, flip))[:, None]
+            pos = np.arange(n) / _COARSE
+            lo = np.minimum(pos.astype(int), len(idx) - 1)
+            hi = np.minimum(lo + 1, len(idx) - 1)
+            fr = (pos - lo)[:, None]
+            qi = (1.0 - fr) * q[lo] + fr * q[hi]
+            m0 = _matrix_from_quat_xyzw(qi / np.linalg.norm(qi, axis=1, keepdims=True))
         m, ok = self._newton(t, np.asarray(m0))
         if not np.all(ok):
-            # fall back to a sequential continuation over the failed samples
-            for j in np.flatnonzero(~ok):
+            # not time-ordered, or a far guess: start again from the nominal model's poses
+            bad = np.flatnonzero(~ok)
+            mb, okb = self._newton(t[bad], self.nominal.fpk(t[bad]).as_matrix().reshape(-1, 3, 3))
+            m[bad[okb]] = mb[okb]
+            for j in bad[~okb]:  # last resort: continuation from the previous sample
                 start = m[j - 1][None] if j > 0 else self.nominal.fpk(t[j]).as_matrix()[None]
                 mj, okj = self._newton(t[j:j + 1], start)
                 if not okj[0]:
@@ -195,5 +264,4 @@ class TrueMechanism:
                         "built mechanism: no pose in the device's assembly mode for actuator "
                         f"angles {np.degrees(t[j]).round(4).tolist()}°")
                 m[j] = mj[0]
-        rot = Rotation.from_matrix(m)
-        return rot[0] if single else rot
+        return m

@@ -1,10 +1,11 @@
 """Motion capture: markers on the platform seen at 100 Hz on the mocap's own clock.
 
-A frame ``k`` is taken when the mocap clock reads ``start + k / rate``. Marker ``m`` at platform
+A frame ``k`` is taken when the mocap clock reads ``k / rate``. Marker ``m`` at platform
 position ``p_m`` is seen at ``x = R_lab (R p_m) + o_lab + n`` (lab frame, noise ``n``), or not at
-all during a dropout (a two-state chain: a visible marker drops with ``dropout_prob`` per frame,
-a dropped one returns with ``1 / dropout_mean_frames``). ``write_vicon_csv`` writes the frames as
-VICON Nexus exports them: a "Trajectories" section, the frame rate, ``subject:marker`` names,
+all during a dropout (one begins with ``dropout_prob`` per frame and marker and lasts a
+geometric number of frames of mean ``dropout_mean_frames``). ``write_vicon_csv`` writes the
+frames as VICON Nexus exports them: a "Trajectories" section, the frame rate,
+``subject:marker`` names,
 ``Frame, Sub Frame, X, Y, Z, ...``, units in mm, and empty cells for a dropped marker.
 """
 
@@ -39,34 +40,37 @@ class MocapFrames:
 
 
 class MocapModel:
-    """Marker geometry, noise and the dropout chain (state kept between chunks)."""
+    """Marker geometry, noise and dropouts (a dropout running on carries over between chunks)."""
 
     def __init__(self, settings: MocapSettings, rng: np.random.Generator):
         self.settings = settings
-        self._rng = rng
+        # separate streams, so that the draws do not depend on how time is chunked
+        self._rng_noise, self._rng_drop, self._rng_len = rng.spawn(3)
         self.names = tuple(m[0] for m in settings.markers)
         self.markers = np.array([m[1:] for m in settings.markers], dtype=float)  # (M, 3) m
         self.lab = Rotation.from_euler("z", settings.lab_yaw_rad)
         self.lab_offset = np.asarray(settings.lab_offset_m, dtype=float)
-        self._dropped = np.zeros(len(self.names), dtype=bool)
+        self._carry = np.zeros(len(self.names), dtype=np.int64)  # frames still dropped
 
-    def observe(self, rot: Rotation) -> np.ndarray:
-        """Marker positions (N, M, 3) in m, lab frame, for platform poses ``rot`` (N)."""
+    def observe(self, rot) -> np.ndarray:
+        """Marker positions (N, M, 3) in m, lab frame, for platform poses ``rot`` (a Rotation
+        or rotation matrices (N, 3, 3))."""
         s = self.settings
-        m = rot.as_matrix().reshape(-1, 3, 3)
+        m = (rot.as_matrix() if isinstance(rot, Rotation) else np.asarray(rot)).reshape(-1, 3, 3)
         base = np.einsum("nij,mj->nmi", m, self.markers)
         lab = base @ self.lab.as_matrix().T + self.lab_offset
         n = len(m)
-        noise = self._rng.standard_normal(lab.shape) * s.marker_noise_m
-        u = self._rng.random((n, len(self.names)))
+        noise = self._rng_noise.standard_normal(lab.shape) * s.marker_noise_m
+        u = self._rng_drop.random((n, len(self.names)))
+        lengths = self._rng_len.geometric(1.0 / s.dropout_mean_frames, size=u.shape)
         if s.dropout_prob > 0:
-            back = 1.0 / s.dropout_mean_frames
-            dropped = np.empty((n, len(self.names)), dtype=bool)
-            state = self._dropped.copy()
-            for i in range(n):  # a short chain: frames per chunk are few
-                state = np.where(state, u[i] >= back, u[i] < s.dropout_prob)
-                dropped[i] = state
-            self._dropped = state
+            # a dropout starts with dropout_prob per frame and lasts a geometric number of
+            # frames; `end` is the first frame after the latest dropout begun so far
+            frame = np.arange(n)[:, None]
+            end = np.where(u < s.dropout_prob, frame + lengths, -1)
+            end = np.maximum(np.maximum.accumulate(end, axis=0), self._carry[None])
+            dropped = frame < end
+            self._carry = np.maximum(end[-1] - n, 0) if n else self._carry
             lab = np.where(dropped[..., None], np.nan, lab + noise)
         else:
             lab = lab + noise

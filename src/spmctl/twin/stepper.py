@@ -67,12 +67,16 @@ class Motion:
         self.slip_v = slip_v      # list of 3 arrays: cumulative slip after each (microsteps)
         self.slip0 = slip0        # (3,) cumulative slip before the chunk
 
-    def phase(self, t_device) -> np.ndarray:
-        """Generator phase (microsteps) at sorted device times (N,) -> (N, 3)."""
+    def _phase_silent(self, t_device) -> tuple[np.ndarray, np.ndarray]:
         td = np.asarray(t_device, dtype=float)
         seg = np.clip(np.searchsorted(self.starts, td, side="right") - 1, 0, len(self.starts) - 1)
         dt = td[:, None] - self.starts[seg][:, None] - self.hold[seg]
-        return self.phase0[seg] + self.rate[seg] * np.maximum(dt, 0.0)
+        silent = (self.rate[seg] == 0.0) | (dt < 0.0)
+        return self.phase0[seg] + self.rate[seg] * np.maximum(dt, 0.0), silent
+
+    def phase(self, t_device) -> np.ndarray:
+        """Generator phase (microsteps) at sorted device times (N,) -> (N, 3)."""
+        return self._phase_silent(t_device)[0]
 
     def slip(self, t_device) -> np.ndarray:
         """Cumulative rotor slip (microsteps, rotor minus count) at device times (N,) -> (N, 3)."""
@@ -89,8 +93,11 @@ class Motion:
         return np.floor(self.phase(t_device) + 0.5).astype(np.int64)
 
     def rotor(self, t_device) -> np.ndarray:
-        """Rotor position (microsteps from count 0) at device times (N,) -> (N, 3)."""
-        return self.phase(t_device) + self.slip(t_device)
+        """Rotor position (microsteps from count 0) at device times (N,) -> (N, 3): the step
+        train's phase while it runs, the detent of the current microstep while it is silent,
+        plus the slips."""
+        ph, silent = self._phase_silent(t_device)
+        return np.where(silent, np.floor(ph + 0.5), ph) + self.slip(t_device)
 
 
 class StepperBank:
@@ -111,6 +118,11 @@ class StepperBank:
         self.events: list[StepEvent] = []
 
     # ------------------------------------------------------------------ helpers
+    def rotor_now(self) -> np.ndarray:
+        """Rotor positions (microsteps from count 0) at the end of the last chunk (3,)."""
+        silent = (self.rate == 0.0) | self.stalled | ~self.enabled
+        return np.where(silent, np.floor(self.phase + 0.5), self.phase) + self.slip_total
+
     def effective_rate(self, speed: np.ndarray) -> np.ndarray:
         """The rate (microsteps/device s) the timer produces for commanded speeds (..., 3)."""
         s = np.asarray(speed, dtype=float)

@@ -1,0 +1,140 @@
+"""The emulated device: firmware logic running on the digital twin, on a virtual or real clock.
+
+``Emulator`` owns a twin (the hardware) and a ``Firmware`` and runs the firmware's 50 Hz loop at
+whole multiples of 20 ms on the twin's *MCU clock*, so an off-rate clock dilates everything the
+firmware does, exactly as on the real device. Time moves only when the caller says:
+
+* ``run_for(dt_true)``: let ``dt_true`` seconds of lab time pass (virtual clock: a minute of
+  device time takes well under a second of wall time when nothing waits on it);
+* ``LoopbackLink``: the host's view of an in-process emulator; a host read with a timeout runs
+  the emulator for that long, so the host's code path is that of a real serial session.
+* ``spmctl.device.pty`` runs an emulator against the wall clock behind a pseudo-terminal.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from spmctl.device.firmware import TICK_S, Firmware
+from spmctl.device.variants import FirmwareVariant, variant as get_variant
+from spmctl.host.link import LinkLost
+from spmctl.twin import DigitalTwin, TwinSettings, preset
+
+__all__ = ["Emulator", "LoopbackLink", "make_emulator"]
+
+
+class Emulator:
+    """Firmware + twin, advanced in lab time."""
+
+    def __init__(self, twin: DigitalTwin, firmware: Firmware):
+        self.twin = twin
+        self.firmware = firmware
+        self._next_tick = math.floor(twin.mcu_time_s() / TICK_S) * TICK_S + TICK_S
+        self._rate = 1.0  # device s per lab s, learned from the twin as it runs
+
+    @property
+    def true_time(self) -> float:
+        return self.twin.true_time_s()
+
+    def receive(self, data: bytes) -> None:
+        self.firmware.receive(data)
+
+    def take_output(self) -> bytes:
+        return self.firmware.take_output()
+
+    def run_for(self, dt_true: float) -> None:
+        """Let ``dt_true`` s of lab time pass, ticking the firmware on its own clock."""
+        if dt_true < 0:
+            raise ValueError(f"cannot run backwards ({dt_true} s)")
+        twin = self.twin
+        target = twin.true_time_s() + dt_true
+        while True:
+            t_true, t_dev = twin.true_time_s(), twin.mcu_time_s()
+            remaining = target - t_true
+            if remaining <= 1e-12:
+                break
+            # device time reached at the target, by the clock rate seen so far
+            if t_dev + self._rate * remaining + 1e-12 >= self._next_tick:
+                twin.advance_to_device_time(self._next_tick)
+                dt_t, dt_d = twin.true_time_s() - t_true, twin.mcu_time_s() - t_dev
+                if dt_t > 1e-6:
+                    self._rate = dt_d / dt_t
+                self.firmware.tick()
+                self._next_tick += TICK_S
+            else:
+                twin.advance(remaining)
+                break
+
+    def run_ticks(self, n: int) -> None:
+        """Run exactly ``n`` firmware ticks."""
+        for _ in range(n):
+            self.twin.advance_to_device_time(self._next_tick)
+            self.firmware.tick()
+            self._next_tick += TICK_S
+
+
+def make_emulator(preset_name: str | TwinSettings = "realistic",
+                  firmware: str | FirmwareVariant = "spmctl", seed: int = 0,
+                  record: bool = True, start: str = "power_up") -> Emulator:
+    """An emulated device: a twin of the hardware preset running a firmware variant.
+
+    The firmware variant decides the step generator's behaviour (the seed's faulty one or not);
+    everything else about the hardware comes from the preset.
+    """
+    settings = preset(preset_name) if isinstance(preset_name, str) else preset_name
+    fw = get_variant(firmware) if isinstance(firmware, str) else firmware
+    settings = dataclasses.replace(
+        settings, generator=dataclasses.replace(settings.generator,
+                                                faulty=fw.faulty_step_generator))
+    twin = DigitalTwin(settings, seed=seed, start=start, record=record)
+    return Emulator(twin, Firmware(twin, fw, spm=twin.nominal))
+
+
+class LoopbackLink:
+    """The host's link to an in-process emulator on a virtual clock (lab time = host time).
+
+    ``write`` delivers bytes to the device at once (115200 baud moves a 40-byte line in 3.5 ms,
+    well inside one control tick); ``read(timeout)`` runs the emulator until it has printed
+    something or ``timeout`` s have passed. ``cut()`` simulates a pulled cable.
+    """
+
+    def __init__(self, emulator: Emulator, step_s: float = 0.005):
+        self.emulator = emulator
+        self.step_s = step_s
+        self._open = True
+        self.bytes_to_device = 0
+        self.bytes_from_device = 0
+
+    def _check(self):
+        if not self._open:
+            raise LinkLost("loopback link to the emulated device is cut")
+
+    def write(self, data: bytes) -> None:
+        self._check()
+        self.bytes_to_device += len(data)
+        self.emulator.receive(bytes(data))
+
+    def read(self, timeout: float) -> bytes:
+        self._check()
+        out = self.emulator.take_output()
+        end = self.emulator.true_time + max(0.0, timeout)
+        while not out and self.emulator.true_time < end - 1e-12:
+            self.emulator.run_for(min(self.step_s, end - self.emulator.true_time))
+            out = self.emulator.take_output()
+        self.bytes_from_device += len(out)
+        return out
+
+    def now(self) -> float:
+        return self.emulator.true_time
+
+    def sleep(self, seconds: float) -> None:
+        self.emulator.run_for(max(0.0, seconds))
+
+    def cut(self) -> None:
+        self._open = False
+
+    def close(self) -> None:
+        self._open = False

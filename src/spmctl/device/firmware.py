@@ -1,0 +1,444 @@
+"""The device firmware's logic in Python: state machine, command handling, 50 Hz control.
+
+The firmware sees only its hardware (``spmctl.twin.hardware.HardwareInterface``: motors, step counts, IMU, its own
+clock) and the serial bytes the host sends. ``receive(data)`` takes bytes from the host,
+``tick()`` runs one control period (call it every 20 ms of *device* time), ``take_output()``
+returns the bytes it wrote to the host. Everything it prints goes through ``spmctl.protocol``.
+
+States (the seed's numbers): IDLE 0, HOME 1, POSITION 2, OPEN_LOOP 3, CLOSED_LOOP 4, TEST 5.
+Safety: a malformed or invalid command never moves the platform; a pose outside the workspace
+(no forward solution, or two neighbouring arms closer than 25°) disables the motors, goes IDLE
+and prints ``#E8 position commands must have less than a 40 degree slope``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from spmctl import protocol as P
+from spmctl.control import (
+    DEVICE_LIMITS,
+    ActuatorLimits,
+    ClosedLoopController,
+    OpenLoopController,
+    SetpointController,
+)
+from spmctl.device.fifo import CommandFifo
+from spmctl.device.variants import FirmwareVariant
+from spmctl.errors import KinematicsError
+from spmctl.estimation import make_estimator
+from spmctl.kinematics.lookup import YawTable, build_yaw_table
+from spmctl.kinematics.spm import CoaxialSPM
+from spmctl.rotations import omega_from_ypr_rate, rotation_from_ypr, ypr_from_rotation
+from spmctl.twin.hardware import HardwareInterface
+
+__all__ = ["Firmware", "TICK_S", "MIN_ARM_GAP", "cached_yaw_table"]
+
+TICK_S = 0.02
+"""Control period (s of device time)."""
+MIN_ARM_GAP = math.radians(25.0)
+"""Closest two neighbouring actuator arms may come (rad), the seed's safety rule."""
+HOME_SETTLE_S = 0.5
+HOME_BIAS_SAMPLES = 200
+HOME_FILTER_UPDATES = 50
+TEST_MOTOR_STEPS_PER_S = 200.0
+TEST_MOTOR_S = 0.5
+
+
+@lru_cache(maxsize=4)
+def cached_yaw_table(geometry: tuple[float, float, float], step_deg: float = 2.0) -> YawTable:
+    """The firmware's yaw table, built once per process and geometry (it takes a few s)."""
+    return build_yaw_table(CoaxialSPM(*geometry), step_deg)
+
+
+@dataclass
+class _Homing:
+    phase: str = "settle"
+    until: float = 0.0
+    gyro_sum: np.ndarray = None  # type: ignore[assignment]
+    samples: int = 0
+    updates: int = 0
+
+
+class Firmware:
+    """One device's firmware: feed it host bytes, tick it at 50 Hz, read what it prints."""
+
+    def __init__(self, hw: HardwareInterface, variant: FirmwareVariant,
+                 spm: CoaxialSPM | None = None, limits: ActuatorLimits = DEVICE_LIMITS,
+                 yaw_table: YawTable | None = None):
+        self.hw = hw
+        self.variant = variant
+        self.spm = spm or CoaxialSPM.device()
+        self.limits = limits
+        self.step_angle = limits.step_angle
+        self.table = yaw_table
+        if variant.yaw_source == "table" and self.table is None:
+            self.table = cached_yaw_table(self.spm.link_angles)
+        self.state = P.DeviceState.IDLE
+        self.motors_on = False
+        self.fifo = CommandFifo()
+        self.splitter = P.LineSplitter(strip_flow_control=False)
+        self.out = bytearray()
+        self.count_offset = np.zeros(3, dtype=np.int64)
+        self.speeds = np.zeros(3)  # steps/s currently set
+        self.telemetry_period = 0
+        self.ticks = 0
+        self.setpoint = SetpointController(self.spm, limits=limits)
+        self.open_loop = OpenLoopController(self.spm, limits=limits)
+        self.closed_loop = ClosedLoopController(self.spm, limits=limits)
+        self.target: Rotation = Rotation.identity()
+        self.position_reported = True
+        self.ref_rot: Rotation | None = None
+        self.ref_omega = np.zeros(3)
+        self.homing: _Homing | None = None
+        self.test_until = 0.0
+        self.gyro_bias = np.zeros(3)
+        self.estimator = None
+        self.estimate: Rotation = Rotation.identity()
+        self._pose_guess: Rotation = Rotation.identity()
+        self._last_imu = (np.zeros(3), np.array([0.0, 0.0, 9.80665]))
+        self._last_t = None
+        self.out_of_bounds_events = 0
+        self._reset_estimator(Rotation.identity())
+
+    # ------------------------------------------------------------------ host I/O
+    def print(self, reply: P.Reply) -> None:
+        self.out += P.encode_reply(reply)
+
+    def take_output(self) -> bytes:
+        data = bytes(self.out)
+        self.out.clear()
+        return data
+
+    def receive(self, data: bytes) -> None:
+        """Bytes from the host: split into lines, answer immediate ones, queue the rest."""
+        for event in self.splitter.feed(data):
+            cmd = P.command_from_event(event)
+            if cmd is None:
+                continue
+            if isinstance(cmd, P.ErrorReply):
+                self.print(cmd)
+                continue
+            if isinstance(cmd, P.ClockQuery):
+                self.print(P.ClockReply(cmd.tag, int(self.hw.mcu_time_s() * 1e6)))
+                continue
+            if self.variant.immediate_stop and isinstance(cmd, (P.EnterIdle, P.DisableMotors)):
+                _, flow = self.fifo.clear()
+                self.out += flow
+                self.execute(cmd)
+                continue
+            result = self.fifo.push(event.data)
+            self.out += result.flow
+            if result.error is not None:
+                self.print(result.error)
+
+    # ------------------------------------------------------------------ kinematics helpers
+    def actuator_angles(self) -> np.ndarray:
+        """Actuator angles (rad) the firmware believes in: origin + counts since homing."""
+        counts = np.asarray(self.hw.step_counts(), dtype=np.int64) - self.count_offset
+        return self.spm.actuator_origin + counts * self.step_angle
+
+    @staticmethod
+    def arm_gaps(theta: np.ndarray) -> np.ndarray:
+        return (2.0 * np.pi / 3.0 + theta - np.roll(theta, -1)) % (2.0 * np.pi)
+
+    def _yaw_from_actuators(self, theta: np.ndarray) -> float | None:
+        """Yaw (rad) from actuator angles, or None when there is no pose."""
+        if np.min(self.arm_gaps(theta)) < MIN_ARM_GAP:
+            return None
+        if self.variant.yaw_source == "table":
+            yaw = self.table.interpolate(theta)
+            return None if not math.isfinite(yaw) else float(yaw)
+        try:
+            pose = self.spm.fpk(theta, guess=self._pose_guess)
+        except KinematicsError:
+            return None
+        self._pose_guess = pose
+        return float(ypr_from_rotation(pose)[0])
+
+    def _target_ok(self, rot: Rotation) -> bool:
+        if not self.spm.is_reachable(rot):
+            return False
+        theta = self.spm.ipk(rot, reference=self.actuator_angles())
+        return bool(np.min(self.arm_gaps(theta)) >= MIN_ARM_GAP)
+
+    # ------------------------------------------------------------------ estimation
+    def _reset_estimator(self, rot: Rotation) -> None:
+        v = self.variant
+        settings = dict(v.estimator_settings)
+        if v.estimator == "seed-ekf":
+            settings.setdefault("dt_nominal", TICK_S if v.estimator_dt == "nominal" else None)
+            settings["gyro_bias"] = tuple(self.gyro_bias)
+        else:
+            settings["initial_bias"] = tuple(self.gyro_bias)
+            if v.lever_arm_body_m is not None:
+                settings["lever_arm_m"] = tuple(v.lever_arm_body_m)
+        self.estimator = make_estimator(v.estimator, **settings)
+        self.estimator.reset(rot)
+        self.estimate = rot
+        self._pose_guess = rot
+
+    def _estimate(self, t_now: float) -> bool:
+        """Update the attitude estimate; False when the platform left the workspace."""
+        imu = self.hw.read_imu()
+        t, gyro, accel = imu.t_device, imu.gyro, imu.accel
+        theta = self.actuator_angles()
+        if self.variant.estimator_dt == "nominal":
+            # the seed: one update per tick with the latest sample and the yaw now
+            if len(t):
+                self._last_imu = (gyro[-1], accel[-1])
+            yaw = self._yaw_from_actuators(theta)
+            if yaw is None:
+                return False
+            g, a = self._last_imu
+            self.estimate = self.estimator.update(t_now, g, a, yaw)
+            return True
+        # ours: every sample with its own timestamp; the yaw of the last sample from the
+        # actuator angles at that instant (the firmware knows the step rates it set)
+        if not len(t):
+            return self._yaw_from_actuators(theta) is not None
+        for k in range(len(t)):
+            yaw = None
+            if k == len(t) - 1:
+                theta_k = theta - self.speeds * self.step_angle * (t_now - t[k])
+                yaw = self._yaw_from_actuators(theta_k)
+                if yaw is None:
+                    return False
+            if self._last_t is not None and t[k] <= self._last_t:
+                continue
+            self.estimate = self.estimator.update(float(t[k]), gyro[k], accel[k], yaw)
+            self._last_t = float(t[k])
+        self._last_imu = (gyro[-1], accel[-1])
+        return True
+
+    # ------------------------------------------------------------------ motors
+    def set_rates(self, rates: np.ndarray) -> None:
+        """Actuator rates (rad/s) -> step rates, whole vector scaled to the limit."""
+        steps = np.asarray(rates, dtype=float) / self.step_angle
+        peak = np.max(np.abs(steps))
+        if peak > self.limits.max_step_rate:
+            steps *= self.limits.max_step_rate / peak
+        self.speeds = steps
+        self.hw.set_speeds(steps if self.motors_on else np.zeros(3))
+
+    def halt(self) -> None:
+        self.speeds = np.zeros(3)
+        self.hw.set_speeds(self.speeds)
+
+    def out_of_bounds(self) -> None:
+        self.out_of_bounds_events += 1
+        self.halt()
+        self.motors_on = False
+        self.hw.disable_motors()
+        self.state = P.DeviceState.IDLE
+        self.homing = None
+        self.print(P.out_of_bounds_error())
+
+    # ------------------------------------------------------------------ commands
+    def execute(self, cmd: P.Command) -> None:
+        err = P.check_state(cmd, self.state)
+        if err is not None:
+            self.print(err)
+            return
+        s = P.DeviceState
+        if isinstance(cmd, P.EnableMotors):
+            self.motors_on = True
+            self.hw.enable_motors()
+        elif isinstance(cmd, P.DisableMotors):
+            self.halt()
+            self.motors_on = False
+            self.hw.disable_motors()
+        elif isinstance(cmd, P.Home):
+            self.halt()
+            self.state = s.HOME
+            self.homing = _Homing(phase="settle", until=self.hw.mcu_time_s() + HOME_SETTLE_S,
+                                  gyro_sum=np.zeros(3))
+        elif isinstance(cmd, P.EnterPosition):
+            self.state = s.POSITION
+            self.target = self.estimate
+            self.position_reported = True
+            self.setpoint.reset()
+        elif isinstance(cmd, (P.EnterClosedLoop, P.EnterOpenLoop)):
+            self.state = s.CLOSED_LOOP if isinstance(cmd, P.EnterClosedLoop) else s.OPEN_LOOP
+            self.closed_loop.reset()
+            self.open_loop.reset()
+            self.ref_rot, self.ref_omega = None, np.zeros(3)
+        elif isinstance(cmd, P.EnterTest):
+            self.halt()
+            self.state = s.TEST
+        elif isinstance(cmd, P.EnterIdle):
+            self.halt()
+            self.state = s.IDLE
+            self.homing = None
+        elif isinstance(cmd, P.MovePosition):
+            rot = rotation_from_ypr(cmd.ypr)
+            if self.variant.check_targets and not self._target_ok(rot):
+                self.out_of_bounds()
+                return
+            self.target = rot
+            self.position_reported = False
+            self.setpoint.reset()
+        elif isinstance(cmd, P.MoveTrajectory):
+            rot = rotation_from_ypr(cmd.ypr)
+            if self.variant.check_targets and not self._target_ok(rot):
+                self.out_of_bounds()
+                return
+            self.ref_rot = rot
+            self.ref_omega = omega_from_ypr_rate(cmd.ypr, cmd.ypr_rate)
+        elif isinstance(cmd, P.TelemetryRequest):
+            if cmd.period_ticks is None:
+                self._telemetry()
+            else:
+                self.telemetry_period = cmd.period_ticks
+        elif isinstance(cmd, P.TestMotor):
+            speeds = np.zeros(3)
+            speeds[cmd.motor] = TEST_MOTOR_STEPS_PER_S
+            self.speeds = speeds
+            self.hw.set_speeds(speeds if self.motors_on else np.zeros(3))
+            self.test_until = self.hw.mcu_time_s() + TEST_MOTOR_S
+        elif isinstance(cmd, P.PrintAccel):
+            self.print(P.AccelReading(tuple(self._last_imu[1])))
+        elif isinstance(cmd, P.PrintGyro):
+            self.print(P.GyroReading(tuple(self._last_imu[0] - self.gyro_bias)))
+        elif isinstance(cmd, P.PrintEstimate):
+            x, y, z, w = self.estimate.as_quat()
+            self.print(P.EstimateReading((w, x, y, z)))
+        elif isinstance(cmd, (P.PrintTable, P.PrintTableAt)):
+            self._print_table(cmd)
+
+    def _print_table(self, cmd) -> None:
+        table = self.table or cached_yaw_table(self.spm.link_angles)
+        if isinstance(cmd, P.PrintTableAt):
+            i, j = cmd.i, cmd.j
+            if i >= table.n or j >= table.n:
+                self.print(P.ErrorReply.make(P.ErrorCode.OUT_OF_RANGE,
+                                             f"table index ({i}, {j}) outside {table.n}x{table.n}"))
+                return
+        else:
+            theta = self.actuator_angles()
+            c = table.origin - theta[0]
+            i = int(np.floor(((theta[1] + c - table.start) % (2 * np.pi)) / table.step)) % table.n
+            j = int(np.floor(((theta[2] + c - table.start) % (2 * np.pi)) / table.step)) % table.n
+        value = table.yaw[i, j]
+        self.print(P.TableValue(i, j, float(value) if math.isfinite(value) else None))
+
+    def _telemetry(self) -> None:
+        counts = np.asarray(self.hw.step_counts(), dtype=np.int64) - self.count_offset
+        self.print(P.Telemetry.from_rotation(int(self.hw.mcu_time_s() * 1e6), self.state,
+                                             self.estimate, counts.tolist(),
+                                             self.fifo.size_bytes))
+
+    # ------------------------------------------------------------------ the 50 Hz loop
+    def tick(self) -> None:
+        """One control period: take one command, estimate, control, report."""
+        t_now = self.hw.mcu_time_s()
+        self.ticks += 1
+        popped = self.fifo.pop()
+        self.out += popped.flow
+        got_line = False
+        if popped.line is not None:
+            cmd = P.parse_command(popped.line)
+            if isinstance(cmd, P.ErrorReply):
+                self.print(cmd)
+            else:
+                got_line = isinstance(cmd, P.MoveTrajectory)
+                self.execute(cmd)
+        moving = self.state in (P.DeviceState.HOME, P.DeviceState.POSITION,
+                                P.DeviceState.OPEN_LOOP, P.DeviceState.CLOSED_LOOP)
+        if self.homing is not None and self.homing.phase in ("settle", "bias"):
+            # homing measures the gyro bias at rest, before the filter runs
+            self._home_step(t_now)
+        else:
+            ok = self._estimate(t_now)
+            if not ok and moving and self.motors_on:
+                self.out_of_bounds()
+            elif self.state == P.DeviceState.HOME:
+                self._home_step(t_now)
+            elif self.state == P.DeviceState.POSITION:
+                self._position_step()
+            elif self.state in (P.DeviceState.OPEN_LOOP, P.DeviceState.CLOSED_LOOP):
+                self._trajectory_step(got_line)
+            elif self.state == P.DeviceState.TEST and t_now >= self.test_until:
+                self.halt()
+        if self.telemetry_period and self.ticks % self.telemetry_period == 0:
+            self._telemetry()
+
+    def _home_step(self, t_now: float) -> None:
+        h = self.homing
+        if h.phase == "settle":
+            self.halt()
+            self.hw.read_imu()  # discard samples taken while moving
+            if t_now >= h.until:
+                h.phase = "bias"
+            return
+        if h.phase == "bias":
+            self.halt()
+            imu = self.hw.read_imu()
+            t, gyro, accel = imu.t_device, imu.gyro, imu.accel
+            take = min(len(t), HOME_BIAS_SAMPLES - h.samples)
+            h.gyro_sum += gyro[:take].sum(axis=0)
+            h.samples += take
+            if take:
+                self._last_imu = (gyro[take - 1], accel[take - 1])
+            if h.samples >= HOME_BIAS_SAMPLES:
+                self.gyro_bias = h.gyro_sum / h.samples
+                # the filter restarts level with the yaw the actuators say
+                yaw = self._yaw_from_actuators(self.actuator_angles())
+                self._reset_estimator(Rotation.from_euler("z", yaw or 0.0))
+                self._last_t = None
+                h.phase = "converge"
+            return
+        if h.phase == "converge":
+            # the filter runs at rest (one update per tick for the seed, every IMU sample for
+            # ours) before the platform is driven home
+            self.halt()
+            h.updates += 1
+            if h.updates >= HOME_FILTER_UPDATES:
+                h.phase = "drive"
+                self.setpoint.reset()
+            return
+        # drive to yaw-pitch-roll 0
+        rates = self.setpoint.update(Rotation.identity(), self.estimate)
+        if self.setpoint.arrived:
+            self.halt()
+            counts = np.asarray(self.hw.step_counts(), dtype=np.int64)
+            self.count_offset = counts.copy()
+            self._pose_guess = Rotation.identity()
+            ypr = ypr_from_rotation(self.estimate)
+            self._reset_estimator_keep(rotation_from_ypr([0.0, ypr[1], ypr[2]]))
+            self.print(P.Finished())
+            self.state = P.DeviceState.IDLE
+            self.homing = None
+            return
+        self.set_rates(rates)
+
+    def _reset_estimator_keep(self, rot: Rotation) -> None:
+        """After the actuator counts are reset the yaw measurement jumps by design: restart the
+        estimate at the new yaw, keeping pitch and roll."""
+        self.estimator.reset(rot)
+        self.estimate = rot
+
+    def _position_step(self) -> None:
+        rates = self.setpoint.update(self.target, self.estimate)
+        if self.setpoint.arrived:
+            if not self.position_reported:
+                self.print(P.Finished())
+                self.position_reported = True
+        self.set_rates(rates)
+
+    def _trajectory_step(self, got_line: bool) -> None:
+        if self.ref_rot is None:
+            self.halt()
+            return
+        if not got_line and not self.variant.hold_on_underflow:
+            # ours: no new line this tick -> hold the last reference pose, no feedforward
+            self.ref_omega = np.zeros(3)
+        if self.state == P.DeviceState.OPEN_LOOP:
+            rates = self.open_loop.update(self.ref_rot, self.ref_omega)
+        else:
+            rates = self.closed_loop.update(self.ref_rot, self.ref_omega, self.estimate, TICK_S)
+        self.set_rates(rates)

@@ -1,0 +1,39 @@
+"""Figures of estimator results (matplotlib imported only here, inside the functions)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def broad_figure(trials: list, results: list[dict], path: str | Path) -> Path:
+    """Inclination error (deg) over time for each trial and method; motion phases shaded."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from spmctl.estimation.broad import inclination_error
+
+    fig, axes = plt.subplots(len(trials), 1, figsize=(9, 3.2 * len(trials)), squeeze=False)
+    for ax, trial, res in zip(axes[:, 0], trials, results):
+        valid = trial.valid
+        for m, est in res["_estimates"].items():
+            e = np.full(len(trial.t), np.nan)
+            e[valid] = np.degrees(inclination_error(trial.ref[valid], est[valid]))
+            ax.plot(trial.t, e, lw=0.8,
+                    label=f"{m} ({np.degrees(res[m]['inclination_rmse']):.2f}°)")
+        ax.fill_between(trial.t, 0, 1, where=trial.movement, transform=ax.get_xaxis_transform(),
+                        color="0.9", zorder=0)
+        ax.set_yscale("log")
+        ax.set_ylim(1e-2, 180)
+        ax.set_title(f"{trial.name}: inclination error, 6-D (RMSE over motion phases)")
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel("error (deg)")
+        ax.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,50 @@
+"""The digital twin of the device: steppers, the built mechanism, IMU, MCU clock and motion
+capture behind the hardware interface (docs/twin.md)."""
+
+from spmctl.twin.driver import OpenLoopRun, OpenLoopSchedule, open_loop_schedule, run_open_loop
+from spmctl.twin.hardware import HardwareInterface, ImuSamples
+from spmctl.twin.mechanism import TrueMechanism
+from spmctl.twin.mocap import MocapFrames, write_vicon_csv
+from spmctl.twin.settings import (
+    PRESETS,
+    ClockSettings,
+    ImuSettings,
+    MechanismSettings,
+    MocapSettings,
+    StepGeneratorSettings,
+    StepperSettings,
+    TwinSettings,
+    load_settings,
+    preset,
+    settings_from_dict,
+)
+from spmctl.twin.stepper import StepEvent
+from spmctl.twin.twin import DigitalTwin, Recording, TruthRecord, UpdateRecord
+
+__all__ = [
+    "ClockSettings",
+    "DigitalTwin",
+    "HardwareInterface",
+    "ImuSamples",
+    "ImuSettings",
+    "MechanismSettings",
+    "MocapFrames",
+    "MocapSettings",
+    "OpenLoopRun",
+    "OpenLoopSchedule",
+    "PRESETS",
+    "Recording",
+    "StepEvent",
+    "StepGeneratorSettings",
+    "StepperSettings",
+    "TrueMechanism",
+    "TruthRecord",
+    "TwinSettings",
+    "UpdateRecord",
+    "load_settings",
+    "open_loop_schedule",
+    "preset",
+    "run_open_loop",
+    "settings_from_dict",
+    "write_vicon_csv",
+]

@@ -1,0 +1,81 @@
+"""Writing a twin's recording to a folder (I/O only; the numbers come from ``Recording``).
+
+Files (CSV with a header line; SI units named in each column):
+
+* ``truth.csv``: the truth at the physics rate: ``t_true_s, t_device_s, qx, qy, qz, qw``
+  (platform -> base), ``yaw_rad, pitch_rad, roll_rad``, true actuator angles ``theta{i}_rad``,
+  firmware ``count{i}`` and rotor positions ``rotor{i}_usteps``.
+* ``steps.csv``: every speed update (control tick): ``t_device_s, t_true_s``, commanded and
+  produced rates ``cmd{i}_usteps_s, out{i}_usteps_s``, ``count{i}``, and the true pose's YPR.
+* ``imu.csv``: ``t_device_s, t_true_s, gyro_{x,y,z}_rad_s, accel_{x,y,z}_m_s2`` (sensor frame).
+* ``mocap.csv``: the VICON Nexus-style "Trajectories" export (mm).
+* ``events.csv``: stalls of the faulty generator and slips (``kind, t_device_s, motor,
+  microsteps, duration_s``).
+* ``settings.json``: the settings and the seed.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from spmctl.rotations import ypr_from_rotation
+from spmctl.twin.mocap import write_vicon_csv
+from spmctl.twin.settings import TwinSettings, settings_to_dict
+from spmctl.twin.twin import Recording
+
+__all__ = ["write_recording"]
+
+
+def _save(path: Path, header: list[str], cols: list[np.ndarray], fmt: list[str]) -> None:
+    data = np.column_stack(cols) if cols and len(cols[0]) else np.empty((0, len(header)))
+    np.savetxt(path, data, delimiter=",", header=",".join(header), comments="", fmt=fmt)
+
+
+def write_recording(rec: Recording, out_dir: str | Path, settings: TwinSettings,
+                    seed: int) -> list[Path]:
+    """Write ``rec`` into ``out_dir`` (created if needed); returns the files written."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    tr = rec.truth
+    q = tr.rotation.as_quat().reshape(-1, 4)
+    ypr = ypr_from_rotation(tr.rotation).reshape(-1, 3)
+    p = out / "truth.csv"
+    _save(p, ["t_true_s", "t_device_s", "qx", "qy", "qz", "qw", "yaw_rad", "pitch_rad",
+              "roll_rad"] + [f"theta{i}_rad" for i in range(3)] + [f"count{i}" for i in range(3)]
+          + [f"rotor{i}_usteps" for i in range(3)],
+          [tr.t_true, tr.t_device, *q.T, *ypr.T, *tr.theta.T, *tr.counts.T, *tr.rotor.T],
+          ["%.6f", "%.6f"] + ["%.12f"] * 4 + ["%.9f"] * 6 + ["%d"] * 3 + ["%.4f"] * 3)
+    files.append(p)
+    up = rec.updates
+    yu = ypr_from_rotation(up.rotation).reshape(-1, 3) if len(up.t_device) else np.empty((0, 3))
+    p = out / "steps.csv"
+    _save(p, ["t_device_s", "t_true_s"] + [f"cmd{i}_usteps_s" for i in range(3)]
+          + [f"out{i}_usteps_s" for i in range(3)] + [f"count{i}" for i in range(3)]
+          + ["yaw_rad", "pitch_rad", "roll_rad"],
+          [up.t_device, up.t_true, *up.commanded.T, *up.produced.T, *up.counts.T, *yu.T],
+          ["%.6f", "%.6f"] + ["%.4f"] * 6 + ["%d"] * 3 + ["%.9f"] * 3)
+    files.append(p)
+    im = rec.imu
+    p = out / "imu.csv"
+    _save(p, ["t_device_s", "t_true_s", "gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s",
+              "accel_x_m_s2", "accel_y_m_s2", "accel_z_m_s2"],
+          [im.t_device, im.t_true, *im.gyro.T, *im.accel.T], ["%.6f", "%.6f"] + ["%.8f"] * 6)
+    files.append(p)
+    files.append(write_vicon_csv(out / "mocap.csv", rec.mocap, settings.mocap.subject))
+    p = out / "events.csv"
+    with p.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["kind", "t_device_s", "motor", "microsteps", "duration_s"])
+        for e in rec.events:
+            w.writerow([e.kind, f"{e.t_device:.6f}", e.motor, f"{e.microsteps:g}",
+                        f"{e.duration_s:.6f}"])
+    files.append(p)
+    p = out / "settings.json"
+    p.write_text(json.dumps({"seed": seed, "settings": settings_to_dict(settings)}, indent=2))
+    files.append(p)
+    return files

@@ -1,0 +1,373 @@
+"""The digital twin: steppers, the built mechanism, IMU, MCU clock and motion capture behind
+``HardwareInterface``.
+
+Time is processed in chunks: between speed updates the commands are constant, so the stepper
+motion over a chunk is computed in closed form (``StepperBank.run``), and the true pose is
+solved (batch, warm-started forward kinematics of the *built* geometry) only where something
+needs it: the truth record at ``physics_rate_hz``, IMU samples, mocap frames and the speed
+updates. One code path serves a chunk of one control tick (a closed-loop device) and a chunk of
+a whole open-loop schedule.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from spmctl.kinematics.spm import CoaxialSPM, _quat_xyzw_from_matrix
+from spmctl.twin.clock import LinearClock, McuClock
+from spmctl.twin.hardware import HardwareInterface, ImuSamples
+from spmctl.twin.imu import ImuModel
+from spmctl.twin.mechanism import TrueMechanism, _expmap
+from spmctl.twin.mocap import MocapFrames, MocapModel
+from spmctl.twin.settings import TwinSettings, preset
+from spmctl.twin.stepper import StepEvent, StepperBank
+
+__all__ = ["DigitalTwin", "Recording", "TruthRecord", "UpdateRecord"]
+
+
+@dataclass(frozen=True)
+class TruthRecord:
+    """The twin's truth at ``physics_rate_hz``: t_true, t_device (N,) s; rotation (N);
+    theta (N, 3) true actuator angles (rad, nominal convention); counts (N, 3) int64 firmware
+    step counts; rotor (N, 3) rotor positions (microsteps from count 0)."""
+
+    t_true: np.ndarray
+    t_device: np.ndarray
+    rotation: Rotation
+    theta: np.ndarray
+    counts: np.ndarray
+    rotor: np.ndarray
+
+
+@dataclass(frozen=True)
+class UpdateRecord:
+    """Each speed update: t_device, t_true (K,) s; commanded (K, 3) and produced (K, 3) rates
+    (microsteps / device s); rotation (K): the true pose at the update; counts (K, 3)."""
+
+    t_device: np.ndarray
+    t_true: np.ndarray
+    commanded: np.ndarray
+    produced: np.ndarray
+    rotation: Rotation
+    counts: np.ndarray
+
+
+@dataclass(frozen=True)
+class Recording:
+    """Everything the twin recorded: truth, updates, IMU samples, mocap frames, step events."""
+
+    truth: TruthRecord
+    updates: UpdateRecord
+    imu: ImuSamples
+    mocap: MocapFrames
+    events: tuple[StepEvent, ...]
+
+
+def _rot(quat_xyzw: np.ndarray) -> Rotation:
+    return Rotation.from_quat(np.asarray(quat_xyzw).reshape(-1, 4))
+
+
+class DigitalTwin(HardwareInterface):
+    """The twin of one built device.
+
+    Parameters
+    ----------
+    settings: ``TwinSettings`` or a preset name.
+    seed: seeds every random draw (the build's tolerances, the IMU part, noise, the race).
+    start: "home" (level, with the yaw that the power-up actuator positions give, as after the
+        firmware's homing), "power_up" (actuators where the build left them: nominal origin plus
+        the zero offsets), or a Rotation (the true pose at count 0).
+    record: keep the truth record and everything measured (``recording()``).
+    """
+
+    def __init__(self, settings: TwinSettings | str = "realistic", seed: int = 0,
+                 start: str | Rotation = "home", record: bool = True):
+        if isinstance(settings, str):
+            settings = preset(settings)
+        if not isinstance(settings, TwinSettings):
+            raise TypeError(f"settings must be TwinSettings or a preset name, got "
+                            f"{type(settings).__name__}")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        self.settings = s = settings
+        self.seed = int(seed)
+        ss = np.random.SeedSequence(self.seed).spawn(5)
+        rng_mech, rng_imu, rng_mocap, rng_gen, rng_phase = (np.random.default_rng(x) for x in ss)
+        ms = s.mechanism
+        self.nominal = CoaxialSPM.from_degrees(ms.alpha1_deg, ms.alpha2_deg, ms.beta_deg)
+        """The nominal model (what controllers know)."""
+        self.mechanism = TrueMechanism.perturbed(
+            self.nominal, rng_mech, math.radians(ms.link_angle_sigma_deg),
+            math.radians(ms.joint_azimuth_sigma_deg), math.radians(ms.zero_offset_sigma_deg))
+        """The built mechanism (truth)."""
+        self.clock = McuClock(s.clock)
+        self.steppers = StepperBank(s.stepper, s.generator, rng_gen)
+        self.imu = ImuModel(s.imu, s.gravity, rng_imu)
+        self.mocap = MocapModel(s.mocap, rng_mocap)
+        self.mocap_clock = LinearClock(s.mocap.clock_error_ppm, s.mocap.start_offset_s)
+        self._rad_per_step = s.stepper.rad_per_step
+        self._record = record
+
+        origin = self.nominal.actuator_origin
+        power_up = origin + self.mechanism.zero_offset
+        if isinstance(start, Rotation):
+            if start.single is False:
+                raise ValueError("start must be a single Rotation")
+            theta0 = self.mechanism.ipk(start, reference=np.full(3, origin))
+        elif start == "power_up":
+            theta0 = power_up
+        elif start == "home":
+            yaw = self.mechanism.fpk(power_up).as_euler("ZYX")[0]
+            theta0 = self.mechanism.ipk(Rotation.from_euler("z", yaw),
+                                        reference=np.full(3, origin))
+        else:
+            raise ValueError(f"start must be 'home', 'power_up' or a Rotation, got {start!r}")
+        self._theta0 = np.asarray(theta0, dtype=float)
+        self._t = 0.0
+        self._pose_m = self.mechanism.fpk_matrices(self._theta0[None])[0]
+        self._pending: np.ndarray | None = None
+        self._omega_base = np.zeros(3)  # base-frame rate of the last chunk (rad/s), a predictor
+        # IMU: samples at t0 + k * period on the sensor's own oscillator
+        self._imu_t0 = float(rng_phase.random()) * self.imu.period_s
+        self._imu_k = 0
+        self._imu_prev_m = self._pose_m
+        self._imu_prev_omega = np.zeros(3)
+        # mocap: frames when the mocap clock reads whole multiples of 1 / rate
+        self._mocap_k = int(math.ceil(self.mocap_clock.clock_from_true(0.0) * s.mocap.rate_hz))
+        self._mocap_first = self._mocap_k
+        self._phys_k = 1
+        self._imu_fifo: list[ImuSamples] = []
+        self._mocap_fifo: list[MocapFrames] = []
+        self._rec: dict[str, list] = {k: [] for k in (
+            "t", "td", "rot", "theta", "counts", "rotor", "u_td", "u_t", "u_cmd", "u_eff",
+            "u_rot", "u_counts", "imu", "mocap")}
+        if record:
+            self._append_truth(np.array([0.0]), np.array([0.0]),
+                               _quat_xyzw_from_matrix(self._pose_m[None]), self._theta0[None],
+                               np.zeros((1, 3), np.int64), np.zeros((1, 3)))
+
+    # ------------------------------------------------------------------ firmware side
+    def enable_motors(self) -> None:
+        st = self.steppers
+        if not st.enabled:
+            st.enabled = True
+            st.rate[:] = 0.0
+            st.halted[:] = True
+            st.stalled[:] = False
+
+    def disable_motors(self) -> None:
+        st = self.steppers
+        st.enabled = False
+        st.rate[:] = 0.0
+        st.halted[:] = True
+        st.stalled[:] = False
+        self._pending = None
+
+    @property
+    def motors_enabled(self) -> bool:
+        return self.steppers.enabled
+
+    def set_speeds(self, steps_per_s) -> None:
+        s = np.asarray(steps_per_s, dtype=float)
+        if s.shape != (3,) or not np.all(np.isfinite(s)):
+            raise ValueError(f"speeds must be 3 finite numbers (microsteps/s), got {s!r}")
+        self._pending = s.copy()
+
+    def step_counts(self) -> np.ndarray:
+        return np.floor(self.steppers.phase + 0.5).astype(np.int64)
+
+    def read_imu(self) -> ImuSamples:
+        out = ImuSamples.concatenate(self._imu_fifo)
+        self._imu_fifo = []
+        return out
+
+    def mcu_time_s(self) -> float:
+        return float(self.clock.device_from_true(self._t))
+
+    # ------------------------------------------------------------------ lab side
+    def true_time_s(self) -> float:
+        return self._t
+
+    def true_pose(self) -> Rotation:
+        return Rotation.from_quat(_quat_xyzw_from_matrix(self._pose_m))
+
+    def true_actuator_angles(self) -> np.ndarray:
+        return self._theta0 + self._rad_per_step * self.steppers.rotor_now()
+
+    def read_mocap(self) -> MocapFrames:
+        out = self._cat_frames(self._mocap_fifo)
+        self._mocap_fifo = []
+        return out
+
+    # ------------------------------------------------------------------ time
+    def advance(self, dt_true_s: float) -> None:
+        if not dt_true_s >= 0 or not math.isfinite(dt_true_s):
+            raise ValueError(f"dt_true_s must be a finite time >= 0 s, got {dt_true_s!r}")
+        d_end = float(self.clock.device_from_true(self._t + dt_true_s))
+        self._run_pending(d_end)
+
+    def advance_to_device_time(self, t_device_s: float) -> None:
+        if not math.isfinite(t_device_s):
+            raise ValueError(f"t_device_s must be finite, got {t_device_s!r}")
+        d_now = self.mcu_time_s()
+        self._run_pending(max(float(t_device_s), d_now))
+
+    def apply_speed_schedule(self, t_device, steps_per_s, until_device_s: float) -> None:
+        t = np.asarray(t_device, dtype=float).reshape(-1)
+        s = np.asarray(steps_per_s, dtype=float)
+        if s.shape != (len(t), 3):
+            raise ValueError(f"steps_per_s must have shape ({len(t)}, 3), got {s.shape}")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(s))):
+            raise ValueError("the schedule contains NaN or infinite values")
+        d_now = self.mcu_time_s()
+        if len(t) and (np.any(np.diff(t) <= 0) or t[0] < d_now - 1e-12):
+            raise ValueError("schedule times must increase and not lie in the past "
+                             f"(MCU clock now {d_now:.6f} s)")
+        if len(t) and until_device_s < t[-1]:
+            raise ValueError(f"until_device_s = {until_device_s} s is before the last update")
+        if self._pending is not None:
+            self._chunk(np.array([d_now]), self._pending[None], d_now)
+            self._pending = None
+        self._chunk(np.maximum(t, d_now), s, max(float(until_device_s), d_now))
+
+    def _run_pending(self, d_end: float) -> None:
+        d_now = self.mcu_time_s()
+        if self._pending is not None:
+            upd, spd = np.array([d_now]), self._pending[None]
+            self._pending = None
+        else:
+            upd, spd = np.empty(0), np.empty((0, 3))
+        self._chunk(upd, spd, d_end)
+
+    # ------------------------------------------------------------------ the chunk
+    def _chunk(self, updates: np.ndarray, speeds: np.ndarray, d_end: float) -> None:
+        s = self.settings
+        t0 = self._t
+        d0 = float(self.clock.device_from_true(t0))
+        d_end = max(d_end, d0)
+        t_end = float(self.clock.true_from_device(d_end))
+        if len(updates) == 0 and d_end == d0:
+            return
+        motion = self.steppers.run(d0, updates, speeds, d_end, self.clock)
+
+        # sample times (true) that need the pose
+        f = s.physics_rate_hz
+        if self._record:
+            k_hi = int(math.floor(t_end * f + 1e-9))
+            phys_t = np.arange(self._phys_k, k_hi + 1) / f
+            self._phys_k = max(self._phys_k, k_hi + 1)
+        else:
+            phys_t = np.empty(0)
+        per = self.imu.period_s
+        k_imu_hi = int(math.floor((t_end - self._imu_t0) / per + 1e-12))
+        imu_k = np.arange(self._imu_k, k_imu_hi + 1)
+        imu_t = self._imu_t0 + imu_k * per
+        self._imu_k = max(self._imu_k, k_imu_hi + 1)
+        rate = s.mocap.rate_hz
+        k_mo_hi = int(math.floor(self.mocap_clock.clock_from_true(t_end) * rate + 1e-9))
+        mo_k = np.arange(self._mocap_k, k_mo_hi + 1)
+        mo_t = self.mocap_clock.true_from_clock(mo_k / rate)
+        self._mocap_k = max(self._mocap_k, k_mo_hi + 1)
+        upd_t = self.clock.true_from_device(updates) if self._record else np.empty(0)
+
+        all_t = np.concatenate([phys_t, imu_t, mo_t, upd_t, [t_end]])
+        uniq, inv = np.unique(all_t, return_inverse=True)
+        td = self.clock.device_from_true(uniq)
+        rotor = motion.rotor(td)
+        theta = self._theta0 + self._rad_per_step * rotor
+        guess = self._pose_m
+        if len(uniq) <= 32 and np.any(self._omega_base):
+            # short chunk: predict each pose from the last chunk's angular velocity
+            d = (uniq - t0)[:, None] * self._omega_base
+            guess = _expmap(d) @ self._pose_m
+        mats = self.mechanism.fpk_matrices(theta, guess=guess)
+        span = uniq[-1] - t0
+        if span > 0:
+            rel = mats[-1] @ self._pose_m.T
+            vee = 0.5 * np.array([rel[2, 1] - rel[1, 2], rel[0, 2] - rel[2, 0],
+                                  rel[1, 0] - rel[0, 1]])
+            self._omega_base = vee / span  # small-angle log: only a predictor
+        i0 = 0
+        sl = {}
+        for name, arr in (("phys", phys_t), ("imu", imu_t), ("mo", mo_t), ("upd", upd_t)):
+            sl[name] = inv[i0:i0 + len(arr)]
+            i0 += len(arr)
+        self._pose_m = mats[inv[-1]]
+        self._t = t_end
+
+        # IMU
+        if len(imu_t):
+            m_imu = mats[sl["imu"]]
+            m_prev = np.concatenate([self._imu_prev_m[None], m_imu[:-1]])
+            omega, force = self.imu.true_signals(m_prev, m_imu, self._imu_prev_omega, per)
+            gyro, accel = self.imu.measure(omega, force)
+            self._imu_prev_m = m_imu[-1]
+            self._imu_prev_omega = omega[-1]
+            samples = ImuSamples(self.clock.device_from_true(imu_t), gyro, accel, imu_t)
+            self._imu_fifo.append(samples)
+            if self._record:
+                self._rec["imu"].append(samples)
+        # mocap
+        if len(mo_t):
+            pos = self.mocap.observe(mats[sl["mo"]])
+            frames = MocapFrames(mo_k - self._mocap_first + 1, mo_k / rate, mo_t,
+                                 self.mocap.names, pos)
+            self._mocap_fifo.append(frames)
+            if self._record:
+                self._rec["mocap"].append(frames)
+        if self._record:
+            ip = sl["phys"]
+            if len(ip):
+                self._append_truth(phys_t, td[ip], _quat_xyzw_from_matrix(mats[ip]), theta[ip],
+                                   np.floor(motion.phase(td[ip]) + 0.5).astype(np.int64),
+                                   rotor[ip])
+            iu = sl["upd"]
+            if len(iu):
+                r = self._rec
+                r["u_td"].append(np.asarray(updates, dtype=float))
+                r["u_t"].append(upd_t)
+                r["u_cmd"].append(np.asarray(speeds, dtype=float))
+                r["u_eff"].append(self.steppers.effective_rate(speeds)
+                                  if self.steppers.enabled else np.zeros_like(speeds))
+                r["u_rot"].append(_quat_xyzw_from_matrix(mats[iu]))
+                r["u_counts"].append(np.floor(motion.phase(td[iu]) + 0.5).astype(np.int64))
+
+    def _append_truth(self, t, td, rot, theta, counts, rotor) -> None:
+        r = self._rec
+        r["t"].append(np.asarray(t, dtype=float))
+        r["td"].append(np.asarray(td, dtype=float))
+        r["rot"].append(rot)
+        r["theta"].append(theta)
+        r["counts"].append(counts)
+        r["rotor"].append(rotor)
+
+    @staticmethod
+    def _cat_frames(parts: list[MocapFrames]) -> MocapFrames:
+        if not parts:
+            return MocapFrames(np.empty(0, np.int64), np.empty(0), np.empty(0), (),
+                               np.empty((0, 0, 3)))
+        return MocapFrames(np.concatenate([p.frame for p in parts]),
+                           np.concatenate([p.t_mocap for p in parts]),
+                           np.concatenate([p.t_true for p in parts]), parts[0].names,
+                           np.concatenate([p.position for p in parts]))
+
+    # ------------------------------------------------------------------ recording
+    def recording(self) -> Recording:
+        """Everything recorded so far (raises if the twin was built with ``record=False``)."""
+        if not self._record:
+            raise RuntimeError("this twin was built with record=False")
+        r = self._rec
+        cat = lambda key, shape: (np.concatenate(r[key]) if r[key]  # noqa: E731
+                                  else np.empty(shape))
+        truth = TruthRecord(cat("t", (0,)), cat("td", (0,)), _rot(cat("rot", (0, 4))),
+                            cat("theta", (0, 3)), cat("counts", (0, 3)).astype(np.int64),
+                            cat("rotor", (0, 3)))
+        updates = UpdateRecord(cat("u_td", (0,)), cat("u_t", (0,)), cat("u_cmd", (0, 3)),
+                               cat("u_eff", (0, 3)), _rot(cat("u_rot", (0, 4))),
+                               cat("u_counts", (0, 3)).astype(np.int64))
+        return Recording(truth, updates, ImuSamples.concatenate(r["imu"]),
+                         self._cat_frames(r["mocap"]), tuple(self.steppers.events))

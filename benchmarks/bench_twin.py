@@ -1,13 +1,18 @@
-"""Benchmark: realtime factor of the digital twin on a 20 s YPRT trial.
+"""Digital twin: realtime factor of a 20 s YPRT trial.
 
-1 kHz physics (truth record), 50 Hz control, IMU at 208 Hz, mocap at 100 Hz. Two drivers:
-the open-loop schedule as one chunk (``spmctl simulate``), and one chunk per control tick (what
-a closed-loop device emulator does). Run: ``.venv/bin/python benchmarks/bench_twin.py``.
+1 kHz physics (truth record), 50 Hz control, IMU at 208 Hz, mocap at 100 Hz, `realistic`
+preset, twin construction included. Two drivers: the open-loop schedule as one chunk (what
+``spmctl simulate`` does) and one chunk per control tick (what a closed-loop device emulator
+does). The figure is simulated lab seconds per wall second, best of the repeats; the CPU-time
+figure is beside it in the note (the wall clock suffers when the machine is shared).
+Run alone: ``.venv/bin/python benchmarks/bench_twin.py``.
 """
 
 from __future__ import annotations
 
 import time
+
+TITLE = "Digital twin: realtime factor"
 
 
 def _once(preset_name: str, per_tick: bool, seed: int) -> tuple[float, float, float]:
@@ -25,38 +30,40 @@ def _once(preset_name: str, per_tick: bool, seed: int) -> tuple[float, float, fl
     else:
         run_open_loop(twin, traj)
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
-    sim = twin.true_time_s()
-    return sim, wall, cpu
+    return twin.true_time_s(), wall, cpu
 
 
-def run(report=None, repeats: int = 5) -> dict:
-    """Best-of-``repeats`` realtime factors (simulated s / wall s and / CPU s).
-
-    ``report(name, value, unit)`` is called for each figure when given; returns them as a dict.
-    """
-    out = {}
+def run(quick: bool = False) -> list[dict]:
+    """Rows for benchmarks/run.py: realtime factors of both drivers."""
     _once("realistic", False, 0)  # warm-up: imports, caches
+    rows = []
     for per_tick in (False, True):
-        label = "twin_rtf_per_tick" if per_tick else "twin_rtf_open_loop_chunk"
+        repeats = (1 if quick else 2) if per_tick else (2 if quick else 5)
         best_wall = best_cpu = 0.0
-        for i in range(repeats if not per_tick else max(1, repeats // 2)):
+        for i in range(repeats):
             sim, wall, cpu = _once("realistic", per_tick, i)
             best_wall = max(best_wall, sim / wall)
             best_cpu = max(best_cpu, sim / max(cpu, 1e-9))
-        out[label] = best_wall
-        out[label + "_cpu"] = best_cpu
-    if report is not None:
-        for k, v in out.items():
-            report(k, v, "x realtime")
-    return out
+        row = {
+            "name": ("20 s YPRT, one chunk per control tick (closed-loop path)" if per_tick
+                     else "20 s YPRT, open-loop schedule as one chunk (spmctl simulate)"),
+            "value": best_wall,
+            "unit": "x realtime",
+            "note": f"CPU-time figure {best_cpu:.0f}x; best of {repeats}",
+            "section": "twin",
+        }
+        if not per_tick:
+            row["target"] = ">= 100x"
+            row["met"] = bool(best_wall >= 100.0)
+        rows.append(row)
+    return rows
 
 
 if __name__ == "__main__":
     import os
     import platform
 
-    res = run()
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
+    print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, "
           f"python {platform.python_version()}")
-    for k, v in res.items():
-        print(f"{k:32s} {v:8.1f} x realtime")
+    for r in run():
+        print(f"{r['name']:62s} {r['value']:8.1f} {r['unit']}  ({r['note']})")

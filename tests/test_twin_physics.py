@@ -87,6 +87,19 @@ def test_accelerometer_centripetal_term():
 
 
 # ---------------------------------------------------------------------- clock
+def test_advance_to_device_time_on_an_off_rate_clock():
+    tw = DigitalTwin("thesis", seed=0, record=False)
+    tw.advance_to_device_time(2.0)
+    assert tw.mcu_time_s() == pytest.approx(2.0, abs=1e-12)
+    assert tw.mcu_micros() == 2_000_000
+    e0 = preset("thesis").clock.period_error_ppm * 1e-6
+    # a slow clock: more lab time than device time has passed (warming adds a little)
+    assert tw.true_time_s() == pytest.approx(2.0 * (1 + e0), rel=2e-4)
+    assert tw.true_time_s() > 2.0 * (1 + e0)
+    tw.advance_to_device_time(1.0)  # the past: nothing happens
+    assert tw.mcu_time_s() == pytest.approx(2.0, abs=1e-12)
+
+
 def _last_yaw_down_crossing(t, yaw):
     i = np.flatnonzero((yaw[:-1] > 0) & (yaw[1:] <= 0))[-1]
     return t[i] + (t[i + 1] - t[i]) * yaw[i] / (yaw[i] - yaw[i + 1])
@@ -160,6 +173,21 @@ def test_no_slip_below_the_torque_limit_slip_beyond():
                                                                                    abs=0.5 * step)
 
 
+def test_disabled_motors_ignore_speeds_and_hold():
+    tw = DigitalTwin("ideal", seed=0, record=False)
+    tw.enable_motors()
+    tw.set_speeds([4000.0, -4000.0, 1000.0])
+    tw.advance(0.1)
+    counts = tw.step_counts().copy()
+    assert np.all(np.abs(counts - [400, -400, 100]) <= 1)
+    tw.disable_motors()
+    tw.set_speeds([4000.0, 4000.0, 4000.0])
+    tw.advance(0.1)
+    np.testing.assert_array_equal(tw.step_counts(), counts)
+    assert not tw.steppers.events  # stopping an unpowered motor is not a loss of steps
+    assert not tw.motors_enabled
+
+
 def test_normal_trial_loses_no_steps_and_counts_follow_commands():
     traj = trial("YPRT")
     tw = DigitalTwin("realistic", seed=2)
@@ -190,3 +218,49 @@ def test_faulty_generator_drops_steps():
     assert diff.max() > 5
     # every stall lasts at most one control period (the next update resets the channel)
     assert max(e.duration_s for e in stalls) <= 0.02 + 1e-9
+
+
+# ---------------------------------------------------------------------- properties
+def test_ideal_gyro_integrates_to_the_true_attitude():
+    """Each gyro sample is the mean body rate of its interval, so chaining them reproduces the
+    true pose change (the IMU and the truth are one motion)."""
+    tw = DigitalTwin("ideal", seed=3)
+    run_open_loop(tw, trial("YPRT", duration_s=3.0))
+    rec = tw.recording()
+    dt = tw.imu.period_s
+    r = rec.truth.rotation[0]
+    for w in rec.imu.gyro:
+        r = r * Rotation.from_rotvec(w * dt)
+    # the truth at the last IMU sample time: solve it directly from the recorded actuators
+    t_last = rec.imu.t_true[-1]
+    i = int(np.argmin(np.abs(rec.truth.t_true - t_last)))
+    assert abs(rec.truth.t_true[i] - t_last) < 5e-4
+    # up to the motion between the two instants (rates stay below 3 rad/s); a wrong frame or
+    # sign would be off by the whole ~1 rad swing
+    gap = abs(rec.truth.t_true[i] - t_last)
+    assert (rec.truth.rotation[i].inv() * r).magnitude() < 3.0 * gap + 1e-9
+
+
+try:
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+except ImportError:  # pragma: no cover
+    given = None
+
+if given is not None:
+    @settings(max_examples=15, deadline=None)
+    @given(st.lists(st.tuples(st.floats(-3000, 3000), st.floats(-3000, 3000),
+                              st.floats(-3000, 3000)), min_size=1, max_size=12))
+    def test_counts_are_the_integral_of_produced_rates(speeds):
+        """Correct generator, jumps within the torque limit: the count is the integral of the
+        rates the timer produces, and the rotor never leaves it by more than half a step."""
+        s = _with(preset("ideal"), stepper=dict(max_accel_steps_s2=1e9))
+        tw = DigitalTwin(s, seed=0, record=False)
+        tw.enable_motors()
+        sp = np.array(speeds)
+        tw.apply_speed_schedule(np.arange(len(sp)) * 0.02, sp, len(sp) * 0.02)
+        produced = tw.steppers.effective_rate(sp)
+        expected = np.sum(produced * 0.02, axis=0)
+        assert np.all(np.abs(tw.step_counts() - expected) <= 0.5 + 1e-6)
+        assert np.all(np.abs(tw.steppers.rotor_now() - tw.step_counts()) <= 0.5 + 1e-9)
+        assert not tw.steppers.events

@@ -25,6 +25,9 @@ from spmctl.twin import DigitalTwin, TwinSettings, preset
 
 __all__ = ["Emulator", "LoopbackLink", "make_emulator"]
 
+_EPS_S = 1e-9
+"""Time differences below this (s) count as none."""
+
 
 class Emulator:
     """Firmware + twin, advanced in lab time."""
@@ -54,10 +57,10 @@ class Emulator:
         while True:
             t_true, t_dev = twin.true_time_s(), twin.mcu_time_s()
             remaining = target - t_true
-            if remaining <= 1e-12:
+            if remaining <= _EPS_S:
                 break
             # device time reached at the target, by the clock rate seen so far
-            if t_dev + self._rate * remaining + 1e-12 >= self._next_tick:
+            if t_dev + self._rate * remaining + _EPS_S >= self._next_tick:
                 twin.advance_to_device_time(self._next_tick)
                 dt_t, dt_d = twin.true_time_s() - t_true, twin.mcu_time_s() - t_dev
                 if dt_t > 1e-6:
@@ -89,6 +92,10 @@ def make_emulator(preset_name: str | TwinSettings = "realistic",
     settings = dataclasses.replace(
         settings, generator=dataclasses.replace(settings.generator,
                                                 faulty=fw.faulty_step_generator))
+    if fw.estimator == "mekf" and fw.lever_arm_body_m is None:
+        # our firmware is built knowing where its IMU sits (the design's lever arm); the
+        # mounting *error* of the real part stays unknown to it
+        fw = dataclasses.replace(fw, lever_arm_body_m=tuple(settings.imu.lever_arm_m))
     twin = DigitalTwin(settings, seed=seed, start=start, record=record)
     return Emulator(twin, Firmware(twin, fw, spm=twin.nominal))
 
@@ -121,9 +128,12 @@ class LoopbackLink:
         self._check()
         out = self.emulator.take_output()
         end = self.emulator.true_time + max(0.0, timeout)
-        while not out and self.emulator.true_time < end - 1e-12:
-            self.emulator.run_for(min(self.step_s, end - self.emulator.true_time))
+        while not out and self.emulator.true_time < end - _EPS_S:
+            before = self.emulator.true_time
+            self.emulator.run_for(min(self.step_s, end - before))
             out = self.emulator.take_output()
+            if self.emulator.true_time <= before:  # the twin refused so small a step
+                break
         self.bytes_from_device += len(out)
         return out
 

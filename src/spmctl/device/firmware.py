@@ -213,6 +213,11 @@ class Firmware:
             self.estimate = self.estimator.update(float(t[k]), gyro[k], accel[k], yaw)
             self._last_t = float(t[k])
         self._last_imu = (gyro[-1], accel[-1])
+        # the filter's estimate is at the last sample: carry it to the tick with that rate
+        bias = getattr(self.estimator, "bias", self.gyro_bias)
+        lag = t_now - float(t[-1])
+        if lag > 0.0:
+            self.estimate = self.estimate * Rotation.from_rotvec((gyro[-1] - bias) * lag)
         return True
 
     # ------------------------------------------------------------------ motors

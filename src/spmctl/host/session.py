@@ -212,7 +212,7 @@ class Session:
     def wait(self, seconds: float, query_clock: bool = False) -> None:
         end = self.link.now() + seconds
         next_query = self.link.now()
-        while self.link.now() < end:
+        while end - self.link.now() > 1e-6:
             if query_clock and self.link.now() >= next_query:
                 self.query_clock()
                 next_query = self.link.now() + self.settings.clock_query_period_s

@@ -94,7 +94,8 @@ class HardwareInterface(ABC):
 
     def mcu_micros(self) -> int:
         """The MCU's micros(): whole device microseconds, wrapping at 2^32 like Arduino's."""
-        return int(np.floor(self.mcu_time_s() * 1e6)) % (1 << 32)
+        # the 1e-6 µs guard keeps a time reached exactly (up to rounding) on its own microsecond
+        return int(np.floor(self.mcu_time_s() * 1e6 + 1e-6)) % (1 << 32)
 
     # ------------------------------------------------------------------ time
     @abstractmethod

@@ -42,6 +42,16 @@ class ImuErrors:
     accel_bias: np.ndarray
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (N, 3) with (N, 3) or (3,) (np.cross is slow on small arrays)."""
+    b = np.broadcast_to(b, a.shape)
+    out = np.empty(a.shape)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
 def _error_matrix(rng: np.random.Generator, scale_sigma: float, mis_sigma: float) -> np.ndarray:
     d = rng.standard_normal(9)
     m = np.eye(3) + mis_sigma * (d[:9].reshape(3, 3) * (1.0 - np.eye(3)))
@@ -101,7 +111,7 @@ class ImuModel:
         r = self.lever_arm
         # R^T (0, 0, g) is g times the third row of R; the interval's mean is taken
         g_body = 0.5 * self.gravity * (m[:, 2, :] + m_prev[:, 2, :])
-        f = g_body + np.cross(alpha, r) + np.cross(omega, np.cross(omega, r))
+        f = g_body + _cross(alpha, r) + _cross(omega, _cross(omega, r))
         return omega, f
 
     def measure(self, omega_body: np.ndarray, force_body: np.ndarray) -> tuple[np.ndarray,

@@ -155,9 +155,9 @@ class TrueMechanism:
         Written on component arrays of shape (N,) (layout (3, 3, N)): for the batch sizes of a
         trial this is several times faster than stacked 3x3 matrix operations.
         """
-        w = np.ascontiguousarray(np.moveaxis(self.intermediate_axes(theta), 0, -1))  # (3,3,N)
+        w = np.ascontiguousarray(self.intermediate_axes(theta).transpose(1, 2, 0))  # (3,3,N)
         wx, wy, wz = w[:, 0], w[:, 1], w[:, 2]  # each (3 limbs, N)
-        mm = np.ascontiguousarray(np.moveaxis(np.asarray(m, dtype=float), 0, -1))  # (3,3,N)
+        mm = np.ascontiguousarray(np.asarray(m, dtype=float).transpose(1, 2, 0))  # (3,3,N)
         vh = self.v_home
         c2 = self._c2[:, None]
 
@@ -207,7 +207,7 @@ class TrueMechanism:
                   + jz[0] * (jx[1] * jy[2] - jy[1] * jx[2]))
         ok = ((res < 1e-9) & (mm[2, 2] > 0.0) & np.all(b_i < 0.0, axis=0)
               & (np.sign(-det_vw) == self._home_det_sign))
-        return np.moveaxis(mm, -1, 0), ok
+        return mm.transpose(2, 0, 1), ok
 
     def fpk(self, theta, guess: Rotation | None = None) -> Rotation:
         """Platform orientation(s) of the device's assembly mode for physical actuator angles

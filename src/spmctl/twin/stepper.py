@@ -130,7 +130,7 @@ class StepperBank:
         if f <= 0:
             return np.where(np.abs(s) < _HALT, 0.0, s)
         tps = self.generator.toggles_per_step
-        with np.errstate(divide="ignore"):
+        with np.errstate(divide="ignore", over="ignore"):  # |s| = 0 is masked below
             ticks = np.round(f / (tps * np.abs(s)))
         ticks = np.maximum(ticks, 1.0)
         return np.where(np.abs(s) < _HALT, 0.0, np.sign(s) * f / (tps * ticks))

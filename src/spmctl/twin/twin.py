@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from spmctl.errors import KinematicsError
 from spmctl.kinematics.spm import CoaxialSPM, _quat_xyzw_from_matrix
 from spmctl.twin.clock import LinearClock, McuClock
 from spmctl.twin.hardware import HardwareInterface, ImuSamples
@@ -165,6 +166,7 @@ class DigitalTwin(HardwareInterface):
         st.rate[:] = 0.0
         st.halted[:] = True
         st.stalled[:] = False
+        st.rotor_rate[:] = 0.0  # unpowered: the rotor stops on its detent, no pull-out to model
         self._pending = None
 
     @property
@@ -284,7 +286,12 @@ class DigitalTwin(HardwareInterface):
             # short chunk: predict each pose from the last chunk's angular velocity
             d = (uniq - t0)[:, None] * self._omega_base
             guess = _expmap(d) @ self._pose_m
-        mats = self.mechanism.fpk_matrices(theta, guess=guess)
+        try:
+            mats = self.mechanism.fpk_matrices(theta, guess=guess)
+        except KinematicsError as exc:
+            raise KinematicsError(
+                f"the actuators were driven out of the built mechanism's workspace between "
+                f"t = {t0:.4f} s and {t_end:.4f} s (lab time): {exc}") from None
         span = uniq[-1] - t0
         if span > 0:
             rel = mats[-1] @ self._pose_m.T

@@ -30,17 +30,30 @@ _EPS_S = 1e-9
 
 
 class Emulator:
-    """Firmware + twin, advanced in lab time."""
+    """Firmware + twin, advanced in lab time.
+
+    The twin is computed tick by tick: between ticks nothing the firmware does changes the
+    motors, so the lab ("host") clock may run ahead of the twin by up to one tick without any
+    physics being skipped. Host bytes are handed to the firmware when they arrive; a clock read
+    between ticks (the ``Q`` query) is interpolated on the MCU clock's rate.
+    """
 
     def __init__(self, twin: DigitalTwin, firmware: Firmware):
         self.twin = twin
         self.firmware = firmware
+        firmware.clock = self.device_time_now
         self._next_tick = math.floor(twin.mcu_time_s() / TICK_S) * TICK_S + TICK_S
         self._rate = 1.0  # device s per lab s, learned from the twin as it runs
+        self._host_time = twin.true_time_s()
 
     @property
     def true_time(self) -> float:
-        return self.twin.true_time_s()
+        """Lab time (s): the host's clock on a virtual-clock link."""
+        return self._host_time
+
+    def device_time_now(self) -> float:
+        """The MCU clock at the current lab time (interpolated between ticks)."""
+        return self.twin.mcu_time_s() + self._rate * (self._host_time - self.twin.true_time_s())
 
     def receive(self, data: bytes) -> None:
         self.firmware.receive(data)
@@ -48,35 +61,36 @@ class Emulator:
     def take_output(self) -> bytes:
         return self.firmware.take_output()
 
+    def _next_tick_true(self) -> float:
+        twin = self.twin
+        return twin.true_time_s() + (self._next_tick - twin.mcu_time_s()) / self._rate
+
     def run_for(self, dt_true: float) -> None:
         """Let ``dt_true`` s of lab time pass, ticking the firmware on its own clock."""
-        if dt_true < 0:
-            raise ValueError(f"cannot run backwards ({dt_true} s)")
+        if not dt_true >= 0:
+            raise ValueError(f"cannot run for {dt_true} s")
+        target = self._host_time + dt_true
         twin = self.twin
-        target = twin.true_time_s() + dt_true
-        while True:
+        while self._next_tick_true() <= target + _EPS_S:
             t_true, t_dev = twin.true_time_s(), twin.mcu_time_s()
-            remaining = target - t_true
-            if remaining <= _EPS_S:
-                break
-            # device time reached at the target, by the clock rate seen so far
-            if t_dev + self._rate * remaining + _EPS_S >= self._next_tick:
-                twin.advance_to_device_time(self._next_tick)
-                dt_t, dt_d = twin.true_time_s() - t_true, twin.mcu_time_s() - t_dev
-                if dt_t > 1e-6:
-                    self._rate = dt_d / dt_t
-                self.firmware.tick()
-                self._next_tick += TICK_S
-            else:
-                twin.advance(remaining)
-                break
+            twin.advance_to_device_time(self._next_tick)
+            dt_t, dt_d = twin.true_time_s() - t_true, twin.mcu_time_s() - t_dev
+            if dt_t > 1e-6:
+                self._rate = dt_d / dt_t
+            self._host_time = max(self._host_time, twin.true_time_s())
+            self.firmware.tick()
+            self._next_tick += TICK_S
+        self._host_time = max(self._host_time, target)
 
     def run_ticks(self, n: int) -> None:
         """Run exactly ``n`` firmware ticks."""
         for _ in range(n):
-            self.twin.advance_to_device_time(self._next_tick)
-            self.firmware.tick()
-            self._next_tick += TICK_S
+            self.run_for(max(0.0, self._next_tick_true() - self._host_time))
+
+    def finish(self) -> None:
+        """Bring the twin up to the lab time (e.g. before reading its recording)."""
+        if self._host_time > self.twin.true_time_s():
+            self.twin.advance(self._host_time - self.twin.true_time_s())
 
 
 def make_emulator(preset_name: str | TwinSettings = "realistic",
@@ -129,11 +143,8 @@ class LoopbackLink:
         out = self.emulator.take_output()
         end = self.emulator.true_time + max(0.0, timeout)
         while not out and self.emulator.true_time < end - _EPS_S:
-            before = self.emulator.true_time
-            self.emulator.run_for(min(self.step_s, end - before))
+            self.emulator.run_for(min(self.step_s, end - self.emulator.true_time))
             out = self.emulator.take_output()
-            if self.emulator.true_time <= before:  # the twin refused so small a step
-                break
         self.bytes_from_device += len(out)
         return out
 

@@ -71,6 +71,8 @@ class Firmware:
                  spm: CoaxialSPM | None = None, limits: ActuatorLimits = DEVICE_LIMITS,
                  yaw_table: YawTable | None = None):
         self.hw = hw
+        self.clock = hw.mcu_time_s
+        """Reads the MCU clock (s) outside a tick; an emulator may interpolate it."""
         self.variant = variant
         self.spm = spm or CoaxialSPM.device()
         self.limits = limits
@@ -124,7 +126,7 @@ class Firmware:
                 self.print(cmd)
                 continue
             if isinstance(cmd, P.ClockQuery):
-                self.print(P.ClockReply(cmd.tag, int(self.hw.mcu_time_s() * 1e6)))
+                self.print(P.ClockReply(cmd.tag, int(self.clock() * 1e6)))
                 continue
             if self.variant.immediate_stop and isinstance(cmd, (P.EnterIdle, P.DisableMotors)):
                 _, flow = self.fifo.clear()

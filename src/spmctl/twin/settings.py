@@ -327,12 +327,15 @@ def _realistic() -> TwinSettings:
         name="realistic",
         mechanism=MechanismSettings(link_angle_sigma_deg=0.05, joint_azimuth_sigma_deg=0.05,
                                     zero_offset_sigma_deg=0.05),
+        # good lab hardware: the LSM6DSO after a six-position calibration (residual zero-g
+        # offset ~1 mg, scale 0.1 %, cross-axis 0.5 mrad) on a mount aligned against the mocap
+        # (0.05°); the gyro keeps its turn-on bias, which the firmware estimates
         imu=ImuSettings(
             odr_error=0.002,
-            gyro_bias_sigma=0.3 * _DPS, gyro_bias_walk=2e-5, gyro_scale_sigma=0.005,
-            gyro_misalignment_sigma=2e-3,
-            accel_bias_sigma=0.01 * _G, accel_bias_walk=2e-4, accel_scale_sigma=0.005,
-            accel_misalignment_sigma=2e-3, mount_error_sigma=math.radians(0.3)),
+            gyro_bias_sigma=0.3 * _DPS, gyro_bias_walk=2e-5, gyro_scale_sigma=0.002,
+            gyro_misalignment_sigma=5e-4,
+            accel_bias_sigma=0.001 * _G, accel_bias_walk=2e-5, accel_scale_sigma=0.001,
+            accel_misalignment_sigma=5e-4, mount_error_sigma=math.radians(0.05)),
         clock=ClockSettings(period_error_ppm=20.0, tempco_ppm_per_K=0.3, warmup_delta_K=10.0),
         mocap=MocapSettings(clock_error_ppm=5.0, start_offset_s=12.3456, marker_noise_m=3e-4,
                             dropout_prob=0.002),

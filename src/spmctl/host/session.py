@@ -109,13 +109,18 @@ class SessionResult:
 
 
 def fit_clock_rate(t_send, t_recv, t_device) -> float | None:
-    """Device seconds per host second from clock-query round trips (least squares on the
-    round-trip midpoints); None with fewer than 3 replies or less than 1 s of span."""
+    """Device seconds per host second from clock-query round trips: least squares on the
+    round-trip midpoints of the faster half of the replies; None with fewer than 3 replies or
+    less than 1 s of span."""
     t_send, t_recv, t_device = (np.asarray(x, dtype=float) for x in (t_send, t_recv, t_device))
     if len(t_device) < 3:
         return None
+    # replies that took longest to come back carry the most timing noise: keep the faster half
+    rtt = t_recv - t_send
+    keep = rtt <= np.median(rtt) + 1e-4
+    t_send, t_recv, t_device = t_send[keep], t_recv[keep], t_device[keep]
     mid = 0.5 * (t_send + t_recv)
-    if mid[-1] - mid[0] < 1.0:
+    if len(mid) < 3 or mid[-1] - mid[0] < 1.0:
         return None
     slope, _ = np.polyfit(mid - mid[0], t_device - t_device[0], 1)
     return float(slope)

@@ -32,7 +32,7 @@ from scipy.spatial.transform import Rotation
 
 from spmctl.errors import GeometryError, KinematicsError, UnreachableError
 
-__all__ = ["CoaxialSPM"]
+__all__ = ["CoaxialSPM", "quat_xyzw_from_matrix"]
 
 _EZ = np.array([0.0, 0.0, 1.0])
 _U = np.array([0.0, 0.0, -1.0])
@@ -51,7 +51,7 @@ def _wrap(a):
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def _quat_xyzw_from_matrix(m: np.ndarray) -> np.ndarray:
+def quat_xyzw_from_matrix(m: np.ndarray) -> np.ndarray:
     """Quaternions (x, y, z, w) of proper rotation matrices (..., 3, 3), Shepperd's method.
 
     scipy's ``Rotation.from_matrix`` re-orthonormalises and costs 50 µs for one matrix; ours are
@@ -81,7 +81,7 @@ def _quat_xyzw_from_matrix(m: np.ndarray) -> np.ndarray:
 
 
 def _quat_xyzw_from_matrix_single(m) -> list[float]:
-    """Scalar version of ``_quat_xyzw_from_matrix`` for one matrix given as 9 floats (row-major)."""
+    """Scalar version of ``quat_xyzw_from_matrix`` for one matrix given as 9 floats (row-major)."""
     m00, m01, m02, m10, m11, m12, m20, m21, m22 = m
     tr = m00 + m11 + m22
     big = max(m00, m11, m22, tr)
@@ -98,7 +98,7 @@ def _quat_xyzw_from_matrix_single(m) -> list[float]:
 
 
 def _rotation_from_matrix(m: np.ndarray) -> Rotation:
-    return Rotation.from_quat(_quat_xyzw_from_matrix(m))
+    return Rotation.from_quat(quat_xyzw_from_matrix(m))
 
 
 def _expmap(delta: np.ndarray) -> np.ndarray:

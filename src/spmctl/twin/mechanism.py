@@ -20,7 +20,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.errors import KinematicsError, UnreachableError
-from spmctl.kinematics.spm import CoaxialSPM, _quat_xyzw_from_matrix
+from spmctl.kinematics.spm import CoaxialSPM, quat_xyzw_from_matrix
 
 __all__ = ["TrueMechanism"]
 
@@ -224,7 +224,7 @@ class TrueMechanism:
         if t.reshape(-1, 3).shape[0] == 0:
             return Rotation.from_quat(np.empty((0, 4)))
         g = None if guess is None else guess.as_matrix().reshape(-1, 3, 3)[-1]
-        rot = Rotation.from_quat(_quat_xyzw_from_matrix(self.fpk_matrices(t.reshape(-1, 3), g)))
+        rot = Rotation.from_quat(quat_xyzw_from_matrix(self.fpk_matrices(t.reshape(-1, 3), g)))
         return rot[0] if single else rot
 
     def fpk_matrices(self, t: np.ndarray, guess: np.ndarray | None = None) -> np.ndarray:
@@ -241,7 +241,7 @@ class TrueMechanism:
                 raise KinematicsError("built mechanism: forward kinematics failed for actuator "
                                       f"angles {np.degrees(t[idx][~okc][0]).round(3).tolist()}°")
             # guesses: the coarse solutions interpolated (normalised quaternion lerp)
-            q = _quat_xyzw_from_matrix(mc)
+            q = quat_xyzw_from_matrix(mc)
             flip = np.concatenate([[1.0], np.sign(np.einsum("ni,ni->n", q[1:], q[:-1]))])
             q = q * np.cumprod(np.where(flip == 0, 1.0, flip))[:, None]
             pos = np.arange(n) / _COARSE

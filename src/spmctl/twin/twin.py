@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.errors import KinematicsError
-from spmctl.kinematics.spm import CoaxialSPM, _quat_xyzw_from_matrix
+from spmctl.kinematics.spm import CoaxialSPM, quat_xyzw_from_matrix
 from spmctl.twin.clock import LinearClock, McuClock
 from spmctl.twin.hardware import HardwareInterface, ImuSamples
 from spmctl.twin.imu import ImuModel
@@ -148,7 +148,7 @@ class DigitalTwin(HardwareInterface):
             "u_rot", "u_counts", "imu", "mocap")}
         if record:
             self._append_truth(np.array([0.0]), np.array([0.0]),
-                               _quat_xyzw_from_matrix(self._pose_m[None]), self._theta0[None],
+                               quat_xyzw_from_matrix(self._pose_m[None]), self._theta0[None],
                                np.zeros((1, 3), np.int64), np.zeros((1, 3)))
 
     # ------------------------------------------------------------------ firmware side
@@ -195,7 +195,7 @@ class DigitalTwin(HardwareInterface):
         return self._t
 
     def true_pose(self) -> Rotation:
-        return Rotation.from_quat(_quat_xyzw_from_matrix(self._pose_m))
+        return Rotation.from_quat(quat_xyzw_from_matrix(self._pose_m))
 
     def true_actuator_angles(self) -> np.ndarray:
         return self._theta0 + self._rad_per_step * self.steppers.rotor_now()
@@ -329,7 +329,7 @@ class DigitalTwin(HardwareInterface):
         if self._record:
             ip = sl["phys"]
             if len(ip):
-                self._append_truth(phys_t, td[ip], _quat_xyzw_from_matrix(mats[ip]), theta[ip],
+                self._append_truth(phys_t, td[ip], quat_xyzw_from_matrix(mats[ip]), theta[ip],
                                    np.floor(motion.phase(td[ip]) + 0.5).astype(np.int64),
                                    rotor[ip])
             iu = sl["upd"]
@@ -340,7 +340,7 @@ class DigitalTwin(HardwareInterface):
                 r["u_cmd"].append(np.asarray(speeds, dtype=float))
                 r["u_eff"].append(self.steppers.effective_rate(speeds)
                                   if self.steppers.enabled else np.zeros_like(speeds))
-                r["u_rot"].append(_quat_xyzw_from_matrix(mats[iu]))
+                r["u_rot"].append(quat_xyzw_from_matrix(mats[iu]))
                 r["u_counts"].append(np.floor(motion.phase(td[iu]) + 0.5).astype(np.int64))
 
     def _append_truth(self, t, td, rot, theta, counts, rotor) -> None:

@@ -1,0 +1,178 @@
+"""Estimators on the digital twin: geodesic error on open-loop YPRT, per hardware preset.
+
+A measurement script (not a benchmark module): it runs the twin open loop along the seed's
+YPRT trial (``run_open_loop``, 50 Hz, (45, 30, 30) deg/s ramps), takes the IMU samples the
+firmware would read and feeds them to ``mekf`` and ``seed-ekf`` with the same inputs:
+
+* yaw from forward kinematics as the device firmware makes it (``device/firmware.py``): on the
+  last IMU sample of each 20 ms tick, ``CoaxialSPM.device().fpk(theta)`` of the nominal geometry
+  with ``theta = origin + step * counts``, the counts at the tick carried back to the sample
+  with the step rates in force (the firmware knows the rates it set); and, for comparison,
+  the true yaw at every sample;
+* the lever arm the firmware knows (``settings.imu.lever_arm_m``); the gyro bias unknown to the
+  filters (mekf estimates it; the seed's EKF has none).
+
+Error: geodesic angle |log(R_true^-1 R_est)| (rad) at each IMU sample after the first
+``--skip`` seconds of the trajectory, the truth interpolated (slerp) from the twin's 1 kHz record
+to the sample's lab time. The estimate is of the sensor frame, so a mounting error of the
+sensor stays in the figure.
+
+    .venv/bin/python benchmarks/estimation_twin.py [--presets ideal realistic thesis]
+        [--seed 1] [--skip 3] [--figure docs/figures/estimation_twin.png] [--json]
+
+Also prints the cost of one ``Mekf.update`` call (µs), the way the device emulator calls it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from spmctl.estimation import estimate, make_estimator
+from spmctl.kinematics.spm import CoaxialSPM
+from spmctl.rotations import ypr_from_rotation
+from spmctl.trajectory import trial
+from spmctl.twin import DigitalTwin, run_open_loop
+
+
+def twin_inputs(preset: str, seed: int = 1, trial_name: str = "YPRT",
+                duration_s: float | None = None) -> dict:
+    """Run the twin open loop on ``trial_name``; returns the estimator inputs and the truth.
+
+    Keys: t (N,) device s; t_true (N,) lab s; gyro, accel (N, 3); yaw_fk (N,) rad, NaN except
+    on the last sample of each tick; yaw_true (N,) rad; truth Rotation (N); t_traj0: lab time
+    of the trajectory's first tick; lever_arm_m (3,).
+    """
+    tw = DigitalTwin(preset, seed=seed)
+    traj = trial(trial_name)
+    run = run_open_loop(tw, traj)
+    rec = tw.recording()
+    imu, truth, upd = rec.imu, rec.truth, rec.updates
+    # truth at each IMU sample's lab time
+    slerp = Slerp(truth.t_true, truth.rotation)
+    t_true = np.clip(imu.t_true, truth.t_true[0], truth.t_true[-1])
+    r_true = slerp(t_true)
+    # yaw as the firmware makes it: per tick, on the last sample read at that tick
+    spm = CoaxialSPM.device()
+    step = tw.settings.stepper.rad_per_step
+    yaw_fk = np.full(len(imu), np.nan)
+    ticks = upd.t_device
+    last = np.searchsorted(imu.t_device, ticks, side="right") - 1  # last sample at each tick
+    idx, theta = [], []
+    for j in range(1, len(ticks)):
+        k = last[j]
+        if k < 0 or (j > 1 and k == last[j - 1]):
+            continue
+        speeds = upd.commanded[j - 1]  # in force since the previous tick
+        counts = upd.counts[j] - speeds * (ticks[j] - imu.t_device[k])
+        idx.append(k)
+        theta.append(spm.actuator_origin + step * counts)
+    poses = spm.fpk(np.array(theta))
+    yaw_fk[np.array(idx)] = ypr_from_rotation(poses)[:, 0]
+    t0 = upd.t_true[len(upd.t_true) - len(run.schedule.t_device)]
+    return {"t": imu.t_device, "t_true": imu.t_true, "gyro": imu.gyro, "accel": imu.accel,
+            "yaw_fk": yaw_fk, "yaw_true": ypr_from_rotation(r_true)[:, 0], "truth": r_true,
+            "t_traj0": float(t0), "lever_arm_m": np.asarray(tw.settings.imu.lever_arm_m)}
+
+
+def geodesic(est: Rotation, truth: Rotation) -> np.ndarray:
+    return (truth.inv() * est).magnitude()
+
+
+def run_methods(d: dict, skip_s: float = 3.0, mekf_settings: dict | None = None) -> dict:
+    """mekf and seed-ekf with FK yaw and with true yaw; p95/mean/max of the geodesic error."""
+    sel = d["t_true"] >= d["t_traj0"] + skip_s
+    out = {}
+    for yaw_name in ("yaw_fk", "yaw_true"):
+        for method in ("mekf", "seed-ekf"):
+            kw = {}
+            if method == "mekf":
+                kw = {"lever_arm_m": tuple(d["lever_arm_m"])} | dict(mekf_settings or {})
+            est = estimate(d["t"], d["gyro"], d["accel"], d[yaw_name], method=method, **kw)
+            e = geodesic(est, d["truth"])
+            out[(method, yaw_name)] = {"p95": float(np.percentile(e[sel], 95)),
+                                       "mean": float(np.mean(e[sel])),
+                                       "max": float(np.max(e[sel])), "error": e}
+    return out
+
+
+def time_update(d: dict, n: int = 3000) -> float:
+    """µs per ``Mekf.update`` call (per-sample interface, as the firmware calls it)."""
+    est = make_estimator("mekf", lever_arm_m=tuple(d["lever_arm_m"]))
+    t, g, a, y = d["t"], d["gyro"], d["accel"], d["yaw_fk"]
+    n = min(n, len(t))
+    yaws = [None if np.isnan(v) else float(v) for v in y[:n]]
+    t0 = time.perf_counter()
+    for k in range(n):
+        est.update(t[k], g[k], a[k], yaws[k])
+    return (time.perf_counter() - t0) / n * 1e6
+
+
+def figure(results: dict, data: dict, path: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    presets = list(results)
+    fig, axes = plt.subplots(len(presets), 1, figsize=(9, 2.6 * len(presets)), sharex=True,
+                             squeeze=False)
+    for ax, p in zip(axes[:, 0], presets):
+        d, r = data[p], results[p]
+        tt = d["t_true"] - d["t_traj0"]
+        ax.semilogy(tt, np.maximum(r[("seed-ekf", "yaw_fk")]["error"], 1e-5), lw=0.7,
+                    color="tab:red", label="seed-ekf (FK yaw)")
+        ax.semilogy(tt, np.maximum(r[("mekf", "yaw_true")]["error"], 1e-5), lw=0.7,
+                    color="tab:gray", label="mekf (true yaw)")
+        ax.semilogy(tt, np.maximum(r[("mekf", "yaw_fk")]["error"], 1e-5), lw=0.8,
+                    color="tab:blue", label="mekf (FK yaw)")
+        ax.axhline(0.005, color="k", ls="--", lw=0.7)
+        ax.set_ylabel("geodesic error (rad)")
+        ax.set_title(f"{p}: YPRT open loop, p95 mekf "
+                     f"{r[('mekf', 'yaw_fk')]['p95'] * 1e3:.2f} mrad, seed-ekf "
+                     f"{r[('seed-ekf', 'yaw_fk')]['p95'] * 1e3:.0f} mrad", fontsize=9)
+        ax.set_xlim(0, tt.max())
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0, 0].legend(fontsize=8, loc="upper right", ncol=3)
+    axes[-1, 0].set_xlabel("time from trajectory start (s, lab)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--presets", nargs="+", default=["ideal", "realistic", "thesis"])
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--skip", type=float, default=3.0, help="s of trajectory left out")
+    ap.add_argument("--figure", default=None)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    results, data = {}, {}
+    for p in args.presets:
+        data[p] = twin_inputs(p, args.seed)
+        results[p] = run_methods(data[p], args.skip)
+    us = time_update(data[args.presets[0]])
+    if args.json:
+        print(json.dumps({p: {f"{m}/{y}": {k: v for k, v in r.items() if k != "error"}
+                              for (m, y), r in res.items()} for p, res in results.items()}
+                         | {"mekf_update_us": us}, indent=1))
+    else:
+        print(f"YPRT open loop, seed {args.seed}, error after {args.skip:g} s "
+              "(geodesic, rad: p95 / mean / max)")
+        print(f"{'preset':<10} {'method':<9} {'FK yaw (firmware)':>26} {'true yaw':>26}")
+        for p, res in results.items():
+            for m in ("mekf", "seed-ekf"):
+                a, b = res[(m, "yaw_fk")], res[(m, "yaw_true")]
+                print(f"{p:<10} {m:<9} {a['p95']:8.4f} {a['mean']:8.4f} {a['max']:8.4f} "
+                      f"{b['p95']:8.4f} {b['mean']:8.4f} {b['max']:8.4f}")
+        print(f"Mekf.update: {us:.0f} µs per call")
+    if args.figure:
+        figure(results, data, args.figure)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,271 @@
+"""``spmctl device`` (the emulated device on a pseudo-terminal), ``spmctl stream`` (one host
+session against any port) and ``spmctl console`` (an interactive serial terminal)."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import threading
+import time
+from datetime import datetime
+from pathlib import Path
+
+import typer
+from rich.console import Console
+
+from spmctl.cli.app import app
+from spmctl.errors import SpmError
+
+_err = Console(stderr=True)
+
+
+def _preset(preset_name: str, config: Path | None):
+    from spmctl.twin.settings import PRESETS, load_settings, preset
+
+    if preset_name.lower() not in PRESETS:
+        raise typer.BadParameter(f"unknown preset {preset_name!r}; choose one of "
+                                 f"{', '.join(PRESETS)}", param_hint="--preset")
+    settings = preset(preset_name)
+    if config is not None:
+        try:
+            settings = load_settings(config, base=settings)
+        except (SpmError, OSError) as exc:
+            raise typer.BadParameter(str(exc), param_hint="--config") from None
+    return settings
+
+
+def _firmware(name: str):
+    from spmctl.device.variants import VARIANTS
+
+    if name not in VARIANTS:
+        raise typer.BadParameter(f"unknown firmware {name!r}; choose one of "
+                                 f"{', '.join(VARIANTS)}", param_hint="--firmware")
+    return name
+
+
+@app.command("device")
+def device_cmd(
+    preset_name: str = typer.Option("realistic", "--preset", help="Hardware preset of the twin."),
+    firmware: str = typer.Option("spmctl", "--firmware", help="Firmware variant: spmctl or seed."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of every random draw of the twin."),
+    config: Path | None = typer.Option(None, "--config", help="TOML settings over the preset."),
+    duration: float | None = typer.Option(None, "--duration", min=0.1,
+                                          help="Stop after this many seconds (default: until "
+                                               "Ctrl-C or SIGTERM)."),
+    out: Path | None = typer.Option(None, "--out",
+                                    help="On exit, write the twin's recordings (truth, IMU, "
+                                         "VICON-style mocap CSV) into this folder."),
+) -> None:
+    """Start the emulated device on a pseudo-terminal; the first output line is its path."""
+    from spmctl.device.emulator import make_emulator
+    from spmctl.device.pty import PtyDevice, serve_pty
+
+    settings = _preset(preset_name, config)
+    _firmware(firmware)
+    emu = make_emulator(settings, firmware, seed=seed, record=out is not None)
+    pty = PtyDevice()
+    print(pty.path, flush=True)
+    _err.print(f"emulated device ({firmware} firmware on the {settings.name} twin, seed {seed}) "
+               f"on {pty.path}; Ctrl-C to stop")
+    stop = threading.Event()
+
+    def _on_signal(signum, frame):  # noqa: ARG001
+        stop.set()
+
+    signal.signal(signal.SIGTERM, _on_signal)
+    try:
+        serve_pty(emu, pty, duration_s=duration, should_stop=stop.is_set)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        pty.close()
+        if out is not None:
+            from spmctl.twin.recording import write_recording
+
+            emu.finish()
+            files = write_recording(emu.twin.recording(), out, emu.twin.settings, seed)
+            _err.print(f"recordings written to {out} ({len(files)} files)")
+
+
+@app.command("stream")
+def stream_cmd(
+    port: str = typer.Option(..., "--port", help="Serial device path (/dev/ttyACM0, /dev/pts/7) "
+                                                 "or any pyserial URL."),
+    trial_name: str = typer.Option("YPRT", "--trial", help="Trial from the seed's catalogue."),
+    trajectory: Path | None = typer.Option(None, "--trajectory",
+                                           help="Custom trajectory CSV (t, yaw, pitch, roll in "
+                                                "s, rad; rates optional) instead of --trial."),
+    mode: str = typer.Option("closed", "--mode", help="closed or open."),
+    baud: int = typer.Option(115200, "--baud", min=1, help="Baud rate."),
+    out: Path | None = typer.Option(None, "--out", help="Run folder (default runs/<time>)."),
+    clock_correction: bool = typer.Option(True, "--clock-correction/--no-clock-correction",
+                                          help="Estimate the device clock rate (Q queries) and "
+                                               "stretch the trajectory to match."),
+    telemetry: int = typer.Option(1, "--telemetry", min=0,
+                                  help="Telemetry every N ticks (0: do not ask; a seed device "
+                                       "does not know the command)."),
+    home_timeout: float = typer.Option(60.0, "--home-timeout", min=0.1, help="s to wait for #F."),
+    as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+) -> None:
+    """One session: enable, home, go to the start pose, stream at 50 Hz with XON/XOFF, stop."""
+    from rich.progress import Progress
+
+    from spmctl.host.link import LinkLost, open_link
+    from spmctl.host.session import SessionSettings, run_session
+    from spmctl.trajectory import TRIALS, check_trajectory, from_csv, trial
+    from spmctl.kinematics.spm import CoaxialSPM
+    from spmctl.control import DEVICE_LIMITS
+
+    if mode not in ("closed", "open"):
+        raise typer.BadParameter(f"{mode!r} is not 'closed' or 'open'", param_hint="--mode")
+    try:
+        if trajectory is not None:
+            traj = from_csv(trajectory)
+        elif trial_name.upper() in TRIALS:
+            traj = trial(trial_name)
+        else:
+            raise typer.BadParameter(f"unknown trial {trial_name!r}; choose one of "
+                                     f"{', '.join(TRIALS)}", param_hint="--trial")
+        check_trajectory(traj, CoaxialSPM.device(), max_actuator_rate=DEVICE_LIMITS.max_rate)
+    except SpmError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--trajectory/--trial") from None
+    run_dir = out or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S")
+    try:
+        link = open_link(port, baud)
+    except LinkLost as exc:
+        _err.print(f"[red]{exc}[/]")
+        raise typer.Exit(2) from None
+    settings = SessionSettings(mode=mode, clock_correction=clock_correction,
+                               telemetry_period_ticks=telemetry or None,
+                               home_timeout_s=home_timeout)
+    with Progress(console=_err, transient=True) as progress:
+        task = progress.add_task(f"streaming {traj.name} ({mode} loop)", total=len(traj))
+
+        def _progress(k, n):
+            progress.update(task, completed=k, total=n)
+
+        res = run_session(link, traj, run_dir, settings, meta={"port": port, "baud": baud},
+                          progress=_progress)
+    link.close()
+    if as_json:
+        print(json.dumps(res.to_dict(), indent=2))
+    else:
+        colour = "green" if res.outcome == "completed" else "red"
+        _err.print(f"[{colour}]{res.outcome}[/] {res.message} — {res.lines_sent} lines sent, "
+                   f"XOFF {res.xoff_count}×, FIFO peak {res.max_fifo_bytes} B, "
+                   f"clock rate {res.clock_rate}; recording in {res.run_dir}")
+    if res.outcome != "completed":
+        raise typer.Exit(1)
+
+
+@app.command("console")
+def console_cmd(
+    port: str = typer.Option(..., "--port", help="Serial device path or pyserial URL."),
+    baud: int = typer.Option(115200, "--baud", min=1, help="Baud rate."),
+    log: Path | None = typer.Option(None, "--log", help="Record the session into this folder."),
+) -> None:
+    """Interactive terminal: type commands (history with the arrow keys), see replies decoded.
+
+    Lines are checked locally with the protocol's parser before they are sent, so a typo is
+    reported at once and never reaches the device; ``#F``, error lines and XON/XOFF are shown.
+    Ctrl-D or ``quit`` leaves.
+    """
+    from spmctl import protocol as P
+    from spmctl.host.link import LinkLost, open_link
+    from spmctl.host.recorder import Recorder
+
+    try:
+        import readline  # noqa: F401  (arrow-key history for input())
+
+        hist = Path.home() / ".spmctl_history"
+        try:
+            readline.read_history_file(hist)
+        except OSError:
+            pass
+    except ImportError:  # pragma: no cover - not on every platform
+        readline, hist = None, None
+    try:
+        link = open_link(port, baud)
+    except LinkLost as exc:
+        _err.print(f"[red]{exc}[/]")
+        raise typer.Exit(2) from None
+    rec = Recorder(log, meta={"port": port, "console": True}) if log else None
+    out = Console()
+    stop = threading.Event()
+    lost = threading.Event()
+
+    def _show(raw: bytes) -> None:
+        reply = P.parse_reply(raw)
+        text = raw.decode("latin-1")
+        if isinstance(reply, P.Finished):
+            out.print(f"[green]{text}[/]  movement finished")
+        elif isinstance(reply, P.ErrorReply):
+            desc = P.ERROR_DESCRIPTIONS.get(reply.code, "")
+            out.print(f"[red]{text}[/]  ({desc})")
+        elif isinstance(reply, P.BadReply):
+            out.print(f"[yellow]{text}[/]  (unreadable: {reply.reason})")
+        else:
+            out.print(text)
+
+    def _reader() -> None:
+        splitter = P.LineSplitter(strip_flow_control=True, max_line_bytes=P.MAX_REPLY_BYTES)
+        while not stop.is_set():
+            try:
+                data = link.read(0.05)
+            except LinkLost as exc:
+                out.print(f"[red]link lost: {exc}[/]")
+                lost.set()
+                return
+            for ev in splitter.feed(data):
+                now = link.now()
+                if isinstance(ev, P.FlowByte):
+                    out.print("[cyan][XOFF][/]" if ev.xoff else "[cyan][XON][/]")
+                    if rec:
+                        rec.line(now, "xoff" if ev.xoff else "xon", "")
+                elif isinstance(ev, P.OverlongLine):
+                    out.print(f"[yellow]overlong line ({ev.n_bytes} bytes) discarded[/]")
+                else:
+                    if rec:
+                        rec.line(now, "rx", ev.data)
+                    _show(ev.data)
+
+    thread = threading.Thread(target=_reader, daemon=True)
+    thread.start()
+    out.print(f"connected to {port}; type commands (E, H, P, MY100P0R0, ...), 'quit' to leave")
+    try:
+        while not lost.is_set():
+            try:
+                line = input()
+            except EOFError:
+                break
+            line = line.strip()
+            if line in ("quit", "exit"):
+                break
+            if not line:
+                continue
+            cmd = P.parse_command(line)
+            if isinstance(cmd, P.ErrorReply):
+                out.print(f"[red]not sent:[/] {P.format_reply(cmd)}")
+                continue
+            try:
+                data = P.encode_command(cmd)
+                link.write(data)
+                if rec:
+                    rec.line(link.now(), "tx", data.rstrip(b"\n"))
+            except LinkLost as exc:
+                out.print(f"[red]link lost: {exc}[/]")
+                break
+    except KeyboardInterrupt:
+        pass
+    finally:
+        stop.set()
+        thread.join(timeout=1.0)
+        link.close()
+        if rec:
+            rec.close()
+        if readline is not None and hist is not None:
+            try:
+                readline.write_history_file(hist)
+            except OSError:
+                pass

@@ -19,19 +19,27 @@ G = 9.80665
 EZ = np.array([0.0, 0.0, 1.0])
 
 
-def imu_from_rotations(t, rot: Rotation, lever=None):
+def imu_from_rotations(t, rot: Rotation, lever=None, forward=False):
     """Exact body-frame gyro and specific force for a sampled rotation trajectory.
 
-    The gyro at sample k is the constant body rate that carries R_k to R_{k+1} (the last one
-    repeats), so midpoint integration of a constant-rate motion is exact.
+    Samples are means over the interval that ends at their timestamp, as a sensor's digital
+    filter (and the twin's IMU) gives them: the gyro at sample k is the constant body rate that
+    carries R_{k-1} to R_k (the first repeats the second), the gravity part of the specific
+    force is the mean of R^T (0, 0, g) over the interval (to second order, the mean of its
+    ends), the tangential part uses the change of the rate from the previous interval.
+    ``forward=True``: the seed's model instead, x_{k+1} = F(gyro_k) x_k: the gyro at sample k
+    carries R_k to R_{k+1} (the last repeats) and the specific force is R_k^T (0, 0, g).
     """
     rel = rot[:-1].inv() * rot[1:]
     w = rel.as_rotvec() / np.diff(t)[:, None]
-    gyro = np.vstack([w, w[-1:]])
-    accel = rot.inv().apply(G * EZ)
+    up = rot.inv().apply(G * EZ)
+    if forward:
+        return np.vstack([w, w[-1:]]), up
+    gyro = np.vstack([w[:1], w])
+    accel = np.vstack([up[:1], 0.5 * (up[1:] + up[:-1])])
     if lever is not None:
         r = np.asarray(lever, dtype=float)
-        alpha = np.gradient(gyro, t, axis=0)
+        alpha = np.vstack([np.zeros((1, 3)), np.diff(gyro, axis=0) / np.diff(t)[:, None]])
         accel = accel + np.cross(gyro, np.cross(gyro, r)) + np.cross(alpha, r)
     return gyro, accel
 
@@ -143,7 +151,7 @@ def test_seed_ekf_fails_at_the_yaw_wrap():
     t = np.arange(1000) * 0.02
     ypr = wrap_crossing(t)
     rot = Rotation.from_euler("ZYX", ypr)
-    gyro, accel = imu_from_rotations(t, rot)
+    gyro, accel = imu_from_rotations(t, rot, forward=True)
     yaw = wrap_angle(ypr[:, 0])
     start = tuple(seed_quat_wxyz_from_ypr(*ypr[0]))  # started at the truth
     est = estimate(t, gyro, accel, yaw, method="seed-ekf", seed_centripetal=False,

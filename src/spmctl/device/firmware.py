@@ -105,6 +105,7 @@ class Firmware:
         self._last_imu = (np.zeros(3), np.array([0.0, 0.0, 9.80665]))
         self._last_t = None
         self.out_of_bounds_events = 0
+        self.out_of_bounds_reason = ""
         self._reset_estimator(Rotation.identity())
 
     # ------------------------------------------------------------------ host I/O
@@ -236,8 +237,9 @@ class Firmware:
         self.speeds = np.zeros(3)
         self.hw.set_speeds(self.speeds)
 
-    def out_of_bounds(self) -> None:
+    def out_of_bounds(self, reason: str = "") -> None:
         self.out_of_bounds_events += 1
+        self.out_of_bounds_reason = reason
         self.halt()
         self.motors_on = False
         self.hw.disable_motors()
@@ -284,7 +286,7 @@ class Firmware:
         elif isinstance(cmd, P.MovePosition):
             rot = rotation_from_ypr(cmd.ypr)
             if self.variant.check_targets and not self._target_ok(rot):
-                self.out_of_bounds()
+                self.out_of_bounds("position target outside the workspace")
                 return
             self.target = rot
             self.position_reported = False
@@ -292,7 +294,7 @@ class Firmware:
         elif isinstance(cmd, P.MoveTrajectory):
             rot = rotation_from_ypr(cmd.ypr)
             if self.variant.check_targets and not self._target_ok(rot):
-                self.out_of_bounds()
+                self.out_of_bounds("trajectory pose outside the workspace")
                 return
             self.ref_rot = rot
             self.ref_omega = omega_from_ypr_rate(cmd.ypr, cmd.ypr_rate)
@@ -362,7 +364,7 @@ class Firmware:
         else:
             ok = self._estimate(t_now)
             if not ok and moving and self.motors_on:
-                self.out_of_bounds()
+                self.out_of_bounds("no pose for the actuator angles (or arms too close)")
             elif self.state == P.DeviceState.HOME:
                 self._home_step(t_now)
             elif self.state == P.DeviceState.POSITION:

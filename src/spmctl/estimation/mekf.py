@@ -82,6 +82,12 @@ class MekfSettings:
         | |f| - g | below rest_accel_threshold (m/s^2), the gyro sample is used as a direct
         measurement of the bias (zero-rate update, noise gyro_noise/sqrt(dt)); rest_min_s = inf
         turns it off.
+    imu_samples: what a sample means in time. "interval": gyro and accelerometer samples are
+        means over the interval that ends at their timestamp (what a sensor's digital
+        low-pass/decimation filter gives, and what the twin's IMU reports): the attitude is
+        propagated with the sample's own rate and the accelerometer is referred from the
+        interval's middle to its end. "instant": instantaneous samples: the rate between two
+        samples is their mean (trapezoid) and the accelerometer belongs to the timestamp.
     """
 
     gyro_noise: float = 1e-3
@@ -104,8 +110,12 @@ class MekfSettings:
     rest_gyro_threshold: float = 0.05
     rest_accel_threshold: float = 0.5
     rest_min_s: float = 1.0
+    imu_samples: str = "interval"
 
     def __post_init__(self):
+        if self.imu_samples not in ("interval", "instant"):
+            raise ConfigError(f"MekfSettings.imu_samples must be 'interval' or 'instant', "
+                              f"got {self.imu_samples!r}")
         positive = ("gyro_noise", "accel_noise", "accel_adaptive_tau_s", "yaw_noise", "gravity", "initial_attitude_std",
                     "initial_bias_std", "accel_norm_gate", "accel_chi2_gate", "yaw_chi2_gate")
         for name in positive:
@@ -177,6 +187,10 @@ class Mekf(Estimator):
     def __init__(self, settings=None, record: bool = False, **overrides):
         self.record = bool(record)
         super().__init__(settings, **overrides)
+        s = self.settings
+        self._interval = s.imu_samples == "interval"
+        self._g = float(s.gravity)
+        self._lever_f = tuple(float(x) for x in s.lever_arm_m)
 
     # --------------------------------------------------------------- state access
     @property
@@ -223,6 +237,9 @@ class Mekf(Estimator):
         self._rs = np.eye(3)  # strapdown frame of the pre-filter
         self._z1 = None
         self._z2 = None
+        self._biquad_dt = None
+        self._steps = 0
+        self._f = np.eye(6)  # state transition, blocks rewritten each step
         self.rejected_accel = 0
         self.rejected_yaw = 0
         self.history: list[MekfStep] = []
@@ -246,18 +263,28 @@ class Mekf(Estimator):
 
     def _still(self, gyro: np.ndarray, accel: np.ndarray) -> bool:
         s = self.settings
-        return (float(gyro @ gyro) < s.rest_gyro_threshold ** 2 and
-                abs(float(np.linalg.norm(accel)) - s.gravity) < s.rest_accel_threshold)
+        gx, gy, gz = gyro
+        ax, ay, az = accel
+        return (gx * gx + gy * gy + gz * gz < s.rest_gyro_threshold ** 2 and
+                abs(math.sqrt(ax * ax + ay * ay + az * az) - s.gravity) < s.rest_accel_threshold)
+
+    def _biquad(self, dt: float) -> tuple[float, ...]:
+        """Coefficients (b0, b1, b2, a1, a2) of the second-order Butterworth low-pass at dt."""
+        if self._biquad_dt is not None and abs(dt - self._biquad_dt) <= 1e-9 * dt:
+            return self._coef
+        wc = math.tan(math.pi * min(self.settings.accel_prefilter_hz * dt, 0.49))
+        k1, k2 = math.sqrt(2.0) * wc, wc * wc
+        a0 = 1.0 + k1 + k2
+        self._coef = (k2 / a0, 2.0 * k2 / a0, k2 / a0, 2.0 * (k2 - 1.0) / a0,
+                      (1.0 - k1 + k2) / a0)
+        self._biquad_dt = dt
+        return self._coef
 
     def _prefilter(self, f: np.ndarray, phi: np.ndarray, dt: float) -> np.ndarray:
         """Second-order Butterworth low-pass of f (body, m/s^2) in the strapdown frame."""
         self._rs = self._rs @ phi
         x = self._rs @ f
-        wc = math.tan(math.pi * min(self.settings.accel_prefilter_hz * dt, 0.49))
-        k1, k2 = math.sqrt(2.0) * wc, wc * wc
-        a0 = 1.0 + k1 + k2
-        b0, b1, b2 = k2 / a0, 2.0 * k2 / a0, k2 / a0
-        a1, a2 = 2.0 * (k2 - 1.0) / a0, (1.0 - k1 + k2) / a0
+        b0, b1, b2, a1, a2 = self._biquad(dt)
         if self._z1 is None:  # start in steady state on the first sample
             self._z1 = (1.0 - b0) * x
             self._z2 = (b2 - a2) * x
@@ -273,32 +300,36 @@ class Mekf(Estimator):
             self.history.append(step)
 
     def _inject(self, dx: np.ndarray) -> None:
-        dth = dx[:3]
-        self._r = self._r @ expmap(dth)
+        """Move the nominal state by the error-state correction dx (6,) and reset P."""
+        x, y, z = float(dx[0]), float(dx[1]), float(dx[2])
+        self._r = self._r @ _expmap3(x, y, z)
         self._b = self._b + dx[3:]
-        # covariance reset for the moved linearisation point (first order)
-        g = np.eye(6)
-        g[:3, :3] -= 0.5 * skew(dth)
-        self._p = g @ self._p @ g.T
-
-    def _kalman(self, h: np.ndarray, y: np.ndarray, rn: np.ndarray, s_inv: np.ndarray) -> None:
+        # covariance reset for the moved linearisation point (first order):
+        # G = blockdiag(I - [dtheta/2]x, I)
+        a = np.array([[1.0, 0.5 * z, -0.5 * y], [-0.5 * z, 1.0, 0.5 * x],
+                      [0.5 * y, -0.5 * x, 1.0]])
         p = self._p
-        k = p @ h.T @ s_inv
-        ikh = np.eye(6) - k @ h
-        self._p = ikh @ p @ ikh.T + k @ rn @ k.T  # Joseph form
-        self._inject(k @ y)
+        p[:3, :] = a @ p[:3, :]
+        p[:, :3] = p[:, :3] @ a.T
 
     def _step(self, t, dt, gyro, accel, yaw):
         s = self.settings
-        # ---- predict
-        omega_mid = 0.5 * (gyro + self._gyro_prev) - self._b
-        phi = expmap(omega_mid * dt)
+        g = self._g
+        b = self._b
+        # ---- predict: the rate over the interval that ends at this sample
+        if self._interval:
+            omega_int = gyro - b
+        else:
+            omega_int = 0.5 * (gyro + self._gyro_prev) - b
+        wx, wy, wz = float(omega_int[0]) * dt, float(omega_int[1]) * dt, float(omega_int[2]) * dt
+        phi = _expmap3(wx, wy, wz)
         self._r = self._r @ phi
-        f = np.eye(6)
+        f = self._f
         f[:3, :3] = phi.T
-        f[:3, 3:] = -dt * np.eye(3)
+        f[0, 3] = f[1, 4] = f[2, 5] = -dt
         p = f @ self._p @ f.T
-        qa = (s.gyro_noise ** 2 + s.gyro_rate_noise ** 2 * float(omega_mid @ omega_mid)) * dt
+        w2 = (wx * wx + wy * wy + wz * wz) / (dt * dt)
+        qa = (s.gyro_noise ** 2 + s.gyro_rate_noise ** 2 * w2) * dt
         qb = s.gyro_bias_walk ** 2 * dt
         p[0, 0] += qa
         p[1, 1] += qa
@@ -315,77 +346,126 @@ class Mekf(Estimator):
             self._t_still = None
         at_rest = self._t_still is not None and t - self._t_still >= s.rest_min_s
         if at_rest:
-            h = np.zeros((3, 6))
-            h[:, 3:] = np.eye(3)
-            rn = (s.gyro_noise ** 2 / dt) * np.eye(3)
-            s_inv = np.linalg.inv(self._p[3:, 3:] + rn)
-            self._kalman(h, gyro - self._b, rn, s_inv)
+            rn = s.gyro_noise ** 2 / dt
+            pbb = p[3:, 3:]
+            sm = pbb.copy()
+            sm[0, 0] += rn
+            sm[1, 1] += rn
+            sm[2, 2] += rn
+            k = p[:, 3:] @ np.linalg.inv(sm)  # (6, 3)
+            dx = k @ (gyro - b)
+            self._p = p - k @ p[3:, :]
+            self._inject(dx)
         omega = gyro - self._b
-        # ---- accelerometer
-        fc = accel
+        # ---- accelerometer: gravity in the body frame at this sample's time
+        ax, ay, az = float(accel[0]), float(accel[1]), float(accel[2])
         if self._use_lever:
-            alpha = (omega - self._omega_prev) / dt
-            r = self._lever
-            fc = accel - np.cross(omega, np.cross(omega, r)) - np.cross(alpha, r)
-        self._gyro_prev = gyro.copy()
+            ox, oy, oz = float(omega[0]), float(omega[1]), float(omega[2])
+            op = self._omega_prev
+            alx, aly, alz = ((ox - op[0]) / dt, (oy - op[1]) / dt, (oz - op[2]) / dt)
+            rx, ry, rz = self._lever_f
+            # c = omega x r; f_c = f - omega x c - alpha x r
+            cx, cy, cz = oy * rz - oz * ry, oz * rx - ox * rz, ox * ry - oy * rx
+            ax -= (oy * cz - oz * cy) + (aly * rz - alz * ry)
+            ay -= (oz * cx - ox * cz) + (alz * rx - alx * rz)
+            az -= (ox * cy - oy * cx) + (alx * ry - aly * rx)
+        if self._interval:
+            # an interval mean sees gravity at the interval's middle: turn it by half the
+            # interval's rotation to this sample's attitude, v_end = exp(-[w dt/2]x) v_mid
+            hx, hy, hz = 0.5 * wx, 0.5 * wy, 0.5 * wz
+            ax, ay, az = (ax - (hy * az - hz * ay), ay - (hz * ax - hx * az),
+                          az - (hx * ay - hy * ax))
+        self._gyro_prev = gyro
         self._omega_prev = omega
+        fc = np.array([ax, ay, az])
         if s.accel_prefilter_hz > 0.0:
             fc = self._prefilter(fc, phi, dt)
-        norm = float(np.linalg.norm(fc))
-        dev = abs(norm - s.gravity)
-        hvec = self._r[2, :]  # R^T e_z: predicted body-frame up
-        a_innov = fc - s.gravity * hvec
+        r = self._r
+        h0, h1, h2 = float(r[2, 0]), float(r[2, 1]), float(r[2, 2])  # R^T e_z: body up
+        a_innov = fc - g * r[2, :]
+        i0, i1, i2 = float(a_innov[0]), float(a_innov[1]), float(a_innov[2])
         # dynamic-acceleration power (m^2/s^4 per axis), low-passed over accel_adaptive_tau_s
         lam = min(1.0, dt / s.accel_adaptive_tau_s)
-        self._dyn += lam * (float(a_innov @ a_innov) / 3.0 - self._dyn)
+        self._dyn += lam * ((i0 * i0 + i1 * i1 + i2 * i2) / 3.0 - self._dyn)
         var = s.accel_noise ** 2 + s.accel_adaptive * self._dyn
         sigma = math.sqrt(var)
         a_nis = math.nan
-        if dev > s.accel_norm_gate:
+        fn = float(np.sqrt(fc @ fc))
+        if abs(fn - g) > s.accel_norm_gate:
             a_status = "norm-gate"
         else:
-            h = np.zeros((3, 6))
-            h[:, :3] = s.gravity * skew(hvec)
-            rn = var * np.eye(3)
-            s_inv = np.linalg.inv(h @ self._p @ h.T + rn)
+            # H = [g [h]x, 0]
+            ha = np.array([[0.0, -g * h2, g * h1], [g * h2, 0.0, -g * h0],
+                           [-g * h1, g * h0, 0.0]])
+            p = self._p
+            ph = p[:, :3] @ ha.T  # P H^T (6, 3)
+            sm = ha @ ph[:3, :]
+            sm[0, 0] += var
+            sm[1, 1] += var
+            sm[2, 2] += var
+            s_inv = np.linalg.inv(sm)
             a_nis = float(a_innov @ s_inv @ a_innov)
             recovering = t - self._t_accepted > s.gate_recovery_s
             if a_nis > s.accel_chi2_gate and not recovering:
                 a_status = "chi2-gate"
             else:
                 a_status = "accepted"
-                self._kalman(h, a_innov, rn, s_inv)
+                k = ph @ s_inv
+                self._p = p - k @ ph.T
+                self._inject(k @ a_innov)
                 self._t_accepted = t
         if a_status != "accepted":
             self.rejected_accel += 1
         # ---- yaw
         y_innov, y_nis = math.nan, math.nan
-        if math.isnan(yaw):
+        if yaw != yaw:  # NaN: no measurement
             y_status = "absent"
         else:
             m = self._r
-            den = m[0, 0] ** 2 + m[1, 0] ** 2
+            m00, m10 = float(m[0, 0]), float(m[1, 0])
+            den = m00 * m00 + m10 * m10
             if den < 1e-6:  # |pitch| within ~0.06 deg of 90 deg: yaw undefined
                 y_status = "singular"
             else:
-                pred = math.atan2(m[1, 0], m[0, 0])
+                pred = math.atan2(m10, m00)
                 y_innov = (yaw - pred + math.pi) % (2.0 * math.pi) - math.pi
-                d = -(m @ _SKEW_EX)  # rows: d(R[:, 0])/d(delta_theta)
-                jac = (m[0, 0] * d[1] - m[1, 0] * d[0]) / den
-                h = np.zeros((1, 6))
-                h[0, :3] = jac
-                rn = np.array([[s.yaw_noise ** 2]])
-                s_val = float(jac @ self._p[:3, :3] @ jac) + s.yaw_noise ** 2
+                # d(R[:, 0])/d(delta_theta) = -R [e_x]x, columns (0, -R[:, 2], R[:, 1])
+                jac = np.array([0.0,
+                                (m10 * m[0, 2] - m00 * m[1, 2]) / den,
+                                (m00 * m[1, 1] - m10 * m[0, 1]) / den])
+                p = self._p
+                pj = p[:, :3] @ jac  # (6,)
+                s_val = float(jac @ pj[:3]) + s.yaw_noise ** 2
                 y_nis = y_innov * y_innov / s_val
                 if y_nis > s.yaw_chi2_gate:
                     y_status = "chi2-gate"
                     self.rejected_yaw += 1
                 else:
                     y_status = "accepted"
-                    self._kalman(h, np.array([y_innov]), rn, np.array([[1.0 / s_val]]))
-        # keep R orthonormal against round-off
-        if not np.allclose(self._r.T @ self._r, np.eye(3), atol=1e-10):
-            u, _, vt = np.linalg.svd(self._r)
-            self._r = u @ vt
+                    k = pj / s_val
+                    self._p = p - np.outer(k, pj)
+                    self._inject(k * y_innov)
+        # keep P symmetric and R orthonormal against round-off
+        p = self._p
+        self._p = 0.5 * (p + p.T)
+        self._steps += 1
+        if self._steps % 64 == 0:
+            r = self._r
+            self._r = r @ (1.5 * np.eye(3) - 0.5 * (r.T @ r))
         self._record(t, dt, a_innov, a_nis, sigma, a_status, y_innov, y_nis, y_status, at_rest)
         return self._r
+
+
+def _expmap3(x: float, y: float, z: float) -> np.ndarray:
+    """Rotation matrix exp([phi]x) of the rotation vector phi = (x, y, z) (rad), Rodrigues."""
+    a2 = x * x + y * y + z * z
+    if a2 < 1e-8:
+        # series: sin(a)/a = 1 - a2/6, (1 - cos a)/a2 = 1/2 - a2/24; error O(a^4) < 1e-17
+        s, c = 1.0 - a2 / 6.0, 0.5 - a2 / 24.0
+    else:
+        a = math.sqrt(a2)
+        s, c = math.sin(a) / a, (1.0 - math.cos(a)) / a2
+    xy, xz, yz = c * x * y, c * x * z, c * y * z
+    return np.array([[1.0 - c * (y * y + z * z), xy - s * z, xz + s * y],
+                     [xy + s * z, 1.0 - c * (x * x + z * z), yz - s * x],
+                     [xz - s * y, yz + s * x, 1.0 - c * (x * x + y * y)]])

@@ -1,0 +1,272 @@
+"""A coaxial 3-RRR SPM with per-limb geometry: the as-built (true) mechanism of the twin, and
+the calibrated model a firmware can load (``spmctl calibrate``).
+
+``CoaxialSPM`` has one set of link angles for all limbs and platform joints exactly 120° apart.
+A built device has neither, so the twin carries its own small generalisation (kinematics/spm.py
+is left as the controllers' nominal model). Limb ``i`` has its own ``alpha1_i``, ``alpha2_i``,
+``beta_i`` and platform-joint azimuth ``eta_i`` (nominally ``2 pi i / 3``); the actuators stay
+coaxial (a tilted stack would only tilt the base frame). With the same conventions as
+``CoaxialSPM``::
+
+    w_i = (sin a1_i cos(e_i - theta_i), sin a1_i sin(e_i - theta_i), -cos a1_i),  e_i = 2 pi i/3
+    v_i0 = (-sin eta_i sin b_i, cos eta_i sin b_i, cos b_i);  v_i = R v_i0;  w_i . v_i = cos a2_i
+
+Actuator zero offsets are not geometry: they are where the actuators physically sit when the
+firmware's count is 0 (``GeneralSPM.zero_offset``), applied by the twin.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from spmctl.errors import KinematicsError, UnreachableError
+from spmctl.kinematics.spm import CoaxialSPM, quat_xyzw_from_matrix
+
+__all__ = ["GeneralSPM", "TrueMechanism"]
+
+_ETA = 2.0 * np.pi * np.arange(3) / 3.0
+_U = np.array([0.0, 0.0, -1.0])
+_TOL = 1e-11  # |residual| at which Newton stops (quadratic: the pose is then good to ~1e-11 rad)
+_MAX_ITER = 20
+_COARSE = 16  # a long batch is first solved on every 16th sample, for warm starts
+
+
+def _wrap(a):
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _expmap(delta: np.ndarray) -> np.ndarray:
+    """Rotation matrices exp(hat(delta)) for rotation vectors (N, 3) -> (N, 3, 3)."""
+    th2 = np.einsum("ni,ni->n", delta, delta)
+    th = np.sqrt(th2)
+    small = th2 < 1e-12
+    safe = np.where(small, 1.0, th)
+    a = np.where(small, 1.0 - th2 / 6.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
+    k = np.zeros((len(delta), 3, 3))
+    k[:, 0, 1], k[:, 0, 2] = -delta[:, 2], delta[:, 1]
+    k[:, 1, 0], k[:, 1, 2] = delta[:, 2], -delta[:, 0]
+    k[:, 2, 0], k[:, 2, 1] = -delta[:, 1], delta[:, 0]
+    return np.eye(3) + a[:, None, None] * k + b[:, None, None] * (k @ k)
+
+
+def _matrix_from_quat_xyzw(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (N, 3, 3) of unit quaternions (N, 4) in (x, y, z, w) order."""
+    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    m = np.empty((len(q), 3, 3))
+    m[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    m[:, 0, 1] = 2 * (x * y - z * w)
+    m[:, 0, 2] = 2 * (x * z + y * w)
+    m[:, 1, 0] = 2 * (x * y + z * w)
+    m[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    m[:, 1, 2] = 2 * (y * z - x * w)
+    m[:, 2, 0] = 2 * (x * z - y * w)
+    m[:, 2, 1] = 2 * (y * z + x * w)
+    m[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return m
+
+
+class GeneralSPM:
+    """Per-limb SPM geometry (rad): ``alpha1``, ``alpha2``, ``beta``, ``eta`` each shape (3,),
+    plus the actuators' zero offsets ``zero_offset`` (3,) (rad, physical angle minus nominal
+    angle at count 0)."""
+
+    def __init__(self, alpha1, alpha2, beta, eta=None, zero_offset=None):
+        self.alpha1 = np.broadcast_to(np.asarray(alpha1, dtype=float), (3,)).copy()
+        self.alpha2 = np.broadcast_to(np.asarray(alpha2, dtype=float), (3,)).copy()
+        self.beta = np.broadcast_to(np.asarray(beta, dtype=float), (3,)).copy()
+        self.eta = _ETA.copy() if eta is None else np.asarray(eta, dtype=float).reshape(3)
+        self.zero_offset = (np.zeros(3) if zero_offset is None
+                            else np.asarray(zero_offset, dtype=float).reshape(3))
+        for name in ("alpha1", "alpha2", "beta", "eta", "zero_offset"):
+            if not np.all(np.isfinite(getattr(self, name))):
+                raise ValueError(f"{name} must be finite, got {getattr(self, name)}")
+        self._s1, self._c1 = np.sin(self.alpha1), np.cos(self.alpha1)
+        self._c2 = np.cos(self.alpha2)
+        self.v_home = np.stack([-np.sin(self.eta) * np.sin(self.beta),
+                                np.cos(self.eta) * np.sin(self.beta), np.cos(self.beta)], -1)
+        # the nominal model with the mean link angles, for robust first guesses
+        self.nominal = CoaxialSPM(float(np.mean(self.alpha1)), float(np.mean(self.alpha2)),
+                                  float(np.mean(self.beta)))
+        home = self.ipk(Rotation.identity())
+        self._home_det_sign = float(np.sign(np.linalg.det(
+            np.cross(self.intermediate_axes(home), self.v_home))))
+
+    @classmethod
+    def from_nominal(cls, spm: CoaxialSPM) -> "GeneralSPM":
+        """An exact copy of a nominal model (no errors)."""
+        return cls(spm.alpha1, spm.alpha2, spm.beta)
+
+    @classmethod
+    def perturbed(cls, spm: CoaxialSPM, rng: np.random.Generator, link_sigma: float,
+                  azimuth_sigma: float, zero_sigma: float) -> "GeneralSPM":
+        """A built copy of ``spm`` with normal errors (1-sigma, rad) drawn from ``rng``."""
+        d = rng.standard_normal((5, 3))
+        return cls(spm.alpha1 + link_sigma * d[0], spm.alpha2 + link_sigma * d[1],
+                   spm.beta + link_sigma * d[2], _ETA + azimuth_sigma * d[3],
+                   zero_sigma * d[4])
+
+    def __repr__(self) -> str:
+        deg = np.degrees
+        return (f"GeneralSPM(alpha1={deg(self.alpha1).round(4).tolist()}°, "
+                f"alpha2={deg(self.alpha2).round(4).tolist()}°, "
+                f"beta={deg(self.beta).round(4).tolist()}°, "
+                f"eta={deg(self.eta).round(4).tolist()}°, "
+                f"zero_offset={deg(self.zero_offset).round(4).tolist()}°)")
+
+    # ------------------------------------------------------------------ kinematics
+    def intermediate_axes(self, theta) -> np.ndarray:
+        """Unit intermediate joint axes w_i (base frame), angles (..., 3) -> (..., 3, 3)."""
+        phi = _ETA - np.asarray(theta, dtype=float)
+        return np.stack([self._s1 * np.cos(phi), self._s1 * np.sin(phi),
+                         np.broadcast_to(-self._c1, phi.shape)], axis=-1)
+
+    def ipk(self, rot: Rotation, reference=None) -> np.ndarray:
+        """Actuator angles (rad) of the working mode (the root ``CoaxialSPM.ipk`` uses) for one
+        or several orientations; with ``reference`` the representative nearest to it."""
+        m = rot.as_matrix()
+        single = m.ndim == 2
+        m = m[None] if single else m
+        v = np.einsum("nij,kj->nki", m, self.v_home)
+        k = (self._c2 + self._c1 * v[..., 2]) / self._s1
+        disc = v[..., 0] ** 2 + v[..., 1] ** 2 - k * k
+        if np.any(disc < 0):
+            n, limb = (int(x) for x in np.argwhere(disc < 0)[0])
+            raise UnreachableError(f"pose {n}: limb {limb} of the built mechanism cannot close",
+                                   limb=limb, index=n)
+        phi = np.arctan2(v[..., 1], v[..., 0]) - np.arctan2(np.sqrt(disc), k)
+        theta = _wrap(_ETA - phi)
+        if reference is not None:
+            ref = np.asarray(reference, dtype=float).reshape(theta.shape)
+            theta = ref + _wrap(theta - ref)
+        return theta[0] if single else theta
+
+    def residual(self, rot: Rotation, theta) -> np.ndarray:
+        """Loop-closure residuals w_i . v_i - cos alpha2_i, shape (N, 3) (dimensionless)."""
+        m = rot.as_matrix().reshape(-1, 3, 3)
+        v = np.einsum("nij,kj->nki", m, self.v_home)
+        w = self.intermediate_axes(np.asarray(theta, dtype=float).reshape(-1, 3))
+        return np.einsum("nki,nki->nk", w, v) - self._c2
+
+    def _newton(self, theta: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Newton on SO(3), R <- exp(delta^) R, for N poses at once: (N,3) angles, (N,3,3)
+        starts -> (solved matrices (N,3,3), ok flags: converged to the device's assembly mode).
+
+        Written on component arrays of shape (N,) (layout (3, 3, N)): for the batch sizes of a
+        trial this is several times faster than stacked 3x3 matrix operations.
+        """
+        w = np.ascontiguousarray(self.intermediate_axes(theta).transpose(1, 2, 0))  # (3,3,N)
+        wx, wy, wz = w[:, 0], w[:, 1], w[:, 2]  # each (3 limbs, N)
+        mm = np.ascontiguousarray(np.asarray(m, dtype=float).transpose(1, 2, 0))  # (3,3,N)
+        vh = self.v_home
+        c2 = self._c2[:, None]
+
+        def platform_axes(mm):
+            # v[i, a] = sum_j m[a, j] vh[i, j]  ->  (3 limbs, 3 xyz, N)
+            return np.stack([vh @ mm[a_] for a_ in range(3)], axis=1)
+
+        for _ in range(_MAX_ITER):
+            v = platform_axes(mm)
+            vx, vy, vz = v[:, 0], v[:, 1], v[:, 2]
+            r = wx * vx + wy * vy + wz * vz - c2
+            if np.max(np.abs(r)) < _TOL:
+                break
+            jx, jy, jz = vy * wz - vz * wy, vz * wx - vx * wz, vx * wy - vy * wx
+            a0, a1, a2 = jx[0], jy[0], jz[0]
+            b0, b1, b2 = jx[1], jy[1], jz[1]
+            e0, e1, e2 = jx[2], jy[2], jz[2]
+            bc = (b1 * e2 - b2 * e1, b2 * e0 - b0 * e2, b0 * e1 - b1 * e0)
+            ca = (e1 * a2 - e2 * a1, e2 * a0 - e0 * a2, e0 * a1 - e1 * a0)
+            ab = (a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0)
+            det = a0 * bc[0] + a1 * bc[1] + a2 * bc[2]
+            det = np.where(np.abs(det) < 1e-300, 1e-300, det)
+            r0, r1, r2 = r[0] / det, r[1] / det, r[2] / det
+            dx = -(bc[0] * r0 + ca[0] * r1 + ab[0] * r2)
+            dy = -(bc[1] * r0 + ca[1] * r1 + ab[1] * r2)
+            dz = -(bc[2] * r0 + ca[2] * r1 + ab[2] * r2)
+            th2 = dx * dx + dy * dy + dz * dz
+            lim = np.minimum(1.0, 0.3 / np.sqrt(np.maximum(th2, 1e-300)))
+            dx, dy, dz, th2 = dx * lim, dy * lim, dz * lim, th2 * lim * lim
+            small = th2 < 1e-12
+            th = np.sqrt(np.where(small, 1.0, th2))
+            ka = np.where(small, 1.0 - th2 / 6.0, np.sin(th) / th)
+            kb = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(th)) / (th * th))
+            e = ((1.0 - kb * (dy * dy + dz * dz), -ka * dz + kb * dx * dy, ka * dy + kb * dx * dz),
+                 (ka * dz + kb * dx * dy, 1.0 - kb * (dx * dx + dz * dz), -ka * dx + kb * dy * dz),
+                 (-ka * dy + kb * dx * dz, ka * dx + kb * dy * dz, 1.0 - kb * (dx * dx + dy * dy)))
+            mm = np.stack([e[a_][0] * mm[0] + e[a_][1] * mm[1] + e[a_][2] * mm[2]
+                           for a_ in range(3)])
+        v = platform_axes(mm)
+        vx, vy, vz = v[:, 0], v[:, 1], v[:, 2]
+        res = np.max(np.abs(wx * vx + wy * vy + wz * vz - c2), axis=0)
+        # working mode: B_i = (u x w_i) . v_i < 0 with u = -z: u x w = (w_y, -w_x, 0)
+        b_i = wy * vx - wx * vy
+        jx, jy, jz = vy * wz - vz * wy, vz * wx - vx * wz, vx * wy - vy * wx
+        det_vw = (jx[0] * (jy[1] * jz[2] - jz[1] * jy[2])
+                  - jy[0] * (jx[1] * jz[2] - jz[1] * jx[2])
+                  + jz[0] * (jx[1] * jy[2] - jy[1] * jx[2]))
+        ok = ((res < 1e-9) & (mm[2, 2] > 0.0) & np.all(b_i < 0.0, axis=0)
+              & (np.sign(-det_vw) == self._home_det_sign))
+        return mm.transpose(2, 0, 1), ok
+
+    def fpk(self, theta, guess: Rotation | None = None) -> Rotation:
+        """Platform orientation(s) of the device's assembly mode for physical actuator angles
+        ``theta`` (rad, (3,) or (N, 3), time-ordered for a batch).
+
+        A batch is warm-started: from ``guess`` (a single Rotation near the first sample) when
+        it is short, else from a coarse solve of every 16th sample through the nominal model
+        (fast when the batch is time-ordered); samples that do not converge are solved again
+        from the nominal model's pose.
+        Raises ``KinematicsError`` when a pose does not converge to the assembly mode.
+        """
+        t = np.asarray(theta, dtype=float)
+        single = t.ndim == 1
+        if t.reshape(-1, 3).shape[0] == 0:
+            return Rotation.from_quat(np.empty((0, 4)))
+        g = None if guess is None else guess.as_matrix().reshape(-1, 3, 3)[-1]
+        rot = Rotation.from_quat(quat_xyzw_from_matrix(self.fpk_matrices(t.reshape(-1, 3), g)))
+        return rot[0] if single else rot
+
+    def fpk_matrices(self, t: np.ndarray, guess: np.ndarray | None = None) -> np.ndarray:
+        """``fpk`` on arrays: actuator angles (N, 3) rad, optional guess: one matrix (3, 3) for
+        all or one per sample (N, 3, 3) -> rotation matrices (N, 3, 3)."""
+        n = len(t)
+        if guess is not None and n <= 2 * _COARSE:
+            m0 = np.broadcast_to(guess, (n, 3, 3))
+        else:
+            idx = np.arange(0, n, _COARSE)
+            coarse = self.nominal.fpk(t[idx]).as_matrix().reshape(-1, 3, 3)
+            mc, okc = self._newton(t[idx], coarse)
+            if not np.all(okc):
+                raise KinematicsError("built mechanism: forward kinematics failed for actuator "
+                                      f"angles {np.degrees(t[idx][~okc][0]).round(3).tolist()}°")
+            # guesses: the coarse solutions interpolated (normalised quaternion lerp)
+            q = quat_xyzw_from_matrix(mc)
+            flip = np.concatenate([[1.0], np.sign(np.einsum("ni,ni->n", q[1:], q[:-1]))])
+            q = q * np.cumprod(np.where(flip == 0, 1.0, flip))[:, None]
+            pos = np.arange(n) / _COARSE
+            lo = np.minimum(pos.astype(int), len(idx) - 1)
+            hi = np.minimum(lo + 1, len(idx) - 1)
+            fr = (pos - lo)[:, None]
+            qi = (1.0 - fr) * q[lo] + fr * q[hi]
+            m0 = _matrix_from_quat_xyzw(qi / np.linalg.norm(qi, axis=1, keepdims=True))
+        m, ok = self._newton(t, np.asarray(m0))
+        if not np.all(ok):
+            # not time-ordered, or a far guess: start again from the nominal model's poses
+            bad = np.flatnonzero(~ok)
+            mb, okb = self._newton(t[bad], self.nominal.fpk(t[bad]).as_matrix().reshape(-1, 3, 3))
+            m[bad[okb]] = mb[okb]
+            for j in bad[~okb]:  # last resort: continuation from the previous sample
+                start = m[j - 1][None] if j > 0 else self.nominal.fpk(t[j]).as_matrix()[None]
+                mj, okj = self._newton(t[j:j + 1], start)
+                if not okj[0]:
+                    raise KinematicsError(
+                        "built mechanism: no pose in the device's assembly mode for actuator "
+                        f"angles {np.degrees(t[j]).round(4).tolist()}°")
+                m[j] = mj[0]
+        return m
+
+
+TrueMechanism = GeneralSPM
+"""The twin's name for the model: the built mechanism (truth)."""

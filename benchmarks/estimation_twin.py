@@ -8,7 +8,7 @@ firmware would read and feeds them to ``mekf`` and ``seed-ekf`` with the same in
   last IMU sample of each 20 ms tick, ``CoaxialSPM.device().fpk(theta)`` of the nominal geometry
   with ``theta = origin + step * counts``, the counts at the tick carried back to the sample
   with the step rates in force (the firmware knows the rates it set); and, for comparison,
-  the true yaw at every sample;
+  the true yaw on the same samples;
 * the lever arm the firmware knows (``settings.imu.lever_arm_m``); the gyro bias unknown to the
   filters (mekf estimates it; the seed's EKF has none).
 
@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 
 import numpy as np
@@ -40,15 +41,22 @@ from spmctl.twin import DigitalTwin, run_open_loop
 
 
 def twin_inputs(preset: str, seed: int = 1, trial_name: str = "YPRT",
-                duration_s: float | None = None) -> dict:
+                rest_s: float = 2.0) -> dict:
     """Run the twin open loop on ``trial_name``; returns the estimator inputs and the truth.
 
     Keys: t (N,) device s; t_true (N,) lab s; gyro, accel (N, 3); yaw_fk (N,) rad, NaN except
     on the last sample of each tick; yaw_true (N,) rad; truth Rotation (N); t_traj0: lab time
-    of the trajectory's first tick; lever_arm_m (3,).
+    of the trajectory's first tick; lever_arm_m (3,); gyro_bias0 (3,): the mean of the first
+    200 gyro samples, as the firmware's homing measures the bias; truth_sensor: the true
+    attitude of the sensor frame (truth times the drawn mounting rotation), for the
+    estimator's own error without the mounting error no IMU-only estimator can see.
+
+    The platform first rests ``rest_s`` at home (the firmware homes and runs its filter at
+    rest before a session), then the trajectory runs.
     """
     tw = DigitalTwin(preset, seed=seed)
     traj = trial(trial_name)
+    tw.advance(rest_s)
     run = run_open_loop(tw, traj)
     rec = tw.recording()
     imu, truth, upd = rec.imu, rec.truth, rec.updates
@@ -76,7 +84,9 @@ def twin_inputs(preset: str, seed: int = 1, trial_name: str = "YPRT",
     t0 = upd.t_true[len(upd.t_true) - len(run.schedule.t_device)]
     return {"t": imu.t_device, "t_true": imu.t_true, "gyro": imu.gyro, "accel": imu.accel,
             "yaw_fk": yaw_fk, "yaw_true": ypr_from_rotation(r_true)[:, 0], "truth": r_true,
-            "t_traj0": float(t0), "lever_arm_m": np.asarray(tw.settings.imu.lever_arm_m)}
+            "t_traj0": float(t0), "lever_arm_m": np.asarray(tw.settings.imu.lever_arm_m),
+            "gyro_bias0": imu.gyro[:200].mean(axis=0),
+            "truth_sensor": r_true * tw.imu.errors.mount}
 
 
 def geodesic(est: Rotation, truth: Rotation) -> np.ndarray:
@@ -84,32 +94,55 @@ def geodesic(est: Rotation, truth: Rotation) -> np.ndarray:
 
 
 def run_methods(d: dict, skip_s: float = 3.0, mekf_settings: dict | None = None) -> dict:
-    """mekf and seed-ekf with FK yaw and with true yaw; p95/mean/max of the geodesic error."""
-    sel = d["t_true"] >= d["t_traj0"] + skip_s
+    """mekf and seed-ekf with FK yaw and with true yaw; p95/mean/max of the geodesic error.
+
+    mekf takes every IMU sample (the yaw on the last sample of each tick), as our firmware
+    calls it; seed-ekf is called as the seed's firmware calls it: once per tick with the
+    latest sample, the yaw of that tick, dt = 20 ms and the homing bias subtracted.
+    """
+    sel_all = d["t_true"] >= d["t_traj0"] + skip_s
+    tick = np.isfinite(d["yaw_fk"])
     out = {}
     for yaw_name in ("yaw_fk", "yaw_true"):
         for method in ("mekf", "seed-ekf"):
-            kw = {}
             if method == "mekf":
-                kw = {"lever_arm_m": tuple(d["lever_arm_m"])} | dict(mekf_settings or {})
-            est = estimate(d["t"], d["gyro"], d["accel"], d[yaw_name], method=method, **kw)
-            e = geodesic(est, d["truth"])
+                kw = {"lever_arm_m": tuple(d["lever_arm_m"]),
+                      "initial_bias": tuple(d["gyro_bias0"])} | dict(mekf_settings or {})
+                yaw = np.where(tick, d[yaw_name], np.nan)
+                est = estimate(d["t"], d["gyro"], d["accel"], yaw, method=method, **kw)
+                e = geodesic(est, d["truth"])
+                sel = sel_all
+            else:
+                kw = {"dt_nominal": 0.02, "gyro_bias": tuple(d["gyro_bias0"])}
+                est = estimate(d["t"][tick], d["gyro"][tick], d["accel"][tick],
+                               d[yaw_name][tick], method=method, **kw)
+                e = np.full(len(tick), np.nan)
+                e[tick] = geodesic(est, d["truth"][tick])
+                sel = sel_all & tick
+            es = geodesic(est, d["truth_sensor"][tick] if method != "mekf"
+                          else d["truth_sensor"])
             out[(method, yaw_name)] = {"p95": float(np.percentile(e[sel], 95)),
+                                       "p95_sensor": float(np.percentile(
+                                           es[sel[tick] if method != "mekf" else sel], 95)),
                                        "mean": float(np.mean(e[sel])),
                                        "max": float(np.max(e[sel])), "error": e}
     return out
 
 
-def time_update(d: dict, n: int = 3000) -> float:
-    """µs per ``Mekf.update`` call (per-sample interface, as the firmware calls it)."""
-    est = make_estimator("mekf", lever_arm_m=tuple(d["lever_arm_m"]))
+def time_update(d: dict, n: int = 3000, repeats: int = 5) -> float:
+    """µs per ``Mekf.update`` call (per-sample interface, as the firmware calls it), best of
+    ``repeats`` passes over ``n`` samples."""
     t, g, a, y = d["t"], d["gyro"], d["accel"], d["yaw_fk"]
     n = min(n, len(t))
     yaws = [None if np.isnan(v) else float(v) for v in y[:n]]
-    t0 = time.perf_counter()
-    for k in range(n):
-        est.update(t[k], g[k], a[k], yaws[k])
-    return (time.perf_counter() - t0) / n * 1e6
+    best = math.inf
+    for _ in range(repeats):
+        est = make_estimator("mekf", lever_arm_m=tuple(d["lever_arm_m"]))
+        t0 = time.perf_counter()
+        for k in range(n):
+            est.update(t[k], g[k], a[k], yaws[k])
+        best = min(best, (time.perf_counter() - t0) / n * 1e6)
+    return best
 
 
 def figure(results: dict, data: dict, path: str) -> None:
@@ -123,7 +156,8 @@ def figure(results: dict, data: dict, path: str) -> None:
     for ax, p in zip(axes[:, 0], presets):
         d, r = data[p], results[p]
         tt = d["t_true"] - d["t_traj0"]
-        ax.semilogy(tt, np.maximum(r[("seed-ekf", "yaw_fk")]["error"], 1e-5), lw=0.7,
+        ok = np.isfinite(r[("seed-ekf", "yaw_fk")]["error"])
+        ax.semilogy(tt[ok], np.maximum(r[("seed-ekf", "yaw_fk")]["error"][ok], 1e-5), lw=0.7,
                     color="tab:red", label="seed-ekf (FK yaw)")
         ax.semilogy(tt, np.maximum(r[("mekf", "yaw_true")]["error"], 1e-5), lw=0.7,
                     color="tab:gray", label="mekf (true yaw)")
@@ -163,12 +197,14 @@ def main(argv=None) -> None:
     else:
         print(f"YPRT open loop, seed {args.seed}, error after {args.skip:g} s "
               "(geodesic, rad: p95 / mean / max)")
-        print(f"{'preset':<10} {'method':<9} {'FK yaw (firmware)':>26} {'true yaw':>26}")
+        print("(sensor: p95 against the sensor frame's true attitude, mounting error removed)")
+        print(f"{'preset':<10} {'method':<9} {'FK yaw (firmware): p95 mean max sensor':>40} "
+              f"{'true yaw: p95 sensor':>22}")
         for p, res in results.items():
             for m in ("mekf", "seed-ekf"):
                 a, b = res[(m, "yaw_fk")], res[(m, "yaw_true")]
-                print(f"{p:<10} {m:<9} {a['p95']:8.4f} {a['mean']:8.4f} {a['max']:8.4f} "
-                      f"{b['p95']:8.4f} {b['mean']:8.4f} {b['max']:8.4f}")
+                print(f"{p:<10} {m:<9} {a['p95']:9.4f} {a['mean']:9.4f} {a['max']:9.4f} "
+                      f"{a['p95_sensor']:9.4f} {b['p95']:10.4f} {b['p95_sensor']:10.4f}")
         print(f"Mekf.update: {us:.0f} µs per call")
     if args.figure:
         figure(results, data, args.figure)

@@ -27,7 +27,6 @@ frame, as it is before a session starts; the lab's own rotation about the vertic
 from __future__ import annotations
 
 import csv
-import io
 import math
 import re
 from dataclasses import dataclass, field
@@ -171,7 +170,7 @@ def _read_text(path: Path) -> str:
 
 def _rows(text: str) -> list[list[str]]:
     # one csv row per physical line: a Nexus export never quotes a newline
-    return [next(csv.reader([ln]), []) for ln in io.StringIO(text).read().splitlines()]
+    return [next(csv.reader([ln]), []) for ln in re.split(r"\r\n|\r|\n", text)]
 
 
 def _blank(row: list[str]) -> bool:
@@ -554,8 +553,8 @@ def orientation_from_markers(markers: MarkerTrajectories, center: str = "Center"
     layout = pos[r].copy()
     if reference == "median" and full.size > 1:
         rot, trans, _ = kabsch(layout, pos[full])
-        back = rot.inv().apply((pos[full] - trans[:, None]).reshape(-1, 3)).reshape(
-            len(full), -1, 3)
+        # R^T (p - t): each frame's markers carried back onto the reference pose
+        back = np.einsum("nji,nmj->nmi", rot.as_matrix(), pos[full] - trans[:, None])
         layout = np.median(back, axis=0)
     # base frame axes in lab coordinates
     if vertical == "markers":

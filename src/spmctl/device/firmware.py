@@ -149,9 +149,17 @@ class Firmware:
     def arm_gaps(theta: np.ndarray) -> np.ndarray:
         return (2.0 * np.pi / 3.0 + theta - np.roll(theta, -1)) % (2.0 * np.pi)
 
+    @classmethod
+    def arms_clear(cls, theta: np.ndarray) -> bool:
+        """True when every pair of neighbouring arms is at least ``MIN_ARM_GAP`` apart. The
+        three gaps of uncrossed arms sum to 2π; arms that crossed make one gap negative, which
+        the modulo turns into a gap near 2π, so the sum then reads 4π."""
+        gaps = cls.arm_gaps(theta)
+        return bool(np.min(gaps) >= MIN_ARM_GAP and abs(gaps.sum() - 2.0 * np.pi) < 1e-6)
+
     def _yaw_from_actuators(self, theta: np.ndarray) -> float | None:
         """Yaw (rad) from actuator angles, or None when there is no pose."""
-        if np.min(self.arm_gaps(theta)) < MIN_ARM_GAP:
+        if not self.arms_clear(theta):
             return None
         if self.variant.yaw_source == "table":
             yaw = self.table.interpolate(theta)
@@ -167,7 +175,7 @@ class Firmware:
         if not self.spm.is_reachable(rot):
             return False
         theta = self.spm.ipk(rot, reference=self.actuator_angles())
-        return bool(np.min(self.arm_gaps(theta)) >= MIN_ARM_GAP)
+        return self.arms_clear(theta)
 
     # ------------------------------------------------------------------ estimation
     def _reset_estimator(self, rot: Rotation) -> None:

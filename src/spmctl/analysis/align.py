@@ -1,0 +1,390 @@
+"""Time alignment of a motion-capture recording with its reference, and the errors after it.
+
+The model: a reference sample at reference time ``t_ref`` (s, the trajectory's own time base,
+which the device's clock executes) was seen by the mocap at
+
+    t_mocap = offset_s + rate * t_ref
+
+``rate`` (mocap seconds per reference second) takes in both clocks' rate errors: the mocap's
+and the MCU's mean one (an MCU that runs 0.4 % slow stretches the executed motion by 0.4 %).
+What is left after the fit is tracking error proper (plus the MCU clock's drift *within* the
+run, which is not linear in time).
+
+``align_time`` (ours): a coarse offset from the normalised cross-correlation of all three
+yaw-pitch-roll channels, then offset and rate refined together by robust least squares
+(``scipy.optimize.least_squares``, soft-L1 loss) on the rotation-vector error
+``log(R_ref^-1 R_meas)`` over every covered reference sample. ``align_seed`` is the seed's
+method for the side-by-side: one lag, from cross-correlating the yaw channel alone at the
+mocap's frame spacing, no rate.
+
+``compare`` resamples the measured orientation at the aligned reference times (Slerp between
+frames; samples outside the recording or inside a gap longer than ``max_gap_s`` are left out)
+and reports the project's error schema (``analysis.metrics``): geodesic angle and per-axis
+yaw-pitch-roll errors wrapped to [-pi, pi).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.signal import correlate
+from scipy.spatial.transform import Rotation, Slerp
+
+from spmctl.analysis.metrics import error_series, stats
+from spmctl.analysis.mocap import MeasuredOrientation
+from spmctl.errors import SpmError
+from spmctl.rotations import ypr_from_rotation
+from spmctl.trajectory import Trajectory
+
+__all__ = [
+    "AlignmentError",
+    "TimeAlignment",
+    "Comparison",
+    "coarse_offset",
+    "align_time",
+    "align_seed",
+    "compare",
+    "compare_rotations",
+    "METHODS",
+]
+
+METHODS = ("offset+rate", "offset", "seed")
+"""Alignment methods: ours (offset and rate), ours with the rate held at 1, the seed's."""
+
+
+class AlignmentError(SpmError, ValueError):
+    """The recording and the reference cannot be aligned (too little overlap, no motion)."""
+
+
+@dataclass(frozen=True)
+class TimeAlignment:
+    """``t_mocap = offset_s + rate * t_ref``.
+
+    offset_s: mocap time (s) at reference time 0; rate: mocap seconds per reference second;
+    method: how it was found (``METHODS``); coarse_offset_s: the cross-correlation's offset
+    (s, rate 1) the fit started from; rms_rad: RMS geodesic error (rad) over the samples used;
+    n_used: reference samples used; offset_std_s, rate_std: 1-sigma uncertainty from the
+    fit's Jacobian (None for the seed's method).
+    """
+
+    offset_s: float
+    rate: float
+    method: str
+    coarse_offset_s: float | None = None
+    rms_rad: float | None = None
+    n_used: int | None = None
+    offset_std_s: float | None = None
+    rate_std: float | None = None
+
+    @property
+    def rate_ppm(self) -> float:
+        """(rate - 1) in parts per million."""
+        return (self.rate - 1.0) * 1e6
+
+    def mocap_time(self, t_ref) -> np.ndarray:
+        """Mocap time (s) of reference time(s) ``t_ref`` (s)."""
+        return self.offset_s + self.rate * np.asarray(t_ref, dtype=float)
+
+    def reference_time(self, t_mocap) -> np.ndarray:
+        """Reference time (s) of mocap time(s) ``t_mocap`` (s)."""
+        return (np.asarray(t_mocap, dtype=float) - self.offset_s) / self.rate
+
+    def to_dict(self) -> dict:
+        d = {"method": self.method, "offset_s": self.offset_s, "rate": self.rate,
+             "rate_ppm": self.rate_ppm}
+        for k in ("coarse_offset_s", "rms_rad", "n_used", "offset_std_s", "rate_std"):
+            v = getattr(self, k)
+            if v is not None:
+                d[k] = v
+        if self.rate_std is not None:
+            d["rate_std_ppm"] = self.rate_std * 1e6
+        return d
+
+
+class _Sampler:
+    """Slerp of a measured orientation; knows which times a recording covers."""
+
+    def __init__(self, measured: MeasuredOrientation):
+        self.t = measured.t_mocap
+        self.slerp = Slerp(self.t, measured.rotation)
+
+    def __call__(self, t) -> Rotation:
+        return self.slerp(np.clip(np.asarray(t, dtype=float), self.t[0], self.t[-1]))
+
+    def covered(self, t, max_gap_s: float, margin_s=0.0) -> np.ndarray:
+        """True where ``t`` (s) lies inside the recording, ``margin_s`` from its ends, between
+        two frames at most ``max_gap_s`` apart."""
+        t = np.asarray(t, dtype=float)
+        margin = np.broadcast_to(np.asarray(margin_s, dtype=float), t.shape)
+        inside = (t >= self.t[0] + margin) & (t <= self.t[-1] - margin)
+        k = np.clip(np.searchsorted(self.t, t), 1, len(self.t) - 1)
+        gap = self.t[k] - self.t[k - 1]
+        return inside & (gap <= max_gap_s + 1e-9)
+
+
+def _check_gap(max_gap_s: float) -> None:
+    if not max_gap_s > 0:
+        raise ValueError(f"max_gap_s must be positive (s), got {max_gap_s!r}")
+
+
+def _frame_step(measured: MeasuredOrientation) -> float:
+    return float(np.median(np.diff(measured.t_mocap)))
+
+
+def _measured_ypr(sampler: _Sampler, t: np.ndarray) -> np.ndarray:
+    ypr = ypr_from_rotation(sampler(t))
+    ypr[:, 0] = np.unwrap(ypr[:, 0])
+    ypr[:, 2] = np.unwrap(ypr[:, 2])
+    return ypr
+
+
+def _reference_ypr(reference: Trajectory, t: np.ndarray) -> np.ndarray:
+    ypr = reference.ypr.copy()
+    ypr[:, 0] = np.unwrap(ypr[:, 0])
+    ypr[:, 2] = np.unwrap(ypr[:, 2])
+    return np.stack([np.interp(t, reference.t, ypr[:, k]) for k in range(3)], axis=-1)
+
+
+def _parabolic(c: np.ndarray, k: int) -> float:
+    if 0 < k < len(c) - 1:
+        den = c[k - 1] - 2.0 * c[k] + c[k + 1]
+        if den < 0:
+            return k + 0.5 * (c[k - 1] - c[k + 1]) / den
+    return float(k)
+
+
+def coarse_offset(reference: Trajectory, measured: MeasuredOrientation,
+                  channels: str = "ypr", outside_fraction: float = 0.25) -> float:
+    """Offset (s) at rate 1 that maximises the normalised cross-correlation of the reference
+    and the measured yaw-pitch-roll (``channels="ypr"``: all three summed; ``"yaw"``: yaw).
+
+    Both are sampled at the mocap's frame spacing; the reference template is mean-free, the
+    recording's window is mean-free per lag. Up to ``outside_fraction`` of the reference may
+    lie outside the recording (its ends are held). The peak is refined by a parabola.
+    """
+    if channels not in ("ypr", "yaw"):
+        raise ValueError(f"channels must be 'ypr' or 'yaw', got {channels!r}")
+    h = _frame_step(measured)
+    sampler = _Sampler(measured)
+    t_r = reference.t[0] + np.arange(int(math.floor(reference.duration / h)) + 1) * h
+    t_m = measured.t_mocap[0] + np.arange(
+        int(math.floor((measured.t_mocap[-1] - measured.t_mocap[0]) / h)) + 1) * h
+    sel = slice(0, 3) if channels == "ypr" else slice(0, 1)
+    r = _reference_ypr(reference, t_r)[:, sel]
+    m = _measured_ypr(sampler, t_m)[:, sel]
+    r = r - r.mean(axis=0)
+    n = len(r)
+    pad = int(outside_fraction * n)
+    if len(m) + 2 * pad < n:
+        raise AlignmentError(f"the recording ({t_m[-1] - t_m[0]:.2f} s) is much shorter than "
+                             f"the reference ({reference.duration:.2f} s)")
+    m = np.concatenate([np.repeat(m[:1], pad, axis=0), m, np.repeat(m[-1:], pad, axis=0)])
+    num = sum(correlate(m[:, c], r[:, c], mode="valid", method="fft") for c in range(m.shape[1]))
+    c1 = np.cumsum(np.vstack([np.zeros((1, m.shape[1])), m]), axis=0)
+    c2 = np.cumsum(np.vstack([np.zeros((1, m.shape[1])), m * m]), axis=0)
+    s1 = c1[n:] - c1[:-n]
+    s2 = c2[n:] - c2[:-n]
+    var = np.maximum(s2 - s1 * s1 / n, 0.0).sum(axis=1)
+    energy = float(np.sum(r * r))
+    if energy <= 0 or not np.any(var > 0):
+        raise AlignmentError("no motion in the reference or the recording to align on")
+    ncc = num / np.sqrt(energy * np.maximum(var, 1e-30))
+    k = int(np.argmax(ncc))
+    lag = _parabolic(ncc, k)
+    return float(t_m[0] + (lag - pad) * h - reference.t[0])
+
+
+def align_seed(reference: Trajectory, measured: MeasuredOrientation) -> TimeAlignment:
+    """The seed's alignment: one lag, the peak of the plain cross-correlation of the mean-free
+    yaw channels at the mocap's frame spacing (whole frames), rate 1."""
+    h = _frame_step(measured)
+    sampler = _Sampler(measured)
+    t_r = reference.t[0] + np.arange(int(math.floor(reference.duration / h)) + 1) * h
+    t_m = measured.t_mocap[0] + np.arange(
+        int(math.floor((measured.t_mocap[-1] - measured.t_mocap[0]) / h)) + 1) * h
+    r = _reference_ypr(reference, t_r)[:, 0]
+    m = _measured_ypr(sampler, t_m)[:, 0]
+    xc = correlate(m - m.mean(), r - r.mean(), mode="full", method="fft")
+    lag = int(np.argmax(xc)) - (len(r) - 1)
+    offset = float(t_m[0] + lag * h - reference.t[0])
+    rms = _rms(reference, sampler, offset, 1.0, 0.1)
+    return TimeAlignment(offset, 1.0, "seed", coarse_offset_s=offset, rms_rad=rms[0],
+                         n_used=rms[1])
+
+
+def _rms(reference, sampler, offset, rate, max_gap_s) -> tuple[float | None, int]:
+    t_m = offset + rate * reference.t
+    ok = sampler.covered(t_m, max_gap_s)
+    if not ok.any():
+        return None, 0
+    g = (reference.rotation[ok].inv() * sampler(t_m[ok])).magnitude()
+    return float(np.sqrt(np.mean(g * g))), int(ok.sum())
+
+
+def align_time(reference: Trajectory, measured: MeasuredOrientation, fit_rate: bool = True,
+               coarse_offset_s: float | None = None, f_scale_rad: float = 0.02,
+               loss: str = "soft_l1", max_gap_s: float = 0.1,
+               max_rate_error: float = 0.05) -> TimeAlignment:
+    """Offset and clock-rate ratio of ``measured`` against ``reference`` (see module doc).
+
+    coarse_offset_s: start of the fit (s); None runs ``coarse_offset`` (all three channels).
+    f_scale_rad: residual size (rad) beyond which the robust loss discounts a sample (a step
+        loss, a bad frame). loss: any ``least_squares`` loss ("linear" for plain least
+        squares). max_gap_s: samples in longer gaps of the recording are not used.
+    max_rate_error: the rate is sought within 1 ± this.
+    Raises ``AlignmentError`` when fewer than 20 reference samples are covered.
+    """
+    _check_gap(max_gap_s)
+    if not f_scale_rad > 0:
+        raise ValueError(f"f_scale_rad must be positive (rad), got {f_scale_rad!r}")
+    if not 0 < max_rate_error < 0.5:
+        raise ValueError(f"max_rate_error must lie in (0, 0.5), got {max_rate_error!r}")
+    sampler = _Sampler(measured)
+    coarse = coarse_offset(reference, measured) if coarse_offset_s is None \
+        else float(coarse_offset_s)
+    t_ref = reference.t
+    t_c = float(np.mean(t_ref))
+    half = max(float(np.max(np.abs(t_ref - t_c))), 1e-3)
+    rot_ref = reference.rotation
+    # x = (mocap time at t_c (s), time shift at the span's ends from the rate (s))
+    x = np.array([coarse + t_c, 0.0])
+
+    def times(x, t):
+        return x[0] + (1.0 + x[1] / half) * (t - t_c)
+
+    bound = max_rate_error * half
+    lower = np.array([-np.inf, -bound if fit_rate else -1e-12])
+    upper = np.array([np.inf, bound if fit_rate else 1e-12])
+    result = None
+    for _ in range(2):  # the used set is chosen at the start point, then again at the fit
+        margin = 0.02 + (max_rate_error if result is None else 0.002) * np.abs(t_ref - t_c)
+        used = sampler.covered(times(x, t_ref), max_gap_s, margin)
+        if used.sum() < 20:
+            raise AlignmentError(f"only {int(used.sum())} reference samples fall inside the "
+                                 "recording at the coarse alignment; does the recording hold "
+                                 "this trial?")
+        tu = t_ref[used]
+        ru_inv = rot_ref[used].inv()
+
+        def residual(x, tu=tu, ru_inv=ru_inv):
+            return (ru_inv * sampler(times(x, tu))).as_rotvec().ravel()
+
+        x0 = np.clip(x, lower + 1e-15, upper - 1e-15)
+        result = least_squares(residual, x0, bounds=(lower, upper), loss=loss,
+                               f_scale=f_scale_rad, x_scale=np.array([1e-3, 1e-3]),
+                               method="trf")
+        x = result.x
+    rate = 1.0 + x[1] / half
+    offset = x[0] - rate * t_c
+    # 1-sigma from the Gauss-Newton covariance of the (loss-weighted) fit
+    offset_std = rate_std = None
+    jac = result.jac
+    dof = max(jac.shape[0] - 2, 1)
+    try:
+        sigma2 = 2.0 * result.cost / dof
+        if fit_rate:
+            cov = np.linalg.inv(jac.T @ jac) * sigma2
+            # offset = x0 - rate t_c: propagate
+            g = np.array([1.0, -t_c / half])
+            offset_std = float(math.sqrt(max(g @ cov @ g, 0.0)))
+            rate_std = float(math.sqrt(max(cov[1, 1], 0.0))) / half
+        else:
+            offset_std = float(math.sqrt(sigma2 / max(float(jac[:, 0] @ jac[:, 0]), 1e-300)))
+    except np.linalg.LinAlgError:
+        pass
+    rms, n_used = _rms(reference, sampler, offset, rate, max_gap_s)
+    return TimeAlignment(float(offset), float(rate), "offset+rate" if fit_rate else "offset",
+                         coarse_offset_s=coarse, rms_rad=rms, n_used=n_used,
+                         offset_std_s=offset_std, rate_std=rate_std)
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """A reference against a measurement at the reference's own times.
+
+    name: the trial; label: a short name for tables and legends (e.g. "YPRT" or
+    "YPRT, seed alignment"); t_ref: reference times used (s) (K,); rot_ref, rot_meas:
+    reference and measured orientation at those times (platform -> base, K); errors: signed
+    per-axis errors (measured minus reference, wrapped, rad) and the geodesic angle (rad),
+    (K,) each; summary: the error schema of ``analysis.metrics``; alignment: how mocap time
+    was mapped (None when the measurement was already on the reference's clock);
+    n_reference: reference samples in all (those not covered by the recording are left out).
+    """
+
+    name: str
+    label: str
+    t_ref: np.ndarray
+    rot_ref: Rotation
+    rot_meas: Rotation
+    errors: dict[str, np.ndarray]
+    summary: dict[str, dict[str, float]]
+    alignment: TimeAlignment | None = None
+    n_reference: int = 0
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def ypr_ref(self) -> np.ndarray:
+        """Reference yaw-pitch-roll (rad) (K, 3), yaw and roll unwrapped."""
+        return _unwrapped(self.rot_ref)
+
+    @property
+    def ypr_meas(self) -> np.ndarray:
+        """Measured yaw-pitch-roll (rad) (K, 3), unwrapped, then shifted by whole turns to lie
+        nearest the reference."""
+        ref, meas = self.ypr_ref, _unwrapped(self.rot_meas)
+        turns = np.round(np.median(meas - ref, axis=0) / (2 * np.pi))
+        return meas - turns * 2 * np.pi
+
+    def to_pandas(self):
+        """One row per sample: t_ref, reference and measured YPR, the errors (rad)."""
+        import pandas as pd
+
+        ref, meas = self.ypr_ref, self.ypr_meas
+        cols = {"t_ref": self.t_ref}
+        for k, axis in enumerate(("yaw", "pitch", "roll")):
+            cols[f"{axis}_ref"] = ref[:, k]
+            cols[f"{axis}_meas"] = meas[:, k]
+        for axis, e in self.errors.items():
+            cols[f"err_{axis}"] = e
+        return pd.DataFrame(cols)
+
+
+def _unwrapped(rot: Rotation) -> np.ndarray:
+    ypr = ypr_from_rotation(rot)
+    ypr[:, 0] = np.unwrap(ypr[:, 0])
+    ypr[:, 2] = np.unwrap(ypr[:, 2])
+    return ypr
+
+
+def compare_rotations(name: str, t_ref, rot_ref: Rotation, rot_meas: Rotation,
+                      label: str | None = None, alignment: TimeAlignment | None = None,
+                      n_reference: int | None = None) -> Comparison:
+    """A ``Comparison`` of orientations already sampled at the same times ``t_ref`` (s)."""
+    t_ref = np.asarray(t_ref, dtype=float)
+    if len(t_ref) != len(rot_ref) or len(rot_ref) != len(rot_meas):
+        raise ValueError(f"t_ref ({len(t_ref)}), rot_ref ({len(rot_ref)}) and rot_meas "
+                         f"({len(rot_meas)}) must have the same length")
+    series = error_series(rot_ref, rot_meas)
+    summary = {axis: stats(s) for axis, s in series.items()}
+    return Comparison(name, label or name, t_ref, rot_ref, rot_meas, series, summary,
+                      alignment, len(t_ref) if n_reference is None else int(n_reference))
+
+
+def compare(reference: Trajectory, measured: MeasuredOrientation, alignment: TimeAlignment,
+            label: str | None = None, max_gap_s: float = 0.1) -> Comparison:
+    """Errors of ``measured`` against ``reference`` at the reference's sample times mapped
+    through ``alignment``; samples outside the recording or in gaps over ``max_gap_s`` are
+    left out. Raises ``AlignmentError`` when none is left."""
+    _check_gap(max_gap_s)
+    sampler = _Sampler(measured)
+    t_m = alignment.mocap_time(reference.t)
+    ok = sampler.covered(t_m, max_gap_s)
+    if not ok.any():
+        raise AlignmentError(f"no reference sample of '{reference.name}' falls inside the "
+                             f"recording at offset {alignment.offset_s:.3f} s")
+    return compare_rotations(reference.name, reference.t[ok], reference.rotation[ok],
+                             sampler(t_m[ok]), label=label, alignment=alignment,
+                             n_reference=len(reference))

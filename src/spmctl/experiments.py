@@ -1,0 +1,247 @@
+"""The suite behind ``spmctl run``: the seed's trials and test modes on the twin, both firmwares.
+
+Every session goes the way a real one does: host (``spmctl.host.session``) -> protocol lines
+-> emulated device (firmware on the twin) over an in-process link on a virtual clock. A session
+folder holds the host's recording (serial.csv, telemetry.csv, clock.csv, meta.json,
+reference.csv) and the twin's (twin/truth.csv, twin/mocap.csv in VICON form, ...).
+
+Test modes (the seed's): ``standalone`` closed loop judged by the device's own estimate
+(Table 1), ``external-open`` and ``external-closed`` judged by motion capture (Tables 2, 3).
+On the twin one closed-loop session gives both the standalone and the external closed-loop
+figures (the seed ran them as separate sessions; the device cannot tell the difference).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy.spatial.transform import Rotation
+
+from spmctl.analysis.metrics import error_summary
+from spmctl.errors import ConfigError
+from spmctl.rotations import rotation_from_ypr
+from spmctl.trajectory import SEED_TRIALS, TRIALS, trial
+
+__all__ = ["MODES", "SuiteSettings", "SessionOutcome", "run_suite", "session_errors"]
+
+MODES = ("standalone", "external-open", "external-closed")
+"""The seed's three test modes."""
+TICK_S = 0.02
+
+
+@dataclass(frozen=True)
+class SuiteSettings:
+    """What ``spmctl run`` runs. trials: names from the catalogue; modes: subset of MODES;
+    preset: hardware preset of the twin; firmwares: "seed" and/or "spmctl"; seed: random seed
+    (each session derives its own from it); workers: processes (0 = one per core);
+    out: the run folder."""
+
+    trials: tuple[str, ...] = SEED_TRIALS
+    modes: tuple[str, ...] = MODES
+    preset: str = "thesis"
+    firmwares: tuple[str, ...] = ("seed", "spmctl")
+    seed: int = 0
+    workers: int = 0
+    out: Path = Path("runs/suite")
+
+    def __post_init__(self):
+        bad = [t for t in self.trials if t.upper() not in TRIALS]
+        if bad:
+            raise ConfigError(f"unknown trial(s) {bad}; choose from {', '.join(TRIALS)}")
+        bad = [m for m in self.modes if m not in MODES]
+        if bad:
+            raise ConfigError(f"unknown mode(s) {bad}; choose from {', '.join(MODES)}")
+        from spmctl.device.variants import VARIANTS
+        from spmctl.twin.settings import PRESETS
+
+        bad = [f for f in self.firmwares if f not in VARIANTS]
+        if bad:
+            raise ConfigError(f"unknown firmware(s) {bad}; choose from {', '.join(VARIANTS)}")
+        if self.preset not in PRESETS:
+            raise ConfigError(f"unknown preset {self.preset!r}; choose from "
+                              f"{', '.join(PRESETS)}")
+        if not self.trials or not self.modes or not self.firmwares:
+            raise ConfigError("choose at least one trial, one mode and one firmware")
+
+
+@dataclass
+class SessionOutcome:
+    """One session's result: which (firmware, loop, trial), the host's outcome, and per test
+    mode the error series and summaries."""
+
+    firmware: str
+    loop: str
+    trial: str
+    folder: Path
+    outcome: str
+    message: str
+    clock_rate: float | None
+    xoff: int
+    max_fifo: int
+    errors: dict = field(default_factory=dict)  # mode -> error schema
+    series: dict = field(default_factory=dict)  # mode -> DataFrame (t, ref ypr, meas ypr)
+    notes: dict = field(default_factory=dict)
+
+
+def _session_seed(seed: int, firmware: str, loop: str, name: str) -> int:
+    # the same hardware (build, IMU part) for both firmwares: the build seed ignores firmware
+    key = f"{loop}:{name}"
+    return (seed * 1_000_003 + sum((i + 1) * ord(c) for i, c in enumerate(key))) % (2**31)
+
+
+def _sent_trajectory(folder: Path) -> np.ndarray:
+    """The trajectory lines the host sent, in order: (K, 6) ypr (rad) and rates (rad/s)."""
+    from spmctl import protocol as P
+
+    ser = pd.read_csv(folder / "serial.csv", keep_default_na=False)
+    rows = []
+    for text in ser.loc[ser.dir == "tx", "text"]:
+        if text.startswith("M"):
+            cmd = P.parse_command(text)
+            if isinstance(cmd, P.MoveTrajectory):
+                rows.append((*cmd.ypr, *cmd.ypr_rate))
+    return np.array(rows).reshape(-1, 6)
+
+
+def session_errors(folder: Path, traj_name: str, loop: str, truth, mocap_path: Path | None,
+                   clock_true_from_device) -> tuple[dict, dict, dict]:
+    """Errors of one recorded session: standalone (device estimate vs the lines it executed, on
+    the device clock), external (motion capture vs the reference on the host clock), and the
+    twin's truth (only a twin has it) for checking the mocap analysis.
+
+    Returns (errors, series, notes) keyed by mode.
+    """
+    errors, series, notes = {}, {}, {}
+    tel = pd.read_csv(folder / "telemetry.csv")
+    sent = _sent_trajectory(folder)
+    state_code = 4 if loop == "closed" else 3
+    in_traj = tel[tel.state == state_code]
+    if len(in_traj) == 0 or len(sent) == 0:
+        return errors, series, {"error": "the trajectory never ran"}
+    # line k runs on the k-th tick after the one that took C/O
+    t0_dev = float(in_traj.t_device.iloc[0]) + TICK_S
+    k = np.arange(len(sent))
+    t_dev_lines = t0_dev + k * TICK_S
+    ref_lines = rotation_from_ypr(sent[:, :3])
+    if loop == "closed":
+        tel_t = tel.t_device.to_numpy()
+        idx = np.searchsorted(tel_t, t_dev_lines - 1e-6).clip(0, len(tel) - 1)
+        ok = np.abs(tel_t[idx] - t_dev_lines) < 1e-3
+        q = tel[["qx", "qy", "qz", "qw"]].to_numpy()[idx[ok]]
+        est = Rotation.from_quat(q)
+        errors["standalone"] = error_summary(ref_lines[ok], est)
+        series["standalone"] = _frame(t_dev_lines[ok] - t0_dev, ref_lines[ok], est)
+    # the reference in host (= lab) time: sample j at t_j = j/50 s after the first line ran
+    traj = trial(traj_name)
+    t0_true = float(clock_true_from_device(t0_dev))
+    ext = "external-closed" if loop == "closed" else "external-open"
+    if truth is not None:
+        t_true = t0_true + traj.t
+        inside = t_true <= truth.t_true[-1]
+        idx = np.searchsorted(truth.t_true, t_true[inside]).clip(0, len(truth.t_true) - 1)
+        errors["truth-" + ext] = error_summary(traj.rotation[inside], truth.rotation[idx])
+    if mocap_path is not None and mocap_path.exists() and _has_external():
+        from spmctl.analysis.external import external_errors
+
+        summary, frame, info = external_errors(traj, mocap_path, t0_true)
+        errors[ext] = summary
+        series[ext] = frame
+        notes[ext] = info
+    return errors, series, notes
+
+
+def _has_external() -> bool:
+    try:
+        import spmctl.analysis.external  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _frame(t, ref: Rotation, meas: Rotation) -> pd.DataFrame:
+    from spmctl.rotations import ypr_from_rotation
+
+    r, m = ypr_from_rotation(ref), ypr_from_rotation(meas)
+    return pd.DataFrame({"t": t, "ref_yaw": r[:, 0], "ref_pitch": r[:, 1], "ref_roll": r[:, 2],
+                         "yaw": m[:, 0], "pitch": m[:, 1], "roll": m[:, 2],
+                         "geodesic": (ref.inv() * meas).magnitude()})
+
+
+def _run_one(args) -> SessionOutcome:
+    preset_name, firmware, loop, name, seed, folder = args
+    from spmctl.device.emulator import LoopbackLink, make_emulator
+    from spmctl.host.session import SessionSettings, run_session
+    from spmctl.twin.recording import write_recording
+
+    folder = Path(folder)
+    emu = make_emulator(preset_name, firmware, seed=seed)
+    ours = firmware == "spmctl"
+    settings = SessionSettings(mode=loop, clock_correction=ours, telemetry_period_ticks=1)
+    res = run_session(LoopbackLink(emu), trial(name), folder, settings,
+                      meta={"firmware": firmware, "preset": preset_name, "seed": seed})
+    emu.finish()
+    rec = emu.twin.recording()
+    write_recording(rec, folder / "twin", emu.twin.settings, seed)
+    errors, series, notes = session_errors(folder, name, loop, rec.truth,
+                                           folder / "twin" / "mocap.csv",
+                                           emu.twin.clock.true_from_device)
+    return SessionOutcome(firmware, loop, name, folder, res.outcome, res.message,
+                          res.clock_rate, res.xoff_count, res.max_fifo_bytes, errors, series,
+                          notes)
+
+
+def plan(settings: SuiteSettings) -> list[tuple]:
+    loops = []
+    if "standalone" in settings.modes or "external-closed" in settings.modes:
+        loops.append("closed")
+    if "external-open" in settings.modes:
+        loops.append("open")
+    jobs = []
+    for fw in settings.firmwares:
+        for loop in loops:
+            for name in settings.trials:
+                name = name.upper()
+                folder = settings.out / "sessions" / fw / loop / name
+                jobs.append((settings.preset, fw, loop, name,
+                             _session_seed(settings.seed, fw, loop, name), str(folder)))
+    return jobs
+
+
+def run_suite(settings: SuiteSettings, progress=None) -> list[SessionOutcome]:
+    """Run every session of the suite (in parallel processes) and return their outcomes."""
+    jobs = plan(settings)
+    if "seed" in settings.firmwares:
+        # build the seed firmware's yaw table once, before the workers fork
+        from spmctl.device.firmware import cached_yaw_table
+        from spmctl.twin.settings import preset
+
+        m = preset(settings.preset).mechanism
+        cached_yaw_table(tuple(math.radians(x) for x in (m.alpha1_deg, m.alpha2_deg,
+                                                         m.beta_deg)))
+    workers = settings.workers or min(len(jobs), os.cpu_count() or 1)
+    results: list[SessionOutcome] = []
+    if workers <= 1:
+        for job in jobs:
+            results.append(_run_one(job))
+            if progress:
+                progress(len(results), len(jobs), results[-1])
+    else:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("fork") if hasattr(os, "fork") else mp.get_context()
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futures = [pool.submit(_run_one, job) for job in jobs]
+            for fut in as_completed(futures):
+                results.append(fut.result())
+                if progress:
+                    progress(len(results), len(jobs), results[-1])
+    order = {j[1:4]: i for i, j in enumerate(jobs)}
+    results.sort(key=lambda r: order[(r.firmware, r.loop, r.trial)])
+    return results

@@ -497,7 +497,9 @@ def orientation_from_markers(markers: MarkerTrajectories, center: str = "Center"
                              plus_y: str = "+Y", reference: str = "first",
                              vertical: str = "markers", min_markers: int = 3,
                              min_spread_m: float = 0.005, max_residual_m: float = 0.005,
-                             reference_frame: int | None = None) -> MeasuredOrientation:
+                             reference_frame: int | None = None,
+                             static_window_s: float = 1.0,
+                             still_rad: float = 0.03) -> MeasuredOrientation:
     """Platform orientation (platform -> base) of every frame with enough markers.
 
     Parameters
@@ -517,6 +519,9 @@ def orientation_from_markers(markers: MarkerTrajectories, center: str = "Center"
         is dropped (the rotation about that line is undefined).
     max_residual_m: a frame whose RMS fit residual (m) exceeds this is dropped (a swapped or
         ghost marker).
+    static_window_s: the zero pose is the mean pose of the frames from the reference frame
+        on, up to this long (s), for as long as they stay within ``still_rad`` (rad) of it
+        (the platform waits at home); 0 uses the reference frame alone.
 
     The rotation of frame ``t`` relative to the reference frame, seen in the lab, is ``Q_t``;
     with ``L`` the base axes in lab coordinates, the orientation is ``L^T Q_t L``.
@@ -525,6 +530,8 @@ def orientation_from_markers(markers: MarkerTrajectories, center: str = "Center"
         raise ValueError(f"reference must be 'first' or 'median', got {reference!r}")
     if vertical not in ("markers", "lab"):
         raise ValueError(f"vertical must be 'markers' or 'lab', got {vertical!r}")
+    if not static_window_s >= 0:
+        raise ValueError(f"static_window_s must be >= 0 (s), got {static_window_s!r}")
     if min_markers < 3:
         raise ValueError(f"min_markers must be >= 3 for a rigid fit, got {min_markers}")
     src = markers.source or None
@@ -556,6 +563,21 @@ def orientation_from_markers(markers: MarkerTrajectories, center: str = "Center"
         # R^T (p - t): each frame's markers carried back onto the reference pose
         back = np.einsum("nji,nmj->nmi", rot.as_matrix(), pos[full] - trans[:, None])
         layout = np.median(back, axis=0)
+    if static_window_s > 0:
+        # the zero pose: the mean pose over the still frames that follow the reference frame
+        # (one frame's noise, ~2 mrad at 0.3 mm, would otherwise bias every sample)
+        win = np.flatnonzero((markers.t_mocap >= markers.t_mocap[r])
+                             & (markers.t_mocap <= markers.t_mocap[r] + static_window_s)
+                             & (vis.sum(axis=1) >= min_markers))
+        rot_w, trans_w, _ = kabsch(layout, pos[win])
+        moved = rot_w.magnitude() > still_rad
+        stop = int(np.argmax(moved)) if moved.any() else len(win)
+        if moved.any():  # leave out the frames just before it moved: the start of a motion
+            rate = 1.0 / max(float(np.median(np.diff(markers.t_mocap))), 1e-9)
+            stop = max(stop - int(math.ceil(0.05 * rate)), 0)
+        if stop > 1:
+            mean_rot = rot_w[:stop].mean()
+            layout = mean_rot.apply(layout) + trans_w[:stop].mean(axis=0)
     # base frame axes in lab coordinates
     if vertical == "markers":
         cen = layout - layout.mean(axis=0)

@@ -140,7 +140,7 @@ def test_yaw_crossing_pi_without_a_jump():
     assert np.any(np.diff(yaw) < -6.0)  # the measurement does wrap
     est = estimate(t, gyro, accel, yaw)
     err = geodesic_error(rot, est)
-    assert np.max(err) < 0.02  # the ramp's corner costs half a step of midpoint integration
+    assert np.max(err) < 1e-6  # interval-mean samples integrate the ramp's corners exactly
     assert err[-1] < 1e-3
     est_yaw = np.unwrap(est.as_euler("ZYX")[:, 0])
     assert np.max(np.abs(np.diff(est_yaw))) < 0.021  # 1 rad/s * 0.02 s, no jump
@@ -355,3 +355,30 @@ def test_missing_baseline_names_the_extra(monkeypatch):
     monkeypatch.setattr(builtins, "__import__", fake)
     with pytest.raises(ImportError, match="baselines"):
         make_estimator("vqf")
+
+
+def test_update_returns_the_same_rotation_as_the_state_matrix():
+    # the per-sample path converts the matrix with its own quaternion code: compare with scipy
+    from spmctl.estimation.base import quat_xyzw_from_matrix
+    rots = Rotation.concatenate([Rotation.random(500, random_state=np.random.default_rng(3)),
+                                 Rotation.from_rotvec(np.pi * np.eye(3)),
+                                 Rotation.from_rotvec([[0.0, 0.0, 0.0], [3.1, 0.0, 0.1]])])
+    q = np.array([quat_xyzw_from_matrix(m) for m in rots.as_matrix()])
+    assert np.allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
+    assert np.max((Rotation.from_quat(q).inv() * rots).magnitude()) < 1e-12
+
+
+def test_instant_samples_use_the_trapezoid_rate():
+    # instantaneous samples of a rate ramp w(t) = c t: the trapezoid rule is exact for the
+    # angle of a fixed-axis rotation, the interval reading of the same samples lags by half
+    t = np.arange(400) * 0.01
+    c = 0.5
+    rot = Rotation.from_rotvec(np.outer(0.5 * c * t ** 2, [0.0, 0.0, 1.0]))
+    gyro = np.outer(c * t, [0.0, 0.0, 1.0])
+    accel = np.tile(G * EZ, (len(t), 1))
+    inst = estimate(t, gyro, accel, None, imu_samples="instant", rest_min_s=math.inf)
+    intv = estimate(t, gyro, accel, None, rest_min_s=math.inf)
+    assert np.max(geodesic_error(rot, inst)) < 1e-9
+    assert abs(geodesic_error(rot, intv)[-1] - 0.5 * c * t[-1] * 0.01) < 1e-6
+    with pytest.raises(ConfigError, match="imu_samples"):
+        make_estimator("mekf", imu_samples="midpoint")

@@ -91,9 +91,9 @@ class SessionOutcome:
 
 
 def _session_seed(seed: int, firmware: str, loop: str, name: str) -> int:
-    # the same hardware (build, IMU part) for both firmwares: the build seed ignores firmware
-    key = f"{loop}:{name}"
-    return (seed * 1_000_003 + sum((i + 1) * ord(c) for i, c in enumerate(key))) % (2**31)
+    """Every session runs on the same device: one build, one IMU part (the seed's thesis had
+    one device); only the trajectory differs."""
+    return seed
 
 
 def _sent_trajectory(folder: Path) -> np.ndarray:

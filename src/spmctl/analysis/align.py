@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import least_squares
+from scipy.interpolate import CubicSpline
 from scipy.signal import correlate
 from scipy.spatial.transform import Rotation, Slerp
 
@@ -224,78 +225,103 @@ def _rms(reference, sampler, offset, rate, max_gap_s) -> tuple[float | None, int
     return float(np.sqrt(np.mean(g * g))), int(ok.sum())
 
 
+class _ReferenceSpline:
+    """The reference orientation at any time: a cubic spline of its (unwrapped) yaw-pitch-roll
+    (the seed's references are 10 Hz-smoothed waves sampled at 50 Hz, which a cubic follows to
+    well below a microstep); held at the ends."""
+
+    def __init__(self, reference: Trajectory):
+        self.t = reference.t
+        self.spline = CubicSpline(reference.t, _reference_ypr(reference, reference.t), axis=0)
+
+    def __call__(self, t) -> Rotation:
+        t = np.clip(np.asarray(t, dtype=float), self.t[0], self.t[-1])
+        return Rotation.from_euler("ZYX", self.spline(t))
+
+
 def align_time(reference: Trajectory, measured: MeasuredOrientation, fit_rate: bool = True,
                coarse_offset_s: float | None = None, f_scale_rad: float = 0.02,
                loss: str = "soft_l1", max_gap_s: float = 0.1,
                max_rate_error: float = 0.05) -> TimeAlignment:
     """Offset and clock-rate ratio of ``measured`` against ``reference`` (see module doc).
 
+    The fit compares every measured frame with the reference at that frame's reference time
+    ``(t_mocap - offset) / rate`` (a cubic spline of the reference): the noisy side is never
+    interpolated, since Slerp between two noisy frames halves their noise at mid-frame and
+    would pull the fit towards alignments that put the samples there (a bias of ~80 ppm at
+    0.3 mm marker noise).
+
     coarse_offset_s: start of the fit (s); None runs ``coarse_offset`` (all three channels).
-    f_scale_rad: residual size (rad) beyond which the robust loss discounts a sample (a step
+    f_scale_rad: residual size (rad) beyond which the robust loss discounts a frame (a step
         loss, a bad frame). loss: any ``least_squares`` loss ("linear" for plain least
-        squares). max_gap_s: samples in longer gaps of the recording are not used.
+        squares). max_gap_s: only used for the final RMS at the reference times.
     max_rate_error: the rate is sought within 1 ± this.
-    Raises ``AlignmentError`` when fewer than 20 reference samples are covered.
+    Raises ``AlignmentError`` when fewer than 20 frames fall inside the reference.
     """
     _check_gap(max_gap_s)
     if not f_scale_rad > 0:
         raise ValueError(f"f_scale_rad must be positive (rad), got {f_scale_rad!r}")
     if not 0 < max_rate_error < 0.5:
         raise ValueError(f"max_rate_error must lie in (0, 0.5), got {max_rate_error!r}")
-    sampler = _Sampler(measured)
     coarse = coarse_offset(reference, measured) if coarse_offset_s is None \
         else float(coarse_offset_s)
-    t_ref = reference.t
-    t_c = float(np.mean(t_ref))
-    half = max(float(np.max(np.abs(t_ref - t_c))), 1e-3)
-    rot_ref = reference.rotation
-    # x = (mocap time at t_c (s), time shift at the span's ends from the rate (s))
-    x = np.array([coarse + t_c, 0.0])
+    ref = _ReferenceSpline(reference)
+    t_m = measured.t_mocap
+    r0, r1 = float(reference.t[0]), float(reference.t[-1])
+    # frames that the coarse alignment puts inside the reference (any rate within bounds)
+    span = t_m - coarse
+    t_c = float(np.mean(span[(span >= r0) & (span <= r1)])) if np.any(
+        (span >= r0) & (span <= r1)) else 0.5 * (r0 + r1)
+    t_mc = t_c + coarse  # mocap time at the reference's middle
+    half = max(0.5 * (r1 - r0), 1e-3)
+    # x = (reference time at mocap time t_mc (s), time shift at the span's ends from the rate (s))
+    x = np.array([t_c, 0.0])
 
-    def times(x, t):
-        return x[0] + (1.0 + x[1] / half) * (t - t_c)
+    def ref_times(x, t):
+        return x[0] + (1.0 + x[1] / half) * (t - t_mc)
 
     bound = max_rate_error * half
     lower = np.array([-np.inf, -bound if fit_rate else -1e-12])
     upper = np.array([np.inf, bound if fit_rate else 1e-12])
     result = None
-    for _ in range(2):  # the used set is chosen at the start point, then again at the fit
-        margin = 0.02 + (max_rate_error if result is None else 0.002) * np.abs(t_ref - t_c)
-        used = sampler.covered(times(x, t_ref), max_gap_s, margin)
+    for _ in range(2):  # the frames used are chosen at the start point, then again at the fit
+        margin = 0.02 + (max_rate_error if result is None else 0.002) * np.abs(t_m - t_mc)
+        tau = ref_times(x, t_m)
+        used = (tau >= r0 + margin) & (tau <= r1 - margin)
         if used.sum() < 20:
-            raise AlignmentError(f"only {int(used.sum())} reference samples fall inside the "
-                                 "recording at the coarse alignment; does the recording hold "
-                                 "this trial?")
-        tu = t_ref[used]
-        ru_inv = rot_ref[used].inv()
+            raise AlignmentError(f"only {int(used.sum())} frames fall inside the reference at "
+                                 "the coarse alignment; does the recording hold this trial?")
+        tu = t_m[used]
+        meas = measured.rotation[used]
 
-        def residual(x, tu=tu, ru_inv=ru_inv):
-            return (ru_inv * sampler(times(x, tu))).as_rotvec().ravel()
+        def residual(x, tu=tu, meas=meas):
+            return (ref(ref_times(x, tu)).inv() * meas).as_rotvec().ravel()
 
         x0 = np.clip(x, lower + 1e-15, upper - 1e-15)
         result = least_squares(residual, x0, bounds=(lower, upper), loss=loss,
                                f_scale=f_scale_rad, x_scale=np.array([1e-3, 1e-3]),
                                method="trf")
         x = result.x
-    rate = 1.0 + x[1] / half
-    offset = x[0] - rate * t_c
+    inv_rate = 1.0 + x[1] / half  # reference s per mocap s
+    rate = 1.0 / inv_rate
+    offset = t_mc - rate * x[0]
     # 1-sigma from the Gauss-Newton covariance of the (loss-weighted) fit
     offset_std = rate_std = None
     jac = result.jac
     dof = max(jac.shape[0] - 2, 1)
+    sigma2 = 2.0 * result.cost / dof
     try:
-        sigma2 = 2.0 * result.cost / dof
         if fit_rate:
             cov = np.linalg.inv(jac.T @ jac) * sigma2
-            # offset = x0 - rate t_c: propagate
-            g = np.array([1.0, -t_c / half])
+            # offset = t_mc - x0 / inv_rate, rate = 1 / inv_rate: first-order propagation
+            g = np.array([-1.0 / inv_rate, x[0] / (inv_rate ** 2 * half)])
             offset_std = float(math.sqrt(max(g @ cov @ g, 0.0)))
-            rate_std = float(math.sqrt(max(cov[1, 1], 0.0))) / half
+            rate_std = float(math.sqrt(max(cov[1, 1], 0.0))) / (half * inv_rate ** 2)
         else:
             offset_std = float(math.sqrt(sigma2 / max(float(jac[:, 0] @ jac[:, 0]), 1e-300)))
     except np.linalg.LinAlgError:
         pass
-    rms, n_used = _rms(reference, sampler, offset, rate, max_gap_s)
+    rms, n_used = _rms(reference, _Sampler(measured), offset, rate, max_gap_s)
     return TimeAlignment(float(offset), float(rate), "offset+rate" if fit_rate else "offset",
                          coarse_offset_s=coarse, rms_rad=rms, n_used=n_used,
                          offset_std_s=offset_std, rate_std=rate_std)

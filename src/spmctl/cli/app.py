@@ -18,6 +18,7 @@ def _register() -> None:
     from spmctl.cli import design  # noqa: F401
     from spmctl.cli import device  # noqa: F401
     from spmctl.cli import estimation  # noqa: F401
+    from spmctl.cli import run  # noqa: F401
     from spmctl.cli import simulate  # noqa: F401
 
 

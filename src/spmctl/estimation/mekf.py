@@ -7,7 +7,9 @@ free of any quaternion sign (and of the unit-norm constraint that a 4-D state ca
 
 Per sample, dt (s) from the timestamps:
 
-1. predict: omega = (gyro_prev + gyro)/2 - b; R <- R exp(omega dt);
+1. predict: omega = gyro - b, the mean rate over the interval that ends at the sample (the
+   default ``imu_samples="interval"``; ``"instant"``: (gyro_prev + gyro)/2 - b);
+   R <- R exp(omega dt);
    F = [[exp(-omega dt), -dt I], [0, I]], Q = diag(gyro_noise^2 dt I, gyro_bias_walk^2 dt I);
 2. accelerometer as gravity: f_c = f - omega x (omega x r) - alpha x r with the lever arm r
    (body frame, m) from the centre of rotation to the IMU and alpha the finite difference of

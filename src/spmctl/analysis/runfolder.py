@@ -1,0 +1,144 @@
+"""Read a host run folder (written by ``spmctl.host.recorder`` and ``host.session``).
+
+Files used: ``reference.csv`` (the trajectory as streamed: ``t,yaw,pitch,roll,yaw_rate,
+pitch_rate,roll_rate``, s, rad, rad/s, on the trajectory's own time base), ``meta.json`` (trial,
+mode, outcome, the host's clock-rate estimate), ``telemetry.csv`` (the device's own estimate:
+``t_host`` s, ``t_device`` s on the MCU clock, state, quaternion w, x, y, z, step counts, FIFO
+bytes) and ``clock.csv`` (``Q`` replies: host send/receive times and the device time, s).
+``serial.csv`` is not parsed here. Only ``reference.csv`` is required.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from spmctl.errors import SpmError, TrajectoryError
+from spmctl.trajectory import TRIALS, Trajectory, from_csv, trial
+
+__all__ = ["RunFolderError", "Telemetry", "RunFolder", "read_run_folder", "load_reference"]
+
+
+class RunFolderError(SpmError, ValueError):
+    """A run folder (or reference) that cannot be read."""
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    """The device's ``#S`` lines: t_host (N,) s; t_device (N,) s, MCU clock; state (N,) int;
+    rotation (N) the device's estimate, platform -> base; counts (N, 3) step counts; fifo (N,)
+    bytes queued."""
+
+    t_host: np.ndarray
+    t_device: np.ndarray
+    state: np.ndarray
+    rotation: Rotation | None
+    counts: np.ndarray
+    fifo: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t_host)
+
+
+@dataclass(frozen=True)
+class RunFolder:
+    """A host run folder: path, meta (dict), reference (Trajectory), telemetry, clock (dict of
+    arrays ``t_host_send``, ``t_host_recv``, ``tag``, ``t_device``, s)."""
+
+    path: Path
+    meta: dict
+    reference: Trajectory
+    telemetry: Telemetry
+    clock: dict = field(default_factory=dict)
+
+
+def _read_table(path: Path, columns: list[str]) -> dict[str, np.ndarray]:
+    out: dict[str, list[float]] = {c: [] for c in columns}
+    if not path.exists():
+        return {c: np.empty(0) for c in columns}
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as exc:
+        raise RunFolderError(f"cannot read {path}: {exc.strerror}") from None
+    if not rows:
+        return {c: np.empty(0) for c in columns}
+    head = [h.strip() for h in rows[0]]
+    missing = [c for c in columns if c not in head]
+    if missing:
+        raise RunFolderError(f"{path}, line 1: missing column(s) {', '.join(missing)}")
+    idx = [head.index(c) for c in columns]
+    for n, row in enumerate(rows[1:], start=2):
+        if not any(cell.strip() for cell in row):
+            continue
+        try:
+            vals = [float(row[i]) for i in idx]
+        except (ValueError, IndexError):
+            raise RunFolderError(f"{path}, line {n}: not a row of numbers: {row!r}") from None
+        for c, v in zip(columns, vals):
+            out[c].append(v)
+    return {c: np.asarray(v, dtype=float) for c, v in out.items()}
+
+
+def read_run_folder(path: str | Path) -> RunFolder:
+    """Read a run folder; raises ``RunFolderError`` naming the file (and line) at fault."""
+    path = Path(path)
+    if not path.is_dir():
+        raise RunFolderError(f"{path} is not a folder")
+    meta: dict = {}
+    meta_path = path / "meta.json"
+    if meta_path.exists():
+        try:
+            meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise RunFolderError(f"{meta_path}: not readable JSON ({exc})") from None
+        if not isinstance(meta, dict):
+            raise RunFolderError(f"{meta_path}: expected a JSON object")
+    ref_path = path / "reference.csv"
+    if not ref_path.exists():
+        raise RunFolderError(f"{path} has no reference.csv: not a host run folder")
+    try:
+        ref = from_csv(ref_path)
+    except TrajectoryError as exc:
+        raise RunFolderError(str(exc)) from None
+    name = str(meta.get("trial") or path.name)
+    ref = Trajectory(name, ref.t, ref.ypr, ref.ypr_rate)
+    cols = ["t_host", "t_device", "state", "qw", "qx", "qy", "qz", "n0", "n1", "n2", "fifo"]
+    tel = _read_table(path / "telemetry.csv", cols)
+    rot = None
+    if len(tel["t_host"]):
+        q = np.column_stack([tel["qx"], tel["qy"], tel["qz"], tel["qw"]])
+        norm = np.linalg.norm(q, axis=1)
+        bad = np.flatnonzero(norm < 1e-6)
+        if bad.size:
+            raise RunFolderError(f"{path / 'telemetry.csv'}: zero quaternion in data row "
+                                 f"{bad[0] + 1}")
+        rot = Rotation.from_quat(q / norm[:, None])
+    telemetry = Telemetry(tel["t_host"], tel["t_device"], tel["state"].astype(np.int64), rot,
+                          np.column_stack([tel["n0"], tel["n1"], tel["n2"]]).astype(np.int64),
+                          tel["fifo"].astype(np.int64))
+    clock = _read_table(path / "clock.csv", ["t_host_send", "t_host_recv", "tag", "t_device"])
+    return RunFolder(path, meta, ref, telemetry, clock)
+
+
+def load_reference(spec: str | Path) -> Trajectory:
+    """The reference named by ``spec``: a host run folder (its ``reference.csv``), a trajectory
+    CSV (``t, yaw, pitch, roll`` ...), or a trial name from the catalogue (``YPRT``). An
+    existing path wins over a trial name."""
+    p = Path(spec)
+    if p.is_dir():
+        return read_run_folder(p).reference
+    if p.is_file():
+        try:
+            return from_csv(p)
+        except TrajectoryError as exc:
+            raise RunFolderError(str(exc)) from None
+    if str(spec).upper() in TRIALS:
+        return trial(str(spec))
+    raise RunFolderError(f"reference {str(spec)!r} is neither a run folder, a trajectory CSV "
+                         f"nor a trial ({', '.join(TRIALS)})")

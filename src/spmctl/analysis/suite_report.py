@@ -1,0 +1,257 @@
+"""The report of ``spmctl run``: the seed's Tables 1-4, figures like its Figures 8-14, and a
+side-by-side summary of the seed's firmware and ours. Markdown, CSV and PNG.
+
+Input: the ``SessionOutcome`` list of ``spmctl.experiments.run_suite``. Each outcome carries,
+per test mode, an error summary in the one schema (``analysis.metrics``) and, where kept, the
+time series behind it.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["MODE_TITLES", "suite_json", "seed_table", "write_suite_report"]
+
+MODE_TITLES = {
+    "standalone": "Standalone closed loop (reference vs the device's own estimate; seed Table 1)",
+    "external-open": "External open loop (reference vs motion capture; seed Table 2)",
+    "external-closed": "External closed loop (reference vs motion capture; seed Table 3)",
+}
+AXES = ("yaw", "pitch", "roll")
+
+
+def _mode_summary(outcome, mode: str):
+    """The error summary a mode is judged by, and where it came from."""
+    errs = outcome.errors
+    if mode in errs:
+        return errs[mode], "mocap" if mode != "standalone" else "estimate"
+    if "truth-" + mode in errs:
+        return errs["truth-" + mode], "truth"
+    return None, None
+
+
+def _loop_of(mode: str) -> str:
+    return "open" if mode == "external-open" else "closed"
+
+
+def suite_json(results, modes) -> dict:
+    """{firmware: {mode: {trial: error schema}}} plus session facts."""
+    out: dict = {}
+    for r in results:
+        for mode in modes:
+            if _loop_of(mode) != r.loop:
+                continue
+            summary, source = _mode_summary(r, mode)
+            entry = {"outcome": r.outcome, "source": source, "clock_rate": r.clock_rate}
+            if summary is not None:
+                entry["error_rad"] = summary
+            truth = r.errors.get("truth-" + mode)
+            if truth is not None and source != "truth":
+                entry["truth_error_rad"] = truth
+            out.setdefault(r.firmware, {}).setdefault(mode, {})[r.trial] = entry
+    return out
+
+
+def seed_table(results, firmware: str, mode: str) -> pd.DataFrame:
+    """One of the seed's Tables 1-3: max and mean |error| per axis per trial, plus the 5th and
+    95th percentiles and the geodesic p95; rows 'Max' and 'Average' as in the seed."""
+    rows = []
+    for r in results:
+        if r.firmware != firmware or r.loop != _loop_of(mode):
+            continue
+        summary, source = _mode_summary(r, mode)
+        if summary is None:
+            rows.append({"trial": r.trial, "outcome": r.outcome})
+            continue
+        row = {"trial": r.trial}
+        for a in AXES:
+            row[f"max_{a[0].upper()}"] = summary[a]["max"]
+        for a in AXES:
+            row[f"mean_{a[0].upper()}"] = summary[a]["mean"]
+        for a in AXES:
+            row[f"p95_{a[0].upper()}"] = summary[a]["p95"]
+        for a in AXES:
+            row[f"p5_{a[0].upper()}"] = summary[a]["p5"]
+        row["geodesic_p95"] = summary["geodesic"]["p95"]
+        row["geodesic_mean"] = summary["geodesic"]["mean"]
+        row["source"] = source
+        row["outcome"] = r.outcome
+        rows.append(row)
+    df = pd.DataFrame(rows).set_index("trial")
+    if len(df) and "max_Y" in df:
+        num = df.select_dtypes("number")
+        df.loc["Max"] = num.max()
+        df.loc["Average"] = num.mean()
+    return df
+
+
+def _md(df: pd.DataFrame, cols, digits: int = 3) -> str:
+    cols = [c for c in cols if c in df.columns]
+    head = "| trial | " + " | ".join(cols) + " |\n|---|" + "---|" * len(cols) + "\n"
+    lines = []
+    for idx, row in df.iterrows():
+        cells = []
+        for c in cols:
+            v = row[c]
+            cells.append(f"{v:.{digits}f}" if isinstance(v, (float, np.floating)) and
+                         np.isfinite(v) else ("" if v is None or (isinstance(v, float) and
+                                                                   np.isnan(v)) else str(v)))
+        lines.append(f"| {idx} | " + " | ".join(cells) + " |")
+    return head + "\n".join(lines) + "\n"
+
+
+def _plot_session(series: pd.DataFrame, title: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    colours = {"yaw": "C0", "pitch": "C1", "roll": "C2"}
+    for a in AXES:
+        axes[0].plot(series.t, series[f"ref_{a}"], ":", color=colours[a], lw=1.2)
+        axes[0].plot(series.t, series[a], "-", color=colours[a], lw=1.0, label=a)
+        err = (series[a] - series[f"ref_{a}"] + np.pi) % (2 * np.pi) - np.pi
+        axes[1].plot(series.t, err, color=colours[a], lw=0.8, label=a)
+    axes[1].plot(series.t, series.geodesic, color="k", lw=0.8, label="geodesic")
+    axes[0].set_ylabel("angle (rad)\nreference dotted")
+    axes[1].set_ylabel("error (rad)")
+    axes[1].set_xlabel("time (s)")
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[1].legend(loc="upper right", fontsize=8)
+    axes[0].set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _plot_bars(results, modes, trial: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    firmwares = sorted({r.firmware for r in results})
+    fig, axes = plt.subplots(1, len(modes), figsize=(4 * len(modes), 4), squeeze=False)
+    for ax, mode in zip(axes[0], modes):
+        x = np.arange(4)
+        width = 0.8 / max(1, len(firmwares))
+        for k, fw in enumerate(firmwares):
+            match = [r for r in results if r.firmware == fw and r.trial == trial
+                     and r.loop == _loop_of(mode)]
+            if not match:
+                continue
+            summary, _ = _mode_summary(match[0], mode)
+            if summary is None:
+                continue
+            keys = ("yaw", "pitch", "roll", "geodesic")
+            mean = [summary[a]["mean"] for a in keys]
+            p95 = [summary[a]["p95"] for a in keys]
+            ax.bar(x + k * width, mean, width, label=f"{fw} mean", alpha=0.85)
+            ax.errorbar(x + k * width, mean, yerr=[np.zeros(4), np.subtract(p95, mean)],
+                        fmt="none", ecolor="k", capsize=3)
+        ax.set_xticks(x + width * (len(firmwares) - 1) / 2, ["Y", "P", "R", "geo"])
+        ax.set_yscale("log")
+        ax.set_title(mode, fontsize=10)
+        ax.set_ylabel("|error| (rad): mean, bar to p95")
+        ax.legend(fontsize=8)
+    fig.suptitle(f"{trial}: error by test mode and firmware", fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+_EXPLAIN = {
+    "external-open": (
+        "Open loop, the seed's firmware drifts out of phase: its MCU runs on an RC oscillator "
+        "about 0.4–0.5 % off rate, so it plays the trajectory that much fast or slow; our host "
+        "measures the device clock with `Q` queries during homing and stretches the trajectory "
+        "to match (fitted rate in the table)."),
+    "external-closed": (
+        "Closed loop, the seed's EKF feeds the controller a biased attitude (its centripetal "
+        "'correction' multiplies by g and the accelerometer pitch/roll belong to another "
+        "rotation order), so tracking its own estimate well still leaves the platform off; "
+        "ours runs an error-state filter with the lever arm compensated and the clock fixed."),
+    "standalone": (
+        "Judged by the device's own estimate, both firmwares look good: that is why the "
+        "thesis's standalone figures hid the estimator's error."),
+}
+
+
+def write_suite_report(results, modes, out: Path, settings_text: str = "") -> Path:
+    """Write tables (CSV, Markdown), figures (PNG) and summary.md into ``out``."""
+    out = Path(out)
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    (out / "tables").mkdir(parents=True, exist_ok=True)
+    firmwares = list(dict.fromkeys(r.firmware for r in results))
+    md = ["# spmctl run: the seed's experiments on the twin", ""]
+    if settings_text:
+        md += [settings_text, ""]
+    failed = [r for r in results if r.outcome != "completed"]
+    if failed:
+        md += ["Sessions that did not complete:", ""]
+        md += [f"- {r.firmware} {r.loop} {r.trial}: {r.outcome} ({r.message})" for r in failed]
+        md += [""]
+    # side by side
+    md += ["## Seed's firmware vs ours (geodesic error p95, rad)", "",
+           "| mode | trial | " + " | ".join(firmwares) + (" | ratio |" if len(firmwares) == 2
+                                                         else " |"),
+           "|---|---|" + "---|" * (len(firmwares) + (1 if len(firmwares) == 2 else 0))]
+    for mode in modes:
+        trials = list(dict.fromkeys(r.trial for r in results if r.loop == _loop_of(mode)))
+        for trial in trials:
+            vals = []
+            for fw in firmwares:
+                match = [r for r in results if r.firmware == fw and r.trial == trial
+                         and r.loop == _loop_of(mode)]
+                s = _mode_summary(match[0], mode)[0] if match else None
+                vals.append(s["geodesic"]["p95"] if s else float("nan"))
+            cells = " | ".join(f"{v:.4f}" for v in vals)
+            ratio = (f" | {vals[0] / vals[1]:.1f}×" if len(vals) == 2 and vals[1] > 0 else "")
+            md.append(f"| {mode} | {trial} | {cells}{ratio} |")
+    md += [""]
+    for mode in modes:
+        if mode in _EXPLAIN:
+            md += [f"- **{mode}**: {_EXPLAIN[mode]}"]
+    md += [""]
+    # the seed's tables, per firmware
+    for fw in firmwares:
+        md += [f"## Firmware `{fw}`", ""]
+        for mode in modes:
+            df = seed_table(results, fw, mode)
+            df.to_csv(out / "tables" / f"{fw}_{mode}.csv")
+            md += [f"### {MODE_TITLES[mode]}", ""]
+            md += [_md(df, ["max_Y", "max_P", "max_R", "mean_Y", "mean_P", "mean_R",
+                            "geodesic_p95", "source", "outcome"])]
+            if "YPRT" in df.index:
+                md += ["Table 4 row (YPRT): "
+                       + ", ".join(f"p95 {a} {df.loc['YPRT', 'p95_' + a]:.4f}" for a in "YPR")
+                       + "; " + ", ".join(f"p5 {a} {df.loc['YPRT', 'p5_' + a]:.4f}"
+                                          for a in "YPR"), ""]
+        clock = {r.trial: r.clock_rate for r in results if r.firmware == fw and r.clock_rate}
+        if clock:
+            md += [f"Device clock rate fitted by the host (device s per host s): "
+                   + ", ".join(f"{k} {v:.5f}" for k, v in clock.items()), ""]
+    # figures
+    md += ["## Figures", ""]
+    for r in results:
+        if r.trial != "YPRT":
+            continue
+        for mode, series in r.series.items():
+            path = out / "figures" / f"{r.firmware}_{mode}_YPRT.png"
+            _plot_session(series, f"{r.firmware} firmware, {mode}, YPRT", path)
+            md += [f"![{r.firmware} {mode} YPRT](figures/{path.name})", ""]
+    trials = {r.trial for r in results}
+    for trial in sorted(trials):
+        path = out / "figures" / f"bars_{trial}.png"
+        _plot_bars(results, modes, trial, path)
+        if trial == "YPRT":
+            md += [f"![error distributions YPRT](figures/{path.name})", ""]
+    (out / "summary.json").write_text(json.dumps(suite_json(results, modes), indent=2))
+    path = out / "summary.md"
+    path.write_text("\n".join(md))
+    return path

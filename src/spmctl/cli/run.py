@@ -1,0 +1,71 @@
+"""``spmctl run``: the seed's experiments on the built-in twin, both firmwares, one report."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import typer
+from rich.console import Console
+
+from spmctl.cli.app import app
+from spmctl.errors import SpmError
+
+_err = Console(stderr=True)
+
+
+def _split(text: str) -> tuple[str, ...]:
+    return tuple(x.strip() for x in text.split(",") if x.strip())
+
+
+@app.command("run")
+def run_cmd(
+    trials: str = typer.Option("YT,YPT,PRT,YPRT,YS,YPS,PRS,YPRS", "--trials",
+                               help="Comma-separated trials from the catalogue."),
+    modes: str = typer.Option("standalone,external-open,external-closed", "--modes",
+                              help="Comma-separated test modes."),
+    preset_name: str = typer.Option("thesis", "--preset", help="Hardware preset of the twin."),
+    firmwares: str = typer.Option("seed,spmctl", "--firmware",
+                                  help="Comma-separated firmware variants."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of the built device and its noise."),
+    out: Path = typer.Option(Path("runs/suite"), "--out", help="Run folder."),
+    workers: int = typer.Option(0, "--workers", min=0, help="Processes (0: one per core)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+) -> None:
+    """Run the seed's trials in its three test modes on the twin for both firmwares, through
+    the same host -> protocol -> device path as a real session (virtual clock), and write a
+    report (Markdown, CSV, PNG) into the run folder."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from spmctl.analysis.suite_report import suite_json, write_suite_report
+    from spmctl.experiments import SuiteSettings, plan, run_suite
+
+    try:
+        settings = SuiteSettings(trials=tuple(t.upper() for t in _split(trials)),
+                                 modes=_split(modes), preset=preset_name.lower(),
+                                 firmwares=_split(firmwares), seed=seed, workers=workers,
+                                 out=out)
+    except SpmError as exc:
+        raise typer.BadParameter(str(exc)) from None
+    if out.exists() and not out.is_dir():
+        raise typer.BadParameter(f"{out} exists and is not a folder", param_hint="--out")
+    n = len(plan(settings))
+    t0 = time.perf_counter()
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/"
+                  "{task.total}"), TimeElapsedColumn(), console=_err, transient=as_json) as bar:
+        task = bar.add_task("sessions", total=n)
+
+        def _progress(done, total, res):
+            bar.update(task, completed=done,
+                       description=f"{res.firmware} {res.loop:6s} {res.trial:5s} {res.outcome}")
+
+        results = run_suite(settings, progress=_progress)
+    wall = time.perf_counter() - t0
+    text = (f"Hardware preset `{settings.preset}`, seed {settings.seed}; {n} sessions in "
+            f"{wall:.0f} s.")
+    report = write_suite_report(results, settings.modes, out, text)
+    if as_json:
+        print(json.dumps(suite_json(results, settings.modes), indent=2))
+    else:
+        _err.print(f"{n} sessions in {wall:.1f} s; report: {report}")

@@ -44,6 +44,7 @@ __all__ = [
     "read_vicon_csv",
     "read_orientation_csv",
     "read_mocap",
+    "is_vicon_csv",
     "kabsch",
     "orientation_from_markers",
     "SECTION_NAMES",
@@ -422,14 +423,19 @@ def read_orientation_csv(path: str | Path, zero: str = "none") -> MeasuredOrient
                                dropped=np.asarray(dropped, dtype=np.int64), source=str(path))
 
 
+def is_vicon_csv(path: str | Path) -> bool:
+    """True when the file holds a Nexus "Trajectories" section (a line with only that word)."""
+    path = Path(path)
+    return any(_section_title(r) == "Trajectories" for r in _rows(_read_text(path)))
+
+
 def read_mocap(path: str | Path, subject: str | None = None, **marker_options
                ) -> MeasuredOrientation:
     """Orientation from either kind of file: a Nexus export (detected by its "Trajectories"
     section) goes through ``orientation_from_markers(**marker_options)``, anything else through
     ``read_orientation_csv``."""
     path = Path(path)
-    text = _read_text(path)
-    if any(_section_title(r) == "Trajectories" for r in _rows(text)):
+    if is_vicon_csv(path):
         return orientation_from_markers(read_vicon_csv(path, subject), **marker_options)
     if marker_options:
         raise ValueError(f"{path} is not a Nexus marker export; marker options "

@@ -500,7 +500,7 @@ def _spread(layout: np.ndarray, vis: np.ndarray) -> np.ndarray:
 
 
 def orientation_from_markers(markers: MarkerTrajectories, center: str = "Center",
-                             plus_y: str = "+Y", reference: str = "first",
+                             plus_y: str = "+Y", reference: str = "median",
                              vertical: str = "markers", min_markers: int = 3,
                              min_spread_m: float = 0.005, max_residual_m: float = 0.005,
                              reference_frame: int | None = None,

@@ -240,6 +240,7 @@ def plot_error_distributions(groups: Mapping[str, Mapping[str, np.ndarray]],
         pos = np.arange(len(labels)) + (j - (n_ax - 1) / 2) * width
         bp = ax.boxplot(data, positions=pos, widths=width * 0.9, whis=(5, 95),
                         showfliers=False, patch_artist=True, showmeans=True,
+                        medianprops={"color": "black"},
                         meanprops={"marker": "D", "markersize": 3,
                                    "markerfacecolor": "white", "markeredgecolor": "black"})
         for patch in bp["boxes"]:

@@ -116,3 +116,14 @@ def test_bad_csv_files_name_the_problem(tmp_path):
         from_csv(p)
     with pytest.raises(TrajectoryError, match="cannot read"):
         from_csv(tmp_path / "missing.csv")
+
+
+def test_calibration_sweep_is_feasible_and_not_a_trial():
+    from spmctl.trajectory import calibration_sweep
+
+    tr = calibration_sweep()
+    assert tr.name not in TRIALS
+    check_trajectory(tr, DEVICE, max_actuator_rate=DEVICE_LIMITS.max_rate)
+    # its rates are the analytic derivative of its positions
+    np.testing.assert_allclose(np.gradient(tr.ypr, tr.t, axis=0)[5:-5], tr.ypr_rate[5:-5],
+                               atol=2e-3)

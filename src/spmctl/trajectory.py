@@ -24,6 +24,7 @@ __all__ = [
     "trial",
     "trial_names",
     "from_csv",
+    "calibration_sweep",
     "check_trajectory",
     "SAMPLE_RATE_HZ",
     "DURATION_S",
@@ -186,6 +187,22 @@ def trial(name: str, sample_rate_hz: float = SAMPLE_RATE_HZ, duration_s: float =
     ypr = _smooth(ypr, sample_rate_hz, SMOOTHING_CUTOFF_HZ)
     rate = np.gradient(ypr, t, axis=0)
     return Trajectory(key, t, ypr, rate)
+
+
+def calibration_sweep(duration_s: float = 30.0, sample_rate_hz: float = SAMPLE_RATE_HZ
+                      ) -> Trajectory:
+    """A slow sweep for kinematic calibration (not one of the seed's trials): yaw, pitch and
+    roll as sines of incommensurate periods (7, 5.3, 4.1 s; amplitudes 45°, 25°, 25°), so that
+    every limb works through its range and the identified parameters are all excited."""
+    n = int(round(duration_s * sample_rate_hz)) + 1
+    t = np.arange(n) / sample_rate_hz
+    amp = np.radians([45.0, 25.0, 25.0])
+    periods = np.array([7.0, 5.3, 4.1])
+    phases = np.array([0.0, 0.7, 1.9])
+    arg = 2.0 * np.pi * t[:, None] / periods + phases
+    ypr = amp * np.sin(arg)
+    rate = amp * (2.0 * np.pi / periods) * np.cos(arg)
+    return Trajectory("CAL", t, ypr, rate)
 
 
 def from_csv(path: str | Path) -> Trajectory:

@@ -24,7 +24,7 @@ PREFIXES = set(b"EDHPCOTIM012)!@AGKFfSQ")
 """First characters of every command in the spec's table."""
 TERMINATORS = [b"\n", b"\r\n", b"\r"]
 POSITION, CLOSED_LOOP = 2, 4
-FUZZ = settings(max_examples=60, deadline=None, derandomize=True,
+FUZZ = settings(max_examples=150, deadline=None, derandomize=True,
                 suppress_health_check=[HealthCheck.function_scoped_fixture,
                                        HealthCheck.too_slow, HealthCheck.filter_too_much])
 
@@ -85,17 +85,25 @@ def devices():
 
 
 def _fire(emu, chunks: list[bytes], n_lines: int) -> list[bytes]:
-    """Feed the chunks, run enough ticks for every queued line, return the reply lines."""
+    """Feed the chunks, run enough ticks for every queued line, return the reply lines.
+
+    "No motion" is checked against a control copy of the device that lives through exactly the
+    same lab time without the input: a device holding a pose corrects it now and then (one
+    step in ~10 s), so the truth is "the same motion as with no input", and with no correction
+    due that is "no motion at all"."""
     state = emu.firmware.state
-    before = emu.twin.true_actuator_angles().copy()
+    ctrl = copy.deepcopy(emu)
+    path, ctrl_path = [], []
     out = b""
-    for c in chunks:
+    for c in chunks + [b""]:
         emu.receive(c)
-        emu.run_for(0.003)
+        for dev, trace in ((emu, path), (ctrl, ctrl_path)):
+            dev.run_for(0.003 if c else 0.02 * (n_lines + 3))
+            trace.append(dev.twin.true_actuator_angles().copy())
         out += emu.take_output()
-    emu.run_for(0.02 * (n_lines + 3))
-    out += emu.take_output()
-    np.testing.assert_array_equal(emu.twin.true_actuator_angles(), before)
+    np.testing.assert_array_equal(np.array(path), np.array(ctrl_path))
+    np.testing.assert_array_equal(emu.twin.step_counts(), ctrl.twin.step_counts())
+    assert ctrl.take_output() == b""
     assert emu.firmware.state == state
     assert emu.twin.motors_enabled
     assert emu.firmware.fifo.size_bytes == 0
@@ -240,11 +248,12 @@ def test_fifo_overflow_is_reported_not_moved(devices):
     emu = copy.deepcopy(devices[("spmctl", POSITION)])
     line = b"MY100P100R100y0p0r0\n"  # 20 bytes, invalid in POSITION
     n = 80  # 1600 bytes > 1024
-    before = emu.twin.true_actuator_angles().copy()
+    ctrl = copy.deepcopy(emu)
     emu.receive(line * n)
     out = emu.take_output()
     assert out.count(b"\x13") == 1
     emu.run_for(0.02 * (n + 5))
+    ctrl.run_for(0.02 * (n + 5))
     out += emu.take_output()
     assert out.count(b"\x11") == 1
     got = out.replace(b"\x11", b"").replace(b"\x13", b"").split(b"\n")[:-1]
@@ -252,4 +261,4 @@ def test_fifo_overflow_is_reported_not_moved(devices):
     e7 = [g for g in got if g.startswith(b"#E7 ")]
     assert len(e9) + len(e7) == n == len(got)
     assert len(e7) == 1024 // len(line)
-    np.testing.assert_array_equal(emu.twin.true_actuator_angles(), before)
+    np.testing.assert_array_equal(emu.twin.true_actuator_angles(), ctrl.twin.true_actuator_angles())

@@ -337,7 +337,8 @@ def read_vicon_csv(path: str | Path, subject: str | None = None) -> MarkerTrajec
 _TIME_COLUMNS = {"t": 1.0, "time": 1.0, "t_mocap": 1.0, "time_s": 1.0, "t_s": 1.0,
                  "timestamp": 1.0, "t_ms": 1e-3, "time_ms": 1e-3}
 _QUAT_RE = re.compile(r"^(?:q|quat|quaternion)?[_ ]?([wxyz])$")
-_YPR_RE = re.compile(r"^(yaw|pitch|roll)\s*(?:[_ ]|\(|\[)?\s*(deg|degrees?|rad|radians?)?\s*[\)\]]?$")
+_YPR_RE = re.compile(r"^(yaw|pitch|roll)\s*(?:[_ ]|\(|\[)?\s*"
+                     r"(deg|degrees?|rad|radians?)?\s*[\)\]]?$")
 
 
 def read_orientation_csv(path: str | Path, zero: str = "none") -> MeasuredOrientation:

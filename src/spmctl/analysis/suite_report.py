@@ -52,6 +52,8 @@ def suite_json(results, modes) -> dict:
             truth = r.errors.get("truth-" + mode)
             if truth is not None and source != "truth":
                 entry["truth_error_rad"] = truth
+            if mode in r.notes:
+                entry["alignment"] = r.notes[mode]
             out.setdefault(r.firmware, {}).setdefault(mode, {})[r.trial] = entry
     return out
 
@@ -232,6 +234,12 @@ def write_suite_report(results, modes, out: Path, settings_text: str = "") -> Pa
                        + ", ".join(f"p95 {a} {df.loc['YPRT', 'p95_' + a]:.4f}" for a in "YPR")
                        + "; " + ", ".join(f"p5 {a} {df.loc['YPRT', 'p5_' + a]:.4f}"
                                           for a in "YPR"), ""]
+        played = {f"{r.trial} {mode}": r.notes[mode]["fitted_rate_ppm"] for r in results
+                  for mode in modes if r.firmware == fw and mode in r.notes}
+        if played:
+            md += ["Rate at which the platform played the trajectory, from the mocap "
+                   "(offset-and-rate fit, ppm from the reference's rate): "
+                   + ", ".join(f"{k} {v:+.0f}" for k, v in played.items()), ""]
         clock = {r.trial: r.clock_rate for r in results if r.firmware == fw and r.clock_rate}
         if clock:
             md += [f"Device clock rate fitted by the host (device s per host s): "

@@ -337,7 +337,8 @@ def _realistic() -> TwinSettings:
             accel_bias_sigma=0.001 * _G, accel_bias_walk=2e-5, accel_scale_sigma=0.001,
             accel_misalignment_sigma=5e-4, mount_error_sigma=math.radians(0.05)),
         clock=ClockSettings(period_error_ppm=20.0, tempco_ppm_per_K=0.3, warmup_delta_K=10.0),
-        mocap=MocapSettings(clock_error_ppm=5.0, start_offset_s=12.3456, marker_noise_m=3e-4,
+        # a VICON Vantage-class system: ~0.1 mm marker noise
+        mocap=MocapSettings(clock_error_ppm=5.0, start_offset_s=12.3456, marker_noise_m=1e-4,
                             dropout_prob=0.002),
     )
 
@@ -357,7 +358,9 @@ def _thesis() -> TwinSettings:
         # HFINT RC oscillator: ~0.4 % slow at power-up, drifting further as the board warms.
         clock=ClockSettings(period_error_ppm=4000.0, tempco_ppm_per_K=100.0,
                             warmup_delta_K=15.0, warmup_tau_s=120.0),
-        mocap=MocapSettings(clock_error_ppm=5.0, start_offset_s=3.21, marker_noise_m=5e-4,
+        # the lab's mocap is good whatever the device: ~0.1 mm noise, more dropouts (the
+        # 3D-printed mounts shadow markers)
+        mocap=MocapSettings(clock_error_ppm=5.0, start_offset_s=3.21, marker_noise_m=1e-4,
                             dropout_prob=0.01),
     )
 

@@ -454,8 +454,25 @@ class Firmware:
         if not got_line and not self.variant.hold_on_underflow:
             # ours: no new line this tick -> hold the last reference pose, no feedforward
             self.ref_omega = np.zeros(3)
+        rot_ff, omega_ff = self.ref_rot, self.ref_omega
+        if self.variant.lookahead_feedforward and got_line:
+            nxt = self._next_reference()
+            if nxt is not None:
+                # the chord rate from this line's pose to the next, Jacobian at mid-tick
+                omega_ff = (nxt * self.ref_rot.inv()).as_rotvec() / TICK_S
+                rot_ff = Rotation.from_rotvec(0.5 * TICK_S * omega_ff) * self.ref_rot
         if self.state == P.DeviceState.OPEN_LOOP:
-            rates = self.open_loop.update(self.ref_rot, self.ref_omega)
+            rates = self.open_loop.update(rot_ff, omega_ff)
         else:
-            rates = self.closed_loop.update(self.ref_rot, self.ref_omega, self.estimate, TICK_S)
+            rates = self.closed_loop.update(self.ref_rot, omega_ff, self.estimate, TICK_S)
         self.set_rates(rates)
+
+    def _next_reference(self) -> Rotation | None:
+        """The pose of the next queued trajectory line, if the next command is one."""
+        line = self.fifo.peek()
+        if line is None:
+            return None
+        cmd = P.parse_command(line)
+        if isinstance(cmd, P.MoveTrajectory):
+            return rotation_from_ypr(cmd.ypr)
+        return None

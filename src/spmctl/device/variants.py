@@ -33,6 +33,10 @@ class FirmwareVariant:
     hold_on_underflow: with no trajectory line this tick, keep the last reference *and its
         rate* (the seed's static variables: the platform keeps moving) or hold the last pose
         with zero rate (ours).
+    lookahead_feedforward: feed forward the rate that carries this tick's reference pose to the
+        next line's (the next line is already in the FIFO), with the Jacobian at mid-tick
+        (ours); the seed held J(R_k)·omega_k for the whole tick, a left Riemann sum that cuts
+        the corners of every triangle wave.
     lever_arm_body_m: IMU position from the centre of rotation, platform frame (m), for the
         accelerometer's centripetal/tangential compensation (ours); the seed used a fixed
         16 mm and multiplied by g where it should divide (inside its estimator settings).
@@ -46,6 +50,7 @@ class FirmwareVariant:
     immediate_stop: bool
     check_targets: bool
     hold_on_underflow: bool
+    lookahead_feedforward: bool = False
     estimator_settings: dict = field(default_factory=dict)
     lever_arm_body_m: tuple[float, float, float] | None = None
 
@@ -68,7 +73,7 @@ VARIANTS: dict[str, FirmwareVariant] = {
     "spmctl": FirmwareVariant(
         name="spmctl", estimator="mekf", estimator_dt="measured", yaw_source="fpk",
         faulty_step_generator=False, immediate_stop=True, check_targets=True,
-        hold_on_underflow=False,
+        hold_on_underflow=False, lookahead_feedforward=True,
     ),
 }
 """The two firmware variants, chosen with ``--firmware``."""

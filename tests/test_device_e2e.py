@@ -118,7 +118,7 @@ def test_yprt_closed_loop_over_loopback(tmp_path):
     ref = traj.rotation[np.clip(np.round((truth.t_true[sel] - t0) / 0.02).astype(int) - 1,
                                 0, len(traj) - 1)]
     err = (ref.inv() * truth.rotation[sel]).magnitude()
-    assert np.percentile(err, 95) < 0.1
+    assert np.percentile(err, 95) < 0.05
 
 
 # ---------------------------------------------------------------------- real pseudo-terminal

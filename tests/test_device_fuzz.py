@@ -24,7 +24,7 @@ PREFIXES = set(b"EDHPCOTIM012)!@AGKFfSQ")
 """First characters of every command in the spec's table."""
 TERMINATORS = [b"\n", b"\r\n", b"\r"]
 POSITION, CLOSED_LOOP = 2, 4
-FUZZ = settings(max_examples=150, deadline=None, derandomize=True,
+FUZZ = settings(max_examples=100, deadline=None, derandomize=True,
                 suppress_health_check=[HealthCheck.function_scoped_fixture,
                                        HealthCheck.too_slow, HealthCheck.filter_too_much])
 

@@ -69,7 +69,7 @@ class Firmware:
 
     def __init__(self, hw: HardwareInterface, variant: FirmwareVariant,
                  spm: CoaxialSPM | None = None, limits: ActuatorLimits = DEVICE_LIMITS,
-                 yaw_table: YawTable | None = None):
+                 yaw_table: YawTable | None = None, calibration=None):
         self.hw = hw
         self.clock = hw.mcu_time_s
         """Reads the MCU clock (s) outside a tick; an emulator may interpolate it."""
@@ -106,6 +106,11 @@ class Firmware:
         self._last_t = None
         self.out_of_bounds_events = 0
         self.out_of_bounds_reason = ""
+        self.calibration = calibration
+        """A ``spmctl.kinematics.calibration.Calibration`` (or None): once homed, the pose
+        estimate is the calibrated model of the actuator angles (the build's true geometry and
+        the homing offsets, identified against motion capture), not the IMU's."""
+        self.homed = False
         self._reset_estimator(Rotation.identity())
 
     # ------------------------------------------------------------------ host I/O
@@ -371,6 +376,9 @@ class Firmware:
             self._home_step(t_now)
         else:
             ok = self._estimate(t_now)
+            if ok and self.calibration is not None and self.homed and \
+                    self.state != P.DeviceState.HOME:
+                ok = self._calibrated_estimate()
             if not ok and moving and self.motors_on:
                 self.out_of_bounds("no pose for the actuator angles (or arms too close)")
             elif self.state == P.DeviceState.HOME:
@@ -430,6 +438,7 @@ class Firmware:
             self.print(P.Finished())
             self.state = P.DeviceState.IDLE
             self.homing = None
+            self.homed = True
             return
         self.set_rates(rates)
 
@@ -438,6 +447,15 @@ class Firmware:
         estimate at the new yaw, keeping pitch and roll."""
         self.estimator.reset(rot)
         self.estimate = rot
+
+    def _calibrated_estimate(self) -> bool:
+        """The pose from the calibrated model of the actuator angles; False when none."""
+        try:
+            self.estimate = self.calibration.model(self.actuator_angles(),
+                                                   guess=self.estimate)
+        except (KinematicsError, ValueError):
+            return False
+        return True
 
     def _position_step(self) -> None:
         rates = self.setpoint.update(self.target, self.estimate)

@@ -40,6 +40,7 @@ from functools import cached_property
 from pathlib import Path
 
 import numpy as np
+from scipy.ndimage import median_filter
 from scipy.signal import correlate
 from scipy.spatial.transform import Rotation
 
@@ -56,6 +57,7 @@ __all__ = [
     "read_session",
     "calibrate",
     "calibrate_session",
+    "evaluate",
     "theta_from_counts",
 ]
 
@@ -356,9 +358,10 @@ class Calibration:
         near which to pick the representative (default the actuator origin)."""
         _check_rotation(rot, "rot")
         base = self.mocap_from_base.inv() * rot * self.platform_from_markers.inv()
-        ref = (np.full(3, self.actuator_origin) if reference is None
-               else np.asarray(reference, dtype=float))
-        return self.mechanism.ipk(base, reference=ref + self.zero_offset) - self.zero_offset
+        theta = self.mechanism.ipk(base) - self.zero_offset
+        ref = np.broadcast_to(np.full(3, self.actuator_origin) if reference is None
+                              else np.asarray(reference, dtype=float), theta.shape)
+        return ref + (theta - ref + np.pi) % (2.0 * np.pi) - np.pi
 
     def jacobian(self, rot: Rotation) -> np.ndarray:
         """J with ``theta_fw_dot = J @ omega`` (rad/s), ``omega`` the platform's angular
@@ -704,6 +707,9 @@ def _coarse_offset(t_host: np.ndarray, m_model: np.ndarray, track: _Track) -> fl
     ma, _, _, _ = track(gm - 0.02)
     mb, _, _, _ = track(gm + 0.02)
     sm = np.linalg.norm(_log(np.einsum("nji,njk->nik", ma, mb)), axis=1) / 0.04
+    # a running median over 0.11 s removes the spikes of single bad frames (and a tick's
+    # quantisation) without moving the edges that fix the alignment
+    sm, f = median_filter(sm, size=11, mode="nearest"), median_filter(f, size=11, mode="nearest")
     f = f - f.mean()
     energy = float(f @ f)
     if energy <= 1e-12 or np.ptp(sm) <= 1e-9:
@@ -750,28 +756,27 @@ class _Problem:
     t_mocap = T0 + x_t0 + (1 + x_t1) s + x_t2 s^2 + ..., s = t_host - t_c.
     """
 
-    def __init__(self, theta_fw, t_host, track, nominal, f0, g0, t0, t_c, degree,
-                 sigma_p, free_geometry=True):
+    def __init__(self, theta_fw, t_host, track, base, f0, g0, t0, t_c, degree, sigma_p,
+                 free: np.ndarray):
         self.theta = theta_fw
         self.s = t_host - t_c
         self.track = track
-        self.nom = nominal
+        self.base = base  # (alpha1, alpha2, beta, eta) arrays (3,) each, rad: x = 0 here
         self.f0, self.g0 = f0, g0
         self.t0 = t0
         self.t_c = t_c
         self.degree = degree
         self.sigma_p = sigma_p  # (14,) rad
         self.sigma_d = 0.01
-        self.free = free_geometry
+        self.free = free  # (n,) bool: parameters being fitted
+        self.prior_on = bool(np.any(free[:_N_GEOM]))
         self.n = _N_GEOM + 6 + degree + 1
         self._cache = None
 
     def geometry(self, x):
-        a1 = self.nom[0] + x[0:3]
-        a2 = self.nom[1] + x[3:6]
-        b = self.nom[2] + x[6:9]
-        eta = _ETA + np.concatenate([[0.0], x[9:11]])
-        return a1, a2, b, eta, x[11:14].copy()
+        a1, a2, b, eta = self.base
+        return (a1 + x[0:3], a2 + x[3:6], b + x[6:9],
+                eta + np.concatenate([[0.0], x[9:11]]), x[11:14].copy())
 
     def frames(self, x):
         return _exp(x[14:17][None])[0] @ self.f0, self.g0 @ _exp(x[17:20][None])[0]
@@ -802,11 +807,13 @@ class _Problem:
         return out
 
     def prior(self, x):
+        """Prior rows: sigma_d (x - x_prior) / sigma_p for the geometry (x_prior = 0 is the
+        nominal geometry when the fit starts from it)."""
         return self.sigma_d * x[:_N_GEOM] / self.sigma_p
 
     def residual(self, x):
         e = self._evaluate(x)[-1]
-        return np.concatenate([e.ravel(), self.prior(x)]) if self.free else e.ravel()
+        return np.concatenate([e.ravel(), self.prior(x)]) if self.prior_on else e.ravel()
 
     def jacobian(self, x):
         mech, rb, f, g, mk, wb, e = self._evaluate(x)
@@ -817,7 +824,7 @@ class _Problem:
         mk_t = np.swapaxes(mk, 1, 2)
         a_left = jli @ (mk_t @ f)  # J_l^-1 M^T F
         cols = []
-        if self.free:
+        if self.prior_on:
             v = np.swapaxes(rb @ mech.v_home.T, 1, 2)  # (N, limb, 3)
             w = mech.intermediate_axes(phys)
             mrows = np.cross(v, w)  # d r_i / d delta
@@ -850,7 +857,7 @@ class _Problem:
         jt = -np.einsum("nij,nj->ni", jli, wb)
         cols += [jt * (self.s ** k)[:, None] for k in range(self.degree + 1)]
         jac = np.stack(cols, axis=-1).reshape(3 * n, self.n)
-        if self.free:
+        if self.prior_on:
             prior = np.zeros((_N_GEOM, self.n))
             prior[np.arange(_N_GEOM), np.arange(_N_GEOM)] = self.sigma_d / self.sigma_p
             jac = np.vstack([jac, prior])
@@ -957,16 +964,111 @@ def _geo_stats(e: np.ndarray) -> dict:
             "max": float(np.max(g)), "mean": float(np.mean(g))}
 
 
+class _Fitter:
+    """The paired data of one session and the fit's passes."""
+
+    def __init__(self, session: SessionData, settings: CalibrationSettings, origin: float,
+                 step_rad: float, guess_model):
+        s = self.settings = settings
+        meas = session.measured
+        self.track = _Track(meas.t_mocap, meas.rotation)
+        t_h = np.asarray(session.t_host, dtype=float)
+        theta = theta_from_counts(session.counts, origin, step_rad)
+        if len(t_h) > s.max_pairs:
+            idx = np.unique(np.linspace(0, len(t_h) - 1, s.max_pairs).round().astype(int))
+            t_h, theta = t_h[idx], theta[idx]
+        self.t_h, self.theta = t_h, theta
+        # coarse time alignment and first frames on the starting model
+        self.m_start = guess_model(theta)
+        self.offset = _coarse_offset(t_h, self.m_start, self.track)
+        self.t_c = float(np.mean(t_h))
+        self.used = self.track.covered(t_h + self.offset, s.max_gap_s, margin_s=0.05)
+        if self.used.sum() < s.min_pairs:
+            raise CalibrationError(
+                f"only {int(self.used.sum())} telemetry ticks fall inside the motion capture "
+                f"at the coarse alignment (offset {self.offset:.3f} s); need {s.min_pairs}: "
+                "does the recording hold this session?")
+        self.nt = s.time_degree + 1
+        self.n = _N_GEOM + 6 + self.nt
+        bound = math.radians(s.bound_deg)
+        self.lower = np.concatenate([np.full(_N_GEOM, -bound), np.full(6, -np.pi),
+                                     np.full(self.nt, -np.inf)])
+        self.upper = -self.lower
+        self.lower[_N_GEOM + 7], self.upper[_N_GEOM + 7] = -0.05, 0.05  # rate within 5 %
+        self.x_scale = np.concatenate([np.full(_N_GEOM + 6, 1e-3), [1e-3, 1e-4],
+                                       [1e-6] * (self.nt - 2)])
+        link, zero = math.radians(s.link_prior_deg), math.radians(s.zero_prior_deg)
+        self.sigma_p = np.array([link] * 11 + [zero] * 3)
+
+    def initial_frames(self) -> tuple[np.ndarray, np.ndarray]:
+        mk, _, _, _ = self.track(self.t_h[self.used] + self.offset)
+        return _initial_frames(mk, self.m_start[self.used])
+
+    def run(self, base, f0, g0, x0, free):
+        """Robust fit from x0 over the ``free`` parameters; the pairs and the loss scale are
+        re-chosen at each solution (at most 4 passes)."""
+        s = self.settings
+        x = x0.copy()
+        used = self.used
+        f_scale = s.f_scale_rad or 0.01
+        sigma_d = 0.01
+        res = prob = None
+        for _ in range(4):
+            prob = _Problem(self.theta[used], self.t_h[used], self.track, base, f0, g0,
+                            self.t_c + self.offset, self.t_c, s.time_degree, self.sigma_p,
+                            free)
+            prob.sigma_d = sigma_d
+            res = _levenberg_marquardt(prob, np.clip(x, self.lower, self.upper), free,
+                                       self.lower, self.upper, s.loss, f_scale, self.x_scale)
+            x = res.x
+            e = prob._evaluate(x)[-1]
+            sigma_d = max(_robust_sigma(e), s.sigma_floor_rad)
+            new_scale = s.f_scale_rad or 3.0 * sigma_d
+            used_new = self.track.covered(prob.times(x, self.t_h - self.t_c), s.max_gap_s,
+                                          margin_s=0.02)
+            if np.array_equal(used_new, used) and abs(new_scale - f_scale) < 0.1 * f_scale:
+                break
+            used, f_scale = used_new, new_scale
+        return _Run(x, res, prob, used, f_scale, prob._evaluate(x)[-1])
+
+    def time_map(self, x, host_from_device) -> dict:
+        coef = x[_N_GEOM + 6:]
+        return {
+            "model": "t_mocap = offset_s + rate * (t_host - t_center_s) + sum_k>=2 c_k "
+                     "(t_host - t_center_s)^k; t_host = host_offset_s + host_rate * t_device",
+            "t_center_s": self.t_c, "offset_s": float(self.t_c + self.offset + coef[0]),
+            "rate": float(1.0 + coef[1]), "rate_ppm": float(coef[1] * 1e6),
+            "higher_coefficients": [float(c) for c in coef[2:]],
+            "coarse_offset_s": self.offset,
+            "host_offset_s": host_from_device[0], "host_rate": host_from_device[1],
+        }
+
+
+@dataclass
+class _Run:
+    x: np.ndarray
+    solution: _Solution
+    problem: _Problem
+    used: np.ndarray
+    f_scale: float
+    residual: np.ndarray
+
+
+def _nominal_base(nom: tuple[float, float, float]):
+    return (np.full(3, nom[0]), np.full(3, nom[1]), np.full(3, nom[2]), _ETA.copy())
+
+
 def calibrate(session: SessionData, nominal: CoaxialSPM | None = None,
               settings: CalibrationSettings | None = None,
               step_rad: float = STEP_RAD) -> Calibration:
     """Identify the geometry, F, G and the time map from one session (see the module doc).
 
     Returns a ``Calibration`` whose ``fit`` holds the residual figures (rad, geodesic angle of
-    ``R_mocap^-1 . model`` per paired tick): ``nominal_identity`` (the firmware's model as it
-    is: nominal geometry, F = G = I), ``nominal_frames`` (nominal geometry with F, G and the
-    time map fitted: all that a frame alignment alone can do) and ``calibrated``; the time
-    map; pairs used; the robust residual sigma and the loss scale; wall time.
+    ``R_mocap^-1 . model`` per paired tick, keys rms, mean, p95, max): ``nominal_identity``
+    (the firmware's model as it is: nominal geometry, F = G = I, on the fitted time map),
+    ``nominal_frames`` (nominal geometry with F, G and the time map fitted: all that aligning
+    frames alone can do) and ``calibrated``; the time map; pairs used; the robust residual
+    sigma and the loss scale; the solver's figures; wall time.
     Raises ``CalibrationError`` for too little data or a failed alignment.
     """
     wall0 = time.perf_counter()
@@ -974,110 +1076,91 @@ def calibrate(session: SessionData, nominal: CoaxialSPM | None = None,
     spm = CoaxialSPM.device() if nominal is None else nominal
     nom = spm.link_angles
     origin = float(spm.actuator_origin)
-    meas = session.measured
-    track = _Track(meas.t_mocap, meas.rotation)
-    t_h = np.asarray(session.t_host, dtype=float)
-    theta = theta_from_counts(session.counts, origin, step_rad)
-    if len(t_h) > s.max_pairs:
-        idx = np.unique(np.linspace(0, len(t_h) - 1, s.max_pairs).round().astype(int))
-        t_h, theta = t_h[idx], theta[idx]
-    # coarse time alignment on the nominal model
-    m_nom = spm.fpk(theta).as_matrix().reshape(-1, 3, 3)
-    offset = _coarse_offset(t_h, m_nom, track)
-    t_c = float(np.mean(t_h))
-    used = track.covered(t_h + offset, s.max_gap_s, margin_s=0.05)
-    if used.sum() < s.min_pairs:
-        raise CalibrationError(f"only {int(used.sum())} telemetry ticks fall inside the motion "
-                               f"capture at the coarse alignment (offset {offset:.3f} s); "
-                               f"need {s.min_pairs}: does the recording hold this session?")
-    mk0, _, _, _ = track(t_h[used] + offset)
-    f0, g0 = _initial_frames(mk0, m_nom[used])
-    link, zero = math.radians(s.link_prior_deg), math.radians(s.zero_prior_deg)
-    sigma_p = np.array([link] * 11 + [zero] * 3)
-    bound = math.radians(s.bound_deg)
-    nt = s.time_degree + 1
-    lower = np.concatenate([np.full(_N_GEOM, -bound), np.full(6, -np.pi), np.full(nt, -np.inf)])
-    upper = -lower
-    lower[_N_GEOM + 6 + 1], upper[_N_GEOM + 6 + 1] = -0.05, 0.05  # rate within 5 %
-    x_scale = np.concatenate([np.full(_N_GEOM + 6, 1e-3), [1e-3, 1e-4],
-                              [1e-6] * (nt - 2)])
-
-    def solve(prob: _Problem, x0, f_scale):
-        free = np.ones(len(x0), dtype=bool)
-        if not prob.free:
-            free[:_N_GEOM] = False  # frames and time only: the geometry stays nominal
-        return _levenberg_marquardt(prob, x0, free, lower, upper, s.loss, f_scale, x_scale)
-
-    def run(free: bool, x0, used):
-        x = x0.copy()
-        f_scale = s.f_scale_rad or 0.01
-        sigma_d = 0.01
-        res = prob = None
-        for _ in range(4):  # pairs re-selected and the loss re-scaled at each solution
-            prob = _Problem(theta[used], t_h[used], track, nom, f0, g0, t_c + offset, t_c,
-                            s.time_degree, sigma_p, free_geometry=free)
-            prob.sigma_d = sigma_d
-            res = solve(prob, np.clip(x, lower, upper), f_scale)
-            x = res.x
-            e = prob._evaluate(x)[-1]
-            sigma_d = max(_robust_sigma(e), s.sigma_floor_rad)
-            new_scale = s.f_scale_rad or 3.0 * sigma_d
-            used_new = track.covered(prob.times(x, t_h - t_c), s.max_gap_s, margin_s=0.02)
-            if np.array_equal(used_new, used) and abs(new_scale - f_scale) < 0.1 * f_scale:
-                break
-            used, f_scale = used_new, new_scale
-        return x, res, prob, used, f_scale
-
-    x0 = np.zeros(_N_GEOM + 6 + nt)
-    # frames and time alone (nominal geometry), then everything
-    x_fr, _, prob_fr, used_fr, _ = run(False, x0, used)
-    e_fr = prob_fr._evaluate(x_fr)[-1]
-    x, res, prob, used, f_scale = run(True, x_fr, used_fr)
-    e = prob._evaluate(x)[-1]
+    fitter = _Fitter(session, s, origin, step_rad,
+                     lambda th: spm.fpk(th).as_matrix().reshape(-1, 3, 3))
+    f0, g0 = fitter.initial_frames()
+    base = _nominal_base(nom)
+    x0 = np.zeros(fitter.n)
+    free = np.ones(fitter.n, dtype=bool)
+    frames_only = free.copy()
+    frames_only[:_N_GEOM] = False
+    # frames and time alone (nominal geometry), then everything from there
+    fr = fitter.run(base, f0, g0, x0, frames_only)
+    full = fitter.run(base, f0, g0, fr.x, free)
+    x, prob, e = full.x, full.problem, full.residual
     # the firmware's model as it is: nominal geometry, F = G = I (on the calibrated time map)
-    mk, _, _, _ = track(prob.times(x))
-    e_id = _log(np.einsum("nji,njk->nik", mk, m_nom[used]))
+    mk, _, _, _ = fitter.track(prob.times(x))
+    e_id = _log(np.swapaxes(mk, 1, 2) @ fitter.m_start[full.used])
     sigma = max(_robust_sigma(e), s.sigma_floor_rad)
     prob.sigma_d = sigma
     jac = prob.jacobian(x)
     # the Gauss-Newton covariance of the posterior: sigma^2 (J^T J)^-1 with the prior rows
     # scaled by the same sigma (residual correlation in time is not modelled: a lower bound)
     try:
-        cov = np.linalg.inv(jac.T @ jac) * sigma ** 2
-        std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        std = np.sqrt(np.clip(np.diag(np.linalg.inv(jac.T @ jac)), 0.0, None)) * sigma
     except np.linalg.LinAlgError:
         std = np.full(len(x), np.nan)
     a1, a2, b, eta, z = prob.geometry(x)
     f, g = prob.frames(x)
-    coef = x[_N_GEOM + 6:]
-    time_map = {
-        "model": "t_mocap = offset_s + rate * (t_host - t_center_s) + sum_k c_k (t_host - "
-                 "t_center_s)^k; t_host = host_offset_s + host_rate * t_device",
-        "t_center_s": t_c, "offset_s": float(t_c + offset + coef[0]),
-        "rate": float(1.0 + coef[1]), "rate_ppm": float(coef[1] * 1e6),
-        "higher_coefficients": [float(c) for c in coef[2:]],
-        "coarse_offset_s": offset,
-        "host_offset_s": session.host_from_device[0], "host_rate": session.host_from_device[1],
-    }
+    sol = full.solution
     fit = {
-        "pairs": int(used.sum()), "ticks": int(len(t_h)),
+        "pairs": int(full.used.sum()), "ticks": int(len(fitter.t_h)),
         "residual_rad": {"nominal_identity": _geo_stats(e_id),
-                         "nominal_frames": _geo_stats(e_fr), "calibrated": _geo_stats(e)},
-        "robust_sigma_rad": sigma, "loss": s.loss, "f_scale_rad": float(f_scale),
-        "prior_sigma_rad": {"link": link, "zero": zero},
-        "solver": {"converged": res.converged, "iterations": res.iterations,
-                   "evaluations": res.evaluations, "message": res.message},
-        "time_map": time_map,
+                         "nominal_frames": _geo_stats(fr.residual),
+                         "calibrated": _geo_stats(e)},
+        "robust_sigma_rad": sigma, "loss": s.loss, "f_scale_rad": float(full.f_scale),
+        "prior_sigma_rad": {"link": float(fitter.sigma_p[0]), "zero": float(fitter.sigma_p[-1])},
+        "solver": {"converged": sol.converged, "iterations": sol.iterations,
+                   "evaluations": sol.evaluations, "message": sol.message},
+        "time_map": fitter.time_map(x, session.host_from_device),
         "wall_s": time.perf_counter() - wall0,
     }
     std_d = {"alpha1": std[0:3].tolist(), "alpha2": std[3:6].tolist(),
              "beta": std[6:9].tolist(), "eta": [0.0] + std[9:11].tolist(),
              "zero_offset": std[11:14].tolist(), "mocap_from_base": std[14:17].tolist(),
              "platform_from_markers": std[17:20].tolist()}
-    meta = {"kind": "calibrated", "settings": {k: getattr(s, k) for k in
-                                              s.__dataclass_fields__}, **session.info}
+    meta = {"kind": "calibrated",
+            "settings": {k: getattr(s, k) for k in s.__dataclass_fields__}, **session.info}
     return Calibration(a1, a2, b, eta, z, Rotation.from_matrix(f), Rotation.from_matrix(g),
                        nom, origin, step_rad, std=std_d, fit=fit, meta=meta)
+
+
+def evaluate(calibration: Calibration, session: SessionData,
+             settings: CalibrationSettings | None = None) -> dict:
+    """How well a calibration predicts another recorded session (held-out check): only the
+    time map is fitted to the new session (geometry, zero offsets, F and G held). The same
+    for the nominal model with F = G = I (the firmware as it is) and with F, G fitted.
+
+    Returns ``{"calibrated": stats, "nominal_identity": stats, "nominal_frames": stats,
+    "pairs": n, "time_map": {...}}`` with stats of the geodesic residual (rad).
+    """
+    s = settings or CalibrationSettings()
+    cal = calibration
+    nom_spm = CoaxialSPM(*cal.nominal)
+    fitter = _Fitter(session, s, cal.actuator_origin, cal.step_rad,
+                     lambda th: cal.model(th).as_matrix().reshape(-1, 3, 3))
+    n = fitter.n
+    time_only = np.zeros(n, dtype=bool)
+    time_only[_N_GEOM + 6:] = True
+    x0 = np.zeros(n)
+    x0[11:14] = cal.zero_offset
+    base = (cal.alpha1, cal.alpha2, cal.beta, cal.eta)
+    run_cal = fitter.run(base, cal.mocap_from_base.as_matrix(),
+                         cal.platform_from_markers.as_matrix(), x0, time_only)
+    # the nominal model: identity frames on the calibrated time map, and frames fitted
+    nom_base = _nominal_base(cal.nominal)
+    mk, _, _, _ = fitter.track(run_cal.problem.times(run_cal.x))
+    m_nom = nom_spm.fpk(fitter.theta[run_cal.used]).as_matrix().reshape(-1, 3, 3)
+    e_id = _log(np.swapaxes(mk, 1, 2) @ m_nom)
+    f0, g0 = _initial_frames(mk, m_nom)
+    frames_time = time_only.copy()
+    frames_time[_N_GEOM:_N_GEOM + 6] = True
+    x1 = run_cal.x.copy()
+    x1[:_N_GEOM] = 0.0
+    run_nom = fitter.run(nom_base, f0, g0, x1, frames_time)
+    return {"calibrated": _geo_stats(run_cal.residual), "nominal_identity": _geo_stats(e_id),
+            "nominal_frames": _geo_stats(run_nom.residual), "pairs": int(run_cal.used.sum()),
+            "time_map": fitter.time_map(run_cal.x, session.host_from_device)}
 
 
 def calibrate_session(run_dir: str | Path, mocap: str | Path,

@@ -274,6 +274,9 @@ class Firmware:
             self.halt()
             self.motors_on = False
             self.hw.disable_motors()
+            if self.state == s.HOME:  # homing cannot finish unpowered: give it up
+                self.state = s.IDLE
+                self.homing = None
         elif isinstance(cmd, P.Home):
             self.halt()
             self.state = s.HOME

@@ -142,6 +142,8 @@ class Session:
         self.result = SessionResult("completed", recorder.folder)
         self._clock_sent: dict[int, float] = {}
         self._clock_rows: list[tuple[float, float, float]] = []
+        self._telemetry_seen = 0
+        self._last_fifo_bytes = -1
         self._next_tag = 1
 
     # ------------------------------------------------------------------ I/O
@@ -180,6 +182,8 @@ class Session:
             self.finished += 1
         elif isinstance(reply, P.Telemetry):
             self.rec.telemetry(now, reply)
+            self._telemetry_seen += 1
+            self._last_fifo_bytes = reply.fifo_bytes
             self.result.max_fifo_bytes = max(self.result.max_fifo_bytes, reply.fifo_bytes)
         elif isinstance(reply, P.ClockReply):
             sent = self._clock_sent.pop(reply.tag, None)
@@ -224,6 +228,17 @@ class Session:
             self.pump(min(0.01, max(0.0, end - self.link.now())))
             if self.stop_error:
                 raise SessionError(f"device error: {self.stop_error}")
+
+    def _drain(self, limit_s: float) -> None:
+        start = self.link.now()
+        seen = self._telemetry_seen
+        while self.link.now() - start < limit_s:
+            self.pump(0.01)
+            if self.stop_error:
+                raise SessionError(f"device error: {self.stop_error}")
+            if self._telemetry_seen > seen + 1 and self._last_fifo_bytes == 0:
+                self.wait(self.settings.drain_margin_s)
+                return
 
     # ------------------------------------------------------------------ the session
     def stream_lines(self, traj: Trajectory, rate: float) -> list[P.MoveTrajectory]:
@@ -281,8 +296,9 @@ class Session:
                 self.pump(0.0)
                 if self.stop_error:
                     raise SessionError(f"device error while streaming: {self.stop_error}")
-            # the device uses one line per tick: wait for what is still queued
-            self.wait(CONTROL_PERIOD_S * 40 + s.drain_margin_s)
+            # the device uses one line per tick: wait for what is still queued (until the
+            # telemetry shows an empty FIFO, when there is telemetry)
+            self._drain(CONTROL_PERIOD_S * 60 + s.drain_margin_s)
         except KeyboardInterrupt:
             res.outcome, res.message = "interrupted", "stopped by Ctrl-C"
         except TimeoutError as exc:

@@ -1005,15 +1005,16 @@ class _Fitter:
         return _initial_frames(mk, self.m_start[self.used])
 
     def run(self, base, f0, g0, x0, free):
-        """Robust fit from x0 over the ``free`` parameters; the pairs and the loss scale are
-        re-chosen at each solution (at most 4 passes)."""
+        """Robust fit from x0 over the ``free`` parameters; the pairs, the rejected outliers
+        and the loss scale are re-chosen at each solution (at most 6 passes)."""
         s = self.settings
         x = x0.copy()
         used = self.used
         f_scale = s.f_scale_rad or 0.01
         sigma_d = 0.01
         res = prob = None
-        for _ in range(4):
+        rejected = np.zeros(len(used), dtype=bool)
+        for _ in range(6):
             prob = _Problem(self.theta[used], self.t_h[used], self.track, base, f0, g0,
                             self.t_c + self.offset, self.t_c, s.time_degree, self.sigma_p,
                             free)
@@ -1026,10 +1027,17 @@ class _Fitter:
             new_scale = s.f_scale_rad or 3.0 * sigma_d
             used_new = self.track.covered(prob.times(x, self.t_h - self.t_c), s.max_gap_s,
                                           margin_s=0.02)
+            # pairs beyond 6 sigma (per component) are rejected outright: the soft-L1 loss
+            # bounds an outlier's pull but does not remove it, and a bad mocap frame spreads
+            # over the ticks interpolated next to it
+            bad = np.zeros(len(used), dtype=bool)
+            bad[np.flatnonzero(used)] = np.linalg.norm(e, axis=1) > 6.0 * sigma_d
+            rejected |= bad
+            used_new &= ~rejected
             if np.array_equal(used_new, used) and abs(new_scale - f_scale) < 0.1 * f_scale:
                 break
             used, f_scale = used_new, new_scale
-        return _Run(x, res, prob, used, f_scale, prob._evaluate(x)[-1])
+        return _Run(x, res, prob, used, f_scale, prob._evaluate(x)[-1], int(rejected.sum()))
 
     def time_map(self, x, host_from_device) -> dict:
         coef = x[_N_GEOM + 6:]
@@ -1052,6 +1060,7 @@ class _Run:
     used: np.ndarray
     f_scale: float
     residual: np.ndarray
+    rejected: int = 0
 
 
 def _nominal_base(nom: tuple[float, float, float]):
@@ -1105,6 +1114,7 @@ def calibrate(session: SessionData, nominal: CoaxialSPM | None = None,
     sol = full.solution
     fit = {
         "pairs": int(full.used.sum()), "ticks": int(len(fitter.t_h)),
+        "rejected_pairs": full.rejected,
         "residual_rad": {"nominal_identity": _geo_stats(e_id),
                          "nominal_frames": _geo_stats(fr.residual),
                          "calibrated": _geo_stats(e)},

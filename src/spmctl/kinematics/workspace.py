@@ -125,7 +125,9 @@ def _failures(spm: CoaxialSPM, rot: Rotation, max_cond: float, min_gap: float) -
     dext_fail = geometric_fail | ~(cond <= max_cond)
     # arm of actuator i sits at eta_i - theta_i; gap to the next arm going round
     gaps = (2.0 * np.pi / 3.0 + theta - np.roll(theta, -1, axis=1)) % (2.0 * np.pi)
-    sep_fail = geometric_fail | np.any(gaps < min_gap, axis=1)
+    # arms that have not crossed leave three gaps that go once round; crossed arms do not
+    crossed = np.abs(gaps.sum(axis=1) - 2.0 * np.pi) > 1e-6
+    sep_fail = geometric_fail | crossed | np.any(gaps < min_gap, axis=1)
     return np.stack([geometric_fail, dext_fail, sep_fail], axis=1)
 
 

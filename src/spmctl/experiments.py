@@ -33,6 +33,10 @@ __all__ = ["MODES", "SuiteSettings", "SessionOutcome", "run_suite", "session_err
 
 MODES = ("standalone", "external-open", "external-closed")
 """The seed's three test modes."""
+CALIBRATION_TRIAL = "CAL"
+"""The calibration session's trajectory (``trajectory.calibration_sweep``, not a trial)."""
+CALIBRATED = "spmctl+cal"
+"""Our firmware loaded with the calibration identified from the calibration session."""
 TICK_S = 0.02
 
 
@@ -46,7 +50,7 @@ class SuiteSettings:
     trials: tuple[str, ...] = SEED_TRIALS
     modes: tuple[str, ...] = MODES
     preset: str = "thesis"
-    firmwares: tuple[str, ...] = ("seed", "spmctl")
+    firmwares: tuple[str, ...] = ("seed", "spmctl", CALIBRATED)
     seed: int = 0
     workers: int = 0
     out: Path = Path("runs/suite")
@@ -61,9 +65,10 @@ class SuiteSettings:
         from spmctl.device.variants import VARIANTS
         from spmctl.twin.settings import PRESETS
 
-        bad = [f for f in self.firmwares if f not in VARIANTS]
+        bad = [f for f in self.firmwares if f not in VARIANTS and f != CALIBRATED]
         if bad:
-            raise ConfigError(f"unknown firmware(s) {bad}; choose from {', '.join(VARIANTS)}")
+            raise ConfigError(f"unknown firmware(s) {bad}; choose from "
+                              f"{', '.join([*VARIANTS, CALIBRATED])}")
         if self.preset not in PRESETS:
             raise ConfigError(f"unknown preset {self.preset!r}; choose from "
                               f"{', '.join(PRESETS)}")
@@ -175,23 +180,31 @@ def _frame(t, ref: Rotation, meas: Rotation) -> pd.DataFrame:
 
 
 def _run_one(args) -> SessionOutcome:
-    preset_name, firmware, loop, name, seed, folder = args
+    preset_name, firmware, loop, name, seed, folder = args[:6]
+    calibration = args[6] if len(args) > 6 else None
     from spmctl.device.emulator import LoopbackLink, make_emulator
     from spmctl.host.session import SessionSettings, run_session
+    from spmctl.trajectory import calibration_sweep
     from spmctl.twin.recording import write_recording
 
     folder = Path(folder)
-    emu = make_emulator(preset_name, firmware, seed=seed)
-    ours = firmware == "spmctl"
+    variant = firmware.split("+")[0]
+    emu = make_emulator(preset_name, variant, seed=seed, calibration=calibration)
+    ours = variant == "spmctl"
     settings = SessionSettings(mode=loop, clock_correction=ours, telemetry_period_ticks=1)
-    res = run_session(LoopbackLink(emu), trial(name), folder, settings,
-                      meta={"firmware": firmware, "preset": preset_name, "seed": seed})
+    traj = calibration_sweep() if name == CALIBRATION_TRIAL else trial(name)
+    res = run_session(LoopbackLink(emu), traj, folder, settings,
+                      meta={"firmware": firmware, "preset": preset_name, "seed": seed,
+                            "calibration": calibration})
     emu.finish()
     rec = emu.twin.recording()
     write_recording(rec, folder / "twin", emu.twin.settings, seed)
-    errors, series, notes = session_errors(folder, name, loop, rec.truth,
-                                           folder / "twin" / "mocap.csv",
-                                           emu.twin.clock.true_from_device)
+    if name == CALIBRATION_TRIAL:
+        errors, series, notes = {}, {}, {}
+    else:
+        errors, series, notes = session_errors(folder, name, loop, rec.truth,
+                                               folder / "twin" / "mocap.csv",
+                                               emu.twin.clock.true_from_device)
     return SessionOutcome(firmware, loop, name, folder, res.outcome, res.message,
                           res.clock_rate, res.xoff_count, res.max_fifo_bytes, errors, series,
                           notes)
@@ -209,14 +222,35 @@ def plan(settings: SuiteSettings) -> list[tuple]:
             for name in settings.trials:
                 name = name.upper()
                 folder = settings.out / "sessions" / fw / loop / name
+                cal = str(calibration_path(settings)) if fw == CALIBRATED else None
                 jobs.append((settings.preset, fw, loop, name,
-                             _session_seed(settings.seed, fw, loop, name), str(folder)))
+                             _session_seed(settings.seed, fw, loop, name), str(folder), cal))
     return jobs
 
 
+def calibration_path(settings: SuiteSettings) -> Path:
+    return settings.out / "calibration" / "calibration.json"
+
+
+def run_calibration(settings: SuiteSettings) -> Path:
+    """Record the calibration session (our firmware, open loop, the calibration sweep) and
+    identify the built device from its host recording and motion capture only."""
+    from spmctl.kinematics.calibration import calibrate_session
+
+    folder = settings.out / "calibration" / "session"
+    _run_one((settings.preset, "spmctl", "open", CALIBRATION_TRIAL, settings.seed, str(folder)))
+    cal = calibrate_session(folder, folder / "twin" / "mocap.csv")
+    return cal.save(calibration_path(settings))
+
+
 def run_suite(settings: SuiteSettings, progress=None) -> list[SessionOutcome]:
-    """Run every session of the suite (in parallel processes) and return their outcomes."""
+    """Run every session of the suite (in parallel processes) and return their outcomes.
+
+    With ``spmctl+cal`` among the firmwares, a calibration session runs first and its
+    identified model is loaded into those sessions' firmware."""
     jobs = plan(settings)
+    if CALIBRATED in settings.firmwares:
+        run_calibration(settings)
     if "seed" in settings.firmwares:
         # build the seed firmware's yaw table once, before the workers fork
         from spmctl.device.firmware import cached_yaw_table

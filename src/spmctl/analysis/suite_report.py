@@ -199,10 +199,11 @@ def write_suite_report(results, modes, out: Path, settings_text: str = "") -> Pa
         md += [f"- {r.firmware} {r.loop} {r.trial}: {r.outcome} ({r.message})" for r in failed]
         md += [""]
     # side by side
+    two = len(firmwares) >= 2
     md += ["## Seed's firmware vs ours (geodesic error p95, rad)", "",
-           "| mode | trial | " + " | ".join(firmwares) + (" | ratio |" if len(firmwares) == 2
-                                                         else " |"),
-           "|---|---|" + "---|" * (len(firmwares) + (1 if len(firmwares) == 2 else 0))]
+           "| mode | trial | " + " | ".join(firmwares)
+           + (f" | {firmwares[0]} / {firmwares[-1]} |" if two else " |"),
+           "|---|---|" + "---|" * (len(firmwares) + (1 if two else 0))]
     for mode in modes:
         trials = list(dict.fromkeys(r.trial for r in results if r.loop == _loop_of(mode)))
         for trial in trials:
@@ -213,7 +214,8 @@ def write_suite_report(results, modes, out: Path, settings_text: str = "") -> Pa
                 s = _mode_summary(match[0], mode)[0] if match else None
                 vals.append(s["geodesic"]["p95"] if s else float("nan"))
             cells = " | ".join(f"{v:.4f}" for v in vals)
-            ratio = (f" | {vals[0] / vals[1]:.1f}×" if len(vals) == 2 and vals[1] > 0 else "")
+            ratio = (f" | {vals[0] / vals[-1]:.1f}×" if two and vals[-1] > 0 else
+                     (" | |" if two else ""))
             md.append(f"| {mode} | {trial} | {cells}{ratio} |")
     md += [""]
     for mode in modes:

@@ -26,8 +26,10 @@ def run_cmd(
     modes: str = typer.Option("standalone,external-open,external-closed", "--modes",
                               help="Comma-separated test modes."),
     preset_name: str = typer.Option("thesis", "--preset", help="Hardware preset of the twin."),
-    firmwares: str = typer.Option("seed,spmctl", "--firmware",
-                                  help="Comma-separated firmware variants."),
+    firmwares: str = typer.Option("seed,spmctl,spmctl+cal", "--firmware",
+                                  help="Comma-separated firmware variants; spmctl+cal is ours "
+                                       "with the calibration a first session identifies "
+                                       "against motion capture."),
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of the built device and its noise."),
     out: Path = typer.Option(Path("runs/suite"), "--out", help="Run folder."),
     workers: int = typer.Option(0, "--workers", min=0, help="Processes (0: one per core)."),

@@ -95,11 +95,13 @@ class Emulator:
 
 def make_emulator(preset_name: str | TwinSettings = "realistic",
                   firmware: str | FirmwareVariant = "spmctl", seed: int = 0,
-                  record: bool = True, start: str = "power_up") -> Emulator:
+                  record: bool = True, start: str = "power_up",
+                  calibration=None) -> Emulator:
     """An emulated device: a twin of the hardware preset running a firmware variant.
 
     The firmware variant decides the step generator's behaviour (the seed's faulty one or not);
-    everything else about the hardware comes from the preset.
+    everything else about the hardware comes from the preset. ``calibration`` (a
+    ``Calibration`` or the path of its JSON file) is loaded into the firmware.
     """
     settings = preset(preset_name) if isinstance(preset_name, str) else preset_name
     fw = get_variant(firmware) if isinstance(firmware, str) else firmware
@@ -111,7 +113,11 @@ def make_emulator(preset_name: str | TwinSettings = "realistic",
         # mounting *error* of the real part stays unknown to it
         fw = dataclasses.replace(fw, lever_arm_body_m=tuple(settings.imu.lever_arm_m))
     twin = DigitalTwin(settings, seed=seed, start=start, record=record)
-    return Emulator(twin, Firmware(twin, fw, spm=twin.nominal))
+    if calibration is not None and not hasattr(calibration, "model"):
+        from spmctl.kinematics.calibration import Calibration
+
+        calibration = Calibration.load(calibration)
+    return Emulator(twin, Firmware(twin, fw, spm=twin.nominal, calibration=calibration))
 
 
 class LoopbackLink:

@@ -107,6 +107,11 @@ class Firmware:
         self.out_of_bounds_events = 0
         self.out_of_bounds_reason = ""
         self.calibration = calibration
+        if calibration is not None:
+            # the calibrated model also gives the Jacobian the controllers feed forward through
+            self.setpoint = SetpointController(calibration, limits=limits)
+            self.open_loop = OpenLoopController(calibration, limits=limits)
+            self.closed_loop = ClosedLoopController(calibration, limits=limits)
         """A ``spmctl.kinematics.calibration.Calibration`` (or None): once homed, the pose
         estimate is the calibrated model of the actuator angles (the build's true geometry and
         the homing offsets, identified against motion capture), not the IMU's."""

@@ -303,10 +303,6 @@ class Calibration:
         return self.mocap_from_base.as_matrix()
 
     @cached_property
-    def _gmat(self) -> np.ndarray:
-        return self.platform_from_markers.as_matrix()
-
-    @cached_property
     def _scalar(self) -> tuple:
         m = self.mechanism
         return (m._s1.tolist(), m._c1.tolist(), m._c2.tolist(), _ETA.tolist(),

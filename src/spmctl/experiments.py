@@ -14,9 +14,8 @@ figures (the seed ran them as separate sessions; the device cannot tell the diff
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -246,36 +245,44 @@ def run_calibration(settings: SuiteSettings) -> Path:
 def run_suite(settings: SuiteSettings, progress=None) -> list[SessionOutcome]:
     """Run every session of the suite (in parallel processes) and return their outcomes.
 
-    With ``spmctl+cal`` among the firmwares, a calibration session runs first and its
-    identified model is loaded into those sessions' firmware."""
+    With ``spmctl+cal`` among the firmwares, a calibration session runs first (beside the other
+    sessions) and its identified model is loaded into those sessions' firmware. Each worker
+    builds the seed firmware's yaw table the first time it needs it.
+    """
     jobs = plan(settings)
-    if CALIBRATED in settings.firmwares:
-        run_calibration(settings)
-    if "seed" in settings.firmwares:
-        # build the seed firmware's yaw table once, before the workers fork
-        from spmctl.device.firmware import cached_yaw_table
-        from spmctl.twin.settings import preset
-
-        m = preset(settings.preset).mechanism
-        cached_yaw_table(tuple(math.radians(x) for x in (m.alpha1_deg, m.alpha2_deg,
-                                                         m.beta_deg)))
+    later = [j for j in jobs if j[1] == CALIBRATED]
+    now = [j for j in jobs if j[1] != CALIBRATED]
     workers = settings.workers or min(len(jobs), os.cpu_count() or 1)
     results: list[SessionOutcome] = []
+
+    def _done(res: SessionOutcome) -> None:
+        results.append(res)
+        if progress:
+            progress(len(results), len(jobs), res)
+
     if workers <= 1:
-        for job in jobs:
-            results.append(_run_one(job))
-            if progress:
-                progress(len(results), len(jobs), results[-1])
+        if later:
+            run_calibration(settings)
+        for job in now + later:
+            _done(_run_one(job))
     else:
         import multiprocessing as mp
+        from concurrent.futures import FIRST_COMPLETED, wait
 
         ctx = mp.get_context("fork") if hasattr(os, "fork") else mp.get_context()
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futures = [pool.submit(_run_one, job) for job in jobs]
-            for fut in as_completed(futures):
-                results.append(fut.result())
-                if progress:
-                    progress(len(results), len(jobs), results[-1])
+            cal_future = pool.submit(run_calibration, settings) if later else None
+            pending = {pool.submit(_run_one, job) for job in now}
+            if cal_future is not None:
+                pending.add(cal_future)
+            while pending:
+                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    if fut is cal_future:
+                        fut.result()  # raises if the calibration failed
+                        pending |= {pool.submit(_run_one, job) for job in later}
+                    else:
+                        _done(fut.result())
     order = {j[1:4]: i for i, j in enumerate(jobs)}
     results.sort(key=lambda r: order[(r.firmware, r.loop, r.trial)])
     return results

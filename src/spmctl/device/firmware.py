@@ -383,10 +383,16 @@ class Firmware:
             # homing measures the gyro bias at rest, before the filter runs
             self._home_step(t_now)
         else:
-            ok = self._estimate(t_now)
-            if ok and self.calibration is not None and self.homed and \
+            if self.calibration is not None and self.homed and \
                     self.state != P.DeviceState.HOME:
+                # the calibrated model of the actuator angles is the pose; the filter rests
+                # (homing restarts it) and its samples are only taken off the sensor
+                imu = self.hw.read_imu()
+                if len(imu):
+                    self._last_imu = (imu.gyro[-1], imu.accel[-1])
                 ok = self._calibrated_estimate()
+            else:
+                ok = self._estimate(t_now)
             if not ok and moving and self.motors_on:
                 self.out_of_bounds("no pose for the actuator angles (or arms too close)")
             elif self.state == P.DeviceState.HOME:

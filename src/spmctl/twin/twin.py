@@ -129,6 +129,7 @@ class DigitalTwin(HardwareInterface):
             raise ValueError(f"start must be 'home', 'power_up' or a Rotation, got {start!r}")
         self._theta0 = np.asarray(theta0, dtype=float)
         self._t = 0.0
+        self._mcu_cache = (math.nan, 0.0)
         self._pose_m = self.mechanism.fpk_matrices(self._theta0[None])[0]
         self._pending: np.ndarray | None = None
         self._omega_base = np.zeros(3)  # base-frame rate of the last chunk (rad/s), a predictor
@@ -188,7 +189,10 @@ class DigitalTwin(HardwareInterface):
         return out
 
     def mcu_time_s(self) -> float:
-        return float(self.clock.device_from_true(self._t))
+        # the firmware and the emulator ask many times per tick: remember the last answer
+        if self._mcu_cache[0] != self._t:
+            self._mcu_cache = (self._t, float(self.clock.device_from_true(self._t)))
+        return self._mcu_cache[1]
 
     # ------------------------------------------------------------------ lab side
     def true_time_s(self) -> float:
@@ -249,7 +253,7 @@ class DigitalTwin(HardwareInterface):
     def _chunk(self, updates: np.ndarray, speeds: np.ndarray, d_end: float) -> None:
         s = self.settings
         t0 = self._t
-        d0 = float(self.clock.device_from_true(t0))
+        d0 = self.mcu_time_s()
         d_end = max(d_end, d0)
         t_end = float(self.clock.true_from_device(d_end))
         if len(updates) == 0 and d_end == d0:

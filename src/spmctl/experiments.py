@@ -204,6 +204,12 @@ def _run_one(args) -> SessionOutcome:
         errors, series, notes = session_errors(folder, name, loop, rec.truth,
                                                folder / "twin" / "mocap.csv",
                                                emu.twin.clock.true_from_device)
+    stalls = [e for e in rec.events if e.kind == "stall"]
+    slips = [e for e in rec.events if e.kind == "slip"]
+    notes["steps"] = {"stalls": len(stalls), "stalled_microsteps": float(sum(
+        e.microsteps for e in stalls)), "slips": len(slips),
+        "slipped_microsteps": float(sum(abs(e.microsteps) for e in slips)),
+        "longest_stall_s": max((e.duration_s for e in stalls), default=0.0)}
     return SessionOutcome(firmware, loop, name, folder, res.outcome, res.message,
                           res.clock_rate, res.xoff_count, res.max_fifo_bytes, errors, series,
                           notes)

@@ -170,17 +170,29 @@ def _plot_bars(results, modes, trial: str, path: Path) -> None:
 _EXPLAIN = {
     "external-open": (
         "Open loop, the seed's firmware drifts out of phase: its MCU runs on an RC oscillator "
-        "about 0.4–0.5 % off rate, so it plays the trajectory that much fast or slow; our host "
+        "about 0.4–0.5 % off rate, so it plays the trajectory that much fast (the mocap's "
+        "offset-and-rate fit finds +4000 ppm and more, listed per firmware below); our host "
         "measures the device clock with `Q` queries during homing and stretches the trajectory "
-        "to match (fitted rate in the table)."),
+        "to match, so ours plays it at the reference's rate."),
     "external-closed": (
-        "Closed loop, the seed's EKF feeds the controller a biased attitude (its centripetal "
-        "'correction' multiplies by g and the accelerometer pitch/roll belong to another "
-        "rotation order), so tracking its own estimate well still leaves the platform off; "
-        "ours runs an error-state filter with the lever arm compensated and the clock fixed."),
+        "Closed loop, the seed's EKF feeds the controller a biased, lagging attitude (its "
+        "centripetal 'correction' multiplies by g, its pitch/roll formulas belong to another "
+        "rotation order, and it assumes dt = 20 ms), so the closed loop tracks the wrong pose "
+        "and does worse than the open loop, as in the thesis; its quaternion-sign instability "
+        "(docs/estimation.md) needs a yaw near ±180°, which these trials never reach."),
     "standalone": (
-        "Judged by the device's own estimate, both firmwares look good: that is why the "
-        "thesis's standalone figures hid the estimator's error."),
+        "Judged by its own estimate every firmware looks far better than the motion capture "
+        "says: that is how the thesis's standalone figures hid the estimator's error. The "
+        "seed's faulty step generator stalls a channel now and then (counts in each firmware's "
+        "section); here the stalls last at most one tick and the closed loop absorbs them, so "
+        "they do not reach the thesis's 0.31-0.33 rad outliers."),
+    "calibration": (
+        "`spmctl+cal` is our firmware after `spmctl calibrate`: one session on a calibration "
+        "sweep (not one of the trials) against motion capture identifies the built geometry, "
+        "the homing offsets and the mocap frames; the firmware then takes its pose from the "
+        "calibrated model of its step counts and feeds forward through the calibrated "
+        "Jacobian. Without calibration the thesis build's 0.5° tolerances and its IMU "
+        "mounting (levelling at homing) leave ~0.08 rad that no filter can see."),
 }
 
 
@@ -218,8 +230,8 @@ def write_suite_report(results, modes, out: Path, settings_text: str = "") -> Pa
                      (" | |" if two else ""))
             md.append(f"| {mode} | {trial} | {cells}{ratio} |")
     md += [""]
-    for mode in modes:
-        if mode in _EXPLAIN:
+    for mode in (*modes, "calibration"):
+        if mode in _EXPLAIN and (mode != "calibration" or "spmctl+cal" in firmwares):
             md += [f"- **{mode}**: {_EXPLAIN[mode]}"]
     md += [""]
     # the seed's tables, per firmware
@@ -242,6 +254,13 @@ def write_suite_report(results, modes, out: Path, settings_text: str = "") -> Pa
             md += ["Rate at which the platform played the trajectory, from the mocap "
                    "(offset-and-rate fit, ppm from the reference's rate): "
                    + ", ".join(f"{k} {v:+.0f}" for k, v in played.items()), ""]
+        steps = [r.notes["steps"] for r in results if r.firmware == fw and "steps" in r.notes]
+        if steps:
+            md += [f"Step generation over its {len(steps)} sessions: "
+                   f"{sum(x['stalls'] for x in steps)} stalls of the step generator "
+                   f"({sum(x['stalled_microsteps'] for x in steps):.0f} microsteps not "
+                   f"generated, longest {1e3 * max(x['longest_stall_s'] for x in steps):.0f} ms), "
+                   f"{sum(x['slips'] for x in steps)} losses of synchronism.", ""]
         clock = {r.trial: r.clock_rate for r in results if r.firmware == fw and r.clock_rate}
         if clock:
             md += [f"Device clock rate fitted by the host (device s per host s): "

@@ -1,0 +1,54 @@
+"""The suite behind ``spmctl run``: a small run end to end, and its input checks."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from spmctl.cli.app import _register, app
+from spmctl.errors import ConfigError
+from spmctl.experiments import SuiteSettings, run_suite
+from spmctl.analysis.suite_report import suite_json, write_suite_report
+
+_register()
+
+
+@pytest.mark.slow
+def test_open_loop_phase_drift_seed_vs_ours(tmp_path):
+    settings = SuiteSettings(trials=("YT",), modes=("external-open",),
+                             firmwares=("seed", "spmctl"), workers=1, out=tmp_path)
+    results = run_suite(settings)
+    assert [r.outcome for r in results] == ["completed", "completed"]
+    seed, ours = results
+    # the thesis preset's MCU runs ~0.4 % fast: the seed's firmware plays the trajectory that
+    # much fast, ours (host clock correction) at the reference's rate
+    assert seed.notes["external-open"]["fitted_rate_ppm"] > 2000
+    assert abs(ours.notes["external-open"]["fitted_rate_ppm"]) < 300
+    assert 0.99 < ours.clock_rate < 0.999  # device s per host s: the fast clock, measured
+    # the mocap path agrees with the twin's truth on what it measured
+    for r in results:
+        mocap = r.errors["external-open"]["geodesic"]["p95"]
+        truth = r.errors["truth-external-open"]["geodesic"]["p95"]
+        assert mocap == pytest.approx(truth, rel=0.5)
+    report = write_suite_report(results, settings.modes, tmp_path / "report")
+    assert report.exists() and (tmp_path / "report" / "figures" / "bars_YT.png").exists()
+    data = suite_json(results, settings.modes)
+    entry = data["seed"]["external-open"]["YT"]
+    assert set(entry["error_rad"]) == {"geodesic", "yaw", "pitch", "roll"}
+    assert set(entry["error_rad"]["geodesic"]) == {"max", "mean", "p5", "p95"}
+
+
+def test_bad_suite_settings_are_rejected():
+    with pytest.raises(ConfigError, match="unknown trial"):
+        SuiteSettings(trials=("XYZ",))
+    with pytest.raises(ConfigError, match="unknown mode"):
+        SuiteSettings(modes=("sideways",))
+    with pytest.raises(ConfigError, match="unknown firmware"):
+        SuiteSettings(firmwares=("marlin",))
+    runner = CliRunner()
+    res = runner.invoke(app, ["run", "--trials", "YT,NOPE"])
+    assert res.exit_code == 2 and "unknown trial" in res.output
+    res = runner.invoke(app, ["run", "--preset", "perfect"])
+    assert res.exit_code == 2 and "unknown preset" in res.output

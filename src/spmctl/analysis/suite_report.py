@@ -170,7 +170,7 @@ def _plot_bars(results, modes, trial: str, path: Path) -> None:
 _EXPLAIN = {
     "external-open": (
         "Open loop, the seed's firmware drifts out of phase: its MCU runs on an RC oscillator "
-        "about 0.4–0.5 % off rate, so it plays the trajectory that much fast (the mocap's "
+        "about 0.4–0.5 % slow, so it plays the trajectory that much stretched (the mocap's "
         "offset-and-rate fit finds +4000 ppm and more, listed per firmware below); our host "
         "measures the device clock with `Q` queries during homing and stretches the trajectory "
         "to match, so ours plays it at the reference's rate."),

@@ -272,7 +272,9 @@ def write_suite_report(results, modes, out: Path, settings_text: str = "") -> Pa
             continue
         for mode, series in r.series.items():
             path = out / "figures" / f"{r.firmware}_{mode}_YPRT.png"
-            _plot_session(series, f"{r.firmware} firmware, {mode}, YPRT", path)
+            what = ("the device's own estimate during an open-loop run (like the seed's "
+                    "Figure 15)" if mode == "standalone-open" else mode)
+            _plot_session(series, f"{r.firmware} firmware, {what}, YPRT", path)
             md += [f"![{r.firmware} {mode} YPRT](figures/{path.name})", ""]
     trials = {r.trial for r in results}
     for trial in sorted(trials):

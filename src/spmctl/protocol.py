@@ -50,6 +50,7 @@ __all__ = [
     "out_of_bounds_error", "fifo_overflow_error", "command_from_event",
     # line splitting
     "LineSplitter", "RawLine", "OverlongLine", "FlowByte", "SplitEvent", "split_lines",
+    "escape_text",
 ]
 
 # --------------------------------------------------------------------------------------------
@@ -493,8 +494,8 @@ def _printable(text: str) -> bool:
     return all(" " <= ch <= "~" for ch in text)
 
 
-def _sanitize(text: str) -> str:
-    """Printable ASCII only: every other character as a backslash escape."""
+def escape_text(text: str) -> str:
+    """Printable ASCII only: every other character as a backslash escape (error lines, logs)."""
     out = []
     for ch in text:
         if " " <= ch <= "~" and ch != "\\":
@@ -543,7 +544,7 @@ class ErrorReply(Reply):
 
         An empty (or blank) message is replaced by the code's description.
         """
-        text = _sanitize(str(message)).strip(" ")
+        text = escape_text(str(message)).strip(" ")
         if not text:
             try:
                 text = ERROR_DESCRIPTIONS[ErrorCode(code)]
@@ -709,7 +710,7 @@ def _excerpt(data: bytes | str) -> str:
     """A short, quoted, printable rendering of (the start of) a line for error messages."""
     text = data.decode("latin-1") if isinstance(data, (bytes, bytearray)) else data
     cut = len(text) > _EXCERPT_CHARS
-    text = _sanitize(text[:_EXCERPT_CHARS])
+    text = escape_text(text[:_EXCERPT_CHARS])
     return f'"{text}..."' if cut else f'"{text}"'
 
 
@@ -780,7 +781,7 @@ def _field(sc: _Scanner, name: str, lo: int, hi: int, unit: str, line) -> int:
 
 
 def _describe(ch: str) -> str:
-    return "end of line" if ch == "" else f"'{_sanitize(ch)}'"
+    return "end of line" if ch == "" else f"'{escape_text(ch)}'"
 
 
 def _parse_move(sc: _Scanner, line) -> Command:
@@ -1019,9 +1020,9 @@ def format_reply(reply: Reply) -> str:
         yaw = "N" if reply.yaw is None else str(round(reply.yaw * MRAD_PER_RAD))
         return f"#L{reply.i},{reply.j},{yaw}"
     if isinstance(reply, TextLine):
-        return _sanitize(reply.text)
+        return escape_text(reply.text)
     if isinstance(reply, BadReply):
-        return _sanitize(reply.text)
+        return escape_text(reply.text)
     raise TypeError(f"not a protocol reply: {reply!r}")
 
 
@@ -1176,7 +1177,7 @@ def command_from_event(event: SplitEvent) -> Command | ErrorReply | None:
     if isinstance(event, RawLine):
         return parse_command(event.data)
     if isinstance(event, OverlongLine):
-        head = _sanitize(event.head.decode("latin-1"))
+        head = escape_text(event.head.decode("latin-1"))
         return ErrorReply._fit(
             ErrorCode.LINE_TOO_LONG,
             f'line of {event.n_bytes} bytes exceeds {MAX_LINE_BYTES} in "{head}..."',

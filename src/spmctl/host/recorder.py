@@ -19,19 +19,9 @@ import csv
 import json
 from pathlib import Path
 
+from spmctl.protocol import escape_text
+
 __all__ = ["Recorder"]
-
-
-def _escape(text: str) -> str:
-    out = []
-    for ch in text:
-        if " " <= ch <= "~" and ch != "\\":
-            out.append(ch)
-        elif ch == "\\":
-            out.append("\\\\")
-        else:
-            out.append(f"\\x{ord(ch):02x}" if ord(ch) < 256 else f"\\u{ord(ch):04x}")
-    return "".join(out)
 
 
 class Recorder:
@@ -66,7 +56,7 @@ class Recorder:
     def line(self, t_host: float, direction: str, text: str | bytes) -> None:
         if isinstance(text, (bytes, bytearray)):
             text = bytes(text).decode("latin-1")
-        self._row("serial", [f"{t_host:.6f}", direction, _escape(text)])
+        self._row("serial", [f"{t_host:.6f}", direction, escape_text(text)])
 
     def telemetry(self, t_host: float, reply) -> None:
         w, x, y, z = reply.quat_wxyz

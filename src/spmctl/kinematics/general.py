@@ -21,7 +21,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.errors import KinematicsError, UnreachableError
-from spmctl.kinematics.spm import CoaxialSPM, quat_xyzw_from_matrix
+from spmctl.kinematics.spm import CoaxialSPM, _expmap, quat_xyzw_from_matrix
 
 __all__ = ["GeneralSPM", "TrueMechanism"]
 
@@ -34,21 +34,6 @@ _COARSE = 16  # a long batch is first solved on every 16th sample, for warm star
 
 def _wrap(a):
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
-
-
-def _expmap(delta: np.ndarray) -> np.ndarray:
-    """Rotation matrices exp(hat(delta)) for rotation vectors (N, 3) -> (N, 3, 3)."""
-    th2 = np.einsum("ni,ni->n", delta, delta)
-    th = np.sqrt(th2)
-    small = th2 < 1e-12
-    safe = np.where(small, 1.0, th)
-    a = np.where(small, 1.0 - th2 / 6.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
-    k = np.zeros((len(delta), 3, 3))
-    k[:, 0, 1], k[:, 0, 2] = -delta[:, 2], delta[:, 1]
-    k[:, 1, 0], k[:, 1, 2] = delta[:, 2], -delta[:, 0]
-    k[:, 2, 0], k[:, 2, 1] = -delta[:, 1], delta[:, 0]
-    return np.eye(3) + a[:, None, None] * k + b[:, None, None] * (k @ k)
 
 
 def _matrix_from_quat_xyzw(q: np.ndarray) -> np.ndarray:

@@ -516,20 +516,27 @@ class CoaxialSPM:
                 m1 = self._newton_single(t[0], m0[0])
                 if m1 is not None:
                     return Rotation.from_quat(_quat_xyzw_from_matrix_single(m1))
-        sol = self._newton(t, np.array(m0))
+        m, ok = self._solve_batch(t, np.array(m0))
+        if not np.all(ok):
+            n = int(np.flatnonzero(~ok)[0])
+            where = f"actuator set {n}: " if not single else ""
+            raise KinematicsError(
+                f"{where}no platform pose in the device's assembly mode exists for actuator "
+                f"angles {np.round(np.degrees(t[n]), 4).tolist()}°")
+        return _rotation_from_matrix(m[0] if single else m)
+
+    def _solve_batch(self, t: np.ndarray, m0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Newton from ``m0``, the global solve for whatever did not reach the device's mode:
+        matrices (N, 3, 3) (identity where none exists) and found (N,) bool."""
+        sol = self._newton(t, m0)
         ok = sol.converged & self._device_mode(sol.matrix, t)
         m = sol.matrix
         if not np.all(ok):
             bad = np.flatnonzero(~ok)
             m_bad, found = self._global_device(t[bad])
-            if not np.all(found):
-                n = int(bad[np.flatnonzero(~found)[0]])
-                where = f"actuator set {n}: " if not single else ""
-                raise KinematicsError(
-                    f"{where}no platform pose in the device's assembly mode exists for actuator "
-                    f"angles {np.round(np.degrees(t[n]), 4).tolist()}°")
-            m[bad] = m_bad
-        return _rotation_from_matrix(m[0] if single else m)
+            m[bad] = np.where(found[:, None, None], m_bad, np.eye(3))
+            ok[bad] = found
+        return m, ok
 
     def fpk_all(self, theta) -> Rotation:
         """Every real assembly mode (proper rotations) for one set of actuator angles (3,).
@@ -549,14 +556,7 @@ class CoaxialSPM:
         Poses where ``ok`` is False hold the identity.
         """
         t, _ = self._check_theta(theta)
-        sol = self._newton(t, self._yaw_guess(t))
-        ok = sol.converged & self._device_mode(sol.matrix, t)
-        m = sol.matrix
-        if not np.all(ok):
-            bad = np.flatnonzero(~ok)
-            m_bad, found = self._global_device(t[bad])
-            m[bad] = np.where(found[:, None, None], m_bad, np.eye(3))
-            ok[bad] = found
+        m, ok = self._solve_batch(t, self._yaw_guess(t))
         return _rotation_from_matrix(m), ok
 
     # ------------------------------------------------------------------ global solve

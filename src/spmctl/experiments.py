@@ -13,7 +13,6 @@ figures (the seed ran them as separate sessions; the device cannot tell the diff
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field

@@ -7,7 +7,6 @@ A trajectory is sampled yaw-pitch-roll (rad) and its rates (rad/s) on its own ti
 from __future__ import annotations
 
 import csv
-import math
 from dataclasses import dataclass
 from pathlib import Path
 

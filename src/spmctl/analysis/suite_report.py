@@ -263,7 +263,7 @@ def write_suite_report(results, modes, out: Path, settings_text: str = "") -> Pa
                    f"{sum(x['slips'] for x in steps)} losses of synchronism.", ""]
         clock = {r.trial: r.clock_rate for r in results if r.firmware == fw and r.clock_rate}
         if clock:
-            md += [f"Device clock rate fitted by the host (device s per host s): "
+            md += ["Device clock rate fitted by the host (device s per host s): "
                    + ", ".join(f"{k} {v:.5f}" for k, v in clock.items()), ""]
     # figures
     md += ["## Figures", ""]

@@ -5,9 +5,7 @@ from __future__ import annotations
 
 import json
 import signal
-import sys
 import threading
-import time
 from datetime import datetime
 from pathlib import Path
 

@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import numpy as np
 
 from spmctl.device.firmware import TICK_S, Firmware
 from spmctl.device.variants import FirmwareVariant, variant as get_variant

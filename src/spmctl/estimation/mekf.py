@@ -35,7 +35,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.errors import ConfigError
-from spmctl.estimation.base import STANDARD_GRAVITY, Estimator, expmap, skew, tilt_rotation
+from spmctl.estimation.base import STANDARD_GRAVITY, Estimator, skew, tilt_rotation
 
 __all__ = ["MekfSettings", "MekfStep", "Mekf"]
 

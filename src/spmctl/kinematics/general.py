@@ -21,7 +21,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.errors import KinematicsError, UnreachableError
-from spmctl.kinematics.spm import CoaxialSPM, _expmap, quat_xyzw_from_matrix
+from spmctl.kinematics.spm import CoaxialSPM, quat_xyzw_from_matrix
 
 __all__ = ["GeneralSPM", "TrueMechanism"]
 

@@ -22,7 +22,8 @@ from spmctl.kinematics.spm import CoaxialSPM, quat_xyzw_from_matrix
 from spmctl.twin.clock import LinearClock, McuClock
 from spmctl.twin.hardware import HardwareInterface, ImuSamples
 from spmctl.twin.imu import ImuModel
-from spmctl.kinematics.general import TrueMechanism, _expmap
+from spmctl.kinematics.general import TrueMechanism
+from spmctl.kinematics.spm import _expmap
 from spmctl.twin.mocap import MocapFrames, MocapModel
 from spmctl.twin.settings import TwinSettings, preset
 from spmctl.twin.stepper import StepEvent, StepperBank

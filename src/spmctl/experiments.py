@@ -133,15 +133,14 @@ def session_errors(folder: Path, traj_name: str, loop: str, truth, mocap_path: P
     k = np.arange(len(sent))
     t_dev_lines = t0_dev + k * TICK_S
     ref_lines = rotation_from_ypr(sent[:, :3])
-    if True:  # the device's own view, in either loop (open loop: the seed's Figure 15)
-        tel_t = tel.t_device.to_numpy()
-        idx = np.searchsorted(tel_t, t_dev_lines - 1e-6).clip(0, len(tel) - 1)
-        ok = np.abs(tel_t[idx] - t_dev_lines) < 1e-3
-        q = tel[["qx", "qy", "qz", "qw"]].to_numpy()[idx[ok]]
-        est = Rotation.from_quat(q)
-        own = "standalone" if loop == "closed" else "standalone-open"
-        errors[own] = error_summary(ref_lines[ok], est)
-        series[own] = _frame(t_dev_lines[ok] - t0_dev, ref_lines[ok], est)
+    # the device's own view, in either loop (in open loop: the seed's Figure 15)
+    tel_t = tel.t_device.to_numpy()
+    idx = np.searchsorted(tel_t, t_dev_lines - 1e-6).clip(0, len(tel) - 1)
+    ok = np.abs(tel_t[idx] - t_dev_lines) < 1e-3
+    est = Rotation.from_quat(tel[["qx", "qy", "qz", "qw"]].to_numpy()[idx[ok]])
+    own = "standalone" if loop == "closed" else "standalone-open"
+    errors[own] = error_summary(ref_lines[ok], est)
+    series[own] = _frame(t_dev_lines[ok] - t0_dev, ref_lines[ok], est)
     # the reference in host (= lab) time: sample j at t_j = j/50 s after the first line ran
     traj = trial(traj_name)
     t0_true = float(clock_true_from_device(t0_dev))

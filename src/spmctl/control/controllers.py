@@ -188,7 +188,30 @@ class OpenLoopController(_Base):
         return self._finish(rot_ref, omega.copy(), np.zeros(3))
 
 
-class ClosedLoopController(_Base):
+class _PIDBase(_Base):
+    """A feedback controller: a PID on the orientation error (``_pid_size`` components)."""
+
+    _pid_size: int | None = 3
+
+    def __init__(self, spm, pid: PIDSettings = TRAJECTORY_PID,
+                 limits: ActuatorLimits = DEVICE_LIMITS):
+        super().__init__(spm, limits)
+        self.pid = PID(pid, size=self._pid_size)
+
+    def reset(self) -> None:
+        """Reset the PID loop(s)."""
+        self.pid.reset()
+        self.last = None
+
+    @staticmethod
+    def _inputs(rot_ref, omega_ref, rot_meas, dt):
+        if rot_meas is None or dt is None:
+            raise ValueError("the closed loop needs the measured orientation and dt")
+        return (_check_vector(omega_ref, "omega_ref"), orientation_error(rot_ref, rot_meas),
+                check_dt(dt))
+
+
+class ClosedLoopController(_PIDBase):
     """Feedforward plus one PID per rotation-vector component of the orientation error.
 
     ``e = rotvec(R_ref·R_meas⁻¹)`` (base frame), ``ω = ω_ref + PID(e)`` with three independent
@@ -197,29 +220,17 @@ class ClosedLoopController(_Base):
     that direction, which is what removes a constant kinematic error.
     """
 
-    def __init__(self, spm, pid: PIDSettings = TRAJECTORY_PID,
-                 limits: ActuatorLimits = DEVICE_LIMITS):
-        super().__init__(spm, limits)
-        self.pid = PID(pid, size=3)
-
-    def reset(self) -> None:
-        """Reset the three PID loops."""
-        self.pid.reset()
-        self.last = None
+    _pid_size = 3
 
     def update(self, rot_ref: Rotation, omega_ref, rot_meas: Rotation,
                dt: float) -> np.ndarray:
         """Actuator rates (rad/s, (3,)) for one tick of ``dt`` seconds."""
-        if rot_meas is None or dt is None:
-            raise ValueError("the closed loop needs the measured orientation and dt")
-        dt = check_dt(dt)
-        omega_ref = _check_vector(omega_ref, "omega_ref")
-        e = orientation_error(rot_ref, rot_meas)
+        omega_ref, e, dt = self._inputs(rot_ref, omega_ref, rot_meas, dt)
         omega = omega_ref + self.pid.update(e, dt)
         return self._finish(rot_meas, omega, e)
 
 
-class MagnitudePIDController(_Base):
+class MagnitudePIDController(_PIDBase):
     """The seed's rejected form: one PID on the axis-angle MAGNITUDE, applied along the axis.
 
     ``θ = |e|`` (always >= 0), ``u = PID(θ)``, ``ω = ω_ref + u·e/|e|`` (no correction when
@@ -229,23 +240,12 @@ class MagnitudePIDController(_Base):
     instead of converging (docs/control.md).
     """
 
-    def __init__(self, spm, pid: PIDSettings = TRAJECTORY_PID,
-                 limits: ActuatorLimits = DEVICE_LIMITS):
-        super().__init__(spm, limits)
-        self.pid = PID(pid, size=None)
-
-    def reset(self) -> None:
-        self.pid.reset()
-        self.last = None
+    _pid_size = None
 
     def update(self, rot_ref: Rotation, omega_ref, rot_meas: Rotation,
                dt: float) -> np.ndarray:
         """Actuator rates (rad/s, (3,)) for one tick of ``dt`` seconds."""
-        if rot_meas is None or dt is None:
-            raise ValueError("the closed loop needs the measured orientation and dt")
-        dt = check_dt(dt)
-        omega_ref = _check_vector(omega_ref, "omega_ref")
-        e = orientation_error(rot_ref, rot_meas)
+        omega_ref, e, dt = self._inputs(rot_ref, omega_ref, rot_meas, dt)
         angle = float(np.linalg.norm(e))
         u = self.pid.update(angle, dt)
         omega = omega_ref + (u * e / angle if angle > 0.0 else np.zeros(3))

@@ -46,7 +46,7 @@ from scipy.spatial.transform import Rotation
 
 from spmctl.errors import KinematicsError, SpmError, UnreachableError
 from spmctl.kinematics.general import GeneralSPM
-from spmctl.kinematics.spm import CoaxialSPM, quat_xyzw_from_matrix
+from spmctl.kinematics.spm import CoaxialSPM, newton_update_scalar, quat_xyzw_from_matrix
 
 __all__ = [
     "STEP_RAD",
@@ -511,29 +511,7 @@ def _newton_scalar(consts: tuple, theta: list, m: list) -> list | None:
             break
         if abs(det) < 1e-14:
             return None
-        k0 = (j[1][1] * j[2][2] - j[1][2] * j[2][1], j[0][2] * j[2][1] - j[0][1] * j[2][2],
-              j[0][1] * j[1][2] - j[0][2] * j[1][1])
-        k1 = (j[1][2] * j[2][0] - j[1][0] * j[2][2], j[0][0] * j[2][2] - j[0][2] * j[2][0],
-              j[0][2] * j[1][0] - j[0][0] * j[1][2])
-        k2 = (j[1][0] * j[2][1] - j[1][1] * j[2][0], j[0][1] * j[2][0] - j[0][0] * j[2][1],
-              j[0][0] * j[1][1] - j[0][1] * j[1][0])
-        dx = -(k0[0] * r[0] + k0[1] * r[1] + k0[2] * r[2]) / det
-        dy = -(k1[0] * r[0] + k1[1] * r[1] + k1[2] * r[2]) / det
-        dz = -(k2[0] * r[0] + k2[1] * r[1] + k2[2] * r[2]) / det
-        th2 = dx * dx + dy * dy + dz * dz
-        if th2 > 0.09:  # at most 0.3 rad per step, as the batch solver
-            sc = 0.3 / math.sqrt(th2)
-            dx, dy, dz, th2 = dx * sc, dy * sc, dz * sc, 0.09
-        if th2 < 1e-12:
-            a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
-        else:
-            th = math.sqrt(th2)
-            a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
-        e = (1.0 - b * (dy * dy + dz * dz), -a * dz + b * dx * dy, a * dy + b * dx * dz,
-             a * dz + b * dx * dy, 1.0 - b * (dx * dx + dz * dz), -a * dx + b * dy * dz,
-             -a * dy + b * dx * dz, a * dx + b * dy * dz, 1.0 - b * (dx * dx + dy * dy))
-        m = [e[3 * i] * m[k] + e[3 * i + 1] * m[3 + k] + e[3 * i + 2] * m[6 + k]
-             for i in range(3) for k in range(3)]
+        m, _ = newton_update_scalar(j, r, det, m, 0.3)  # 0.3 rad, as the batch solver
     else:
         return None
     if max(abs(r[0]), abs(r[1]), abs(r[2])) > 1e-10 or m[8] <= 0.0:

@@ -97,6 +97,37 @@ def _quat_xyzw_from_matrix_single(m) -> list[float]:
     return [x / n for x in q]
 
 
+def newton_update_scalar(j, r, det: float, m: list, max_step: float) -> tuple[list, float]:
+    """One Newton step on SO(3) in plain floats: solve ``J delta = -r`` (3x3, rows ``j``,
+    determinant ``det``) by Cramer's rule, cap ``|delta|`` at ``max_step`` (rad) and return
+    ``exp(hat(delta)) R`` (9 floats, row-major, from ``m``) and ``|delta|^2``."""
+    c0 = (j[1][1] * j[2][2] - j[1][2] * j[2][1], j[0][2] * j[2][1] - j[0][1] * j[2][2],
+          j[0][1] * j[1][2] - j[0][2] * j[1][1])
+    c1 = (j[1][2] * j[2][0] - j[1][0] * j[2][2], j[0][0] * j[2][2] - j[0][2] * j[2][0],
+          j[0][2] * j[1][0] - j[0][0] * j[1][2])
+    c2 = (j[1][0] * j[2][1] - j[1][1] * j[2][0], j[0][1] * j[2][0] - j[0][0] * j[2][1],
+          j[0][0] * j[1][1] - j[0][1] * j[1][0])
+    dx = -(c0[0] * r[0] + c0[1] * r[1] + c0[2] * r[2]) / det
+    dy = -(c1[0] * r[0] + c1[1] * r[1] + c1[2] * r[2]) / det
+    dz = -(c2[0] * r[0] + c2[1] * r[1] + c2[2] * r[2]) / det
+    th2 = dx * dx + dy * dy + dz * dz
+    if th2 > max_step * max_step:
+        sc = max_step / math.sqrt(th2)
+        dx, dy, dz, th2 = dx * sc, dy * sc, dz * sc, max_step * max_step
+    if th2 < 1e-12:
+        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    else:
+        th = math.sqrt(th2)
+        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+    # E = I + a K + b K^2, K = hat(delta)
+    e = (1.0 - b * (dy * dy + dz * dz), -a * dz + b * dx * dy, a * dy + b * dx * dz,
+         a * dz + b * dx * dy, 1.0 - b * (dx * dx + dz * dz), -a * dx + b * dy * dz,
+         -a * dy + b * dx * dz, a * dx + b * dy * dz, 1.0 - b * (dx * dx + dy * dy))
+    m = [e[3 * i] * m[k] + e[3 * i + 1] * m[3 + k] + e[3 * i + 2] * m[6 + k]
+         for i in range(3) for k in range(3)]
+    return m, th2
+
+
 def _rotation_from_matrix(m: np.ndarray) -> Rotation:
     return Rotation.from_quat(quat_xyzw_from_matrix(m))
 
@@ -423,31 +454,7 @@ class CoaxialSPM:
                 break
             if abs(det) < 1e-14:
                 return None
-            # delta = -J^-1 r by Cramer's rule
-            c0 = (j[1][1] * j[2][2] - j[1][2] * j[2][1], j[0][2] * j[2][1] - j[0][1] * j[2][2],
-                  j[0][1] * j[1][2] - j[0][2] * j[1][1])
-            c1_ = (j[1][2] * j[2][0] - j[1][0] * j[2][2], j[0][0] * j[2][2] - j[0][2] * j[2][0],
-                   j[0][2] * j[1][0] - j[0][0] * j[1][2])
-            c2_ = (j[1][0] * j[2][1] - j[1][1] * j[2][0], j[0][1] * j[2][0] - j[0][0] * j[2][1],
-                   j[0][0] * j[1][1] - j[0][1] * j[1][0])
-            dx = -(c0[0] * r[0] + c0[1] * r[1] + c0[2] * r[2]) / det
-            dy = -(c1_[0] * r[0] + c1_[1] * r[1] + c1_[2] * r[2]) / det
-            dz = -(c2_[0] * r[0] + c2_[1] * r[1] + c2_[2] * r[2]) / det
-            th2 = dx * dx + dy * dy + dz * dz
-            if th2 > 0.25:  # limit the step to 0.5 rad
-                sc = 0.5 / math.sqrt(th2)
-                dx, dy, dz, th2 = dx * sc, dy * sc, dz * sc, 0.25
-            if th2 < 1e-12:
-                a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
-            else:
-                th = math.sqrt(th2)
-                a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
-            # E = I + a K + b K^2, K = hat(d)
-            e = (1.0 - b * (dy * dy + dz * dz), -a * dz + b * dx * dy, a * dy + b * dx * dz,
-                 a * dz + b * dx * dy, 1.0 - b * (dx * dx + dz * dz), -a * dx + b * dy * dz,
-                 -a * dy + b * dx * dz, a * dx + b * dy * dz, 1.0 - b * (dx * dx + dy * dy))
-            m = [e[3 * i] * m[k] + e[3 * i + 1] * m[3 + k] + e[3 * i + 2] * m[6 + k]
-                 for i in range(3) for k in range(3)]
+            m, th2 = newton_update_scalar(j, r, det, m, 0.5)
             if th2 < 1e-16:
                 # a step under 1e-8 rad: quadratic convergence leaves a residual ~1e-16, so the
                 # residual evaluation that would confirm it is skipped (the round-trip tests

@@ -26,8 +26,10 @@ from spmctl.analysis.metrics import error_summary
 from spmctl.errors import ConfigError
 from spmctl.rotations import rotation_from_ypr
 from spmctl.trajectory import SEED_TRIALS, TRIALS, trial
+from spmctl.twin.recording import write_recording
 
-__all__ = ["MODES", "SuiteSettings", "SessionOutcome", "run_suite", "session_errors"]
+__all__ = ["MODES", "CALIBRATED", "CALIBRATION_TRIAL", "SuiteSettings", "SessionOutcome",
+           "run_suite", "run_twin_session", "calibrate_twin", "session_errors"]
 
 MODES = ("standalone", "external-open", "external-closed")
 """The seed's three test modes."""
@@ -113,7 +115,7 @@ def _sent_trajectory(folder: Path) -> np.ndarray:
     return np.array(rows).reshape(-1, 6)
 
 
-def session_errors(folder: Path, traj_name: str, loop: str, truth, mocap_path: Path | None,
+def session_errors(folder: Path, traj_name, loop: str, truth, mocap_path: Path | None,
                    clock_true_from_device) -> tuple[dict, dict, dict]:
     """Errors of one recorded session: standalone (device estimate vs the lines it executed, on
     the device clock), external (motion capture vs the reference on the host clock), and the
@@ -142,7 +144,7 @@ def session_errors(folder: Path, traj_name: str, loop: str, truth, mocap_path: P
     errors[own] = error_summary(ref_lines[ok], est)
     series[own] = _frame(t_dev_lines[ok] - t0_dev, ref_lines[ok], est)
     # the reference in host (= lab) time: sample j at t_j = j/50 s after the first line ran
-    traj = trial(traj_name)
+    traj = trial(traj_name) if isinstance(traj_name, str) else traj_name
     t0_true = float(clock_true_from_device(t0_dev))
     ext = "external-closed" if loop == "closed" else "external-open"
     if truth is not None:
@@ -178,29 +180,38 @@ def _frame(t, ref: Rotation, meas: Rotation) -> pd.DataFrame:
 
 
 def _run_one(args) -> SessionOutcome:
-    preset_name, firmware, loop, name, seed, folder = args[:6]
-    calibration = args[6] if len(args) > 6 else None
+    return run_twin_session(*args)
+
+
+def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, folder,
+                     calibration=None, duration_s: float | None = None) -> SessionOutcome:
+    """One session of the suite, exactly as ``spmctl run`` runs it: ``firmware`` (a variant,
+    or ``spmctl+cal`` with ``calibration``, a ``Calibration`` or its JSON path) on the twin of
+    ``hardware`` (a preset name or ``TwinSettings``) built from ``seed``, in ``loop`` ("open"
+    or "closed"), on trial ``name`` (or ``CAL``, the calibration sweep), recorded into
+    ``folder``. ``duration_s`` shortens the trajectory (default: the catalogue's)."""
     from spmctl.device.emulator import LoopbackLink, make_emulator
     from spmctl.host.session import SessionSettings, run_session
     from spmctl.trajectory import calibration_sweep
-    from spmctl.twin.recording import write_recording
 
     folder = Path(folder)
     variant = firmware.split("+")[0]
-    emu = make_emulator(preset_name, variant, seed=seed, calibration=calibration)
+    emu = make_emulator(hardware, variant, seed=seed, calibration=calibration)
     ours = variant == "spmctl"
     settings = SessionSettings(mode=loop, clock_correction=ours, telemetry_period_ticks=1)
-    traj = calibration_sweep() if name == CALIBRATION_TRIAL else trial(name)
+    extra = {} if duration_s is None else {"duration_s": duration_s}
+    traj = calibration_sweep(**extra) if name == CALIBRATION_TRIAL else trial(name, **extra)
+    preset_name = hardware if isinstance(hardware, str) else hardware.name
     res = run_session(LoopbackLink(emu), traj, folder, settings,
                       meta={"firmware": firmware, "preset": preset_name, "seed": seed,
-                            "calibration": calibration})
+                            "calibration": None if calibration is None else str(calibration)})
     emu.finish()
     rec = emu.twin.recording()
     write_recording(rec, folder / "twin", emu.twin.settings, seed)
     if name == CALIBRATION_TRIAL:
         errors, series, notes = {}, {}, {}
     else:
-        errors, series, notes = session_errors(folder, name, loop, rec.truth,
+        errors, series, notes = session_errors(folder, traj, loop, rec.truth,
                                                folder / "twin" / "mocap.csv",
                                                emu.twin.clock.true_from_device)
     stalls = [e for e in rec.events if e.kind == "stall"]
@@ -212,6 +223,18 @@ def _run_one(args) -> SessionOutcome:
     return SessionOutcome(firmware, loop, name, folder, res.outcome, res.message,
                           res.clock_rate, res.xoff_count, res.max_fifo_bytes, errors, series,
                           notes)
+
+
+def calibrate_twin(hardware, seed: int, folder, duration_s: float | None = None):
+    """The suite's calibration of one built device: record the calibration session (our
+    firmware, open loop, the calibration sweep) into ``folder`` and identify the device from
+    its host recording and motion capture only. Returns the ``Calibration``."""
+    from spmctl.kinematics.calibration import calibrate_session
+
+    folder = Path(folder)
+    run_twin_session(hardware, "spmctl", "open", CALIBRATION_TRIAL, seed, folder,
+                     duration_s=duration_s)
+    return calibrate_session(folder, folder / "twin" / "mocap.csv")
 
 
 def plan(settings: SuiteSettings) -> list[tuple]:
@@ -239,11 +262,7 @@ def calibration_path(settings: SuiteSettings) -> Path:
 def run_calibration(settings: SuiteSettings) -> Path:
     """Record the calibration session (our firmware, open loop, the calibration sweep) and
     identify the built device from its host recording and motion capture only."""
-    from spmctl.kinematics.calibration import calibrate_session
-
-    folder = settings.out / "calibration" / "session"
-    _run_one((settings.preset, "spmctl", "open", CALIBRATION_TRIAL, settings.seed, str(folder)))
-    cal = calibrate_session(folder, folder / "twin" / "mocap.csv")
+    cal = calibrate_twin(settings.preset, settings.seed, settings.out / "calibration" / "session")
     return cal.save(calibration_path(settings))
 
 

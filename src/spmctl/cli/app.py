@@ -22,6 +22,7 @@ def _register() -> None:
     from spmctl.cli import estimation  # noqa: F401
     from spmctl.cli import run  # noqa: F401
     from spmctl.cli import simulate  # noqa: F401
+    from spmctl.cli import sweep  # noqa: F401
 
 
 def main() -> None:

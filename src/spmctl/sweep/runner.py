@@ -1,0 +1,157 @@
+"""Running a sweep: in this process, on a ``LocalCluster`` of this machine, or on an existing
+Dask cluster (``tcp://HOST:8786``).
+
+Every task is submitted with a key of its own and its inputs only (a ``SessionTask`` carries its
+twin settings and seed), so a task gives the same rows on any worker. A ``spmctl+cal`` session
+depends on its build's calibration future; Dask runs the calibration first, wherever it likes.
+The client writes each row when its future completes, so a worker that dies takes no row with
+it: the scheduler re-runs its tasks elsewhere (``retries`` and the scheduler's
+``allowed-failures``), and the store ignores a row it already holds.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+from spmctl.errors import ConfigError
+from spmctl.sweep.store import ResultStore
+from spmctl.sweep.tasks import run_calibration_task, run_session_task
+
+__all__ = ["SweepRun", "run_sweep", "local_workers"]
+
+RETRIES = 3
+"""Attempts Dask gives a task beyond the first (tasks themselves never raise)."""
+
+
+@dataclass
+class SweepRun:
+    """What a sweep did: rows written now, rows already there (resume), failures, where."""
+
+    written: int
+    resumed: int
+    failed: int
+    planned: int
+    scheduler: str
+    dashboard: str | None
+    workers: int
+
+
+def local_workers() -> int:
+    """One worker per core of this machine."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
+        os.cpu_count() or 1)
+
+
+def _in_process(store: ResultStore, sessions, progress) -> int:
+    cal_needed = {s.calibration for s in sessions if s.calibration}
+    failed = 0
+    for cal in store.plan.calibrations:
+        if cal.key in cal_needed and cal.key not in store.calibrations:
+            res = run_calibration_task(cal)
+            store.add_calibration(res)
+            store.add_timing(cal.key, res["worker"], res["elapsed_s"])
+    for task in sessions:
+        res = run_session_task(task, store.calibrations.get(task.calibration))
+        failed += _take(store, res, progress)
+    return failed
+
+
+def _take(store: ResultStore, res: dict, progress) -> int:
+    new = store.add_rows(res["rows"])
+    store.add_timing(res["key"], res["worker"], res["elapsed_s"])
+    if progress and new:
+        progress(len(store.done), res["rows"])
+    return sum(1 for r in res["rows"] if r["status"] != "ok") if new else 0
+
+
+def _client(scheduler: str | None, workers: int):
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:  # pragma: no cover - declared in pyproject
+        raise ConfigError("spmctl sweep needs dask.distributed: pip install "
+                          "'dask[distributed]'") from None
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="10s"), None
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ConfigError(f"cannot reach the Dask scheduler at {scheduler}: "
+                              f"{' '.join(str(exc).split())}") from None
+    try:
+        import bokeh  # noqa: F401
+        dashboard = ":0"
+    except ImportError:
+        dashboard = None
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                           dashboard_address=dashboard, host="127.0.0.1")
+    return Client(cluster), cluster
+
+
+def run_sweep(store: ResultStore, *, scheduler: str | None = None, workers: int | None = None,
+              progress=None, on_start=None) -> SweepRun:
+    """Run the tasks the store still lacks.
+
+    ``workers=0`` runs them in this process, one after the other (no Dask); otherwise on
+    ``scheduler`` or on a new ``LocalCluster`` of ``workers`` processes (default one per core).
+    ``progress(rows_done, rows)`` follows every result; ``on_start(scheduler, dashboard,
+    workers, client)`` is called once the cluster is up.
+    """
+    planned = len(store.plan.row_keys)
+    resumed = len(store.done)
+    sessions = store.pending_sessions()
+    before = len(store.done)
+    if workers == 0 and not scheduler:
+        if on_start:
+            on_start("in-process", None, 1, None)
+        failed = _in_process(store, sessions, progress)
+        return SweepRun(len(store.done) - before, resumed, failed, planned, "in-process",
+                        None, 1)
+    n = workers or local_workers()
+    client, cluster = _client(scheduler, n)
+    try:
+        from distributed import as_completed
+
+        address = client.scheduler.address
+        info = client.scheduler_info()
+        dashboard = client.dashboard_link if "dashboard" in info.get("services", {}) else None
+        n_workers = len(info.get("workers", {})) or n
+        if on_start:
+            on_start(address, dashboard, n_workers, client)
+        failed = _on_cluster(client, store, sessions, progress, as_completed)
+        return SweepRun(len(store.done) - before, resumed, failed, planned, address,
+                        dashboard, n_workers)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _on_cluster(client, store: ResultStore, sessions, progress, as_completed) -> int:
+    digest = store.plan.spec.digest()
+    cal_futures = {}
+    futures = []
+    needed = {s.calibration for s in sessions if s.calibration}
+    for cal in store.plan.calibrations:
+        if cal.key not in needed:
+            continue
+        if cal.key in store.calibrations:
+            cal_futures[cal.key] = client.scatter(store.calibrations[cal.key], hash=False)
+        else:
+            fut = client.submit(run_calibration_task, cal, key=f"{digest}-{cal.key}",
+                                retries=RETRIES, pure=False)
+            cal_futures[cal.key] = fut
+            futures.append(fut)
+    for task in sessions:
+        dep = cal_futures.get(task.calibration) if task.calibration else None
+        futures.append(client.submit(run_session_task, task, dep, key=f"{digest}-{task.key}",
+                                     retries=RETRIES, pure=False))
+    failed = 0
+    for fut in as_completed(futures):
+        res = fut.result()
+        if "rows" in res:
+            failed += _take(store, res, progress)
+        else:
+            store.add_calibration(res)
+            store.add_timing(res["key"], res["worker"], res["elapsed_s"])
+        fut.release()
+    return failed

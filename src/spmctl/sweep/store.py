@@ -1,0 +1,180 @@
+"""The results store of a sweep folder: rows written as they arrive, resumable.
+
+```
+OUT/sweep.json          what the folder holds: the spec's fingerprint, the planned rows
+OUT/spec.toml           a copy of the spec
+OUT/results.csv         one row per (session, mode), appended and flushed as results arrive
+OUT/calibrations.jsonl  one identified calibration per line (so a resume does not redo them)
+OUT/timings.csv         per task: where it ran and how long it took (not part of the table)
+```
+
+A row is written once: the store keeps the keys it holds and ignores a second copy (a task a
+dead worker had finished and Dask ran again). An interrupted write leaves at most one partial
+last line, which opening the store again removes.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from pathlib import Path
+
+import pandas as pd
+
+from spmctl.errors import ConfigError
+from spmctl.sweep.plan import Plan
+from spmctl.sweep.tasks import ERROR_COLUMNS, FEATURES
+
+__all__ = ["ResultStore", "columns", "read_results"]
+
+_BASE = ("key", "point", "build", "seed", "firmware", "loop", "trial", "mode", "status",
+         "outcome", "message")
+
+
+def columns(plan: Plan) -> list[str]:
+    """The table's columns: identity, the varied and drawn values, outcome, errors, features."""
+    spec = plan.spec
+    return [*_BASE, *spec.vary, *spec.draw, *ERROR_COLUMNS, *FEATURES]
+
+
+def _cell(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return "" if math.isnan(value) else repr(value)
+    return str(value)
+
+
+def _trim_partial_line(path: Path) -> None:
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        with path.open("r+b") as fh:
+            fh.truncate(data.rfind(b"\n") + 1)
+
+
+class ResultStore:
+    """Rows of one sweep in ``folder``. ``resume=False`` refuses a folder that already holds
+    results; ``resume=True`` refuses one that holds another sweep's."""
+
+    def __init__(self, folder: str | Path, plan: Plan, spec_text: str = "",
+                 resume: bool = False):
+        self.folder = Path(folder)
+        self.plan = plan
+        self.columns = columns(plan)
+        self.path = self.folder / "results.csv"
+        self.cal_path = self.folder / "calibrations.jsonl"
+        self.timing_path = self.folder / "timings.csv"
+        meta_path = self.folder / "sweep.json"
+        if self.folder.exists() and not self.folder.is_dir():
+            raise ConfigError(f"{self.folder} exists and is not a folder")
+        digest = plan.spec.digest()
+        if meta_path.exists():
+            try:
+                meta = json.loads(meta_path.read_text())
+            except (OSError, ValueError) as exc:
+                raise ConfigError(f"{meta_path}: unreadable ({exc})") from None
+            if not resume:
+                raise ConfigError(f"{self.folder} already holds a sweep; use --resume to "
+                                  f"finish it or choose another --out")
+            if meta.get("digest") != digest:
+                raise ConfigError(f"{self.folder} holds a different sweep (spec "
+                                  f"{meta.get('digest')}, this one {digest}); choose another "
+                                  f"--out")
+        self.folder.mkdir(parents=True, exist_ok=True)
+        if not meta_path.exists():
+            tmp = meta_path.with_suffix(".tmp")
+            tmp.write_text(json.dumps({"digest": digest, "name": plan.spec.name,
+                                       "rows": len(plan.row_keys), "columns": self.columns},
+                                      indent=2))
+            tmp.replace(meta_path)
+            if spec_text:
+                (self.folder / "spec.toml").write_text(spec_text)
+        self.done: set[str] = set()
+        if self.path.exists():
+            _trim_partial_line(self.path)
+            with self.path.open(newline="") as fh:
+                reader = csv.reader(fh)
+                header = next(reader, None)
+                if header is not None and header != self.columns:
+                    raise ConfigError(f"{self.path}: columns differ from this sweep's")
+                self.done = {r[0] for r in reader if r}
+        self.calibrations: dict[str, dict] = {}
+        if self.cal_path.exists():
+            _trim_partial_line(self.cal_path)
+            for line in self.cal_path.read_text().splitlines():
+                if line.strip():
+                    entry = json.loads(line)
+                    self.calibrations[entry["key"]] = entry
+        new = not self.path.exists() or self.path.stat().st_size == 0
+        self._fh = self.path.open("a", newline="")
+        self._writer = csv.writer(self._fh)
+        if new:
+            self._writer.writerow(self.columns)
+            self._fh.flush()
+        new_t = not self.timing_path.exists()
+        self._tfh = self.timing_path.open("a", newline="")
+        self._twriter = csv.writer(self._tfh)
+        if new_t:
+            self._twriter.writerow(["key", "worker", "elapsed_s"])
+
+    # ------------------------------------------------------------------ writing
+    def add_rows(self, rows: list[dict]) -> int:
+        """Append the rows not yet held; returns how many were new."""
+        n = 0
+        for row in rows:
+            if row["key"] in self.done:
+                continue
+            self._writer.writerow([_cell(row.get(c)) for c in self.columns])
+            self.done.add(row["key"])
+            n += 1
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+        return n
+
+    def add_calibration(self, result: dict) -> None:
+        if result["key"] in self.calibrations:
+            return
+        self.calibrations[result["key"]] = result
+        with self.cal_path.open("a") as fh:
+            fh.write(json.dumps({k: result.get(k) for k in ("key", "calibration", "message")})
+                     + "\n")
+
+    def add_timing(self, key: str, worker: str, elapsed_s: float) -> None:
+        self._twriter.writerow([key, worker, f"{elapsed_s:.4f}"])
+        self._tfh.flush()
+
+    def pending_sessions(self):
+        """The session tasks with a row still missing."""
+        return [s for s in self.plan.sessions
+                if not all(k in self.done for k in s.row_keys())]
+
+    def close(self) -> None:
+        self._fh.close()
+        self._tfh.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def table(self) -> pd.DataFrame:
+        return read_results(self.folder, self.plan)
+
+
+def read_results(folder: str | Path, plan: Plan | None = None) -> pd.DataFrame:
+    """The table of a sweep folder, in plan order when ``plan`` is given (else by key)."""
+    path = Path(folder) / "results.csv"
+    if not path.exists():
+        raise ConfigError(f"{folder} holds no results.csv")
+    df = pd.read_csv(path, float_precision="round_trip", keep_default_na=False,
+                     na_values={c: [""] for c in (*ERROR_COLUMNS, *FEATURES)})
+    df = df.drop_duplicates("key")
+    if plan is not None:
+        order = {k: i for i, k in enumerate(plan.row_keys)}
+        df = df.assign(_o=df.key.map(order)).sort_values("_o").drop(columns="_o")
+    else:
+        df = df.sort_values("key")
+    return df.reset_index(drop=True)

@@ -1,0 +1,148 @@
+"""What a worker runs: one calibration or one session through the suite's own session code
+(``spmctl.experiments.run_twin_session``: the firmware ``spmctl run`` runs), turned into rows.
+
+A task never raises: an exception becomes a row with ``status = "failed"`` and its message, so
+the sweep goes on. Recordings go to a temporary folder on the worker and are removed; the rows
+are what a sweep keeps.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from spmctl.analysis.metrics import AXES
+from spmctl.experiments import calibrate_twin, run_twin_session
+from spmctl.sweep.plan import CalibrationTask, SessionTask
+from spmctl.twin import DigitalTwin
+
+__all__ = ["ERROR_COLUMNS", "FEATURES", "run_calibration_task", "run_session_task",
+           "build_features"]
+
+_STATS = ("max", "mean", "p5", "p95")
+ERROR_COLUMNS = tuple(f"{axis}_{s}" for axis in AXES for s in _STATS)
+"""The error schema, flattened: geodesic_max ... roll_p95 (rad)."""
+
+FEATURES = ("link_angle_rms_deg", "joint_azimuth_rms_deg", "zero_offset_rms_deg",
+            "imu_mount_deg", "gyro_bias_dps", "accel_bias_mg", "clock_ppm")
+"""What one build realised of each tolerance (the sensitivity analysis regresses on them)."""
+
+
+def _worker() -> str:
+    """The Dask worker running this task, or this host when run in-process."""
+    try:
+        from distributed import get_worker
+
+        return get_worker().address
+    except (ImportError, ValueError):
+        return socket.gethostname()
+
+
+def _wrap(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def build_features(hardware, seed: int) -> dict:
+    """The realised errors of the build ``seed`` of ``hardware``: RMS over the limbs of the
+    link-angle, joint-azimuth and zero-offset errors (deg), the IMU mount error (deg), the
+    gyro (deg/s) and accelerometer (mg) bias magnitudes, the MCU clock's period error (ppm)."""
+    twin = DigitalTwin(hardware, seed=seed, record=False)
+    m, nom = twin.mechanism, twin.nominal
+    links = np.concatenate([m.alpha1 - nom.alpha1, m.alpha2 - nom.alpha2, m.beta - nom.beta])
+    eta0 = 2 * np.pi * np.arange(3) / 3
+    err = twin.imu.errors
+    g = hardware.gravity
+    return {
+        "link_angle_rms_deg": math.degrees(float(np.sqrt(np.mean(links ** 2)))),
+        "joint_azimuth_rms_deg": math.degrees(float(np.sqrt(np.mean(_wrap(m.eta - eta0) ** 2)))),
+        "zero_offset_rms_deg": math.degrees(float(np.sqrt(np.mean(m.zero_offset ** 2)))),
+        "imu_mount_deg": math.degrees(float(err.mount.magnitude())),
+        "gyro_bias_dps": math.degrees(float(np.linalg.norm(err.gyro_bias))),
+        "accel_bias_mg": 1e3 * float(np.linalg.norm(err.accel_bias)) / g,
+        "clock_ppm": float(hardware.clock.period_error_ppm),
+    }
+
+
+def _base_row(task: SessionTask, mode: str) -> dict:
+    row = {"key": f"{task.key}/{mode}", "point": task.point, "build": task.build,
+           "seed": task.seed, "firmware": task.firmware, "loop": task.loop,
+           "trial": task.trial, "mode": mode}
+    row.update({k: v for k, v in task.values})
+    return row
+
+
+def _failed_rows(task: SessionTask, message: str) -> list[dict]:
+    rows = []
+    for mode in task.modes:
+        row = _base_row(task, mode)
+        row.update(status="failed", outcome="error", message=message)
+        row.update({c: math.nan for c in ERROR_COLUMNS})
+        rows.append(row)
+    return rows
+
+
+def _message(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return f"{type(exc).__name__}: {text}"[:300]
+
+
+def run_calibration_task(task: CalibrationTask) -> dict:
+    """Calibrate one build. Returns ``{"key", "calibration" (its dict, or None), "message",
+    "elapsed_s", "worker"}``."""
+    t0 = time.perf_counter()
+    out = {"key": task.key, "calibration": None, "message": "", "worker": _worker()}
+    try:
+        with tempfile.TemporaryDirectory(prefix="spmctl-cal-") as tmp:
+            cal = calibrate_twin(task.hardware, task.seed, Path(tmp) / "session",
+                                 duration_s=task.duration_s)
+            out["calibration"] = cal.to_dict()
+    except Exception as exc:  # a task records its failure; the sweep goes on
+        out["message"] = _message(exc)
+    out["elapsed_s"] = time.perf_counter() - t0
+    return out
+
+
+def run_session_task(task: SessionTask, calibration: dict | None = None) -> dict:
+    """Run one session (with the calibration result its firmware needs) and return
+    ``{"key", "rows", "elapsed_s", "worker"}``; one row per mode."""
+    t0 = time.perf_counter()
+    out = {"key": task.key, "worker": _worker()}
+    try:
+        cal = None
+        if task.calibration is not None:
+            if calibration is None or calibration.get("calibration") is None:
+                why = (calibration or {}).get("message") or "no calibration"
+                raise RuntimeError(f"calibration failed: {why}")
+            from spmctl.kinematics.calibration import Calibration
+
+            cal = Calibration.from_dict(calibration["calibration"])
+        with tempfile.TemporaryDirectory(prefix="spmctl-sweep-") as tmp:
+            res = run_twin_session(task.hardware, task.firmware, task.loop, task.trial,
+                                   task.seed, Path(tmp) / "session", calibration=cal,
+                                   duration_s=task.duration_s)
+        features = build_features(task.hardware, task.seed)
+        rows = []
+        for mode in task.modes:
+            row = _base_row(task, mode)
+            summary = res.errors.get(mode)
+            ok = res.outcome == "completed" and summary is not None
+            message = res.message or ("" if summary is not None else
+                                      res.notes.get("error", f"no {mode} errors"))
+            row.update(status="ok" if ok else "failed", outcome=res.outcome,
+                       message=" ".join(str(message).split())[:300])
+            for axis in AXES:
+                for s in _STATS:
+                    row[f"{axis}_{s}"] = (float(summary[axis][s]) if summary is not None
+                                          else math.nan)
+            row.update(features)
+            rows.append(row)
+        out["rows"] = rows
+    except Exception as exc:  # a task records its failure; the sweep goes on
+        out["rows"] = _failed_rows(task, _message(exc))
+    out["elapsed_s"] = time.perf_counter() - t0
+    return out

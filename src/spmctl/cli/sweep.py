@@ -47,7 +47,7 @@ def sweep_cmd(
                                      param_hint="--scheduler")
         store = ResultStore(out, plan, spec_path.read_text(), resume=resume)
     except SpmError as exc:
-        _err.print(f"error: {exc}", markup=False, highlight=False)
+        _err.print(f"error: {exc}", markup=False, highlight=False, soft_wrap=True)
         raise typer.Exit(2) from None
     total = len(plan.row_keys)
     t0 = time.perf_counter()
@@ -61,10 +61,10 @@ def sweep_cmd(
             board = f"; dashboard {dashboard}" if dashboard else (
                 "; dashboard: not available (pip install bokeh)" if client is not None else "")
             bar.console.print(f"{spec.name}: {total} rows ({len(store.done)} done) on "
-                              f"{where}{board}", markup=False, highlight=False)
+                              f"{where}{board}", markup=False, highlight=False, soft_wrap=True)
 
-        def progress(done, rows):
-            r = rows[0]
+        def progress(done, res):
+            r = res["rows"][0]
             bar.update(task, completed=done, description=f"b{r['build']:<4} {r['firmware']} "
                                                          f"{r['trial']} {r['status']}")
 
@@ -72,7 +72,7 @@ def sweep_cmd(
             result = run_sweep(store, scheduler=scheduler, workers=workers, progress=progress,
                                on_start=started)
         except SpmError as exc:
-            _err.print(f"error: {exc}", markup=False, highlight=False)
+            _err.print(f"error: {exc}", markup=False, highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
         table = store.table()
     wall = time.perf_counter() - t0
@@ -83,4 +83,4 @@ def sweep_cmd(
     if as_json:
         print(json.dumps(summary, indent=2))
     else:
-        _err.print(f"{header} Report: {summary['report']}", markup=False, highlight=False)
+        _err.print(f"{header} Report: {summary['report']}", markup=False, highlight=False, soft_wrap=True)

@@ -61,7 +61,7 @@ def _take(store: ResultStore, res: dict, progress) -> int:
     new = store.add_rows(res["rows"])
     store.add_timing(res["key"], res["worker"], res["elapsed_s"])
     if progress and new:
-        progress(len(store.done), res["rows"])
+        progress(len(store.done), res)
     return sum(1 for r in res["rows"] if r["status"] != "ok") if new else 0
 
 
@@ -93,7 +93,8 @@ def run_sweep(store: ResultStore, *, scheduler: str | None = None, workers: int 
 
     ``workers=0`` runs them in this process, one after the other (no Dask); otherwise on
     ``scheduler`` or on a new ``LocalCluster`` of ``workers`` processes (default one per core).
-    ``progress(rows_done, rows)`` follows every result; ``on_start(scheduler, dashboard,
+    ``progress(rows_done, result)`` follows every new result (``result["rows"]``,
+    ``["worker"]``, ``["elapsed_s"]``); ``on_start(scheduler, dashboard,
     workers, client)`` is called once the cluster is up.
     """
     planned = len(store.plan.row_keys)
@@ -112,6 +113,7 @@ def run_sweep(store: ResultStore, *, scheduler: str | None = None, workers: int 
         from distributed import as_completed
 
         address = client.scheduler.address
+        client.run(_warm_up)
         info = client.scheduler_info()
         dashboard = client.dashboard_link if "dashboard" in info.get("services", {}) else None
         n_workers = len(info.get("workers", {})) or n
@@ -124,6 +126,11 @@ def run_sweep(store: ResultStore, *, scheduler: str | None = None, workers: int 
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _warm_up() -> None:
+    """Import the session code on a worker before the first task (not counted as a task)."""
+    import spmctl.sweep.tasks  # noqa: F401
 
 
 def _on_cluster(client, store: ResultStore, sessions, progress, as_completed) -> int:

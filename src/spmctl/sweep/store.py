@@ -169,7 +169,8 @@ def read_results(folder: str | Path, plan: Plan | None = None) -> pd.DataFrame:
     path = Path(folder) / "results.csv"
     if not path.exists():
         raise ConfigError(f"{folder} holds no results.csv")
-    df = pd.read_csv(path, float_precision="round_trip", keep_default_na=False,
+    exact = {} if int(pd.__version__.split(".")[0]) >= 3 else {"float_precision": "round_trip"}
+    df = pd.read_csv(path, keep_default_na=False, **exact,
                      na_values={c: [""] for c in (*ERROR_COLUMNS, *FEATURES)})
     df = df.drop_duplicates("key")
     if plan is not None:

@@ -1,0 +1,66 @@
+"""The yield study of the seed's device, timed: ``spmctl sweep examples/thesis_yield.toml``
+(200 builds, YPRT, external closed loop, our firmware with and without calibration) on a
+LocalCluster of this machine's cores, then its figures copied to ``docs/figures/sweep/``.
+
+Usage::
+
+    .venv/bin/python benchmarks/yield_study.py [--builds N] [--workers N] [--out DIR]
+
+Prints the wall time (target: under 10 minutes for 200 builds on this 2-core machine), the
+machine's load average before and after, and the report's yield and sensitivity tables.
+``--builds`` runs a smaller study from the same spec (the first N builds: the same devices).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--builds", type=int, default=None)
+    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--out", type=Path, default=ROOT / "runs" / "sweep" / "thesis-yield")
+    ap.add_argument("--figures", type=Path, default=ROOT / "docs" / "figures" / "sweep")
+    args = ap.parse_args()
+    spec_path = ROOT / "examples" / "thesis_yield.toml"
+    text = spec_path.read_text()
+    if args.builds is not None:
+        builds = tomllib.loads(text)["builds"]
+        text = text.replace(f"builds = {builds}", f"builds = {args.builds}")
+    tmp = Path(tempfile.mkdtemp())
+    (tmp / "spec.toml").write_text(text)
+    if args.out.exists():
+        shutil.rmtree(args.out)
+    cmd = [sys.executable, "-m", "spmctl", "sweep", str(tmp / "spec.toml"), "--out",
+           str(args.out)]
+    if args.workers is not None:
+        cmd += ["--workers", str(args.workers)]
+    load0 = os.getloadavg()
+    t0 = time.perf_counter()
+    rc = subprocess.call(cmd, cwd=ROOT)
+    wall = time.perf_counter() - t0
+    load1 = os.getloadavg()
+    print(f"wall {wall:.0f} s ({wall / 60:.1f} min), exit {rc}; load average "
+          f"{load0[0]:.1f}/{load0[1]:.1f} -> {load1[0]:.1f}/{load1[1]:.1f} (1/5 min)")
+    report = args.out / "report"
+    if rc == 0:
+        args.figures.mkdir(parents=True, exist_ok=True)
+        for png in report.glob("*.png"):
+            shutil.copy(png, args.figures / png.name)
+        print((report / "summary.md").read_text())
+    return rc
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

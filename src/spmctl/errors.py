@@ -37,3 +37,7 @@ class TrajectoryError(SpmError, ValueError):
     def __init__(self, message: str, index: int | None = None):
         super().__init__(message)
         self.index = index
+
+
+class CueingError(SpmError, ValueError):
+    """A vehicle recording that cannot be read, or a cue the device cannot make."""

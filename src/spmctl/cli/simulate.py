@@ -15,6 +15,11 @@ from spmctl.errors import SpmError
 @app.command("simulate")
 def simulate(
     trial_name: str = typer.Option("YPRT", "--trial", help="Trial from the seed's catalogue."),
+    trajectory: Path | None = typer.Option(None, "--trajectory",
+                                           help="Custom trajectory CSV (t, yaw, pitch, roll in "
+                                                "s, rad; rates optional; one sample per 20 ms "
+                                                "tick, e.g. from spmctl cue) instead of "
+                                                "--trial."),
     preset_name: str = typer.Option("realistic", "--preset",
                                     help="Hardware preset: ideal, realistic or thesis."),
     out: Path = typer.Option(..., "--out", help="Folder for the recordings (created)."),
@@ -32,13 +37,13 @@ def simulate(
     """Open-loop velocity feedforward through the nominal Jacobian on the twin; writes
     truth.csv, steps.csv, imu.csv, mocap.csv (VICON-style), events.csv and summary.json."""
     from spmctl.analysis.metrics import error_summary
-    from spmctl.trajectory import TRIALS, trial
+    from spmctl.trajectory import TRIALS, from_csv, trial
     from spmctl.twin.driver import run_open_loop
     from spmctl.twin.recording import write_recording
     from spmctl.twin.settings import PRESETS, load_settings, preset
     from spmctl.twin.twin import DigitalTwin
 
-    if trial_name.upper() not in TRIALS:
+    if trajectory is None and trial_name.upper() not in TRIALS:
         raise typer.BadParameter(f"unknown trial {trial_name!r}; choose one of "
                                  f"{', '.join(TRIALS)}", param_hint="--trial")
     if preset_name.lower() not in PRESETS:
@@ -58,7 +63,7 @@ def simulate(
     if out.exists() and not out.is_dir():
         raise typer.BadParameter(f"{out} exists and is not a folder", param_hint="--out")
     try:
-        traj = trial(trial_name)
+        traj = from_csv(trajectory) if trajectory is not None else trial(trial_name)
         wall0 = time.perf_counter()
         cpu0 = time.process_time()
         twin = DigitalTwin(settings, seed=seed, start=start)

@@ -237,16 +237,18 @@ def read_vehicle_csv(path: str | Path) -> VehicleMotion:
     n = len(t)
     parts, notes = [], []
 
-    def full(names, scale, what):
+    def full(names, scale, what, partial_ok=False):
         got = _family(cols, names)
+        if got and len(got) != len(names) and partial_ok and names[2] not in cols:
+            return None
         if got and len(got) != len(names):
             missing = [x for x in names if x not in cols]
             raise CueingError(f"{path}: {what} needs all of {', '.join(names)}; missing "
                               f"{', '.join(missing)}")
         return _numeric(path, df, cols, names) * scale if got else None
 
-    force = full(("ax", "ay", "az"), 1.0, "specific force")
-    force_g = full(("ax_g", "ay_g", "az_g"), GRAVITY, "specific force in g")
+    force = full(("ax", "ay", "az"), 1.0, "specific force", partial_ok=True)
+    force_g = full(("ax_g", "ay_g", "az_g"), GRAVITY, "specific force in g", partial_ok=True)
     if force is not None and force_g is not None:
         raise CueingError(f"{path}: give the specific force once, in m/s² (ax..) or in g "
                           "(ax_g..), not both")

@@ -24,7 +24,7 @@ from pathlib import Path
 TITLE = "Sweep on Dask: throughput and overhead per task"
 
 
-def _sweep(plan, folder: Path, workers: int) -> tuple[float, float, int, object]:
+def _sweep(plan, folder: Path, workers: int):
     import pandas as pd
 
     from spmctl.sweep import ResultStore, read_results, run_sweep
@@ -39,9 +39,9 @@ def _sweep(plan, folder: Path, workers: int) -> tuple[float, float, int, object]
 
     with ResultStore(folder, plan) as store:
         run_sweep(store, workers=workers, on_start=started, progress=progress)
-    elapsed = pd.read_csv(folder / "timings.csv").elapsed_s.to_numpy()
-    return marks["t1"] - marks["t0"], float(elapsed.sum()), len(elapsed), read_results(folder,
-                                                                                        plan)
+    timings = pd.read_csv(folder / "timings.csv")
+    return (marks["t1"] - marks["t0"], float(timings.elapsed_s.sum()), len(timings),
+            read_results(folder, plan), float(timings.cpu_s.sum()))
 
 
 def run(quick: bool = False) -> list[dict]:
@@ -56,15 +56,17 @@ def run(quick: bool = False) -> list[dict]:
     plan = plan_sweep(spec)
     load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
-        w1, s1, n1, t1 = _sweep(plan, Path(tmp) / "w1", 1)
-        w2, s2, n2, t2 = _sweep(plan, Path(tmp) / "w2", 2)
+        w1, s1, n1, t1, c1 = _sweep(plan, Path(tmp) / "w1", 1)
+        w2, s2, n2, t2, c2 = _sweep(plan, Path(tmp) / "w2", 2)
     pd.testing.assert_frame_equal(t1, t2)
     load1 = os.getloadavg()[0]
     rate1, rate2 = n1 / w1, n2 / w2
     session = s1 / n1
     overhead = (w1 - s1) / n1
-    note = (f"{n1} sessions of {duration:g} s YPRT; mean session {session:.2f} s (1 worker), "
-            f"{s2 / n2:.2f} s (2 workers); load average {load0:.1f} -> {load1:.1f}")
+    note = (f"{n1} sessions of {duration:g} s YPRT; mean session {session:.2f} s wall / "
+            f"{c1 / n1:.2f} s CPU (1 worker), {s2 / n2:.2f} s wall / {c2 / n2:.2f} s CPU "
+            f"(2 workers: wall above CPU means the cores were shared); load average "
+            f"{load0:.1f} -> {load1:.1f}")
     return [
         {"name": "sessions per second, 1 worker", "value": rate1, "unit": "1/s",
          "note": note, "section": "LocalCluster"},

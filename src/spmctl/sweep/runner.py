@@ -50,7 +50,7 @@ def _in_process(store: ResultStore, sessions, progress) -> int:
         if cal.key in cal_needed and cal.key not in store.calibrations:
             res = run_calibration_task(cal)
             store.add_calibration(res)
-            store.add_timing(cal.key, res["worker"], res["elapsed_s"])
+            store.add_timing(res)
     for task in sessions:
         res = run_session_task(task, store.calibrations.get(task.calibration))
         failed += _take(store, res, progress)
@@ -59,7 +59,7 @@ def _in_process(store: ResultStore, sessions, progress) -> int:
 
 def _take(store: ResultStore, res: dict, progress) -> int:
     new = store.add_rows(res["rows"])
-    store.add_timing(res["key"], res["worker"], res["elapsed_s"])
+    store.add_timing(res)
     if progress and new:
         progress(len(store.done), res)
     return sum(1 for r in res["rows"] if r["status"] != "ok") if new else 0
@@ -159,6 +159,6 @@ def _on_cluster(client, store: ResultStore, sessions, progress, as_completed) ->
             failed += _take(store, res, progress)
         else:
             store.add_calibration(res)
-            store.add_timing(res["key"], res["worker"], res["elapsed_s"])
+            store.add_timing(res)
         fut.release()
     return failed

@@ -5,7 +5,7 @@ OUT/sweep.json          what the folder holds: the spec's fingerprint, the plann
 OUT/spec.toml           a copy of the spec
 OUT/results.csv         one row per (session, mode), appended and flushed as results arrive
 OUT/calibrations.jsonl  one identified calibration per line (so a resume does not redo them)
-OUT/timings.csv         per task: where it ran and how long it took (not part of the table)
+OUT/timings.csv         per task: where it ran, wall and CPU seconds (not part of the table)
 ```
 
 A row is written once: the store keeps the keys it holds and ignores a second copy (a task a
@@ -117,7 +117,7 @@ class ResultStore:
         self._tfh = self.timing_path.open("a", newline="")
         self._twriter = csv.writer(self._tfh)
         if new_t:
-            self._twriter.writerow(["key", "worker", "elapsed_s"])
+            self._twriter.writerow(["key", "worker", "elapsed_s", "cpu_s"])
 
     # ------------------------------------------------------------------ writing
     def add_rows(self, rows: list[dict]) -> int:
@@ -141,8 +141,10 @@ class ResultStore:
             fh.write(json.dumps({k: result.get(k) for k in ("key", "calibration", "message")})
                      + "\n")
 
-    def add_timing(self, key: str, worker: str, elapsed_s: float) -> None:
-        self._twriter.writerow([key, worker, f"{elapsed_s:.4f}"])
+    def add_timing(self, res: dict) -> None:
+        """Where and how long a task ran (wall and CPU seconds on its worker)."""
+        self._twriter.writerow([res["key"], res["worker"], f"{res['elapsed_s']:.4f}",
+                                f"{res.get('cpu_s', float('nan')):.4f}"])
         self._tfh.flush()
 
     def pending_sessions(self):

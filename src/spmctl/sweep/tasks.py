@@ -93,8 +93,8 @@ def _message(exc: BaseException) -> str:
 
 def run_calibration_task(task: CalibrationTask) -> dict:
     """Calibrate one build. Returns ``{"key", "calibration" (its dict, or None), "message",
-    "elapsed_s", "worker"}``."""
-    t0 = time.perf_counter()
+    "elapsed_s", "cpu_s", "worker"}``."""
+    t0, c0 = time.perf_counter(), time.process_time()
     out = {"key": task.key, "calibration": None, "message": "", "worker": _worker()}
     try:
         with tempfile.TemporaryDirectory(prefix="spmctl-cal-") as tmp:
@@ -104,13 +104,14 @@ def run_calibration_task(task: CalibrationTask) -> dict:
     except Exception as exc:  # a task records its failure; the sweep goes on
         out["message"] = _message(exc)
     out["elapsed_s"] = time.perf_counter() - t0
+    out["cpu_s"] = time.process_time() - c0
     return out
 
 
 def run_session_task(task: SessionTask, calibration: dict | None = None) -> dict:
     """Run one session (with the calibration result its firmware needs) and return
-    ``{"key", "rows", "elapsed_s", "worker"}``; one row per mode."""
-    t0 = time.perf_counter()
+    ``{"key", "rows", "elapsed_s", "cpu_s", "worker"}``; one row per mode."""
+    t0, c0 = time.perf_counter(), time.process_time()
     out = {"key": task.key, "worker": _worker()}
     try:
         cal = None
@@ -145,4 +146,5 @@ def run_session_task(task: SessionTask, calibration: dict | None = None) -> dict
     except Exception as exc:  # a task records its failure; the sweep goes on
         out["rows"] = _failed_rows(task, _message(exc))
     out["elapsed_s"] = time.perf_counter() - t0
+    out["cpu_s"] = time.process_time() - c0
     return out

@@ -71,7 +71,8 @@ def yield_table(scores: pd.DataFrame, threshold: float) -> pd.DataFrame:
                      "failed": int(np.sum(~np.isfinite(s))), "yield": k / len(s),
                      "yield_lo": lo, "yield_hi": hi,
                      "p95_median": float(np.median(s)) if len(finite) else math.nan,
-                     "p95_q90": float(np.quantile(s, 0.9)) if len(finite) else math.nan})
+                     "p95_q90": float(np.quantile(s, 0.9, method="higher"))
+                     if len(finite) else math.nan})
     return pd.DataFrame(rows)
 
 
@@ -229,24 +230,22 @@ def plot_yield(curves: pd.DataFrame, spec: SweepSpec, thresholds, path: Path) ->
 
 
 def plot_sensitivity(df: pd.DataFrame, label: str, value: str, path: Path, title: str) -> Path:
+    """One panel per firmware and mode (each on its own scale): effect and 95 % interval."""
     groups = list(df.groupby(["firmware", "mode"], sort=True))
-    fig = Figure(figsize=(6.5, 0.5 + 0.45 * len(df) + 0.6 * len(groups)), layout="constrained")
-    ax = fig.subplots()
-    y, ticks, names = 0, [], []
-    for i, ((fw, mode), g) in enumerate(groups):
-        for _, r in g.iterrows():
-            ax.errorbar(r[value], y, xerr=[[r[value] - r.ci_lo], [r.ci_hi - r[value]]],
-                        fmt="o", color=f"C{i}", capsize=3,
-                        label=f"{fw} {mode}" if _ == g.index[0] else None)
-            ticks.append(y)
-            names.append(str(r[label]))
-            y -= 1
-        y -= 0.5
-    ax.axvline(0, color="grey", lw=0.8)
-    ax.set_yticks(ticks, names, fontsize=8)
-    ax.set_xlabel("change of p95 geodesic error (rad), 95 % interval")
-    ax.set_title(title, fontsize=10)
-    ax.legend(fontsize=7)
+    rows = max(len(g) for _, g in groups)
+    fig = Figure(figsize=(5.0 * len(groups), 1.0 + 0.45 * rows), layout="constrained")
+    axes = fig.subplots(1, len(groups), squeeze=False).ravel()
+    for i, (ax, ((fw, mode), g)) in enumerate(zip(axes, groups)):
+        y = -np.arange(len(g))
+        v = g[value].to_numpy()
+        ax.errorbar(v, y, xerr=[v - g.ci_lo.to_numpy(), g.ci_hi.to_numpy() - v], fmt="o",
+                    color=f"C{i}", capsize=3)
+        ax.axvline(0, color="grey", lw=0.8)
+        ax.set_yticks(y, [str(x) for x in g[label]], fontsize=8)
+        ax.set_xlabel("change of p95 geodesic error (rad)")
+        ax.set_title(f"{fw}, {mode}", fontsize=9)
+        ax.grid(True, axis="x", alpha=0.3)
+    fig.suptitle(f"{title} (95 % intervals)", fontsize=10)
     return _save(fig, path)
 
 

@@ -65,6 +65,12 @@ def _take(store: ResultStore, res: dict, progress) -> int:
     return sum(1 for r in res["rows"] if r["status"] != "ok") if new else 0
 
 
+def _has_bokeh() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("bokeh") is not None
+
+
 def _client(scheduler: str | None, workers: int):
     try:
         from distributed import Client, LocalCluster
@@ -77,13 +83,8 @@ def _client(scheduler: str | None, workers: int):
         except (OSError, TimeoutError, ValueError) as exc:
             raise ConfigError(f"cannot reach the Dask scheduler at {scheduler}: "
                               f"{' '.join(str(exc).split())}") from None
-    try:
-        import bokeh  # noqa: F401
-        dashboard = ":0"
-    except ImportError:
-        dashboard = None
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=dashboard, host="127.0.0.1")
+                           dashboard_address=":0" if _has_bokeh() else None, host="127.0.0.1")
     return Client(cluster), cluster
 
 
@@ -115,7 +116,9 @@ def run_sweep(store: ResultStore, *, scheduler: str | None = None, workers: int 
         address = client.scheduler.address
         client.run(_warm_up)
         info = client.scheduler_info()
-        dashboard = client.dashboard_link if "dashboard" in info.get("services", {}) else None
+        # the scheduler serves its HTTP routes either way; the dashboard pages need bokeh
+        served = "dashboard" in info.get("services", {}) and (cluster is None or _has_bokeh())
+        dashboard = client.dashboard_link if served else None
         n_workers = len(info.get("workers", {})) or n
         if on_start:
             on_start(address, dashboard, n_workers, client)

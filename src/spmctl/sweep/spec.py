@@ -255,13 +255,10 @@ def load_spec(path: str | Path) -> SweepSpec:
     file."""
     path = Path(path)
     try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
+        return spec_from_dict(tomllib.loads(path.read_text(encoding="utf-8")))
     except OSError as exc:
         raise ConfigError(f"cannot read spec {path}: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    try:
-        return spec_from_dict(data)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None

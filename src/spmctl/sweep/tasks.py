@@ -8,6 +8,7 @@ are what a sweep keeps.
 
 from __future__ import annotations
 
+import json
 import math
 import socket
 import tempfile
@@ -91,6 +92,19 @@ def _message(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text}"[:300]
 
 
+def _host_outcome(folder: Path) -> str:
+    """What the host recorded of a session that then raised ("device-error: ...; "), if
+    anything: the reason a session ended early is worth more than what failed after it."""
+    try:
+        meta = json.loads((folder / "meta.json").read_text())
+    except (OSError, ValueError):
+        return ""
+    outcome = meta.get("outcome")
+    if not outcome or outcome == "completed":
+        return ""
+    return f"session {outcome}: {' '.join(str(meta.get('message', '')).split())}; "
+
+
 def run_calibration_task(task: CalibrationTask) -> dict:
     """Calibrate one build. Returns ``{"key", "calibration" (its dict, or None), "message",
     "elapsed_s", "cpu_s", "worker"}``."""
@@ -114,37 +128,47 @@ def run_session_task(task: SessionTask, calibration: dict | None = None) -> dict
     t0, c0 = time.perf_counter(), time.process_time()
     out = {"key": task.key, "worker": _worker()}
     try:
-        cal = None
-        if task.calibration is not None:
-            if calibration is None or calibration.get("calibration") is None:
-                why = (calibration or {}).get("message") or "no calibration"
-                raise RuntimeError(f"calibration failed: {why}")
-            from spmctl.kinematics.calibration import Calibration
-
-            cal = Calibration.from_dict(calibration["calibration"])
-        with tempfile.TemporaryDirectory(prefix="spmctl-sweep-") as tmp:
-            res = run_twin_session(task.hardware, task.firmware, task.loop, task.trial,
-                                   task.seed, Path(tmp) / "session", calibration=cal,
-                                   duration_s=task.duration_s)
-        features = build_features(task.hardware, task.seed)
-        rows = []
-        for mode in task.modes:
-            row = _base_row(task, mode)
-            summary = res.errors.get(mode)
-            ok = res.outcome == "completed" and summary is not None
-            message = res.message or ("" if summary is not None else
-                                      res.notes.get("error", f"no {mode} errors"))
-            row.update(status="ok" if ok else "failed", outcome=res.outcome,
-                       message=" ".join(str(message).split())[:300])
-            for axis in AXES:
-                for s in _STATS:
-                    row[f"{axis}_{s}"] = (float(summary[axis][s]) if summary is not None
-                                          else math.nan)
-            row.update(features)
-            rows.append(row)
-        out["rows"] = rows
+        rows = _session_rows(task, calibration)
     except Exception as exc:  # a task records its failure; the sweep goes on
-        out["rows"] = _failed_rows(task, _message(exc))
+        rows = _message(exc)
+    out["rows"] = _failed_rows(task, rows) if isinstance(rows, str) else rows
     out["elapsed_s"] = time.perf_counter() - t0
     out["cpu_s"] = time.process_time() - c0
     return out
+
+
+def _session_rows(task: SessionTask, calibration: dict | None) -> list[dict] | str:
+    """The session's rows, or the message of why it has none."""
+    if task.calibration is not None and (calibration is None
+                                         or calibration.get("calibration") is None):
+        why = (calibration or {}).get("message") or "no calibration"
+        return f"calibration failed: {why}"
+    with tempfile.TemporaryDirectory(prefix="spmctl-sweep-") as tmp:
+        cal = None
+        if task.calibration is not None:
+            # the suite hands its firmware a calibration file: so does the sweep
+            cal = str(Path(tmp) / "calibration.json")
+            Path(cal).write_text(json.dumps(calibration["calibration"]))
+        try:
+            res = run_twin_session(task.hardware, task.firmware, task.loop, task.trial,
+                                   task.seed, Path(tmp) / "session", calibration=cal,
+                                   duration_s=task.duration_s)
+        except Exception as exc:  # recorded with what the host saw of the session
+            return _host_outcome(Path(tmp) / "session") + _message(exc)
+    features = build_features(task.hardware, task.seed)
+    rows = []
+    for mode in task.modes:
+        row = _base_row(task, mode)
+        summary = res.errors.get(mode)
+        ok = res.outcome == "completed" and summary is not None
+        message = res.message or ("" if summary is not None else
+                                  res.notes.get("error", f"no {mode} errors"))
+        row.update(status="ok" if ok else "failed", outcome=res.outcome,
+                   message=" ".join(str(message).split())[:300])
+        for axis in AXES:
+            for s in _STATS:
+                row[f"{axis}_{s}"] = (float(summary[axis][s]) if summary is not None
+                                      else math.nan)
+        row.update(features)
+        rows.append(row)
+    return rows

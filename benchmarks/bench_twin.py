@@ -17,7 +17,7 @@ TITLE = "Digital twin: realtime factor"
 
 def _once(preset_name: str, per_tick: bool, seed: int) -> tuple[float, float, float]:
     from spmctl.trajectory import trial
-    from spmctl.twin import DigitalTwin, HardwareInterface, open_loop_schedule, run_open_loop
+    from spmctl.twin import DigitalTwin, LabView, open_loop_schedule, run_open_loop
 
     traj = trial("YPRT")
     wall0, cpu0 = time.perf_counter(), time.process_time()
@@ -25,7 +25,7 @@ def _once(preset_name: str, per_tick: bool, seed: int) -> tuple[float, float, fl
     if per_tick:
         sched = open_loop_schedule(traj, twin.nominal, twin.settings.stepper)
         twin.enable_motors()
-        HardwareInterface.apply_speed_schedule(twin, sched.t_device, sched.steps_per_s,
+        LabView.apply_speed_schedule(twin, sched.t_device, sched.steps_per_s,
                                                sched.t_device[-1] + 0.02)
     else:
         run_open_loop(twin, traj)

@@ -108,9 +108,7 @@ def test_a_recording_of_another_trial_fails_cleanly(realistic):
 
 
 def test_cli_analyze_writes_report_and_json(realistic, tmp_path):
-    from spmctl.cli.app import _register, app
-
-    _register()
+    from spmctl.cli.app import app
     out = tmp_path / "an"
     res = CliRunner().invoke(app, ["analyze", "--reference", "YPRT", "--mocap",
                                    str(realistic["path"]), "--out", str(out), "--json",
@@ -133,9 +131,7 @@ def test_cli_analyze_writes_report_and_json(realistic, tmp_path):
     (["--reference", "YPRT", "--layout", "middle"], "--layout"),
 ])
 def test_cli_bad_input_exits_2_without_traceback(realistic, tmp_path, args, needle):
-    from spmctl.cli.app import _register, app
-
-    _register()
+    from spmctl.cli.app import app
     res = CliRunner().invoke(app, ["analyze", "--mocap", str(realistic["path"]), "--out",
                                    str(tmp_path / "o"), *args])
     assert res.exit_code == 2
@@ -144,9 +140,7 @@ def test_cli_bad_input_exits_2_without_traceback(realistic, tmp_path, args, need
 
 
 def test_cli_bad_csv_names_the_line(tmp_path):
-    from spmctl.cli.app import _register, app
-
-    _register()
+    from spmctl.cli.app import app
     bad = tmp_path / "bad.csv"
     bad.write_text("Trajectories\n100\n,,SPM:Center,,,SPM:+Y,,,SPM:+X,,\n"
                    "Frame,Sub Frame,X,Y,Z,X,Y,Z,X,Y,Z\n,,mm,mm,mm,mm,mm,mm,mm,mm,mm\n"

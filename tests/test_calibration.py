@@ -1,4 +1,4 @@
-"""Kinematic calibration (spmctl.kinematics.calibration, ``spmctl calibrate``).
+"""Kinematic calibration (spmctl.calibration, ``spmctl calibrate``).
 
 Truth is independent of the fit: a GeneralSPM that generated the data exactly (synthetic), the
 nominal CoaxialSPM (the identity calibration), finite differences, and on the twin the true
@@ -15,7 +15,7 @@ import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
 from spmctl.analysis.mocap import MeasuredOrientation
-from spmctl.kinematics.calibration import (
+from spmctl.calibration.fit import (
     STEP_RAD,
     Calibration,
     CalibrationError,
@@ -129,7 +129,7 @@ def test_fit_jacobian_matches_finite_differences():
     mech = _built()
     truth = _truth_cal(mech)
     sess = _synthetic_session(truth, mech)
-    from spmctl.kinematics.calibration import _Track
+    from spmctl.calibration.fit import _Track
 
     track = _Track(sess.measured.t_mocap, sess.measured.rotation)
     idx = np.arange(100, 400, 7)
@@ -371,9 +371,7 @@ def test_twin_calibration_reaches_the_accuracy_the_nominal_model_cannot(twin_ses
 def test_cli_calibrate(twin_sessions, tmp_path):
     from typer.testing import CliRunner
 
-    from spmctl.cli.app import _register, app
-
-    _register()
+    from spmctl.cli.app import app
     run = twin_sessions["YPRS"]
     out = tmp_path / "cal.json"
     runner = CliRunner()

@@ -5,9 +5,8 @@ from __future__ import annotations
 import pandas as pd
 from typer.testing import CliRunner
 
-from spmctl.cli.app import _register, app
+from spmctl.cli.app import app
 
-_register()
 
 
 def test_console_checks_lines_before_sending_and_records(tmp_path):

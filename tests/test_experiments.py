@@ -6,12 +6,11 @@ from __future__ import annotations
 import pytest
 from typer.testing import CliRunner
 
-from spmctl.cli.app import _register, app
+from spmctl.cli.app import app
 from spmctl.errors import ConfigError
 from spmctl.experiments import SuiteSettings, run_suite
 from spmctl.analysis.suite_report import suite_json, write_suite_report
 
-_register()
 
 
 @pytest.mark.slow

@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 
 from spmctl.analysis.metrics import error_summary
 from spmctl.trajectory import trial
-from spmctl.twin import DigitalTwin, HardwareInterface, open_loop_schedule, preset, run_open_loop
+from spmctl.twin import DigitalTwin, LabView, open_loop_schedule, preset, run_open_loop
 from spmctl.twin.recording import write_recording
 
 
@@ -48,7 +48,7 @@ def test_tick_by_tick_equals_one_chunk(faulty):
         tw.enable_motors()
     end = sched.t_device[-1] + 0.02
     a.apply_speed_schedule(sched.t_device, sched.steps_per_s, end)
-    HardwareInterface.apply_speed_schedule(b, sched.t_device, sched.steps_per_s, end)
+    LabView.apply_speed_schedule(b, sched.t_device, sched.steps_per_s, end)
     ra, rb = a.recording(), b.recording()
     assert len(ra.truth.t_true) == len(rb.truth.t_true)
     assert np.max((ra.truth.rotation.inv() * rb.truth.rotation).magnitude()) < 1e-9
@@ -156,8 +156,7 @@ def test_mocap_dropouts_leave_empty_cells():
 # ---------------------------------------------------------------------- CLI
 @pytest.fixture()
 def cli():
-    from spmctl.cli.app import _register, app
-    _register()  # registers every command group, simulate among them
+    from spmctl.cli.app import app
     return app
 
 

@@ -37,3 +37,7 @@ class TrajectoryError(SpmError, ValueError):
     def __init__(self, message: str, index: int | None = None):
         super().__init__(message)
         self.index = index
+
+
+class LinkLost(SpmError, ConnectionError):
+    """The serial link went away (cable pulled, device reset, port closed)."""

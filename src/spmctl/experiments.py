@@ -239,7 +239,7 @@ def calibration_path(settings: SuiteSettings) -> Path:
 def run_calibration(settings: SuiteSettings) -> Path:
     """Record the calibration session (our firmware, open loop, the calibration sweep) and
     identify the built device from its host recording and motion capture only."""
-    from spmctl.kinematics.calibration import calibrate_session
+    from spmctl.calibration import calibrate_session
 
     folder = settings.out / "calibration" / "session"
     _run_one((settings.preset, "spmctl", "open", CALIBRATION_TRIAL, settings.seed, str(folder)))

@@ -13,17 +13,16 @@ app = typer.Typer(
 )
 
 
-def _register() -> None:
-    # imported here so that `import spmctl` stays free of CLI work
-    from spmctl.cli import analyze  # noqa: F401
-    from spmctl.cli import calibrate  # noqa: F401
-    from spmctl.cli import design  # noqa: F401
-    from spmctl.cli import device  # noqa: F401
-    from spmctl.cli import estimation  # noqa: F401
-    from spmctl.cli import run  # noqa: F401
-    from spmctl.cli import simulate  # noqa: F401
-
-
 def main() -> None:
-    _register()
     app()
+
+
+# Command registration: each command module adds its commands to ``app`` on import. This is the
+# one place a layer imports upward-looking modules of its own package (see spmctl.layers).
+from spmctl.cli import analyze  # noqa: E402,F401
+from spmctl.cli import calibrate  # noqa: E402,F401
+from spmctl.cli import design  # noqa: E402,F401
+from spmctl.cli import device  # noqa: E402,F401
+from spmctl.cli import estimation  # noqa: E402,F401
+from spmctl.cli import run  # noqa: E402,F401
+from spmctl.cli import simulate  # noqa: E402,F401

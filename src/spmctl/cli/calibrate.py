@@ -49,7 +49,7 @@ def calibrate(
     frames and the time map to one session; print the geometry against nominal and the
     residual (rad) of the nominal and the calibrated model; write the calibration file."""
     from spmctl.errors import SpmError
-    from spmctl.kinematics.calibration import (
+    from spmctl.calibration import (
         CalibrationSettings,
         calibrate as fit,
         evaluate,

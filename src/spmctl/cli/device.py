@@ -13,7 +13,7 @@ import typer
 from rich.console import Console
 
 from spmctl.cli.app import app
-from spmctl.errors import SpmError
+from spmctl.errors import LinkLost, SpmError
 
 _err = Console(stderr=True)
 
@@ -109,7 +109,7 @@ def stream_cmd(
     """One session: enable, home, go to the start pose, stream at 50 Hz with XON/XOFF, stop."""
     from rich.progress import Progress
 
-    from spmctl.host.link import LinkLost, open_link
+    from spmctl.host.link import open_link
     from spmctl.host.session import SessionSettings, run_session
     from spmctl.trajectory import TRIALS, check_trajectory, from_csv, trial
     from spmctl.kinematics.spm import CoaxialSPM
@@ -169,8 +169,8 @@ def console_cmd(
     reported at once and never reaches the device; ``#F``, error lines and XON/XOFF are shown.
     Ctrl-D or ``quit`` leaves.
     """
-    from spmctl import protocol as P
-    from spmctl.host.link import LinkLost, open_link
+    from spmctl.host.console import run_console
+    from spmctl.host.link import open_link
     from spmctl.host.recorder import Recorder
 
     try:
@@ -189,76 +189,11 @@ def console_cmd(
         _err.print(f"[red]{exc}[/]")
         raise typer.Exit(2) from None
     rec = Recorder(log, meta={"port": port, "console": True}) if log else None
-    out = Console()
-    stop = threading.Event()
-    lost = threading.Event()
-
-    def _show(raw: bytes) -> None:
-        reply = P.parse_reply(raw)
-        text = raw.decode("latin-1")
-        if isinstance(reply, P.Finished):
-            out.print(f"[green]{text}[/]  movement finished")
-        elif isinstance(reply, P.ErrorReply):
-            desc = P.ERROR_DESCRIPTIONS.get(reply.code, "")
-            out.print(f"[red]{text}[/]  ({desc})")
-        elif isinstance(reply, P.BadReply):
-            out.print(f"[yellow]{text}[/]  (unreadable: {reply.reason})")
-        else:
-            out.print(text)
-
-    def _reader() -> None:
-        splitter = P.LineSplitter(strip_flow_control=True, max_line_bytes=P.MAX_REPLY_BYTES)
-        while not stop.is_set():
-            try:
-                data = link.read(0.05)
-            except LinkLost as exc:
-                out.print(f"[red]link lost: {exc}[/]")
-                lost.set()
-                return
-            for ev in splitter.feed(data):
-                now = link.now()
-                if isinstance(ev, P.FlowByte):
-                    out.print("[cyan][XOFF][/]" if ev.xoff else "[cyan][XON][/]")
-                    if rec:
-                        rec.line(now, "xoff" if ev.xoff else "xon", "")
-                elif isinstance(ev, P.OverlongLine):
-                    out.print(f"[yellow]overlong line ({ev.n_bytes} bytes) discarded[/]")
-                else:
-                    if rec:
-                        rec.line(now, "rx", ev.data)
-                    _show(ev.data)
-
-    thread = threading.Thread(target=_reader, daemon=True)
-    thread.start()
-    out.print(f"connected to {port}; type commands (E, H, P, MY100P0R0, ...), 'quit' to leave")
     try:
-        while not lost.is_set():
-            try:
-                line = input()
-            except EOFError:
-                break
-            line = line.strip()
-            if line in ("quit", "exit"):
-                break
-            if not line:
-                continue
-            cmd = P.parse_command(line)
-            if isinstance(cmd, P.ErrorReply):
-                out.print(f"[red]not sent:[/] {P.format_reply(cmd)}")
-                continue
-            try:
-                data = P.encode_command(cmd)
-                link.write(data)
-                if rec:
-                    rec.line(link.now(), "tx", data.rstrip(b"\n"))
-            except LinkLost as exc:
-                out.print(f"[red]link lost: {exc}[/]")
-                break
-    except KeyboardInterrupt:
-        pass
+        run_console(link, input, Console(), rec,
+                    banner=f"connected to {port}; type commands (E, H, P, MY100P0R0, ...), "
+                           f"'quit' to leave")
     finally:
-        stop.set()
-        thread.join(timeout=1.0)
         link.close()
         if rec:
             rec.close()

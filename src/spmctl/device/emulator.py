@@ -16,11 +16,11 @@ from __future__ import annotations
 import dataclasses
 import math
 
-
+from spmctl.calibration import Calibration
 from spmctl.device.firmware import TICK_S, Firmware
 from spmctl.device.variants import FirmwareVariant, variant as get_variant
-from spmctl.host.link import LinkLost
-from spmctl.twin import DigitalTwin, TwinSettings, preset
+from spmctl.errors import LinkLost
+from spmctl.twin import DigitalTwin, LabView, TwinSettings, preset
 
 __all__ = ["Emulator", "LoopbackLink", "make_emulator"]
 
@@ -37,7 +37,7 @@ class Emulator:
     between ticks (the ``Q`` query) is interpolated on the MCU clock's rate.
     """
 
-    def __init__(self, twin: DigitalTwin, firmware: Firmware):
+    def __init__(self, twin: LabView, firmware: Firmware):
         self.twin = twin
         self.firmware = firmware
         firmware.clock = self.device_time_now
@@ -112,9 +112,7 @@ def make_emulator(preset_name: str | TwinSettings = "realistic",
         # mounting *error* of the real part stays unknown to it
         fw = dataclasses.replace(fw, lever_arm_body_m=tuple(settings.imu.lever_arm_m))
     twin = DigitalTwin(settings, seed=seed, start=start, record=record)
-    if calibration is not None and not hasattr(calibration, "model"):
-        from spmctl.kinematics.calibration import Calibration
-
+    if calibration is not None and not isinstance(calibration, Calibration):
         calibration = Calibration.load(calibration)
     return Emulator(twin, Firmware(twin, fw, spm=twin.nominal, calibration=calibration))
 

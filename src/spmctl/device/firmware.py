@@ -1,7 +1,7 @@
 """The device firmware's logic in Python: state machine, command handling, 50 Hz control.
 
-The firmware sees only its hardware (``spmctl.twin.hardware.HardwareInterface``: motors, step counts, IMU, its own
-clock) and the serial bytes the host sends. ``receive(data)`` takes bytes from the host,
+The firmware sees only its hardware (``spmctl.hardware.HardwareInterface``: motors, step counts,
+IMU, its own clock) and the serial bytes the host sends. ``receive(data)`` takes bytes from the host,
 ``tick()`` runs one control period (call it every 20 ms of *device* time), ``take_output()``
 returns the bytes it wrote to the host. Everything it prints goes through ``spmctl.protocol``.
 
@@ -34,7 +34,7 @@ from spmctl.estimation import make_estimator
 from spmctl.kinematics.lookup import YawTable, build_yaw_table
 from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.rotations import omega_from_ypr_rate, rotation_from_ypr, ypr_from_rotation
-from spmctl.twin.hardware import HardwareInterface
+from spmctl.hardware import HardwareInterface
 
 __all__ = ["Firmware", "TICK_S", "MIN_ARM_GAP", "cached_yaw_table"]
 
@@ -112,7 +112,7 @@ class Firmware:
             self.setpoint = SetpointController(calibration, limits=limits)
             self.open_loop = OpenLoopController(calibration, limits=limits)
             self.closed_loop = ClosedLoopController(calibration, limits=limits)
-        """A ``spmctl.kinematics.calibration.Calibration`` (or None): once homed, the pose
+        """A ``spmctl.calibration.Calibration`` (or None): once homed, the pose
         estimate is the calibrated model of the actuator angles (the build's true geometry and
         the homing offsets, identified against motion capture), not the IMU's."""
         self.homed = False

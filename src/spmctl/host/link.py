@@ -15,13 +15,9 @@ from __future__ import annotations
 import time
 from typing import Protocol
 
-from spmctl.errors import SpmError
+from spmctl.errors import LinkLost
 
 __all__ = ["Link", "LinkLost", "SerialLink", "open_link"]
-
-
-class LinkLost(SpmError, ConnectionError):
-    """The serial link went away (cable pulled, device reset, port closed)."""
 
 
 class Link(Protocol):

@@ -1,8 +1,9 @@
 """The digital twin of the device: steppers, the built mechanism, IMU, MCU clock and motion
-capture behind the hardware interface (docs/twin.md)."""
+capture; the firmware-side ``HardwareInterface`` plus the lab's ``LabView`` (docs/twin.md)."""
 
+from spmctl.hardware import HardwareInterface, ImuSamples
 from spmctl.twin.driver import OpenLoopRun, OpenLoopSchedule, open_loop_schedule, run_open_loop
-from spmctl.twin.hardware import HardwareInterface, ImuSamples
+from spmctl.twin.lab import LabView
 from spmctl.twin.mechanism import TrueMechanism
 from spmctl.twin.mocap import MocapFrames, write_vicon_csv
 from spmctl.twin.settings import (
@@ -27,6 +28,7 @@ __all__ = [
     "HardwareInterface",
     "ImuSamples",
     "ImuSettings",
+    "LabView",
     "MechanismSettings",
     "MocapFrames",
     "MocapSettings",

@@ -20,7 +20,8 @@ from scipy.spatial.transform import Rotation
 from spmctl.errors import KinematicsError
 from spmctl.kinematics.spm import CoaxialSPM, quat_xyzw_from_matrix
 from spmctl.twin.clock import LinearClock, McuClock
-from spmctl.twin.hardware import HardwareInterface, ImuSamples
+from spmctl.hardware import HardwareInterface, ImuSamples
+from spmctl.twin.lab import LabView
 from spmctl.twin.imu import ImuModel
 from spmctl.kinematics.general import TrueMechanism
 from spmctl.kinematics.spm import _expmap
@@ -73,7 +74,7 @@ def _rot(quat_xyzw: np.ndarray) -> Rotation:
     return Rotation.from_quat(np.asarray(quat_xyzw).reshape(-1, 4))
 
 
-class DigitalTwin(HardwareInterface):
+class DigitalTwin(LabView):
     """The twin of one built device.
 
     Parameters

@@ -44,6 +44,13 @@ from scipy.ndimage import median_filter
 from scipy.signal import correlate
 from scipy.spatial.transform import Rotation
 
+from spmctl.analysis.mocap import (
+    is_vicon_csv,
+    orientation_from_markers,
+    read_orientation_csv,
+    read_vicon_csv,
+)
+from spmctl.analysis.runfolder import read_run_folder
 from spmctl.errors import KinematicsError, SpmError, UnreachableError
 from spmctl.kinematics.general import GeneralSPM
 from spmctl.kinematics.spm import CoaxialSPM, newton_update_scalar, quat_xyzw_from_matrix
@@ -563,14 +570,6 @@ def read_session(run_dir: str | Path, mocap: str | Path,
     """Read a host run folder (telemetry.csv, clock.csv) and a motion-capture file (VICON
     Nexus CSV or a CSV of time and orientation). Raises ``CalibrationError`` (or the readers'
     ``RunFolderError`` / ``MocapFormatError``, all ``ValueError``) naming what is wrong."""
-    from spmctl.analysis.mocap import (
-        is_vicon_csv,
-        orientation_from_markers,
-        read_orientation_csv,
-        read_vicon_csv,
-    )
-    from spmctl.analysis.runfolder import read_run_folder
-
     s = settings or CalibrationSettings()
     run_dir, mocap = Path(run_dir), Path(mocap)
     if not run_dir.is_dir():

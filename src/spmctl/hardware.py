@@ -1,17 +1,13 @@
-"""The hardware interface: what the firmware sees of the device and what the lab sees of it.
+"""The firmware-side hardware interface: what a real board offers its firmware, and no more.
 
-The device emulator runs its firmware logic against ``HardwareInterface``; the digital twin
-(``spmctl.twin.DigitalTwin``) implements it, and a real-hardware backend would implement the same
-methods. Units: speeds in microsteps per *device* second (the firmware's own clock), counts in
+Motors (enable, disable, set speeds), the step counters, the IMU's FIFO of samples and the MCU's
+own clock. The firmware logic (``spmctl.device``) runs against ``HardwareInterface`` only; the
+digital twin implements it (and adds the lab's view in ``spmctl.twin.lab.LabView``: truth,
+motion capture, letting time pass), and a real-hardware backend implements the same methods.
+
+Units: speeds in microsteps per *device* second (the firmware's own clock), counts in
 microsteps, gyro in rad/s and accelerometer in m/s^2 (specific force) in the sensor's body
 frame, times in seconds with the clock named (``t_device`` = MCU clock, ``t_true`` = lab time).
-
-Firmware side: ``enable_motors``, ``disable_motors``, ``set_speeds``, ``step_counts``,
-``read_imu``, ``mcu_time_s``, ``mcu_micros``. Lab side: ``true_time_s``, ``true_pose``,
-``true_actuator_angles``, ``read_mocap``. Time: ``advance`` (true seconds) and
-``advance_to_device_time`` (until the MCU clock reads a time), and the batch form
-``apply_speed_schedule`` (K speed updates at given device times), which is the same as K pairs
-of ``advance_to_device_time`` + ``set_speeds`` and which the twin runs vectorised.
 """
 
 from __future__ import annotations
@@ -20,10 +16,6 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
-
-from spmctl.twin.mocap import MocapFrames
-
 __all__ = ["HardwareInterface", "ImuSamples"]
 
 
@@ -59,9 +51,8 @@ class ImuSamples:
 
 
 class HardwareInterface(ABC):
-    """The narrow interface between firmware logic and a device (twin or real)."""
+    """The narrow interface between firmware logic and a board (the twin's or a real one)."""
 
-    # ------------------------------------------------------------------ firmware side
     @abstractmethod
     def enable_motors(self) -> None:
         """Power the drivers; the step generator starts halted (speed 0)."""
@@ -96,40 +87,3 @@ class HardwareInterface(ABC):
         """The MCU's micros(): whole device microseconds, wrapping at 2^32 like Arduino's."""
         # the 1e-6 µs guard keeps a time reached exactly (up to rounding) on its own microsecond
         return int(np.floor(self.mcu_time_s() * 1e6 + 1e-6)) % (1 << 32)
-
-    # ------------------------------------------------------------------ time
-    @abstractmethod
-    def advance(self, dt_true_s: float) -> None:
-        """Let ``dt_true_s`` seconds of lab time pass."""
-
-    @abstractmethod
-    def advance_to_device_time(self, t_device_s: float) -> None:
-        """Let time pass until the MCU clock reads ``t_device_s`` (s); no-op if it already has."""
-
-    def apply_speed_schedule(self, t_device, steps_per_s, until_device_s: float) -> None:
-        """Run K speed updates: at MCU time ``t_device[k]`` (s, increasing, not in the past)
-        set ``steps_per_s[k]`` ((K, 3) microsteps per device second), then run on until the
-        MCU clock reads ``until_device_s``. The default does it one update at a time."""
-        t = np.asarray(t_device, dtype=float)
-        s = np.asarray(steps_per_s, dtype=float)
-        for k in range(len(t)):
-            self.advance_to_device_time(float(t[k]))
-            self.set_speeds(s[k])
-        self.advance_to_device_time(float(until_device_s))
-
-    # ------------------------------------------------------------------ lab side
-    @abstractmethod
-    def true_time_s(self) -> float:
-        """Lab time (s) since power-up."""
-
-    @abstractmethod
-    def true_pose(self) -> Rotation:
-        """The platform's true orientation (platform -> base) now."""
-
-    @abstractmethod
-    def true_actuator_angles(self) -> np.ndarray:
-        """The actuators' true angles (rad, (3,)) in the nominal model's convention."""
-
-    @abstractmethod
-    def read_mocap(self) -> MocapFrames:
-        """Every motion-capture frame taken since the last call."""

@@ -1,0 +1,406 @@
+"""The text codec: one ASCII line per message, driven by the declarations of ``messages``.
+
+Commands are read leniently (spaces and tabs between tokens, a sign on any number, leading
+zeros) and written canonically; replies are written by the device and read strictly. Parsing
+never raises on bad input: :func:`parse_command` returns a command or the :class:`ErrorReply`
+the device prints for the line, :func:`parse_reply` returns a reply (with :class:`BadReply` for
+a ``#`` line it cannot read). Units: the wire carries integers (mrad, mrad/s, ...), the objects
+SI values; the conversion is the fields' ``scale`` and happens here and nowhere else.
+"""
+
+from __future__ import annotations
+
+import re
+
+from spmctl.protocol.constants import (
+    MAX_LINE_BYTES,
+    OUT_OF_BOUNDS_MESSAGE,
+    DeviceState,
+    ErrorCode,
+)
+from spmctl.protocol.lines import OverlongLine, RawLine, SplitEvent
+from spmctl.protocol.messages import (
+    COMMAND_TYPES,
+    REPLY_TYPES,
+    VALID_STATES,
+    BadReply,
+    ClockQuery,
+    Command,
+    ErrorReply,
+    MovePosition,
+    MoveTrajectory,
+    Reply,
+    TextLine,
+    escape_text,
+)
+from spmctl.protocol.schema import Field
+
+__all__ = [
+    "parse_command", "format_command", "encode_command", "parse_reply", "format_reply",
+    "encode_reply", "is_valid_in", "check_state", "is_motion", "is_immediate",
+    "out_of_bounds_error", "fifo_overflow_error", "command_from_event",
+]
+
+_TAB, _SPACE, _DEL = 0x09, 0x20, 0x7F
+_WS = " \t"
+_EXCERPT_CHARS = 24
+
+
+# --------------------------------------------------------------------------------------------
+# States
+# --------------------------------------------------------------------------------------------
+
+
+def is_valid_in(command: Command, state: DeviceState) -> bool:
+    """True when ``command`` is accepted in ``state`` (see :data:`VALID_STATES`)."""
+    return DeviceState(state) in VALID_STATES[type(command)]
+
+
+def check_state(command: Command, state: DeviceState) -> ErrorReply | None:
+    """None when ``command`` is valid in ``state``, else the ``#E7`` error line to print."""
+    state = DeviceState(state)
+    if state in VALID_STATES[type(command)]:
+        return None
+    allowed = ", ".join(s.name for s in sorted(VALID_STATES[type(command)]))
+    return ErrorReply.make(
+        ErrorCode.INVALID_STATE,
+        f"'{format_command(command)[:_EXCERPT_CHARS]}' not valid in {state.name} (only {allowed})",
+    )
+
+
+def is_motion(command: Command) -> bool:
+    """True for the commands that set a motion target (``M`` in either form)."""
+    return isinstance(command, (MovePosition, MoveTrajectory))
+
+
+def is_immediate(command: Command) -> bool:
+    """True for commands the device answers on reception instead of queueing (``Q``)."""
+    return isinstance(command, ClockQuery)
+
+
+def out_of_bounds_error() -> ErrorReply:
+    """The ``#E8`` line the device prints when it stops at the workspace boundary."""
+    return ErrorReply(ErrorCode.OUT_OF_BOUNDS, OUT_OF_BOUNDS_MESSAGE)
+
+
+def fifo_overflow_error(line: bytes, held: int, capacity: int) -> ErrorReply:
+    """The ``#E9`` line for a command dropped because the FIFO could not hold it."""
+    return ErrorReply._fit(
+        ErrorCode.FIFO_OVERFLOW,
+        f"FIFO full ({held}/{capacity} bytes), dropped {_excerpt(line)}",
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Parsing commands
+# --------------------------------------------------------------------------------------------
+
+
+def _excerpt(data: bytes | str) -> str:
+    """A short, quoted, printable rendering of (the start of) a line for error messages."""
+    text = data.decode("latin-1") if isinstance(data, (bytes, bytearray)) else data
+    cut = len(text) > _EXCERPT_CHARS
+    text = escape_text(text[:_EXCERPT_CHARS])
+    return f'"{text}..."' if cut else f'"{text}"'
+
+
+def _err(code: ErrorCode, detail: str, line) -> ErrorReply:
+    """``detail`` must be printable ASCII already; the excerpt of ``line`` is escaped here."""
+    return ErrorReply._fit(code, f"{detail} in {_excerpt(line)}")
+
+
+class _Fail(Exception):
+    """Internal: carries an ErrorReply out of nested parsing; never escapes parse_command."""
+
+    def __init__(self, reply: ErrorReply):
+        self.reply = reply
+
+
+class _Scanner:
+    """Cursor over a command's text after its prefix; ``line`` is quoted in its errors."""
+
+    def __init__(self, text: str, line: str):
+        self.text = text
+        self.line = line
+        self.pos = 0
+
+    def at_end(self) -> bool:
+        while self.pos < len(self.text) and self.text[self.pos] in _WS:
+            self.pos += 1
+        return self.pos >= len(self.text)
+
+    def peek(self) -> str:
+        return "" if self.at_end() else self.text[self.pos]
+
+    def fail(self, code: ErrorCode, detail: str):
+        raise _Fail(_err(code, detail, self.line))
+
+    def describe(self) -> str:
+        ch = self.peek()
+        return "end of line" if ch == "" else f"'{escape_text(ch)}'"
+
+    def tag(self, tag: str, or_end: bool = False) -> None:
+        if not tag:
+            return
+        if self.peek() == tag:
+            self.pos += 1
+            return
+        alt = " or end of line" if or_end else ""
+        self.fail(ErrorCode.MALFORMED, f"expected '{tag}'{alt}, got {self.describe()}")
+
+    def integer(self, field: Field, name: str) -> int:
+        """``[+-]?[0-9]+`` after optional whitespace, in the field's range."""
+        self.at_end()
+        m = _INT_AT.match(self.text, self.pos)
+        if m is None:
+            self.fail(ErrorCode.MALFORMED,
+                      f"expected an integer for {name}, got {self.describe()}")
+        self.pos = m.end()
+        value = int(m.group())
+        if not field.lo <= value <= field.hi:
+            unit = f" {field.unit}" if field.unit else ""
+            self.fail(ErrorCode.OUT_OF_RANGE,
+                      f"{name} = {value}{unit} outside [{field.lo}, {field.hi}]")
+        return value
+
+    def end(self) -> None:
+        if not self.at_end():
+            self.fail(ErrorCode.MALFORMED, f"unexpected {self.describe()}")
+
+
+_INT_AT = re.compile(r"[+-]?[0-9]+")
+
+
+def _by_prefix() -> dict[str, list[type[Command]]]:
+    out: dict[str, list[type[Command]]] = {}
+    for cls in COMMAND_TYPES:
+        for p in [cls.spec.prefix] + [a for a, _ in cls.spec.aliases]:
+            if cls not in out.setdefault(p, []):
+                out[p].append(cls)
+    for group in out.values():  # shortest first: a longer form extends a shorter one (M)
+        group.sort(key=lambda c: len(c.spec.components()))
+    return out
+
+
+_COMMANDS = _by_prefix()
+
+
+def _build(cls: type[Command], values: list[int], prefix: str) -> Command:
+    spec = cls.spec
+    kwargs, k = {}, 0
+    for f in spec.fields:
+        if f.attr == spec.alias_field:
+            kwargs[f.attr] = dict(spec.aliases)[prefix]
+            continue
+        items = values[k:k + f.count]
+        k += f.count
+        kwargs[f.attr] = f.from_wire(tuple(items)) if items else f.default
+    return cls(**kwargs)
+
+
+def _parse_fields(group: list[type[Command]], prefix: str, sc: _Scanner) -> Command:
+    values: list[int] = []
+    done = 0
+    for n, cls in enumerate(group):
+        comps = cls.spec.components()
+        if not comps and sc.peek():
+            sc.fail(ErrorCode.MALFORMED, f"command '{prefix}' takes no parameters")
+        for j, (f, _, tag, name) in enumerate(comps[done:]):
+            if f.optional and sc.at_end():
+                return _build(cls, values, prefix)
+            sc.tag(tag, or_end=(n > 0 and j == 0))
+            values.append(sc.integer(f, name))
+        done = len(comps)
+        if sc.at_end() or n == len(group) - 1:
+            sc.end()
+            return _build(cls, values, prefix)
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def _strip_terminator(data: bytes) -> bytes:
+    if data.endswith(b"\n"):
+        data = data[:-1]
+    if data.endswith(b"\r"):
+        data = data[:-1]
+    return data
+
+
+def parse_command(line: bytes | bytearray | str) -> Command | ErrorReply:
+    """Parse one command line (host -> device); never raises on any content.
+
+    ``line`` may carry its terminator (one ``\\n``, ``\\r\\n`` or ``\\r``). Returns a command
+    object (SI units) or the :class:`ErrorReply` the device prints for this line. The checks,
+    in order: length (``#E4``), bytes (``#E5``), blank (``#E6``), prefix (``#E1``), then the
+    parameters (``#E2`` malformed, ``#E3`` out of range). State validity is not checked here
+    (see :func:`check_state`).
+    """
+    if isinstance(line, str):
+        bad = next((ch for ch in line if ord(ch) > 0x7F), None)
+        if bad is not None:
+            return _err(ErrorCode.NON_ASCII, f"non-ASCII character U+{ord(bad):04X}", line)
+        data = line.encode("ascii")
+    elif isinstance(line, (bytes, bytearray, memoryview)):
+        data = bytes(line)
+    else:
+        return ErrorReply.make(ErrorCode.MALFORMED, f"not a line: {type(line).__name__}")
+    data = _strip_terminator(data)
+    if len(data) > MAX_LINE_BYTES:
+        return _err(ErrorCode.LINE_TOO_LONG,
+                    f"line of {len(data)} bytes exceeds {MAX_LINE_BYTES}", data)
+    for col, b in enumerate(data):
+        if b >= 0x80:
+            return _err(ErrorCode.NON_ASCII, f"non-ASCII byte 0x{b:02x} at column {col}", data)
+        if (b < _SPACE and b != _TAB) or b == _DEL:
+            return _err(ErrorCode.NON_ASCII, f"control byte 0x{b:02x} at column {col}", data)
+    text = data.decode("ascii").strip(_WS)
+    if not text:
+        return ErrorReply(ErrorCode.EMPTY_LINE, "empty line")
+    prefix = text[0]
+    group = _COMMANDS.get(prefix)
+    if group is None:
+        return _err(ErrorCode.UNKNOWN_COMMAND, f"unknown command '{prefix}'", text)
+    try:
+        return _parse_fields(group, prefix, _Scanner(text[1:], text))
+    except _Fail as fail:
+        return fail.reply
+
+
+def _layout(spec) -> tuple:
+    """(attr, field, tags, skip_when_empty) per field of the text form, cached per message."""
+    lay = _LAYOUTS.get(spec.name)
+    if lay is None:
+        comps = iter(spec.components())
+        lay = tuple((f.attr, f, tuple(next(comps)[2] for _ in range(f.count)), f.optional)
+                    for f in spec.fields if f.attr != spec.alias_field)
+        _LAYOUTS[spec.name] = lay
+    return lay
+
+
+_LAYOUTS: dict[str, tuple] = {}
+
+
+def _format(spec, obj) -> str:
+    out = []
+    for attr, f, tags, optional in _layout(spec):
+        value = getattr(obj, attr)
+        if optional and (value is None or (f.text and not value)):
+            continue
+        for tag, v in zip(tags, f.to_wire(value)):
+            out.append(f"{tag}{v}")
+    return "".join(out)
+
+
+def format_command(command: Command) -> str:
+    """The canonical wire text of a command, without terminator.
+
+    Canonical: no whitespace, no ``+`` signs, no leading zeros, fields in the documented order,
+    the digit form of the motor tests, ``Q`` always with its tag. Values are rounded to the
+    nearest integer mrad (mrad/s), ties to even.
+    """
+    spec = getattr(type(command), "spec", None)
+    if not isinstance(command, Command) or spec is None:
+        raise TypeError(f"not a protocol command: {command!r}")
+    if spec.alias_field:
+        value = getattr(command, spec.alias_field)
+        return next(a for a, v in spec.aliases if v == value) + _format(spec, command)
+    return spec.prefix + _format(spec, command)
+
+
+def encode_command(command: Command) -> bytes:
+    """The bytes to write for a command: canonical text and ``\\n``."""
+    return format_command(command).encode("ascii") + b"\n"
+
+
+# --------------------------------------------------------------------------------------------
+# Parsing and formatting replies
+# --------------------------------------------------------------------------------------------
+
+
+def _component_pattern(f: Field) -> str:
+    if f.text:
+        return "(.*)"
+    if f.null is not None:
+        return f"({re.escape(f.null)}|[+-]?\\d+)"
+    if f.lo >= 0 or f.enum is not None:
+        return f"(\\d{{1,{f.max_digits}}})" if f.max_digits else r"(\d+)"
+    return r"([+-]?\d+)"
+
+
+def _reply_pattern(cls) -> re.Pattern:
+    parts = [re.escape("#" + cls.spec.prefix)]
+    for f, _, tag, _ in cls.spec.components():
+        piece = re.escape(tag) + _component_pattern(f)
+        parts.append(f"(?:{piece})?" if f.optional else piece)
+    return re.compile("".join(parts))
+
+
+_REPLIES = {cls.spec.prefix: (cls, _reply_pattern(cls)) for cls in REPLY_TYPES}
+
+
+def parse_reply(line: bytes | bytearray | str) -> Reply:
+    """Parse one device -> host line; never raises on any content.
+
+    ``line`` may carry its terminator; trailing spaces and tabs are ignored. Lines that do not
+    start with ``#`` are :class:`TextLine`; ``#`` lines that do not match a known reply are
+    :class:`BadReply`. Bytes outside ASCII are kept as backslash escapes in the text.
+    """
+    if isinstance(line, (bytes, bytearray, memoryview)):
+        text = _strip_terminator(bytes(line)).decode("ascii", errors="backslashreplace")
+    elif isinstance(line, str):
+        text = line[:-1] if line.endswith("\n") else line
+        text = text[:-1] if text.endswith("\r") else text
+    else:
+        return BadReply(repr(line), f"not a line: {type(line).__name__}")
+    text = text.rstrip(_WS)
+    if not text.startswith("#"):
+        return TextLine(text)
+    kind = text[1:2]
+    entry = _REPLIES.get(kind)
+    if entry is None:
+        return BadReply(text, "unknown reply")
+    cls, pattern = entry
+    m = pattern.fullmatch(text)
+    if m is None:
+        return BadReply(text, f"malformed #{kind} reply")
+    groups = iter(m.groups())
+    try:
+        kwargs = {}
+        for f in cls.spec.fields:
+            items = tuple(next(groups) for _ in range(f.count))
+            kwargs[f.attr] = f.default if f.optional and items[0] is None \
+                else f.from_wire(items)
+        return cls(**kwargs)
+    except ValueError as exc:  # out-of-range numbers, unknown state, non-printable message
+        return BadReply(text, str(exc))
+
+
+def format_reply(reply: Reply) -> str:
+    """The wire text of a reply, without terminator (integers rounded, ties to even)."""
+    if isinstance(reply, (TextLine, BadReply)):
+        return escape_text(reply.text)
+    spec = getattr(type(reply), "spec", None)
+    if not isinstance(reply, Reply) or spec is None:
+        raise TypeError(f"not a protocol reply: {reply!r}")
+    return "#" + spec.prefix + _format(spec, reply)
+
+
+def encode_reply(reply: Reply) -> bytes:
+    """The bytes the device writes for a reply: its text and ``\\n``."""
+    return format_reply(reply).encode("ascii") + b"\n"
+
+
+def command_from_event(event: SplitEvent) -> Command | ErrorReply | None:
+    """The device's view of a splitter event: a command, the error line to print, or None.
+
+    None is returned for flow-control bytes (nothing to do). Never raises.
+    """
+    if isinstance(event, RawLine):
+        return parse_command(event.data)
+    if isinstance(event, OverlongLine):
+        head = escape_text(event.head.decode("latin-1"))
+        return ErrorReply._fit(
+            ErrorCode.LINE_TOO_LONG,
+            f'line of {event.n_bytes} bytes exceeds {MAX_LINE_BYTES} in "{head}..."',
+        )
+    return None
+

@@ -15,7 +15,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("spmctl.kinematics",),
     ("spmctl.trajectory",),
     ("spmctl.estimation", "spmctl.control", "spmctl.twin", "spmctl.runfolder"),
-    ("spmctl.analysis",),
+    ("spmctl.analysis", "spmctl.cueing"),
     ("spmctl.calibration",),
     ("spmctl.protocol",),
     ("spmctl.device",),

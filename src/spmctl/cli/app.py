@@ -21,6 +21,7 @@ def main() -> None:
 # one place a layer imports upward-looking modules of its own package (see spmctl.layers).
 from spmctl.cli import analyze  # noqa: E402,F401
 from spmctl.cli import calibrate  # noqa: E402,F401
+from spmctl.cli import cue  # noqa: E402,F401
 from spmctl.cli import design  # noqa: E402,F401
 from spmctl.cli import device  # noqa: E402,F401
 from spmctl.cli import estimation  # noqa: E402,F401

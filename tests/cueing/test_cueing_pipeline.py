@@ -67,10 +67,13 @@ def test_every_manoeuvre_stays_within_the_device(name, prof, mode):
     assert len(res.trajectory) == len(res.vehicle)
 
 
-@pytest.mark.parametrize("name", ["braking-0.5g", "braking-0.8g", "lane-change"])
-def test_mpc_beats_classical(name):
-    c = _cue(name, "brake-controller", "classical").fidelity.force_rmse
-    m = _cue(name, "brake-controller", "mpc").fidelity.force_rmse
+@pytest.mark.parametrize("name,prof", [("braking-0.5g", "brake-controller"),
+                                       ("braking-0.8g", "brake-controller"),
+                                       ("lane-change", "brake-controller"),
+                                       ("braking-0.5g", "rider"), ("braking-0.8g", "rider")])
+def test_mpc_beats_classical(name, prof):
+    c = _cue(name, prof, "classical").fidelity.force_rmse
+    m = _cue(name, prof, "mpc").fidelity.force_rmse
     assert m <= 0.8 * c, (m / GRAVITY, c / GRAVITY)
 
 

@@ -31,7 +31,10 @@ from spmctl.twin.settings import GRAVITY
 __all__ = ["optimal"]
 
 RHO = 2.0
-"""ADMM penalty (dimensionless: the cost's weight on force error is 1)."""
+"""ADMM penalty on the workspace copy (dimensionless: the cost's weight on force error is 1)."""
+RHO_RATE = 500.0
+"""ADMM penalty on the rate copy (the per-tick change is ~1/50 of the force: a larger penalty
+balances the two residuals)."""
 MAX_ITER = 600
 TOL = 1e-4
 """Stop when the primal residual (m/s², max over samples) is below this."""
@@ -91,7 +94,8 @@ def optimal(veh: VehicleMotion, prof: CueingProfile, env: DeviceEnvelope, dt: fl
     d2 = sp.diags([np.ones(n - 2), -2 * np.ones(n - 2), np.ones(n - 2)], [0, 1, 2],
                   shape=(n - 2, n), format="csc") if n > 2 else sp.csc_matrix((0, n))
     eye = sp.identity(n, format="csc")
-    lhs = (eye * (1.0 + RHO) + prof.smooth_weight * (d2.T @ d2) + RHO * (d1.T @ d1)).tocsc()
+    lhs = (eye * (1.0 + RHO) + prof.smooth_weight * (d2.T @ d2)
+           + RHO_RATE * (d1.T @ d1)).tocsc()
     solve = splu(lhs).solve
     z1 = _project_workspace(r, env, mount)
     u = z1.copy()
@@ -100,7 +104,7 @@ def optimal(veh: VehicleMotion, prof: CueingProfile, env: DeviceEnvelope, dt: fl
     y2 = np.zeros_like(z2)
     it, res = 0, float("inf")
     for it in range(1, MAX_ITER + 1):
-        u = solve(r + RHO * (z1 - y1) + RHO * np.asarray(d1.T @ (z2 - y2)))
+        u = solve(r + RHO * (z1 - y1) + RHO_RATE * np.asarray(d1.T @ (z2 - y2)))
         du = np.asarray(d1 @ u)
         if it == 1 or it % 25 == 0:
             radius = _rate_radius(z1, env, mount, rate, dt)
@@ -118,5 +122,5 @@ def optimal(veh: VehicleMotion, prof: CueingProfile, env: DeviceEnvelope, dt: fl
     cap = GRAVITY * np.sin(np.maximum(env.tilt_limit(az), 0.0))
     at_tilt = np.linalg.norm(z1, axis=1) >= cap - 1e-3
     at_rate = np.zeros(n, bool)
-    at_rate[1:] = np.linalg.norm(np.diff(z1, axis=0), axis=1) >= radius - 1e-3
+    at_rate[1:] = np.linalg.norm(np.diff(z1, axis=0), axis=1) >= 0.99 * radius
     return z1, extra, info, np.column_stack([at_tilt, at_rate])

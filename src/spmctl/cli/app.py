@@ -27,3 +27,4 @@ from spmctl.cli import device  # noqa: E402,F401
 from spmctl.cli import estimation  # noqa: E402,F401
 from spmctl.cli import run  # noqa: E402,F401
 from spmctl.cli import simulate  # noqa: E402,F401
+from spmctl.cli import sweep  # noqa: E402,F401

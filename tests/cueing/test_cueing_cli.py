@@ -53,6 +53,7 @@ def test_cue_bad_input_one_line_and_old_output_kept(tmp_path):
         ["--manoeuvre", "turn", "--out", str(out), "--profile", "pilot"],
         ["--manoeuvre", "turn", "--out", str(out), "--mode", "fuzzy"],
         ["--manoeuvre", "turn", "--out", str(tmp_path / "no" / "dir.csv")],
+        [str(out), "--out", str(out)],
     ]
     for args in cases:
         r = runner.invoke(app, ["cue", *args])

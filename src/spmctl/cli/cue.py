@@ -46,6 +46,8 @@ def cue_cmd(
     if (vehicle is None) == (manoeuvre_name is None):
         raise typer.BadParameter("give a recording file or --manoeuvre (one of them)",
                                  param_hint="VEHICLE/--manoeuvre")
+    if vehicle is not None and out.resolve() == vehicle.resolve():
+        raise typer.BadParameter("the output would overwrite the recording", param_hint="--out")
     if out.exists() and out.is_dir():
         raise typer.BadParameter(f"{out} is a folder; give a file name", param_hint="--out")
     if report is not None and report.exists() and not report.is_dir():

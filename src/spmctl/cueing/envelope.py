@@ -193,9 +193,10 @@ class DeviceEnvelope:
         """Follow the actuator angles ``theta_des`` (N, 3) tick by tick within the rate and
         rate-change limits, starting at rest at ``theta0`` (default the first sample).
 
-        Each tick's step is scaled as a whole (the platform turns about the same axis) so
-        that no actuator's rate or change of rate exceeds its limit. Returns (theta (N, 3),
-        rate_limited (N,) bool, accel_limited (N,) bool)."""
+        Each tick's change of rate is scaled as a whole (the largest share of it that keeps
+        every actuator within its rate and rate-change limits), so the limits hold exactly and
+        a demand within them is followed exactly. Returns (theta (N, 3), rate_limited (N,)
+        bool, accel_limited (N,) bool)."""
         th = np.asarray(theta_des, dtype=float)
         out = np.empty_like(th)
         rate_hit = np.zeros(len(th), bool)
@@ -204,21 +205,21 @@ class DeviceEnvelope:
         cur = (th[0] if theta0 is None else np.asarray(theta0, float)).tolist()
         vel = [0.0, 0.0, 0.0]
         for k in range(len(th)):
-            want = [(th[k, i] - cur[i]) / dt for i in range(3)]
-            dv = [want[i] - vel[i] for i in range(3)]
+            dv = [(th[k, i] - cur[i]) / dt - vel[i] for i in range(3)]
+            # the largest share s of the change dv with |dv s| <= dvmax and |vel + dv s| <= vmax
             peak = max(abs(dv[0]), abs(dv[1]), abs(dv[2]))
+            s = 1.0
             if peak > dvmax:
                 s = dvmax / peak
-                dv = [x * s for x in dv]
                 acc_hit[k] = True
-            v = [vel[i] + dv[i] for i in range(3)]
-            peak = max(abs(v[0]), abs(v[1]), abs(v[2]))
-            if peak > vmax:
-                s = vmax / peak
-                v = [x * s for x in v]
-                rate_hit[k] = True
-            cur = [cur[i] + v[i] * dt for i in range(3)]
-            vel = v
+            for i in range(3):
+                if dv[i] * s + vel[i] > vmax:
+                    s, rate_hit[k] = (vmax - vel[i]) / dv[i], True
+                elif dv[i] * s + vel[i] < -vmax:
+                    s, rate_hit[k] = (-vmax - vel[i]) / dv[i], True
+            s = max(s, 0.0)
+            vel = [vel[i] + dv[i] * s for i in range(3)]
+            cur = [cur[i] + vel[i] * dt for i in range(3)]
             out[k] = cur
         return out, rate_hit, acc_hit
 

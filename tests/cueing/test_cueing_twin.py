@@ -54,6 +54,7 @@ def test_sustained_braking_on_the_twin(tmp_path, mode):
     assert sel.sum() > 800  # ~4 s of 208 Hz samples
     fx_veh = np.interp(t[sel], veh.t - veh.t[0], veh.specific_force[:, 0])
     err = np.abs(fx_obj[sel] - fx_veh) / GRAVITY
+    print(f"twin {mode}: max |error| {err.max():.4f} g at t={t[sel][np.argmax(err)]:.3f}, mean {err.mean():.4f}, p99 {np.percentile(err, 99):.4f}, median felt {np.median(fx_obj[sel]) / GRAVITY:.4f} g")
     assert err.max() < 0.05, err.max()
     # and it is a real braking cue, not a coincidence: ~0.5 g felt
     assert abs(np.median(fx_obj[sel]) / GRAVITY + 0.5) < 0.05

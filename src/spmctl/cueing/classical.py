@@ -31,6 +31,8 @@ from spmctl.twin.settings import GRAVITY
 __all__ = ["Cue", "target_force", "rotational_channel", "platform_rotation", "limit_tilt_rate",
            "classical", "finish", "LIMIT_KINDS"]
 
+REST_RATE = 1e-5
+"""Rates (rad/s) below this are written as 0 (a microstep is 1.5e-3 rad)."""
 LIMIT_KINDS = ("tilt", "tilt_rate", "actuator_rate", "actuator_accel")
 """The limits whose activity a cue reports, in this order."""
 
@@ -167,6 +169,9 @@ def finish(name: str, t: np.ndarray, rot: Rotation, tilt_rate_hit: np.ndarray,
     ypr = ypr_from_rotation(final)
     ypr[:, 0] = np.unwrap(ypr[:, 0])
     rate = np.gradient(ypr, t, axis=0)
+    # a filter's tail asks for a hundredth of a microstep per second: play it as rest, or an
+    # open-loop player reverses its steppers on rounding noise
+    rate[np.abs(rate) < REST_RATE] = 0.0
     traj = Trajectory(name, t, ypr, rate)
     check = env.require(traj.rotation, omega_from_ypr_rate(ypr, rate), dt)
     active = np.column_stack([tilt_hit, tilt_rate_hit, rate_hit, acc_hit])

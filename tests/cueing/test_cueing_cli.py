@@ -57,9 +57,7 @@ def test_cue_bad_input_one_line_and_old_output_kept(tmp_path):
     ]
     for args in cases:
         r = runner.invoke(app, ["cue", *args])
-        assert r.exit_code != 0, args
-        assert "Traceback" not in r.output
+        assert r.exit_code == 2, args
+        lines = [x for x in r.output.splitlines() if x.strip()]
+        assert len(lines) == 1 and lines[0].startswith("Error:"), (args, r.output)
         assert out.read_text() == "old\n"
-    r = runner.invoke(app, ["cue", str(bad), "--out", str(out)])
-    lines = [x for x in r.output.splitlines() if x.strip()]
-    assert len(lines) == 1 and lines[0].startswith("Error:")

@@ -40,18 +40,20 @@ def cue_cmd(
     from spmctl.cueing import MODES, cue, load_profile, manoeuvre, profile, read_vehicle_csv
     from spmctl.cueing import write_trajectory_csv
 
+    def fail(msg: str):
+        typer.echo(f"Error: {msg}", err=True)
+        raise typer.Exit(code=2)
+
     if mode not in MODES:
-        raise typer.BadParameter(f"{mode!r} is not one of {', '.join(MODES)}",
-                                 param_hint="--mode")
+        fail(f"--mode {mode!r} is not one of {', '.join(MODES)}")
     if (vehicle is None) == (manoeuvre_name is None):
-        raise typer.BadParameter("give a recording file or --manoeuvre (one of them)",
-                                 param_hint="VEHICLE/--manoeuvre")
+        fail("give a recording file or --manoeuvre (one of them)")
     if vehicle is not None and out.resolve() == vehicle.resolve():
-        raise typer.BadParameter("the output would overwrite the recording", param_hint="--out")
+        fail("--out would overwrite the recording")
     if out.exists() and out.is_dir():
-        raise typer.BadParameter(f"{out} is a folder; give a file name", param_hint="--out")
+        fail(f"--out {out} is a folder; give a file name")
     if report is not None and report.exists() and not report.is_dir():
-        raise typer.BadParameter(f"{report} exists and is not a folder", param_hint="--report")
+        fail(f"--report {report} exists and is not a folder")
     try:
         prof = profile(profile_name)
         if profile_file is not None:
@@ -65,8 +67,7 @@ def cue_cmd(
             other = cue(veh, prof, next(m for m in MODES if m != mode))
             files = res.write_report(report, others=(other.fidelity,))
     except SpmError as exc:
-        typer.echo(f"Error: {exc}", err=True)
-        raise typer.Exit(code=2) from None
+        fail(str(exc))
     summary = res.to_dict()
     summary["out"] = str(out)
     summary["report_files"] = [str(f) for f in files]

@@ -229,7 +229,7 @@ def calibrate_twin(hardware, seed: int, folder, duration_s: float | None = None)
     """The suite's calibration of one built device: record the calibration session (our
     firmware, open loop, the calibration sweep) into ``folder`` and identify the device from
     its host recording and motion capture only. Returns the ``Calibration``."""
-    from spmctl.kinematics.calibration import calibrate_session
+    from spmctl.calibration import calibrate_session
 
     folder = Path(folder)
     run_twin_session(hardware, "spmctl", "open", CALIBRATION_TRIAL, seed, folder,

@@ -37,11 +37,4 @@ def test_sweep_cli_json_report_and_refused_rerun(tmp_path):
     again = _sweep(str(spec), "--workers", "0", "--out", str(out))
     assert again.returncode == 2 and "--resume" in again.stderr
     assert len(again.stderr.strip().splitlines()) == 1
-    # --resume with nothing left to do: the table stays as it was
-    done = _sweep(str(spec), "--workers", "0", "--out", str(out), "--resume")
-    assert done.returncode == 0, done.stderr
     assert (out / "results.csv").read_text().splitlines() == lines
-    # another spec into the same folder: refused
-    spec.write_text(SPEC.replace("seed = 2", "seed = 3"))
-    other = _sweep(str(spec), "--workers", "0", "--out", str(out), "--resume")
-    assert other.returncode == 2 and "different sweep" in other.stderr

@@ -91,3 +91,17 @@ def test_report_files(tmp_path):
         assert (folder / name).stat().st_size > 0
     assert json.loads((folder / "summary.json").read_text())["name"] == "synthetic"
     assert len(summary["yield"]) == 4
+
+
+def test_geometry_table_against_the_closed_form_tilt_limit(tmp_path):
+    """The reachable tilt of a coaxial design is exactly beta - (180 - alpha1 - alpha2)
+    (docs/kinematics.md); the geometry report finds it for every point of the grid."""
+    spec = spec_from_dict({**SPEC, "builds": 2, "vary": {"mechanism.alpha1_deg": [45.0, 55.0],
+                                                         "mechanism.beta_deg": [95.0]}})
+    from spmctl.sweep.report import geometry_table
+
+    geo = geometry_table(spec)
+    assert list(geo.alpha1_deg) == [45.0, 55.0]
+    expected = geo.beta_deg - (180.0 - geo.alpha1_deg - geo.alpha2_deg)
+    np.testing.assert_allclose(geo.workspace_deg, expected, atol=0.06)
+    assert (geo.dexterous_deg <= geo.workspace_deg + 1e-9).all()

@@ -12,6 +12,7 @@ import sys
 import pandas as pd
 import pytest
 
+from spmctl.errors import ConfigError
 from spmctl.sweep import ResultStore, plan_sweep, read_results, run_sweep, spec_from_dict
 
 distributed = pytest.importorskip("distributed")
@@ -56,8 +57,11 @@ def baseline(plan, tmp_path_factory):
     with (out / "results.csv").open("a") as fh:
         fh.write(lines[1])               # a row twice
         fh.write(lines[2][: len(lines[2]) // 2])  # a torn write
-    with pytest.raises(Exception, match="--resume"):
+    with pytest.raises(ConfigError, match="--resume"):
         ResultStore(out, plan)
+    other = plan_sweep(spec_from_dict({**SPEC, "seed": 8}))
+    with pytest.raises(ConfigError, match="different sweep"):
+        ResultStore(out, other, resume=True)
     run, table = _sweep(plan, out, workers=0, resume=True)
     assert run.resumed == 3 and run.written == len(plan.row_keys) - 3
     return table
@@ -117,12 +121,8 @@ def hand_cluster():
     finally:
         for p in procs[::-1]:
             if p.poll() is None:
-                p.terminate()
-        for p in procs:
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
                 p.kill()
+            p.wait(10)
 
 
 def test_hand_started_cluster_same_table_even_when_a_worker_is_killed(baseline, plan, tmp_path,

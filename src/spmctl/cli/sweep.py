@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 
 from spmctl.cli.app import app
-from spmctl.errors import SpmError
+from spmctl.errors import ConfigError, SpmError
 
 _err = Console(stderr=True)
 
@@ -43,8 +43,7 @@ def sweep_cmd(
         plan = plan_sweep(spec)
         out = out or Path("runs/sweep") / spec.name
         if scheduler is not None and "://" not in scheduler:
-            raise typer.BadParameter(f"expected tcp://HOST:PORT, got {scheduler!r}",
-                                     param_hint="--scheduler")
+            raise ConfigError(f"--scheduler: expected tcp://HOST:PORT, got {scheduler!r}")
         store = ResultStore(out, plan, spec_path.read_text(), resume=resume)
     except SpmError as exc:
         _err.print(f"error: {exc}", markup=False, highlight=False, soft_wrap=True)

@@ -54,6 +54,14 @@ def _trim_partial_line(path: Path) -> None:
             fh.truncate(data.rfind(b"\n") + 1)
 
 
+def _has_rows(path: Path) -> bool:
+    """Whether a results file holds anything beyond its header."""
+    if not path.exists():
+        return False
+    with path.open("rb") as fh:
+        return len(fh.read(1 << 16).split(b"\n", 1)[-1].strip()) > 0
+
+
 class ResultStore:
     """Rows of one sweep in ``folder``. ``resume=False`` refuses a folder that already holds
     results; ``resume=True`` refuses one that holds another sweep's."""
@@ -75,7 +83,7 @@ class ResultStore:
                 meta = json.loads(meta_path.read_text())
             except (OSError, ValueError) as exc:
                 raise ConfigError(f"{meta_path}: unreadable ({exc})") from None
-            if not resume:
+            if not resume and (meta.get("digest") != digest or _has_rows(self.path)):
                 raise ConfigError(f"{self.folder} already holds a sweep; use --resume to "
                                   f"finish it or choose another --out")
             if meta.get("digest") != digest:

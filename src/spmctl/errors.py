@@ -37,3 +37,7 @@ class TrajectoryError(SpmError, ValueError):
     def __init__(self, message: str, index: int | None = None):
         super().__init__(message)
         self.index = index
+
+
+class PeripheralError(SpmError, RuntimeError):
+    """Firmware drove an emulated peripheral (register, bus) in a way its datasheet forbids."""

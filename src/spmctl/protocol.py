@@ -131,6 +131,7 @@ class ErrorCode(IntEnum):
     INVALID_STATE = 7
     OUT_OF_BOUNDS = 8
     FIFO_OVERFLOW = 9
+    DRIVE_FAULT = 10
 
 
 ERROR_DESCRIPTIONS: dict[ErrorCode, str] = {
@@ -143,6 +144,8 @@ ERROR_DESCRIPTIONS: dict[ErrorCode, str] = {
     ErrorCode.INVALID_STATE: "a valid command that the current state does not accept",
     ErrorCode.OUT_OF_BOUNDS: "a pose outside the workspace: motors disabled, state IDLE",
     ErrorCode.FIFO_OVERFLOW: "the command FIFO was full: the command was dropped",
+    ErrorCode.DRIVE_FAULT: "the step firmware stopped and disabled the motors (its fault "
+                           "code in the message): state IDLE",
 }
 """One line per error code, for the docs and for ``spmctl console``."""
 

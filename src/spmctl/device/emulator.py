@@ -95,12 +95,17 @@ class Emulator:
 def make_emulator(preset_name: str | TwinSettings = "realistic",
                   firmware: str | FirmwareVariant = "spmctl", seed: int = 0,
                   record: bool = True, start: str = "power_up",
-                  calibration=None) -> Emulator:
+                  calibration=None, board: bool = True) -> Emulator:
     """An emulated device: a twin of the hardware preset running a firmware variant.
 
     The firmware variant decides the step generator's behaviour (the seed's faulty one or not);
     everything else about the hardware comes from the preset. ``calibration`` (a
     ``Calibration`` or the path of its JSON file) is loaded into the firmware.
+
+    ``spmctl`` is the board firmware (framed link, ``spmctl.device.board_runtime``) unless
+    ``board=False``: then the device runs our firmware logic itself behind the text protocol
+    (the emulator-only model that the host-side driver, ``spmctl.host.hosted``, now runs on
+    the PC; kept for the state-machine tests).
     """
     settings = preset(preset_name) if isinstance(preset_name, str) else preset_name
     fw = get_variant(firmware) if isinstance(firmware, str) else firmware
@@ -112,6 +117,12 @@ def make_emulator(preset_name: str | TwinSettings = "realistic",
         # mounting *error* of the real part stays unknown to it
         fw = dataclasses.replace(fw, lever_arm_body_m=tuple(settings.imu.lever_arm_m))
     twin = DigitalTwin(settings, seed=seed, start=start, record=record)
+    if fw.name == "spmctl" and board:
+        # our firmware: the board's MicroPython source runs here; its control logic runs on
+        # the host (``spmctl.host.hosted``), which therefore takes the calibration
+        from spmctl.device.board_runtime import BoardDevice
+
+        return Emulator(twin, BoardDevice(twin))
     if calibration is not None and not hasattr(calibration, "model"):
         from spmctl.kinematics.calibration import Calibration
 

@@ -222,10 +222,15 @@ class Firmware:
         # actuator angles at that instant (the firmware knows the step rates it set)
         if not len(t):
             return self._yaw_from_actuators(theta) is not None
+        counts_at = getattr(self.hw, "step_counts_at", None)
         for k in range(len(t)):
             yaw = None
             if k == len(t) - 1:
-                theta_k = theta - self.speeds * self.step_angle * (t_now - t[k])
+                if counts_at is not None:  # the host knows the step schedule exactly
+                    theta_k = self.spm.actuator_origin + (counts_at(float(t[k])) -
+                                                          self.count_offset) * self.step_angle
+                else:
+                    theta_k = theta - self.speeds * self.step_angle * (t_now - t[k])
                 yaw = self._yaw_from_actuators(theta_k)
                 if yaw is None:
                     return False
@@ -237,7 +242,14 @@ class Firmware:
         # the filter's estimate is at the last sample: carry it to the tick with that rate
         bias = getattr(self.estimator, "bias", self.gyro_bias)
         lag = t_now - float(t[-1])
-        if lag > 0.0:
+        if lag > 0.0 and counts_at is not None:
+            # a host plans slots ahead of the samples: carry the estimate over the lag by the
+            # motion the kinematics give for the steps scheduled in between
+            then = self._pose_guess
+            if self._yaw_from_actuators(theta) is None:
+                return False
+            self.estimate = self._pose_guess * then.inv() * self.estimate
+        elif lag > 0.0:
             self.estimate = self.estimate * Rotation.from_rotvec((gyro[-1] - bias) * lag)
         return True
 
@@ -264,6 +276,14 @@ class Firmware:
         self.state = P.DeviceState.IDLE
         self.homing = None
         self.print(P.out_of_bounds_error())
+
+    def drive_fault(self, message: str) -> None:
+        """The step drive stopped by itself (the board firmware's safety): IDLE, motors off."""
+        self.speeds = np.zeros(3)
+        self.motors_on = False
+        self.state = P.DeviceState.IDLE
+        self.homing = None
+        self.print(P.ErrorReply.make(P.ErrorCode.DRIVE_FAULT, message))
 
     # ------------------------------------------------------------------ commands
     def execute(self, cmd: P.Command) -> None:

@@ -194,7 +194,7 @@ class Session:
             text = P.format_reply(reply)
             self.result.errors.append(text)
             if reply.code in (P.ErrorCode.OUT_OF_BOUNDS, P.ErrorCode.FIFO_OVERFLOW,
-                              P.ErrorCode.INVALID_STATE):
+                              P.ErrorCode.INVALID_STATE, P.ErrorCode.DRIVE_FAULT):
                 self.stop_error = text
 
     def query_clock(self) -> None:

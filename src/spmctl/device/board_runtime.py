@@ -1,0 +1,158 @@
+"""Run the board firmware's own source (``spmctl/device/board/*.py``) under CPython.
+
+The MicroPython modules are executed as they are, each emulator with its own copy, against
+stand-ins for what MicroPython provides: ``micropython`` (``const``, the ``viper`` and
+``native`` decorators, ``kbd_intr``), ``time`` (``ticks_us`` on the twin's MCU clock, wrapping
+like MicroPython's at 2**30), ``machine.mem32`` (``nrf52_model.RegisterFile``), ``machine.I2C``
+(``lsm6dso_model.I2cBus``) and ``uctypes.addressof`` (``nrf52_model.Ram``). ``BoardDevice``
+plugs the result into ``spmctl.device.emulator.Emulator``: its PWM starts become the twin's
+step rates, its ENABLE pin the twin's driver power, its FIFO the twin's IMU samples.
+"""
+
+from __future__ import annotations
+
+import builtins
+import math
+import types
+from pathlib import Path
+
+import numpy as np
+
+from spmctl.device.lsm6dso_model import I2cBus, Lsm6dsoModel
+from spmctl.device.nrf52_model import Ram, RegisterFile
+from spmctl.errors import PeripheralError
+
+__all__ = ["BOARD_DIR", "BOARD_MODULES", "board_files", "load_board", "BoardDevice"]
+
+BOARD_DIR = Path(__file__).with_name("board")
+"""Where the firmware's MicroPython sources live (installed as package data)."""
+BOARD_MODULES = ("spm_regs", "spm_board", "spm_link", "spm_imu", "spm_steps", "spm_fw",
+                 "spm_app")
+"""The firmware's modules in import order (``main.py`` and ``boot.py`` come on top)."""
+TICKS_PERIOD = 1 << 30
+
+
+def board_files() -> list[Path]:
+    """Every file ``spmctl flash`` copies to the board."""
+    return [BOARD_DIR / f"{m}.py" for m in BOARD_MODULES] + [BOARD_DIR / "boot.py",
+                                                             BOARD_DIR / "main.py"]
+
+
+def _identity(f=None, *args, **kwargs):
+    return f if callable(f) else _identity
+
+
+def micropython_module() -> types.ModuleType:
+    m = types.ModuleType("micropython")
+    m.const = lambda x: x
+    m.viper = m.native = _identity
+    m.kbd_intr = lambda c: None
+    m.heap_lock = m.heap_unlock = lambda: 0
+    return m
+
+
+def ticks_module(clock) -> types.ModuleType:
+    """MicroPython's ticks on ``clock()`` (device seconds)."""
+    t = types.ModuleType("time")
+    t.ticks_us = lambda: int(math.floor(clock() * 1e6 + 1e-6)) % TICKS_PERIOD
+    t.ticks_add = lambda a, b: (a + b) % TICKS_PERIOD
+    t.ticks_diff = lambda a, b: ((a - b + TICKS_PERIOD // 2) % TICKS_PERIOD) - TICKS_PERIOD // 2
+    t.sleep_ms = lambda ms: None
+    return t
+
+
+def load_board(standins: dict[str, types.ModuleType], names=BOARD_MODULES[:-1]) -> dict:
+    """Execute the board modules (a fresh copy) with ``standins`` for MicroPython's modules;
+    returns {name: module}."""
+    loaded: dict[str, types.ModuleType] = {}
+    real_import = builtins.__import__
+
+    def _import(name, globals=None, locals=None, fromlist=(), level=0):
+        if name in loaded:
+            return loaded[name]
+        if name in standins:
+            return standins[name]
+        if name in ("struct", "array", "gc", "sys"):
+            return real_import(name, globals, locals, fromlist, level)
+        raise ImportError(f"the board firmware imports {name!r}, which has no stand-in")
+
+    env = dict(vars(builtins))
+    env["__import__"] = _import
+    env.update(ptr8=object, ptr16=object, ptr32=object, uint=int)
+    for name in names:
+        path = BOARD_DIR / f"{name}.py"
+        mod = types.ModuleType(name)
+        mod.__file__ = str(path)
+        mod.__dict__["__builtins__"] = env
+        loaded[name] = mod
+        exec(compile(path.read_text(), str(path), "exec"), mod.__dict__)
+    return loaded
+
+
+class BoardDevice:
+    """The board firmware on a twin: ``receive``, ``tick`` (one slot), ``take_output``.
+
+    ``clock`` (set by the emulator) reads the MCU clock (s) between slots.
+    """
+
+    def __init__(self, twin):
+        self.twin = twin
+        self.clock = twin.mcu_time_s
+        self.ram = Ram()
+        self.mem = RegisterFile(lambda: self.clock(), self._pwm_started, self.ram)
+        self.imu = Lsm6dsoModel(twin.read_imu, twin.settings.imu.odr_hz)
+        self.ticks = ticks_module(lambda: self.clock())
+        mods = load_board({"micropython": micropython_module(), "time": self.ticks})
+        self.modules = mods
+        self.board = mods["spm_board"]
+        self._out = bytearray()
+        self._steps = np.zeros(3)
+        self._driving = False
+        self.fw = mods["spm_fw"].Firmware(self.mem, I2cBus(self.imu), self.ticks,
+                                          self.ram.addressof, self._write)
+        self.fw.start()
+
+    # ------------------------------------------------------------------ emulator interface
+    def _write(self, view) -> None:
+        self._out += bytes(view)
+
+    def receive(self, data: bytes) -> None:
+        for k in range(0, len(data), 128):
+            chunk = data[k:k + 128]
+            self.fw.feed(chunk, len(chunk))
+            self._sync_enable()
+
+    def take_output(self) -> bytes:
+        out = bytes(self._out)
+        self._out.clear()
+        return out
+
+    def tick(self) -> None:
+        self._steps[:] = 0.0
+        self.fw.slot()
+        self._sync_enable()
+        if self.twin.motors_enabled:
+            self.twin.set_speeds(self._steps / (self.board.SLOT_US * 1e-6))
+
+    # ------------------------------------------------------------------ pins -> twin
+    def _pin(self, port_pin) -> bool:
+        port, pin = port_pin
+        return self.mem.gpio[port].level(pin)
+
+    def _sync_enable(self) -> None:
+        on = not self._pin(self.board.ENABLE_PIN) and bool(
+            self.mem.gpio[self.board.ENABLE_PIN[0]].dir >> self.board.ENABLE_PIN[1] & 1)
+        if on and not self.twin.motors_enabled:
+            self.twin.enable_motors()
+        elif not on and self.twin.motors_enabled:
+            self.twin.disable_motors()
+
+    def _pwm_started(self, index: int, pulses: int, period_s: float) -> None:
+        if index > 2:
+            return
+        pin = self.mem.pwm[index].psel()
+        if pin != tuple(self.board.STEP_PINS[index]):
+            raise PeripheralError(f"PWM{index} drives P{pin} but STEP {index} is wired to "
+                               f"P{self.board.STEP_PINS[index]}")
+        forward = self._pin(self.board.DIR_PINS[index])
+        self._steps[index] = pulses if forward else -pulses

@@ -1,0 +1,155 @@
+"""Stand-in for ``machine.I2C`` with an LSM6DSO on it, fed by the twin's IMU.
+
+Registers and scales from the LSM6DSO datasheet DS12140 ([DS]) and application note AN5192
+([AN]): WHO_AM_I 0x0F = 0x6C; CTRL1_XL 0x10 / CTRL2_G 0x11 (ODR bits 7:4, full scale bits 3:2);
+CTRL3_C 0x12 (BDU, IF_INC, SW_RESET); FIFO_CTRL3 0x09 (batch rates), FIFO_CTRL4 0x0A (mode);
+FIFO_STATUS1/2 0x3A/0x3B (DIFF_FIFO, FIFO_OVR_IA bit 6); FIFO_DATA_OUT_TAG 0x78 and X/Y/Z
+0x79-0x7E, the address wrapping back to 0x78 in a burst [AN 9]. A FIFO word is a tag byte
+(TAG_SENSOR bits 7:3: 0x01 gyroscope, 0x02 accelerometer; TAG_CNT bits 2:1; parity bit 0 makes
+the byte's bit count even, as modelled here) and three little-endian int16.
+
+Samples come from the twin (``read_imu``) in its units (rad/s, m/s^2) and are written as the
+part would: scaled by the configured full scale's sensitivity [DS table 2], rounded and clipped
+to int16. The model refuses a configuration the twin cannot produce (another output data rate).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from spmctl.errors import PeripheralError
+from spmctl.twin.settings import GRAVITY as STANDARD_G
+
+__all__ = ["Lsm6dsoModel", "I2cBus", "ODR_CODES", "decode_fifo_words"]
+
+ADDRESS = 0x6A
+ODR_CODES = {1: 12.5, 2: 26.0, 3: 52.0, 4: 104.0, 5: 208.0, 6: 416.0, 7: 833.0, 8: 1666.0,
+             9: 3332.0, 10: 6664.0}
+"""ODR_XL / ODR_G / BDR codes (bits 7:4 or 3:0) -> Hz [DS 9.3, 9.15, 9.16]."""
+ACCEL_G_PER_LSB = {0: 0.061e-3, 2: 0.122e-3, 3: 0.244e-3, 1: 0.488e-3}
+"""FS_XL code -> g/LSB: 00 ±2 g, 10 ±4 g, 11 ±8 g, 01 ±16 g [DS table 2, 9.15]."""
+GYRO_DPS_PER_LSB = {0: 8.75e-3, 1: 17.5e-3, 2: 35e-3, 3: 70e-3}
+"""FS_G code -> dps/LSB: 00 ±250, 01 ±500, 10 ±1000, 11 ±2000 dps [DS table 2, 9.16]."""
+FIFO_WORDS = 512
+TAG_GYRO, TAG_ACCEL = 0x01, 0x02
+
+
+def _tag_byte(sensor: int, cnt: int) -> int:
+    b = (sensor << 3) | ((cnt & 3) << 1)
+    return b | (bin(b).count("1") & 1)
+
+
+def decode_fifo_words(raw: bytes) -> list[tuple[int, int, tuple[int, int, int]]]:
+    """(sensor tag, TAG_CNT, (x, y, z) raw int16) of each 7-byte FIFO word."""
+    out = []
+    for k in range(0, len(raw) - len(raw) % 7, 7):
+        tag = raw[k]
+        xyz = tuple(int.from_bytes(raw[k + 1 + 2 * a:k + 3 + 2 * a], "little", signed=True)
+                    for a in range(3))
+        out.append((tag >> 3, (tag >> 1) & 3, xyz))
+    return out
+
+
+class Lsm6dsoModel:
+    """The part's registers and FIFO. ``source()`` returns the twin's new ``ImuSamples``."""
+
+    def __init__(self, source, nominal_odr_hz: float):
+        self.source = source
+        self.nominal_odr_hz = float(nominal_odr_hz)
+        self.reset()
+        self.words_written = 0
+        self.overruns = 0
+
+    def reset(self) -> None:
+        self.reg = bytearray(128)
+        self.reg[0x0F] = 0x6C
+        self.reg[0x12] = 0x04  # CTRL3_C reset value: IF_INC = 1 [DS 9.17]
+        self.fifo: list[bytes] = []
+        self.overrun = False
+        self.cnt = 0
+
+    def _check_config(self) -> None:
+        r = self.reg
+        odr_xl, odr_g = r[0x10] >> 4, r[0x11] >> 4
+        bdr_xl, bdr_g = r[0x09] & 0xF, r[0x09] >> 4
+        for name, code in (("ODR_XL", odr_xl), ("ODR_G", odr_g), ("BDR_XL", bdr_xl),
+                           ("BDR_GY", bdr_g)):
+            hz = ODR_CODES.get(code)
+            if hz is None or not math.isclose(hz, self.nominal_odr_hz):
+                raise PeripheralError(f"LSM6DSO {name} code {code} ({hz} Hz): the twin's IMU "
+                                      f"runs at {self.nominal_odr_hz:g} Hz")
+
+    def _fill(self) -> None:
+        samples = self.source()
+        if self.reg[0x0A] & 0x7 != 0x6:  # not continuous mode: nothing is batched
+            return
+        if len(samples) == 0:
+            return
+        self._check_config()
+        r = self.reg
+        a_lsb = ACCEL_G_PER_LSB[(r[0x10] >> 2) & 3] * STANDARD_G
+        g_lsb = math.radians(GYRO_DPS_PER_LSB[(r[0x11] >> 2) & 3])
+        gyro = np.clip(np.rint(samples.gyro / g_lsb), -32768, 32767).astype("<i2")
+        accel = np.clip(np.rint(samples.accel / a_lsb), -32768, 32767).astype("<i2")
+        for g, a in zip(gyro, accel):
+            self.fifo.append(bytes([_tag_byte(TAG_GYRO, self.cnt)]) + g.tobytes())
+            self.fifo.append(bytes([_tag_byte(TAG_ACCEL, self.cnt)]) + a.tobytes())
+            self.cnt = (self.cnt + 1) & 3
+        if len(self.fifo) > FIFO_WORDS:
+            del self.fifo[:len(self.fifo) - FIFO_WORDS]
+            self.overrun = True
+            self.overruns += 1
+
+    def write(self, reg: int, data: bytes) -> None:
+        if len(data) != 1:
+            raise PeripheralError("the firmware writes LSM6DSO registers one at a time")
+        if reg in (0x0F, 0x3A, 0x3B) or reg >= 0x78:
+            raise PeripheralError(f"LSM6DSO register {reg:#04x} is read-only [DS 8]")
+        if reg == 0x12 and data[0] & 0x01:
+            self.reset()
+            return
+        self.reg[reg] = data[0]
+
+    def read(self, reg: int, n: int) -> bytes:
+        if reg == 0x3A:
+            self._fill()
+            d = len(self.fifo)
+            status2 = (d >> 8 & 0x03) | (0x40 if self.overrun else 0)
+            self.overrun = False
+            return bytes([d & 0xFF, status2])[:n]
+        if reg == 0x78:
+            if n % 7:
+                raise PeripheralError(f"FIFO burst of {n} bytes: words are 7 bytes [AN 9]")
+            if n > 7 and not self.reg[0x12] & 0x04:
+                raise PeripheralError("FIFO burst without IF_INC (CTRL3_C bit 2) [DS 9.17]")
+            if n // 7 > len(self.fifo):
+                raise PeripheralError(f"FIFO burst of {n // 7} words, {len(self.fifo)} waiting")
+            words, self.fifo = self.fifo[:n // 7], self.fifo[n // 7:]
+            self.words_written += len(words)
+            return b"".join(words)
+        if reg + n > 0x80:
+            raise PeripheralError(f"LSM6DSO read past the register map at {reg:#04x}")
+        return bytes(self.reg[reg:reg + n])
+
+
+class I2cBus:
+    """``machine.I2C`` with one device: ``readfrom_mem_into``, ``writeto_mem``."""
+
+    def __init__(self, device: Lsm6dsoModel, address: int = ADDRESS):
+        self.device = device
+        self.address = address
+
+    def _check(self, addr: int) -> None:
+        if addr != self.address:
+            raise OSError(19, f"no I2C device at {addr:#04x} (ENODEV)")
+
+    def readfrom_mem_into(self, addr: int, memaddr: int, buf) -> None:
+        self._check(addr)
+        view = memoryview(buf).cast("B")
+        view[:] = self.device.read(memaddr, len(view))
+
+    def writeto_mem(self, addr: int, memaddr: int, buf) -> None:
+        self._check(addr)
+        self.device.write(memaddr, bytes(buf))

@@ -1,0 +1,224 @@
+"""Stand-ins for the nRF52840 peripherals the board firmware drives through ``machine.mem32``.
+
+Models built from the nRF52840 Product Specification v1.7 ([PS]): the PWM (6.17: COUNTERTOP,
+PRESCALER, DECODER, SEQ[0].PTR/CNT/REFRESH/ENDDELAY, PSEL.OUT, TASKS_SEQSTART[0], TASKS_STOP,
+EVENTS_SEQEND[0]) and the GPIO ports (6.9: OUTSET, OUTCLR, DIRSET). Every write is checked:
+an address no model owns, a value out of a field's range, a start with the PWM disabled or its
+pin disconnected, a sequence pointer outside RAM or past the end of its buffer, or a sequence
+whose last value still pulses (the PWM repeats its last value after the end, [PS 6.17.2]:
+the motor would never stop) raise ``PeripheralError``. ``uctypes.addressof`` is modelled by
+``Ram``: buffers get addresses in the nRF52840's data RAM (0x20000000, [PS 4.2.3]) and the PWM's
+EasyDMA reads them from there.
+"""
+
+from __future__ import annotations
+
+import struct
+
+from spmctl.errors import PeripheralError
+
+__all__ = ["Ram", "Gpio", "Pwm", "RegisterFile", "PWM_BASES", "GPIO_BASES"]
+
+PWM_BASES = (0x4001C000, 0x40021000, 0x40022000, 0x4002D000)
+"""PWM0..PWM3 base addresses [PS 4.2.4]."""
+GPIO_BASES = (0x50000000, 0x50000300)
+"""P0, P1 base addresses [PS 4.2.4]."""
+RAM_BASE = 0x20000000
+RAM_BYTES = 256 * 1024
+PWM_CLOCK_HZ = 16_000_000
+
+_PWM_REGS = {  # offset: (name, largest value)  [PS 6.17.5]
+    0x004: ("TASKS_STOP", 1), 0x008: ("TASKS_SEQSTART0", 1), 0x00C: ("TASKS_SEQSTART1", 1),
+    0x104: ("EVENTS_STOPPED", 1), 0x110: ("EVENTS_SEQEND0", 1), 0x114: ("EVENTS_SEQEND1", 1),
+    0x200: ("SHORTS", 0x1F), 0x500: ("ENABLE", 1), 0x504: ("MODE", 1),
+    0x508: ("COUNTERTOP", 32767), 0x50C: ("PRESCALER", 7), 0x510: ("DECODER", 0x103),
+    0x514: ("LOOP", 0xFFFF), 0x520: ("SEQ0_PTR", 0xFFFFFFFF), 0x524: ("SEQ0_CNT", 0x7FFF),
+    0x528: ("SEQ0_REFRESH", 0xFFFFFF), 0x52C: ("SEQ0_ENDDELAY", 0xFFFFFF),
+    0x560: ("PSEL_OUT0", 0xFFFFFFFF), 0x564: ("PSEL_OUT1", 0xFFFFFFFF),
+    0x568: ("PSEL_OUT2", 0xFFFFFFFF), 0x56C: ("PSEL_OUT3", 0xFFFFFFFF),
+}
+_PWM_RESET = {"PSEL_OUT0": 0xFFFFFFFF, "PSEL_OUT1": 0xFFFFFFFF, "PSEL_OUT2": 0xFFFFFFFF,
+              "PSEL_OUT3": 0xFFFFFFFF, "COUNTERTOP": 0x3FF}
+_GPIO_REGS = {0x504: "OUT", 0x508: "OUTSET", 0x50C: "OUTCLR", 0x514: "DIR", 0x518: "DIRSET",
+              0x51C: "DIRCLR"}
+
+
+class Ram:
+    """Data RAM as EasyDMA sees it: ``addressof(buf)`` places a buffer at a fixed address."""
+
+    def __init__(self):
+        self._next = RAM_BASE + 0x1000
+        self._bufs: list[tuple[int, object]] = []
+        self._ids: dict[int, int] = {}
+
+    def addressof(self, buf) -> int:
+        key = id(buf)
+        if key not in self._ids:
+            size = memoryview(buf).nbytes
+            self._ids[key] = self._next
+            self._bufs.append((self._next, buf))
+            self._next += (size + 7) // 8 * 8
+            if self._next > RAM_BASE + RAM_BYTES:
+                raise PeripheralError("out of data RAM")
+        return self._ids[key]
+
+    def read_u16(self, address: int, count: int) -> tuple[int, ...]:
+        for base, buf in self._bufs:
+            raw = memoryview(buf).cast("B")
+            if base <= address < base + len(raw):
+                off = address - base
+                if off % 2 or off + 2 * count > len(raw):
+                    raise PeripheralError(f"EasyDMA read of {count} values at {address:#x} runs "
+                                          f"past its buffer (or is not 16-bit aligned)")
+                return struct.unpack_from(f"<{count}H", raw, off)
+        raise PeripheralError(f"SEQ.PTR {address:#x} is not a buffer in data RAM [PS 6.17]")
+
+
+class Gpio:
+    """One GPIO port's OUT and DIR registers."""
+
+    def __init__(self, base: int):
+        self.base = base
+        self.out = 0
+        self.dir = 0
+
+    def write(self, name: str, value: int) -> None:
+        if name == "OUT":
+            self.out = value
+        elif name == "OUTSET":
+            self.out |= value
+        elif name == "OUTCLR":
+            self.out &= ~value
+        elif name == "DIR":
+            self.dir = value
+        elif name == "DIRSET":
+            self.dir |= value
+        else:
+            self.dir &= ~value
+
+    def read(self, name: str) -> int:
+        return {"OUT": self.out, "DIR": self.dir}.get(name, 0)
+
+    def level(self, pin: int) -> bool:
+        return bool(self.out >> pin & 1)
+
+
+class Pwm:
+    """One PWM instance: registers, and the pulse train a SEQSTART produces.
+
+    ``on_start(pulses, period_s)`` is called when a sequence starts (period_s: one PWM period);
+    SEQEND is raised once the last value has been applied, (CNT - 1) periods after the start
+    (REFRESH 0, one period per value, [PS 6.17.2]).
+    """
+
+    def __init__(self, index: int, clock, on_start):
+        self.index = index
+        self.reg = {name: _PWM_RESET.get(name, 0) for name, _ in _PWM_REGS.values()}
+        self.clock = clock
+        self.on_start = on_start
+        self.seqend_at: float | None = None
+        self.running = False
+        self.starts = 0
+
+    def psel(self) -> tuple[int, int] | None:
+        v = self.reg["PSEL_OUT0"]
+        return None if v >> 31 else (v >> 5 & 1, v & 0x1F)
+
+    def write(self, name: str, value: int, ram: Ram) -> None:
+        if name == "TASKS_STOP":
+            if value:
+                self.running = False
+                self.seqend_at = None
+                self.reg["EVENTS_STOPPED"] = 1
+            return
+        if name == "TASKS_SEQSTART0":
+            if value:
+                self._start(ram)
+            return
+        if name == "TASKS_SEQSTART1":
+            raise PeripheralError("SEQ[1] is not configured by this firmware")
+        if name.startswith("EVENTS_") and value != 0:
+            raise PeripheralError(f"PWM{self.index}.{name}: software may only clear an event")
+        if name == "EVENTS_SEQEND0":
+            self.seqend_at = None
+        if name == "COUNTERTOP" and value < 3:
+            raise PeripheralError(f"PWM{self.index}.COUNTERTOP = {value} (3 ... 32767)")
+        self.reg[name] = value
+
+    def read(self, name: str) -> int:
+        if name == "EVENTS_SEQEND0" and self.seqend_at is not None \
+                and self.clock() >= self.seqend_at - 1e-9:
+            self.reg["EVENTS_SEQEND0"] = 1
+        return self.reg[name]
+
+    def _start(self, ram: Ram) -> None:
+        r = self.reg
+        where = f"PWM{self.index} SEQSTART[0]"
+        if r["ENABLE"] != 1:
+            raise PeripheralError(f"{where} with ENABLE = 0")
+        if self.psel() is None:
+            raise PeripheralError(f"{where} with channel 0 disconnected (PSEL.OUT[0])")
+        if r["MODE"] != 0 or r["DECODER"] != 0 or r["LOOP"] != 0 or r["SEQ0_REFRESH"] != 0 \
+                or r["SEQ0_ENDDELAY"] != 0 or r["SHORTS"] != 0:
+            raise PeripheralError(f"{where}: the model knows Up mode, Common/RefreshCount "
+                                  f"decoding, no loop, refresh, end delay or shortcuts only")
+        cnt = r["SEQ0_CNT"]
+        if cnt < 1:
+            raise PeripheralError(f"{where} with SEQ[0].CNT = 0")
+        values = ram.read_u16(r["SEQ0_PTR"], cnt)
+        top = r["COUNTERTOP"]
+        compares = [v & 0x7FFF for v in values]
+        if any(c > top for c in compares):
+            raise PeripheralError(f"{where}: a COMPARE above COUNTERTOP {top}")
+        pulsing = [0 < c < top for c in compares]
+        if pulsing[-1]:
+            raise PeripheralError(f"{where}: the last value pulses; the PWM repeats it after "
+                                  f"the sequence, the motor would never stop")
+        period = top * (1 << r["PRESCALER"]) / PWM_CLOCK_HZ
+        self.running = True
+        self.starts += 1
+        self.seqend_at = self.clock() + (cnt - 1) * period
+        self.reg["EVENTS_SEQEND0"] = 0
+        self.on_start(self.index, sum(pulsing), period)
+
+
+class RegisterFile:
+    """``machine.mem32``: routes each 32-bit access to the model that owns the address."""
+
+    def __init__(self, clock, on_pwm_start, ram: Ram):
+        self.ram = ram
+        self.pwm = [Pwm(k, clock, on_pwm_start) for k in range(len(PWM_BASES))]
+        self.gpio = [Gpio(b) for b in GPIO_BASES]
+        self.writes = 0
+
+    def _find(self, address: int):
+        if not isinstance(address, int) or address % 4:
+            raise PeripheralError(f"mem32 address {address!r} is not a word address")
+        for k, base in enumerate(PWM_BASES):
+            if base <= address < base + 0x1000:
+                reg = _PWM_REGS.get(address - base)
+                if reg is None:
+                    break
+                return self.pwm[k], reg
+        for k, base in enumerate(GPIO_BASES):
+            if base + 0x500 <= address < base + 0x800:  # OUT ... PIN_CNF [PS 6.9.2]
+                name = _GPIO_REGS.get(address - base)
+                if name is None:
+                    break
+                return self.gpio[k], (name, 0xFFFFFFFF)
+        raise PeripheralError(f"mem32[{address:#010x}]: no modelled register there")
+
+    def __setitem__(self, address: int, value: int) -> None:
+        model, (name, largest) = self._find(address)
+        if not isinstance(value, int) or not 0 <= value <= largest:
+            raise PeripheralError(f"mem32[{address:#010x}] ({name}) = {value!r}: outside "
+                                  f"0 ... {largest:#x}")
+        self.writes += 1
+        if isinstance(model, Pwm):
+            model.write(name, value, self.ram)
+        else:
+            model.write(name, value)
+
+    def __getitem__(self, address: int) -> int:
+        model, (name, _) = self._find(address)
+        return model.read(name)

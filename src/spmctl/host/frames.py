@@ -1,0 +1,255 @@
+"""The host's side of the board firmware's framed link (spec: the header of
+``spmctl/device/board/spm_link.py`` and ``spm_fw.py``, docs/protocol.md section 9).
+
+Frame: LEN SEQ PAYLOAD CRC_HI CRC_LO SYNC, CRC-16/CCITT-FALSE over LEN, SEQ and the payload
+(here ``binascii.crc_hqx``; the firmware has its own table-driven one, tested against this).
+Message ids, fault codes and the report layout are read from the firmware's own source, so
+they are defined once.
+"""
+
+from __future__ import annotations
+
+import binascii
+import json
+import struct
+from dataclasses import dataclass
+from functools import lru_cache
+
+__all__ = ["SYNC", "crc16", "encode_frame", "FrameDecoder", "fw_constants", "Identity",
+           "ClockTime", "Report", "Refused", "FwError", "Ack", "decode_payload", "describe",
+           "msg_identify", "msg_clock", "msg_enable", "msg_disable", "msg_estop", "msg_slot",
+           "msg_ping", "fault_name", "refuse_name", "parse_identity"]
+
+SYNC = 0x7E
+MIN_FRAME = 5
+MAX_FRAME = 255
+SEQ_MARK = 0x10
+
+
+def crc16(data: bytes) -> int:
+    return binascii.crc_hqx(bytes(data), 0xFFFF)
+
+
+def encode_frame(seq: int, payload: bytes) -> bytes:
+    if len(payload) > MAX_FRAME - MIN_FRAME:
+        raise ValueError(f"payload of {len(payload)} bytes does not fit a frame")
+    head = bytes([len(payload) + MIN_FRAME, SEQ_MARK | (seq & 0x0F)]) + bytes(payload)
+    return head + struct.pack(">H", crc16(head)) + bytes([SYNC])
+
+
+@lru_cache(maxsize=1)
+def fw_constants() -> dict:
+    """The firmware's message ids, codes and layouts, from its source (``spm_fw``)."""
+    from spmctl.device.board_runtime import load_board, micropython_module, ticks_module
+
+    mods = load_board({"micropython": micropython_module(),
+                       "time": ticks_module(lambda: 0.0)},
+                      names=("spm_regs", "spm_board", "spm_link", "spm_imu", "spm_steps",
+                             "spm_fw"))
+    fw = mods["spm_fw"]
+    out = {k: v for k, v in vars(fw).items() if k.isupper() and isinstance(v, (int, str))}
+    out["MAX_STEPS_PER_SLOT"] = mods["spm_board"].MAX_STEPS_PER_SLOT
+    return out
+
+
+def _names(prefix: str) -> dict[int, str]:
+    c = fw_constants()
+    return {v: k[len(prefix):].lower() for k, v in c.items() if k.startswith(prefix)}
+
+
+
+
+
+
+def fault_name(code: int) -> str:
+    return _names("F_").get(code, f"fault {code}")
+
+
+def refuse_name(code: int) -> str:
+    return _names("REFUSE_").get(code, f"reason {code}")
+
+
+class FrameDecoder:
+    """Splits received bytes into frames: ``feed(data)`` -> [(seq, payload)]; a bad frame is
+    counted and skipped up to the next SYNC (the firmware's resync rule)."""
+
+    def __init__(self):
+        self.buf = bytearray()
+        self.bad_frames = 0
+        self.frames = 0
+        self._syncing = False
+
+    def feed(self, data: bytes) -> list[tuple[int, bytes]]:
+        self.buf += data
+        out = []
+        b = self.buf
+        i = 0
+        while i < len(b):
+            if self._syncing:
+                if b[i] == SYNC:
+                    self._syncing = False
+                i += 1
+                continue
+            if len(b) - i < MIN_FRAME:
+                break
+            ln = b[i]
+            if ln < MIN_FRAME:
+                self.bad_frames += 1
+                self._syncing = True
+                continue
+            if len(b) - i < ln:
+                break
+            frame = bytes(b[i:i + ln])
+            if frame[-1] != SYNC or frame[1] & 0xF0 != SEQ_MARK or \
+                    crc16(frame[:-3]) != int.from_bytes(frame[-3:-1], "big"):
+                self.bad_frames += 1
+                self._syncing = True
+                continue
+            self.frames += 1
+            out.append((frame[1] & 0x0F, frame[2:-3]))
+            i += ln
+        del b[:i]
+        return out
+
+
+# ---------------------------------------------------------------------------- host -> MCU
+def msg_identify(offset: int) -> bytes:
+    return struct.pack("<BH", fw_constants()["M_IDENTIFY"], offset)
+
+
+def msg_clock(tag: int) -> bytes:
+    return struct.pack("<BI", fw_constants()["M_CLOCK"], tag & 0x3FFFFFFF)
+
+
+def msg_enable() -> bytes:
+    return bytes([fw_constants()["M_ENABLE"]])
+
+
+def msg_disable() -> bytes:
+    return bytes([fw_constants()["M_DISABLE"]])
+
+
+def msg_estop() -> bytes:
+    return bytes([fw_constants()["M_ESTOP"]])
+
+
+def msg_ping() -> bytes:
+    return bytes([fw_constants()["M_PING"]])
+
+
+def msg_slot(slot: int, steps) -> bytes:
+    n0, n1, n2 = (int(s) for s in steps)
+    return struct.pack("<BIhhh", fw_constants()["M_SLOT"], slot, n0, n1, n2)
+
+
+# ---------------------------------------------------------------------------- MCU -> host
+@dataclass(frozen=True)
+class Ack:
+    pass
+
+
+@dataclass(frozen=True)
+class Identity:
+    offset: int
+    total: int
+    chunk: bytes
+
+
+@dataclass(frozen=True)
+class ClockTime:
+    tag: int
+    ticks_us: int
+
+
+@dataclass(frozen=True)
+class Report:
+    """One slot's report: the slot number, MCU ticks (us) at the IMU read, the step counts
+    after this slot's steps, flags, latched fault, slots still queued, FIFO words so far (mod
+    2**16) and this slot's raw FIFO words (7 bytes each)."""
+
+    slot: int
+    t_us: int
+    counts: tuple[int, int, int]
+    flags: int
+    fault: int
+    queued: int
+    words: int
+    raw: bytes
+
+    @property
+    def enabled(self) -> bool:
+        return bool(self.flags & fw_constants()["FLAG_ENABLED"])
+
+
+@dataclass(frozen=True)
+class Refused:
+    reason: int
+    slot: int
+
+
+@dataclass(frozen=True)
+class FwError:
+    code: int
+    msg_id: int
+
+
+def decode_payload(payload: bytes):
+    """The message in a frame's payload; ValueError for one that does not parse."""
+    c = fw_constants()
+    if not payload:
+        return Ack()
+    mid = payload[0]
+    try:
+        if mid == c["R_REPORT"]:
+            head = c["REPORT_HEAD"]
+            _, s, t, c0, c1, c2, flags, fault, queued, words, n = struct.unpack_from(
+                c["REPORT_FMT"], payload)
+            raw = bytes(payload[head:])
+            if len(raw) != 7 * n:
+                raise ValueError(f"report says {n} FIFO words, carries {len(raw)} bytes")
+            return Report(s, t, (c0, c1, c2), flags, fault, queued, words, raw)
+        if mid == c["R_CLOCK"]:
+            _, tag, t = struct.unpack("<BII", payload)
+            return ClockTime(tag, t)
+        if mid == c["R_IDENTITY"]:
+            _, off, total = struct.unpack_from("<BHH", payload)
+            return Identity(off, total, bytes(payload[5:]))
+        if mid == c["R_REFUSED"]:
+            _, reason, s = struct.unpack("<BBI", payload)
+            return Refused(reason, s)
+        if mid == c["R_ERROR"]:
+            _, code, m = struct.unpack("<BBB", payload)
+            return FwError(code, m)
+    except struct.error as exc:
+        raise ValueError(f"message {mid:#04x} of {len(payload)} bytes: {exc}") from None
+    raise ValueError(f"unknown message id {mid:#04x}")
+
+
+def describe(seq: int, msg) -> str:
+    """One readable line for ``spmctl console``."""
+    if isinstance(msg, Ack):
+        return f"ack  (expects host frame {seq})"
+    if isinstance(msg, Report):
+        return (f"slot {msg.slot} t={msg.t_us} us counts={list(msg.counts)} "
+                f"{'enabled' if msg.enabled else 'disabled'} queued={msg.queued} "
+                f"imu_words={len(msg.raw) // 7} fault={fault_name(msg.fault)}")
+    if isinstance(msg, ClockTime):
+        return f"clock tag {msg.tag}: {msg.ticks_us} us"
+    if isinstance(msg, Identity):
+        return f"identity bytes {msg.offset}+{len(msg.chunk)} of {msg.total}"
+    if isinstance(msg, Refused):
+        return f"REFUSED slot {msg.slot}: {refuse_name(msg.reason)} (motors stopped)"
+    if isinstance(msg, FwError):
+        kind = {1: "unknown message", 2: "bad length"}.get(msg.code, f"code {msg.code}")
+        return f"ERROR {kind} (message id {msg.msg_id:#04x})"
+    return repr(msg)
+
+
+def parse_identity(text: bytes) -> dict:
+    try:
+        out = json.loads(text.decode("ascii"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"identity text does not parse: {exc}") from None
+    if not isinstance(out, dict) or out.get("firmware") != "spmfw":
+        raise ValueError("identity is not the spmfw firmware's")
+    return out

@@ -1,0 +1,291 @@
+"""The host-side session driver for the board firmware: estimation and control on the PC.
+
+The board only executes step slots and streams its IMU FIFO (``spmctl/device/board``). The
+PC runs our firmware logic (``spmctl.device.firmware.Firmware`` with the ``spmctl`` variant:
+homing with settle, gyro bias and level; position, open-loop feed-forward and closed-loop
+vector PID + feed-forward; the estimator over every streamed sample with its MCU timestamp;
+the pose through forward kinematics or the calibrated model of the step counts) against
+``BoardHardware``, a hardware interface whose speeds become step slots sent ``lead_slots``
+ahead of the board's clock and whose IMU and clock come from the board's reports.
+
+``HostedDevice`` offers the seed's text protocol to ``spmctl.host.session`` (the same session,
+run folder and analysis as for the seed's firmware) and drives the board over ``McuLink``.
+Besides the session's files it records ``mcu.csv`` (every slot report), ``imu.csv`` (every IMU
+sample, SI units, MCU time) and ``link.bin`` (every byte the board sent), flushed per write.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+
+from spmctl import protocol as P
+from spmctl.control import ActuatorLimits
+from spmctl.device.firmware import Firmware
+from spmctl.device.variants import FirmwareVariant, variant as get_variant
+from spmctl.errors import SpmError
+from spmctl.host import frames as F
+from spmctl.host.mcu import ClockFit, ImuTimeline, McuLink, Unwrapper
+from spmctl.twin.hardware import HardwareInterface, ImuSamples
+
+__all__ = ["BoardHardware", "HostedDevice"]
+
+
+class BoardHardware(HardwareInterface):
+    """What the host-side firmware logic sees of the board: the slot being planned."""
+
+    def __init__(self, dev: "HostedDevice"):
+        self.dev = dev
+
+    def enable_motors(self) -> None:
+        self.dev.set_enabled(True)
+
+    def disable_motors(self) -> None:
+        self.dev.set_enabled(False)
+
+    @property
+    def motors_enabled(self) -> bool:
+        return self.dev.enabled
+
+    def set_speeds(self, steps_per_s) -> None:
+        self.dev.speeds = np.asarray(steps_per_s, dtype=float).copy()
+
+    def step_counts(self) -> np.ndarray:
+        return self.dev.planned_counts.copy()
+
+    def read_imu(self) -> ImuSamples:
+        return self.dev.take_imu()
+
+    def step_counts_at(self, t_device: float) -> np.ndarray:
+        """The counts the scheduled slots give at MCU time ``t_device`` (steps spread
+        evenly over each slot)."""
+        return self.dev.counts_at(t_device)
+
+    def mcu_time_s(self) -> float:
+        return self.dev.planned_time
+
+    def _no_lab(self, *args):
+        raise SpmError("a real device has no lab view (true pose, lab time)")
+
+    advance = advance_to_device_time = true_time_s = true_pose = _no_lab
+    true_actuator_angles = read_mocap = _no_lab
+
+
+class HostedDevice:
+    """The board firmware plus the host-side control, behind the seed's text protocol.
+
+    ``link``: a byte link to the board (a serial port, or ``LoopbackLink`` to the emulator).
+    ``variant``: firmware logic (default ``spmctl``); ``calibration``: a ``Calibration``;
+    ``spm``: the nominal model the controllers use; ``lever_arm_m``: the IMU's position.
+    """
+
+    def __init__(self, link, variant: str | FirmwareVariant = "spmctl", calibration=None,
+                 spm=None, lever_arm_m=None, lead_slots: int = 4,
+                 record_dir: str | Path | None = None, clock_query_s: float = 0.25):
+        import dataclasses
+
+        self.link = link
+        self.mcu = McuLink(link)
+        self.ident = self.mcu.identify()
+        i = self.ident
+        self.slot_s = i["slot_us"] * 1e-6
+        self.max_steps = int(i["max_steps_per_slot"])
+        limits = ActuatorLimits(int(i["steps_per_rev"]), int(i["microsteps"]),
+                                float(i["pulley_ratio"]), float(i["max_step_rate"]))
+        v = get_variant(variant) if isinstance(variant, str) else variant
+        if lever_arm_m is not None and v.lever_arm_body_m is None:
+            v = dataclasses.replace(v, lever_arm_body_m=tuple(lever_arm_m))
+        self.lead = int(lead_slots)
+        self.unwrap = Unwrapper(int(i["ticks_period"]))
+        self.clock_fit = ClockFit()
+        self.timeline = ImuTimeline(i)
+        self.enabled = False
+        self.speeds = np.zeros(3)
+        self._frac = np.zeros(3)
+        self.planned_counts = np.zeros(3, dtype=np.int64)
+        self.planned_slot: int | None = None
+        self.planned_time = 0.0
+        self._anchor: tuple[int, float] | None = None
+        self._imu: list[ImuSamples] = []
+        self._history: deque = deque(maxlen=64)  # (t_start, counts before, steps) per slot
+        self._clock_tags: dict[int, float] = {}
+        self._next_tag = 1
+        self._next_query = -math.inf
+        self.clock_query_s = clock_query_s
+        self.last_report: F.Report | None = None
+        self.fault = 0
+        self.faults: list[str] = []
+        self.refused: list[F.Refused] = []
+        self.slots_sent = 0
+        self.reports = 0
+        self.missed_reports = 0
+        self._files = []
+        self._mcu_csv = self._imu_csv = None
+        if record_dir is not None:
+            self._open_records(Path(record_dir))
+        self.fw = Firmware(BoardHardware(self), v, spm=spm, limits=limits,
+                           calibration=calibration)
+        self.fw.clock = self.mcu_now
+
+    # ------------------------------------------------------------------ records
+    def _open_records(self, folder: Path) -> None:
+        folder.mkdir(parents=True, exist_ok=True)
+        raw = open(folder / "link.bin", "wb")
+        fm = open(folder / "mcu.csv", "w", newline="")
+        fi = open(folder / "imu.csv", "w", newline="")
+        self._files = [raw, fm, fi]
+        self.mcu.raw_log = raw
+        self._mcu_csv = csv.writer(fm)
+        self._mcu_csv.writerow(["t_host", "slot", "t_device", "n0", "n1", "n2", "flags",
+                                "fault", "queued", "imu_words"])
+        self._imu_csv = csv.writer(fi)
+        self._imu_csv.writerow(["t_device", "gx", "gy", "gz", "ax", "ay", "az"])
+
+    # ------------------------------------------------------------------ board side
+    def mcu_now(self) -> float:
+        t = self.clock_fit.mcu_at(self.link.now())
+        return self.planned_time if t is None else t
+
+    def set_enabled(self, on: bool) -> None:
+        self.mcu.send(F.msg_enable() if on else F.msg_disable())
+        self.enabled = on
+        self._frac[:] = 0.0
+        self.speeds = np.zeros(3)
+
+    def counts_at(self, t: float) -> np.ndarray:
+        for t0, before, steps in reversed(self._history):
+            if t >= t0:
+                return before + steps * min(1.0, (t - t0) / self.slot_s)
+        return self._history[0][1].astype(float) if self._history else \
+            self.planned_counts.astype(float)
+
+    def take_imu(self) -> ImuSamples:
+        out = ImuSamples.concatenate(self._imu)
+        self._imu = []
+        return out
+
+    def _on_report(self, r: F.Report) -> None:
+        now = self.link.now()
+        t_dev = self.unwrap(r.t_us) * 1e-6
+        if self._anchor is None:
+            self._anchor = (r.slot, t_dev)
+            self.planned_slot = r.slot + self.lead
+        elif self.last_report is not None and r.slot != self.last_report.slot + 1:
+            self.missed_reports += r.slot - self.last_report.slot - 1
+        self.last_report = r
+        self.reports += 1
+        samples = self.timeline.add(t_dev, r.raw)
+        if len(samples):
+            self._imu.append(samples)
+        if self._mcu_csv is not None:
+            self._mcu_csv.writerow([f"{now:.6f}", r.slot, f"{t_dev:.6f}", *r.counts, r.flags,
+                                    r.fault, r.queued, len(r.raw) // 7])
+            self._imu_csv.writerows([f"{t:.6f}", *(f"{x:.6g}" for x in g),
+                                     *(f"{x:.6g}" for x in a)]
+                                    for t, g, a in zip(samples.t_device, samples.gyro,
+                                                       samples.accel))
+            for f in self._files:
+                f.flush()
+        if r.fault and r.fault != self.fault:
+            name = F.fault_name(r.fault)
+            self.faults.append(name)
+            self.enabled = False
+            self.fw.drive_fault(f"step firmware stopped the motors: {name}")
+        self.fault = r.fault
+
+    def _plan(self) -> None:
+        """Run the control logic for every slot up to ``lead`` slots past the last report."""
+        if self.last_report is None:
+            return
+        s0, t0 = self._anchor
+        while self.planned_slot <= self.last_report.slot + self.lead:
+            p = self.planned_slot
+            self.planned_time = t0 + (p - s0) * self.slot_s
+            self.fw.tick()
+            if self.enabled:
+                self._frac += self.speeds * self.slot_s
+                n = np.clip(np.rint(self._frac), -self.max_steps, self.max_steps)
+                self._frac -= n
+                self.mcu.send(F.msg_slot(p, n))
+                self._history.append((self.planned_time, self.planned_counts.astype(float),
+                                      n))
+                self.planned_counts += n.astype(np.int64)
+                self.slots_sent += 1
+            self.planned_slot = p + 1
+
+    def service(self, timeout: float) -> None:
+        """Talk to the board for up to ``timeout`` s (or until the logic printed something)."""
+        end = self.link.now() + max(0.0, timeout)
+        while True:
+            now = self.link.now()
+            if now >= self._next_query:
+                tag = self._next_tag
+                self._next_tag = tag % 0x3FFFFFFF + 1
+                self._clock_tags[tag] = now
+                self.mcu.send(F.msg_clock(tag))
+                self._next_query = now + self.clock_query_s
+            for msg in self.mcu.poll(max(0.0, min(0.005, end - now))):
+                if isinstance(msg, F.Report):
+                    self._on_report(msg)
+                elif isinstance(msg, F.ClockTime):
+                    sent = self._clock_tags.pop(msg.tag, None)
+                    if sent is not None:
+                        self.clock_fit.add(sent, self.link.now(),
+                                           self.unwrap_clock(msg.ticks_us) * 1e-6)
+                elif isinstance(msg, F.Refused):
+                    self.refused.append(msg)
+            self._plan()
+            if self.fw.out or self.link.now() >= end - 1e-9:
+                return
+
+    def unwrap_clock(self, ticks: int) -> int:
+        """Clock replies interleave with reports: unwrap against the report counter."""
+        last = self.unwrap.last
+        if last is None:
+            return ticks
+        base = self.unwrap.base
+        period = self.unwrap.period
+        value = base + ticks
+        if ticks < last - period // 2:
+            value += period
+        return value
+
+    # ------------------------------------------------------------------ text link (Session)
+    def write(self, data: bytes) -> None:
+        self.fw.receive(bytes(data))
+
+    def read(self, timeout: float) -> bytes:
+        if not self.fw.out:
+            self.service(timeout)
+        return self.fw.take_output()
+
+    def now(self) -> float:
+        return self.link.now()
+
+    def sleep(self, seconds: float) -> None:
+        self.service(seconds)
+
+    def stats(self) -> dict:
+        m = self.mcu
+        return {"firmware": self.ident.get("firmware"), "version": self.ident.get("version"),
+                "reports": self.reports, "missed_reports": self.missed_reports,
+                "slots_sent": self.slots_sent, "retransmissions": m.retransmissions,
+                "dup_acks": m.dup_acks, "bad_frames": m.decoder.bad_frames,
+                "bad_payloads": m.bad_payloads, "faults": self.faults,
+                "refused": [(r.reason, r.slot) for r in self.refused],
+                "imu_samples": self.timeline.count, "imu_unpaired": self.timeline.unpaired}
+
+    def close(self) -> None:
+        try:
+            self.mcu.send(F.msg_disable())
+            self.mcu.poll(0.02)
+        except Exception:  # noqa: BLE001 - closing must not raise
+            pass
+        for f in self._files:
+            f.close()
+        self._files = []
+        self.link.close()

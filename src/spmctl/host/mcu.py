@@ -1,0 +1,219 @@
+"""The host's link to the board firmware: reliable frames, identify, clock fit, IMU samples.
+
+``McuLink`` runs over any byte ``Link``. Host frames are numbered and kept until acknowledged
+(every firmware frame carries the next host number it expects); after ``rto_s`` without
+progress, or on a repeated acknowledgement, every unacknowledged frame is sent again in order
+(go-back-N, as in Klipper). The firmware drops anything out of order, so duplicates and
+reordering cost only a retransmission.
+
+``ImuTimeline`` turns the per-slot FIFO bursts into samples with MCU timestamps: sample i of
+the sensor's stream is taken at a + b·i, b fitted (least squares) from the read times and the
+sample counts, a the tightest value that puts no sample after the read that fetched it.
+``ClockFit`` regresses MCU time on host time from the clock queries.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from spmctl.host import frames as F
+from spmctl.host.link import LinkLost
+from spmctl.twin.hardware import ImuSamples
+
+__all__ = ["McuLink", "ImuTimeline", "ClockFit", "Unwrapper"]
+
+
+class Unwrapper:
+    """MCU ticks (wrapping at ``period``) -> a monotonic count."""
+
+    def __init__(self, period: int):
+        self.period = int(period)
+        self.base = 0
+        self.last: int | None = None
+
+    def __call__(self, ticks: int) -> int:
+        if self.last is not None and ticks < self.last - self.period // 2:
+            self.base += self.period
+        self.last = ticks
+        return self.base + ticks
+
+
+class ClockFit:
+    """MCU seconds as a linear function of host seconds, from clock-query round trips."""
+
+    def __init__(self, keep: int = 200):
+        self.rows: deque = deque(maxlen=keep)
+        self.rate = 1.0
+        self.offset: float | None = None
+        self._mid0 = 0.0
+
+    def add(self, t_send: float, t_recv: float, t_mcu: float) -> None:
+        self.rows.append((0.5 * (t_send + t_recv), t_recv - t_send, t_mcu))
+        rows = np.array(self.rows)
+        keep = rows[:, 1] <= np.median(rows[:, 1]) + 1e-4
+        mid, mcu = rows[keep, 0], rows[keep, 2]
+        self._mid0 = float(mid[0])
+        if len(mid) >= 3 and mid[-1] - mid[0] > 0.5:
+            self.rate, self.offset = (float(v) for v in np.polyfit(mid - mid[0], mcu, 1))
+        else:
+            self.offset = float(np.mean(mcu - self.rate * (mid - mid[0])))
+
+    def mcu_at(self, t_host: float) -> float | None:
+        if self.offset is None:
+            return None
+        return self.offset + self.rate * (t_host - self._mid0)
+
+
+class ImuTimeline:
+    """Decode FIFO words into ImuSamples (rad/s, m/s^2) with MCU timestamps (s)."""
+
+    def __init__(self, ident: dict, window: int = 256):
+        self.g_scale = math.radians(ident["gyro_udps_per_lsb"] * 1e-6)
+        from spmctl.twin.settings import GRAVITY
+
+        self.a_scale = ident["accel_ug_per_lsb"] * 1e-6 * GRAVITY
+        self.tag_gyro, self.tag_accel = ident["tag_gyro"], ident["tag_accel"]
+        self.period = 1.0 / ident["imu_odr_hz"]
+        self.reads: deque = deque(maxlen=window)
+        self.count = 0
+        self._gyro = None
+        self.unpaired = 0
+
+    def add(self, t_read: float, raw: bytes) -> ImuSamples:
+        from spmctl.device.lsm6dso_model import decode_fifo_words
+
+        gyro, accel = [], []
+        for tag, _cnt, xyz in decode_fifo_words(raw):
+            if tag == self.tag_gyro:
+                if self._gyro is not None:
+                    self.unpaired += 1
+                self._gyro = xyz
+            elif tag == self.tag_accel and self._gyro is not None:
+                gyro.append(self._gyro)
+                accel.append(xyz)
+                self._gyro = None
+            else:
+                self.unpaired += 1
+        n = len(gyro)
+        first = self.count
+        self.count += n
+        self.reads.append((self.count - 1, t_read))
+        idx = np.arange(first, first + n)
+        r = np.array(self.reads, dtype=float)
+        b = self.period
+        if len(r) >= 20 and r[-1, 0] - r[0, 0] > 50:
+            b = float(np.polyfit(r[:, 0], r[:, 1], 1)[0])
+        a = float(np.min(r[:, 1] - b * r[:, 0]))
+        t = a + b * idx
+        return ImuSamples(t, np.asarray(gyro, float).reshape(-1, 3) * self.g_scale,
+                          np.asarray(accel, float).reshape(-1, 3) * self.a_scale,
+                          np.full(n, np.nan))
+
+
+class McuLink:
+    """Reliable frames to the board over ``link``; ``poll`` returns the messages received."""
+
+    def __init__(self, link, rto_s: float = 0.06, window: int = 12, silence_s: float = 0.5):
+        self.link = link
+        self.rto_s = rto_s
+        self.window = window
+        self.silence_s = silence_s
+        self.decoder = F.FrameDecoder()
+        self.next_seq = 0          # absolute number of the next new host frame
+        self.base = 0              # absolute number of the oldest unacknowledged frame
+        self.pending: deque = deque()  # payloads base, base+1, ...
+        self.backlog: deque = deque()  # not yet sent (window full)
+        self.last_send = -math.inf
+        self.last_rx = link.now()
+        self.retransmissions = 0
+        self.dup_acks = 0
+        self.bad_payloads = 0
+        self.raw_log = None        # a binary file: every byte received, in order
+        self.ticks_period = 1 << 30
+
+    def now(self) -> float:
+        return self.link.now()
+
+    def send(self, payload: bytes) -> None:
+        self.backlog.append(payload)
+        self._push()
+
+    def _push(self) -> None:
+        while self.backlog and len(self.pending) < self.window:
+            payload = self.backlog.popleft()
+            self.link.write(F.encode_frame(self.next_seq, payload))
+            self.pending.append(payload)
+            self.next_seq += 1
+            self.last_send = self.link.now()
+
+    def _retransmit(self) -> None:
+        data = b"".join(F.encode_frame(self.base + k, p) for k, p in enumerate(self.pending))
+        if data:
+            self.link.write(data)
+            self.retransmissions += 1
+            self.last_send = self.link.now()
+
+    def _ack(self, expect: int) -> None:
+        d = (expect - self.base) & 0x0F
+        if 0 < d <= len(self.pending):
+            for _ in range(d):
+                self.pending.popleft()
+            self.base += d
+            self._push()
+        elif d == 0 and self.pending and self.link.now() - self.last_send > self.rto_s / 3:
+            self.dup_acks += 1
+            self._retransmit()
+
+    def poll(self, timeout: float) -> list:
+        data = self.link.read(timeout)
+        now = self.link.now()
+        out = []
+        if data:
+            self.last_rx = now
+            if self.raw_log is not None:
+                self.raw_log.write(data)
+                self.raw_log.flush()
+            for seq, payload in self.decoder.feed(data):
+                self._ack(seq)
+                try:
+                    out.append(F.decode_payload(payload))
+                except ValueError:
+                    self.bad_payloads += 1
+        elif now - self.last_rx > self.silence_s:
+            raise LinkLost(f"the board firmware sent nothing for {now - self.last_rx:.2f} s")
+        if self.pending and now - self.last_send > self.rto_s:
+            self._retransmit()
+        return out
+
+    def request(self, payload: bytes, want, timeout: float = 1.0):
+        """Send ``payload`` and wait for the first reply ``want(msg)`` accepts."""
+        self.send(payload)
+        end = self.link.now() + timeout
+        while self.link.now() < end:
+            for msg in self.poll(0.005):
+                if want(msg):
+                    return msg
+        return None
+
+    def identify(self, timeout: float = 2.0) -> dict:
+        """The firmware's identity (version and constants); LinkLost if it never answers."""
+        text = b""
+        total = None
+        while total is None or len(text) < total:
+            msg = self.request(F.msg_identify(len(text)),
+                               lambda m: isinstance(m, F.Identity) and m.offset == len(text),
+                               timeout)
+            if msg is None:
+                raise LinkLost("no identity from the device: not the spmfw firmware?")
+            total = msg.total
+            if not msg.chunk and len(text) < total:
+                raise LinkLost("the device's identity stopped short")
+            text += msg.chunk
+        ident = F.parse_identity(text)
+        self.ticks_period = int(ident["ticks_period"])
+        return ident
+
+

@@ -191,9 +191,21 @@ def _run_one(args) -> SessionOutcome:
     ours = variant == "spmctl"
     settings = SessionSettings(mode=loop, clock_correction=ours, telemetry_period_ticks=1)
     traj = calibration_sweep() if name == CALIBRATION_TRIAL else trial(name)
-    res = run_session(LoopbackLink(emu), traj, folder, settings,
+    link = LoopbackLink(emu)
+    if ours:
+        # our firmware: the board's source on the emulated MCU, control on the host
+        from spmctl.host.hosted import HostedDevice
+        from spmctl.kinematics.calibration import Calibration
+
+        link = HostedDevice(link, "spmctl", spm=emu.twin.nominal,
+                            calibration=None if calibration is None
+                            else Calibration.load(calibration),
+                            lever_arm_m=emu.twin.settings.imu.lever_arm_m, record_dir=folder)
+    res = run_session(link, traj, folder, settings,
                       meta={"firmware": firmware, "preset": preset_name, "seed": seed,
                             "calibration": calibration})
+    if ours:
+        link.close()
     emu.finish()
     rec = emu.twin.recording()
     write_recording(rec, folder / "twin", emu.twin.settings, seed)

@@ -11,12 +11,14 @@ ahead of the board's clock and whose IMU and clock come from the board's reports
 ``HostedDevice`` offers the seed's text protocol to ``spmctl.host.session`` (the same session,
 run folder and analysis as for the seed's firmware) and drives the board over ``McuLink``.
 Besides the session's files it records ``mcu.csv`` (every slot report), ``imu.csv`` (every IMU
-sample, SI units, MCU time) and ``link.bin`` (every byte the board sent), flushed per write.
+sample, SI units, MCU time) and ``link.bin`` (every byte the board sent), flushed per write,
+and ``link.json`` (link statistics: retransmissions, bad frames, faults) when it closes.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import math
 from collections import deque
 from pathlib import Path
@@ -125,6 +127,7 @@ class HostedDevice:
         self.missed_reports = 0
         self._files = []
         self._mcu_csv = self._imu_csv = None
+        self._record_dir = None if record_dir is None else Path(record_dir)
         if record_dir is not None:
             self._open_records(Path(record_dir))
         self.fw = Firmware(BoardHardware(self), v, spm=spm, limits=limits,
@@ -288,4 +291,6 @@ class HostedDevice:
         for f in self._files:
             f.close()
         self._files = []
+        if self._record_dir is not None:
+            (self._record_dir / "link.json").write_text(json.dumps(self.stats(), indent=1))
         self.link.close()

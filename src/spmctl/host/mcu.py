@@ -81,19 +81,21 @@ class ImuTimeline:
         self.count = 0
         self._gyro = None
         self.unpaired = 0
+        self._since_fit = 0
 
     def add(self, t_read: float, raw: bytes) -> ImuSamples:
-        from spmctl.device.lsm6dso_model import decode_fifo_words
-
+        words = np.frombuffer(raw, dtype=np.uint8).reshape(-1, 7)
+        tags = words[:, 0] >> 3
+        xyz = words[:, 1:].copy().view("<i2")
         gyro, accel = [], []
-        for tag, _cnt, xyz in decode_fifo_words(raw):
-            if tag == self.tag_gyro:
+        for k in range(len(tags)):  # pair each gyroscope word with the accelerometer word after
+            if tags[k] == self.tag_gyro:
                 if self._gyro is not None:
                     self.unpaired += 1
-                self._gyro = xyz
-            elif tag == self.tag_accel and self._gyro is not None:
+                self._gyro = xyz[k]
+            elif tags[k] == self.tag_accel and self._gyro is not None:
                 gyro.append(self._gyro)
-                accel.append(xyz)
+                accel.append(xyz[k])
                 self._gyro = None
             else:
                 self.unpaired += 1
@@ -101,16 +103,19 @@ class ImuTimeline:
         first = self.count
         self.count += n
         self.reads.append((self.count - 1, t_read))
-        idx = np.arange(first, first + n)
+        self._since_fit += 1
+        if self._since_fit >= 25 and len(self.reads) >= 20 and \
+                self.reads[-1][0] - self.reads[0][0] > 50:
+            r = np.array(self.reads, dtype=float)
+            self.period = float(np.polyfit(r[:, 0], r[:, 1], 1)[0])
+            self._since_fit = 0
+        if n == 0:
+            return ImuSamples.empty()
         r = np.array(self.reads, dtype=float)
-        b = self.period
-        if len(r) >= 20 and r[-1, 0] - r[0, 0] > 50:
-            b = float(np.polyfit(r[:, 0], r[:, 1], 1)[0])
-        a = float(np.min(r[:, 1] - b * r[:, 0]))
-        t = a + b * idx
-        return ImuSamples(t, np.asarray(gyro, float).reshape(-1, 3) * self.g_scale,
-                          np.asarray(accel, float).reshape(-1, 3) * self.a_scale,
-                          np.full(n, np.nan))
+        a = float(np.min(r[:, 1] - self.period * r[:, 0]))
+        t = a + self.period * np.arange(first, first + n)
+        return ImuSamples(t, np.asarray(gyro, float) * self.g_scale,
+                          np.asarray(accel, float) * self.a_scale, np.full(n, np.nan))
 
 
 class McuLink:

@@ -18,6 +18,7 @@
 # queue is full. A dry queue once slots have come (ENABLE holds until the first), host silence for SILENCE_SLOTS slots, a sequence
 # that overran its slot or a slot found late stop the motors and disable them too.
 import struct
+import micropython
 from micropython import const
 import spm_board as B
 import spm_link
@@ -117,6 +118,7 @@ class Firmware:
     def feed(self, data, n):
         self.link.feed(data, n)
 
+    @micropython.native
     def on_frame(self, buf, i, n):
         self.last_rx = self.clock.ticks_us()
         mid = buf[i]
@@ -169,6 +171,7 @@ class Firmware:
         struct.pack_into('<BBI', self.link.tx, 2, R_REFUSED, reason, s)
         self.link.send(6)
 
+    @micropython.native
     def take_slot(self, s, n0, n1, n2):
         if not self.enabled:
             self._refuse(REFUSE_DISABLED, s)
@@ -203,6 +206,7 @@ class Firmware:
             self.fault = fault
 
     # ------------------------------------------------------------------ the slot
+    @micropython.native
     def slot(self):
         """One 20 ms slot, called on the slot boundary of the MCU clock."""
         c = self.clock

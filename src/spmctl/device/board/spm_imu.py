@@ -1,6 +1,7 @@
 # The LSM6DSO on I2C: accelerometer and gyroscope at 208 Hz, both batched into the on-chip FIFO
 # in continuous mode; once per slot the firmware reads how many words wait and bursts them out
 # raw (tag + 6 bytes each) straight into the report frame. The host decodes tags and scales.
+import micropython
 from micropython import const
 import spm_regs as R
 
@@ -36,6 +37,7 @@ class Lsm6dso:
         self._w(R.FIFO_CTRL4, R.FIFO_CONTINUOUS)
         return True
 
+    @micropython.native
     def waiting(self):
         """Unread FIFO words (DIFF_FIFO); counts an overrun flag."""
         s = self.status

@@ -4,7 +4,7 @@
 # CRC-16/CCITT-FALSE (polynomial 0x1021, initial 0xFFFF) over LEN, SEQ and the payload, SYNC is
 # 0x7E. Host frames carry the host's sequence number; the firmware accepts only the next one it
 # expects, and every frame it sends carries, in SEQ, the next host sequence number it expects:
-# that is the acknowledgement. A bad or out-of-order frame is dropped and answered with an ack
+# that is the acknowledgement (at the latest with the next slot's report, 20 ms on). A bad or out-of-order frame is dropped and answered with an ack
 # frame (empty payload) that repeats the expected number, so the host retransmits from there.
 # After a bad frame the receiver drops bytes up to and including the next SYNC (resync).
 import micropython
@@ -85,6 +85,7 @@ class Link:
         self.rxn += n
         self.parse()
 
+    @micropython.native
     def parse(self):
         rx = self.rx
         i = 0
@@ -113,10 +114,9 @@ class Link:
             if seq != self.expect:
                 self.out_of_order += 1
                 self.send_ack()
-            else:
+            else:  # accepted: the next frame sent (a reply, or this slot's report) acks it
                 self.expect = (self.expect + 1) & 0x0F
                 self.valid_frames += 1
-                self.send_ack()
                 if ln > MIN_FRAME:
                     self.handler(rx, i + 2, ln - MIN_FRAME)
             i = end
@@ -139,6 +139,7 @@ class Link:
         a[4] = SYNC
         self.write(self.ackv)
 
+    @micropython.native
     def send(self, n):
         """Send the ``n``-byte payload already packed at ``self.tx[2:]``."""
         t = self.tx

@@ -4,6 +4,7 @@
 # keeps applying the last (idle) value, so no further pulse can come, however late the next
 # start is. The values live in one read-only table per prescaler: [pulse] * MAX + [idle];
 # SEQ[0].PTR points N values before its end.
+import micropython
 from micropython import const
 import spm_regs as R
 import spm_board as B
@@ -49,6 +50,7 @@ class StepEngine:
             self.n_pre[n] = p
             self.n_top[n] = (R.PWM_CLOCK_HZ // 1000000 * B.SLOT_US >> p) // n
             self.n_ptr[n] = addressof(self.tables[p]) + 2 * (_MAXN - n)
+        self.n_ptr[0] = addressof(self.tables[0]) + 2 * _MAXN  # the idle value alone
         self.busy = [False, False, False]
 
     def setup(self):
@@ -76,6 +78,11 @@ class StepEngine:
             m[b + R.PWM_PSEL_OUT1] = R.PSEL_DISCONNECTED
             m[b + R.PWM_PSEL_OUT2] = R.PSEL_DISCONNECTED
             m[b + R.PWM_PSEL_OUT3] = R.PSEL_DISCONNECTED
+            m[b + R.PWM_PRESCALER] = self.n_pre[1]      # a valid idle configuration
+            m[b + R.PWM_COUNTERTOP] = self.n_top[1]
+            m[b + R.PWM_SEQ0_PTR] = self.n_ptr[0]
+            m[b + R.PWM_SEQ0_CNT] = 1
+            m[b + R.PWM_EVENTS_SEQEND0] = 0
             m[b + R.PWM_ENABLE] = 1
             self.busy[k] = False
 
@@ -89,6 +96,7 @@ class StepEngine:
             self.busy[k] = False
         m[self.en_port + R.GPIO_OUTSET] = self.en_mask
 
+    @micropython.native
     def overrun(self):
         """True when a sequence started last slot has not reached its end (SEQEND)."""
         m = self.mem
@@ -97,6 +105,7 @@ class StepEngine:
                 return True
         return False
 
+    @micropython.native
     def start(self, k, n):
         """Start ``n`` steps (signed, |n| <= MAX) on motor ``k`` now."""
         m = self.mem

@@ -61,9 +61,11 @@ def ticks_module(clock) -> types.ModuleType:
     return t
 
 
-def load_board(standins: dict[str, types.ModuleType], names=BOARD_MODULES[:-1]) -> dict:
-    """Execute the board modules (a fresh copy) with ``standins`` for MicroPython's modules;
-    returns {name: module}."""
+def load_board(standins: dict[str, types.ModuleType], names=BOARD_MODULES[:-1],
+               extra: dict[str, Path] | None = None) -> dict:
+    """Execute the board modules (a fresh copy) with ``standins`` for MicroPython's modules,
+    then the ``extra`` files (name -> path: e.g. MicroPython test scripts) in order; returns
+    {name: module}."""
     loaded: dict[str, types.ModuleType] = {}
     real_import = builtins.__import__
 
@@ -79,8 +81,8 @@ def load_board(standins: dict[str, types.ModuleType], names=BOARD_MODULES[:-1]) 
     env = dict(vars(builtins))
     env["__import__"] = _import
     env.update(ptr8=object, ptr16=object, ptr32=object, uint=int)
-    for name in names:
-        path = BOARD_DIR / f"{name}.py"
+    paths = [(name, BOARD_DIR / f"{name}.py") for name in names] + list((extra or {}).items())
+    for name, path in paths:
         mod = types.ModuleType(name)
         mod.__file__ = str(path)
         mod.__dict__["__builtins__"] = env

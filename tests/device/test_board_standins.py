@@ -114,7 +114,7 @@ def test_step_engine_gives_exactly_n_pulses_evenly_spread_within_the_slot():
     slot = board.SLOT_US * 1e-6
     for n in range(-board.MAX_STEPS_PER_SLOT, board.MAX_STEPS_PER_SLOT + 1):
         del starts[:]
-        eng.start(0, n)
+        eng.start(0, n, 0)
         if n == 0:
             assert starts == []
             continue
@@ -128,11 +128,15 @@ def test_step_engine_gives_exactly_n_pulses_evenly_spread_within_the_slot():
         assert not eng.overrun()
 
 
-def test_step_engine_overrun_and_disable():
+def test_step_engine_overrun_and_disable_counts_only_the_pulses_made():
     eng, mem, clock, starts, board = _engine()
-    eng.start(2, 5)
+    eng.start(2, 5, 0)
     assert eng.overrun()            # the next slot came before SEQEND
-    eng.disable()
+    eng.start(1, -10, 0)            # 2 ms periods: pulses at 0, 2, 4, 6 ms before a stop at 7
+    counts = [0, -10, 5]
+    ticks = ticks_module(clock)
+    eng.disable(7000, ticks.ticks_diff, counts)
+    assert counts == [0, -4, 2]     # motor 2: 4 ms periods, pulses at 0 and 4 ms
     port, pin = board.ENABLE_PIN
     assert mem.gpio[port].level(pin)  # ENABLE high: drivers off (active low)
     assert not mem.pwm[2].running

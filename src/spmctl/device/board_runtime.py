@@ -147,6 +147,8 @@ class BoardDevice:
         if on and not self.twin.motors_enabled:
             self.twin.enable_motors()
         elif not on and self.twin.motors_enabled:
+            # a stop between slots: the steps made until now stay made
+            self.twin.advance_to_device_time(self.clock())
             self.twin.disable_motors()
 
     def _pwm_started(self, index: int, pulses: int, period_s: float) -> None:

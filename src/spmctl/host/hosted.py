@@ -92,6 +92,11 @@ class HostedDevice:
 
         self.link = link
         self.mcu = McuLink(link)
+        self._files = []
+        self._mcu_csv = self._imu_csv = None
+        self._record_dir = None if record_dir is None else Path(record_dir)
+        if record_dir is not None:
+            self._open_records(Path(record_dir))
         self.ident = self.mcu.identify()
         i = self.ident
         self.slot_s = i["slot_us"] * 1e-6
@@ -125,11 +130,6 @@ class HostedDevice:
         self.slots_sent = 0
         self.reports = 0
         self.missed_reports = 0
-        self._files = []
-        self._mcu_csv = self._imu_csv = None
-        self._record_dir = None if record_dir is None else Path(record_dir)
-        if record_dir is not None:
-            self._open_records(Path(record_dir))
         self.fw = Firmware(BoardHardware(self), v, spm=spm, limits=limits,
                            calibration=calibration)
         self.fw.clock = self.mcu_now
@@ -205,7 +205,13 @@ class HostedDevice:
         if self.last_report is None:
             return
         s0, t0 = self._anchor
-        while self.planned_slot <= self.last_report.slot + self.lead:
+        # the slot the board is in: its last report, or later by the clock when reports were
+        # lost (the queue must not run dry because a report did not arrive)
+        now_slot = self.last_report.slot
+        t_mcu = self.clock_fit.mcu_at(self.link.now())
+        if t_mcu is not None:
+            now_slot = max(now_slot, s0 + int((t_mcu - t0) // self.slot_s))
+        while self.planned_slot <= now_slot + self.lead:
             p = self.planned_slot
             self.planned_time = t0 + (p - s0) * self.slot_s
             self.fw.tick()
@@ -285,7 +291,9 @@ class HostedDevice:
     def close(self) -> None:
         try:
             self.mcu.send(F.msg_disable())
-            self.mcu.poll(0.02)
+            for msg in self.mcu.poll(0.03):
+                if isinstance(msg, F.Report):
+                    self._on_report(msg)
         except Exception:  # noqa: BLE001 - closing must not raise
             pass
         for f in self._files:

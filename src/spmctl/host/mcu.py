@@ -104,8 +104,9 @@ class ImuTimeline:
         self.count += n
         self.reads.append((self.count - 1, t_read))
         self._since_fit += 1
-        if self._since_fit >= 25 and len(self.reads) >= 20 and \
-                self.reads[-1][0] - self.reads[0][0] > 50:
+        early = len(self.reads) < 60
+        if (self._since_fit >= 25 or early) and len(self.reads) >= 5 and \
+                self.reads[-1][0] - self.reads[0][0] > 10:
             r = np.array(self.reads, dtype=float)
             self.period = float(np.polyfit(r[:, 0], r[:, 1], 1)[0])
             self._since_fit = 0
@@ -129,9 +130,9 @@ class McuLink:
         self.decoder = F.FrameDecoder()
         self.next_seq = 0          # absolute number of the next new host frame
         self.base = 0              # absolute number of the oldest unacknowledged frame
-        self.pending: deque = deque()  # payloads base, base+1, ...
+        self.pending: deque = deque()  # (payload, time first sent) of base, base+1, ...
         self.backlog: deque = deque()  # not yet sent (window full)
-        self.last_send = -math.inf
+        self.last_retransmit = -math.inf
         self.last_rx = link.now()
         self.retransmissions = 0
         self.dup_acks = 0
@@ -150,16 +151,18 @@ class McuLink:
         while self.backlog and len(self.pending) < self.window:
             payload = self.backlog.popleft()
             self.link.write(F.encode_frame(self.next_seq, payload))
-            self.pending.append(payload)
+            self.pending.append((payload, self.link.now()))
             self.next_seq += 1
-            self.last_send = self.link.now()
 
     def _retransmit(self) -> None:
-        data = b"".join(F.encode_frame(self.base + k, p) for k, p in enumerate(self.pending))
+        now = self.link.now()
+        data = b"".join(F.encode_frame(self.base + k, p) for k, (p, _) in
+                        enumerate(self.pending))
         if data:
             self.link.write(data)
             self.retransmissions += 1
-            self.last_send = self.link.now()
+            self.last_retransmit = now
+            self.pending = deque((p, now) for p, _ in self.pending)
 
     def _ack(self, expect: int) -> None:
         d = (expect - self.base) & 0x0F
@@ -168,9 +171,12 @@ class McuLink:
                 self.pending.popleft()
             self.base += d
             self._push()
-        elif d == 0 and self.pending and self.link.now() - self.last_send > self.rto_s / 3:
+        elif d == 0 and self.pending:
+            # the board repeats the number it expects: it refused a frame (bad or out of
+            # order); go back to it, at most once per third of the timeout
             self.dup_acks += 1
-            self._retransmit()
+            if self.link.now() - self.last_retransmit > self.rto_s / 3:
+                self._retransmit()
 
     def poll(self, timeout: float) -> list:
         data = self.link.read(timeout)
@@ -189,15 +195,19 @@ class McuLink:
                     self.bad_payloads += 1
         elif now - self.last_rx > self.silence_s:
             raise LinkLost(f"the board firmware sent nothing for {now - self.last_rx:.2f} s")
-        if self.pending and now - self.last_send > self.rto_s:
+        if self.pending and now - self.pending[0][1] > self.rto_s:
             self._retransmit()
         return out
 
-    def request(self, payload: bytes, want, timeout: float = 1.0):
-        """Send ``payload`` and wait for the first reply ``want(msg)`` accepts."""
-        self.send(payload)
+    def request(self, payload: bytes, want, timeout: float = 1.0, retry_s: float = 0.1):
+        """Send the query ``payload`` (again every ``retry_s``: a reply may be lost) and wait
+        for the first reply ``want(msg)`` accepts; None after ``timeout``."""
         end = self.link.now() + timeout
+        next_send = -math.inf
         while self.link.now() < end:
+            if self.link.now() >= next_send:
+                self.send(payload)
+                next_send = self.link.now() + retry_s
             for msg in self.poll(0.005):
                 if want(msg):
                     return msg

@@ -199,7 +199,8 @@ class Firmware:
 
     def stop(self, fault):
         """Stop the pulses, disable the drivers, empty the queue."""
-        self.engine.disable()
+        c = self.clock
+        self.engine.disable(c.ticks_us(), c.ticks_diff, self.counts)
         self.enabled = False
         self.queued = 0
         if fault != F_NONE:
@@ -212,9 +213,10 @@ class Firmware:
         c = self.clock
         s = self.slot_no + 1
         self.slot_no = s
+        now = c.ticks_us()
         flags = 0
         if self.enabled:
-            if c.ticks_diff(c.ticks_us(), self.last_rx) > self.silence_us:
+            if c.ticks_diff(now, self.last_rx) > self.silence_us:
                 self.stop(F_SILENCE)
             elif self.engine.overrun():
                 self.stop(F_OVERRUN)
@@ -231,7 +233,7 @@ class Firmware:
                 cnt = self.counts
                 for k in range(3):
                     n = q[3 * h + k]
-                    e.start(k, n)
+                    e.start(k, n, now)
                     cnt[k] += n
                 flags |= FLAG_STEPPED
         elif self.enabled:

@@ -52,6 +52,8 @@ class StepEngine:
             self.n_ptr[n] = addressof(self.tables[p]) + 2 * (_MAXN - n)
         self.n_ptr[0] = addressof(self.tables[0]) + 2 * _MAXN  # the idle value alone
         self.busy = [False, False, False]
+        self.t_start = [0, 0, 0]   # ticks_us when each motor's sequence started
+        self.n_run = [0, 0, 0]     # its signed step count
 
     def setup(self):
         """Configure the pins and the three PWMs; drivers disabled."""
@@ -89,10 +91,19 @@ class StepEngine:
     def enable(self):
         self.mem[self.en_port + R.GPIO_OUTCLR] = self.en_mask
 
-    def disable(self):
+    def disable(self, now, ticks_diff, counts):
+        """Stop every PWM and power the drivers down; take the pulses a running sequence will
+        not make off ``counts`` (pulse j leaves at j periods after the start)."""
         m = self.mem
         for k in range(3):
             m[self.stop_task[k]] = 1
+            if self.busy[k]:
+                n = self.n_run[k]
+                a = n if n > 0 else -n
+                ticks = ticks_diff(now, self.t_start[k]) * (16 >> self.n_pre[a])
+                made = ticks // self.n_top[a] + 1
+                if made < a:
+                    counts[k] -= (a - made) if n > 0 else (made - a)
             self.busy[k] = False
         m[self.en_port + R.GPIO_OUTSET] = self.en_mask
 
@@ -106,12 +117,14 @@ class StepEngine:
         return False
 
     @micropython.native
-    def start(self, k, n):
-        """Start ``n`` steps (signed, |n| <= MAX) on motor ``k`` now."""
+    def start(self, k, n, now):
+        """Start ``n`` steps (signed, |n| <= MAX) on motor ``k`` now (``now``: ticks_us)."""
         m = self.mem
         if n == 0:
             self.busy[k] = False
             return
+        self.t_start[k] = now
+        self.n_run[k] = n
         if n > 0:
             m[self.dir_fwd[k]] = self.dir_mask[k]
         else:

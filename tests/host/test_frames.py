@@ -1,0 +1,96 @@
+"""The host's frame codec against the firmware's own (its source under CPython) and against
+binascii's CRC-16/CCITT-FALSE; the clock fit and the IMU timeline against known truth."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings, strategies as st
+
+from spmctl.device.board_runtime import load_board, micropython_module, ticks_module
+from spmctl.host import frames as F
+from spmctl.host.mcu import ClockFit, ImuTimeline, Unwrapper
+
+_LINK = load_board({"micropython": micropython_module(), "time": ticks_module(lambda: 0.0)},
+                   names=("spm_link",))["spm_link"]
+_TABLE = _LINK.crc_table()
+
+
+def test_crc_check_value():
+    assert F.crc16(b"123456789") == 0x29B1  # CRC-16/CCITT-FALSE check value
+
+
+@given(st.binary(min_size=0, max_size=250))
+@settings(max_examples=200, deadline=None)
+def test_firmware_crc_equals_the_host_crc(data):
+    assert _LINK.crc16(_TABLE, data, 0, len(data)) == F.crc16(data)
+
+
+@given(st.lists(st.binary(max_size=40), min_size=1, max_size=8), st.binary(max_size=30))
+@settings(max_examples=100, deadline=None)
+def test_decoder_round_trip_and_resync_after_garbage(payloads, garbage):
+    stream = b"".join(F.encode_frame(k, p) for k, p in enumerate(payloads))
+    dec = F.FrameDecoder()
+    got = dec.feed(garbage + b"\x7e" + stream)
+    # garbage may swallow at most the frames up to its resync; every later one is intact
+    assert got == [(k & 15, p) for k, p in enumerate(payloads)][len(payloads) - len(got):]
+    dec2 = F.FrameDecoder()
+    out = []
+    for b in stream:  # byte by byte
+        out += dec2.feed(bytes([b]))
+    assert out == [(k & 15, p) for k, p in enumerate(payloads)]
+
+
+def test_firmware_receiver_accepts_host_frames_in_order_only():
+    got, sent = [], []
+    link = _LINK.Link(lambda buf, i, n: got.append(bytes(buf[i:i + n])),
+                      lambda v: sent.append(bytes(v)))
+    frames = [F.encode_frame(k, bytes([7, k])) for k in range(20)]
+    data = b"".join(frames[:3]) + frames[2] + frames[4] + frames[3]
+    link.feed(data, len(data))
+    assert got == [bytes([7, 0]), bytes([7, 1]), bytes([7, 2]), bytes([7, 3])]
+    assert link.out_of_order == 2  # the duplicate and the early frame 4
+    # every refusal is answered with an ack repeating the expected number
+    assert all(F.FrameDecoder().feed(s) == [(3, b"")] for s in sent[:2])
+
+
+def test_clock_fit_recovers_rate_and_offset():
+    rng = np.random.default_rng(3)
+    fit = ClockFit()
+    rate, off = 1.0042, 12.5
+    for k in range(40):
+        t = 0.25 * k
+        rtt = 0.002 + abs(rng.normal(0, 0.001))
+        fit.add(t, t + rtt, off + rate * (t + rtt / 2))
+    assert abs(fit.rate - rate) < 1e-5
+    assert abs(fit.mcu_at(5.0) - (off + rate * 5.0)) < 1e-4
+
+
+def test_unwrapper():
+    u = Unwrapper(1 << 30)
+    seq = [(1 << 30) - 10, (1 << 30) - 1, 5, 100]
+    assert [u(x) for x in seq] == [(1 << 30) - 10, (1 << 30) - 1, (1 << 30) + 5, (1 << 30) + 100]
+
+
+def test_imu_timeline_times_each_sample_from_the_reads():
+    ident = {"gyro_udps_per_lsb": 17500, "accel_ug_per_lsb": 122, "tag_gyro": 1,
+             "tag_accel": 2, "imu_odr_hz": 208}
+    tl = ImuTimeline(ident)
+    period = 1 / (208 * 1.01)        # the part's oscillator 1 % fast
+    t0 = 0.0031
+    word_g = bytes([1 << 3, 1, 0, 0, 0, 0, 0])
+    word_a = bytes([2 << 3, 0, 0, 0, 0, 0x20, 0x1F])
+    made = 0
+    times = []
+    for slot in range(400):
+        t_read = 0.02 * slot + 1e-4
+        n = int((t_read - t0) // period) + 1 - made if t_read >= t0 else 0
+        s = tl.add(t_read, (word_g + word_a) * n)
+        made += n
+        times += list(s.t_device)
+    true = t0 + period * np.arange(made)
+    err = np.abs(np.array(times) - true)
+    assert err.max() < 0.5 * period   # never worse than half a sample period
+    assert err[true > 3.0].max() < 2e-4  # after 3 s of reads (homing takes longer): 0.2 ms
+    assert tl.unpaired == 0
+    np.testing.assert_allclose(s.gyro[0], [np.radians(17.5e-3), 0, 0])
+    np.testing.assert_allclose(s.accel[0], [0, 0, 0x1F20 * 0.122e-3 * 9.80665])

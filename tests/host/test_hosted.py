@@ -1,0 +1,163 @@
+"""Whole sessions through the board firmware's source on the twin (software in the loop): the
+host-side driver homes, streams and records; link faults are survived by retransmission with
+nothing lost; a pulled link stops the motors within the stated number of slots."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from spmctl.device.emulator import LoopbackLink, make_emulator
+from spmctl.host import frames as F
+from spmctl.host.hosted import HostedDevice
+from spmctl.host.session import SessionSettings, run_session
+from spmctl.trajectory import trial
+
+
+class FaultyLink:
+    """A loopback link whose host -> device bytes are corrupted, dropped, duplicated and
+    reordered (seeded), and whose device -> host bytes are corrupted."""
+
+    def __init__(self, inner, rate: float, seed: int = 0):
+        self.inner = inner
+        self.rng = np.random.default_rng(seed)
+        self.rate = rate
+        self.held = b""
+        self.faults = 0
+
+    def write(self, data: bytes) -> None:
+        out = bytearray()
+        for b in data:
+            r = self.rng.random()
+            if r < self.rate:          # corrupt
+                out.append(b ^ 0x20)
+            elif r < 2 * self.rate:    # drop
+                pass
+            elif r < 3 * self.rate:    # duplicate
+                out += bytes([b, b])
+            else:
+                out.append(b)
+            self.faults += r < 3 * self.rate
+        if self.rng.random() < 20 * self.rate and not self.held:  # reorder: hold this write
+            self.held = bytes(out)
+            self.faults += 1
+            return
+        self.inner.write(bytes(out) + self.held)
+        self.held = b""
+
+    def read(self, timeout: float) -> bytes:
+        data = bytearray(self.inner.read(timeout))
+        for k in range(len(data)):
+            if self.rng.random() < self.rate:
+                data[k] ^= 0x01
+                self.faults += 1
+        return bytes(data)
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+
+def _session(tmp_path, link_wrap=None, duration=3.0, preset="realistic", seed=1):
+    emu = make_emulator(preset, "spmctl", seed=seed)
+    link = LoopbackLink(emu)
+    wrapped = link_wrap(link) if link_wrap else link
+    dev = HostedDevice(wrapped, spm=emu.twin.nominal,
+                       lever_arm_m=emu.twin.settings.imu.lever_arm_m, record_dir=tmp_path)
+    res = run_session(dev, trial("YPRT", duration_s=duration), tmp_path,
+                      SessionSettings(mode="closed"))
+    dev.close()
+    emu.finish()
+    return res, dev, emu, link
+
+
+def test_session_through_the_board_firmware_source(tmp_path):
+    res, dev, emu, link = _session(tmp_path)
+    assert res.outcome == "completed", res.message
+    stats = json.loads((tmp_path / "link.json").read_text())
+    assert stats["faults"] == [] and stats["refused"] == [] and stats["missed_reports"] == 0
+    # every byte the board sent is in link.bin, every report in mcu.csv
+    assert (tmp_path / "link.bin").stat().st_size == link.bytes_from_device
+    mcu = pd.read_csv(tmp_path / "mcu.csv")
+    assert len(mcu) == stats["reports"] and (np.diff(mcu.slot) == 1).all()
+    # the board's counts are the steps the drivers got (the twin's), to the step, also after
+    # a stop that cut a slot short
+    rec = emu.twin.recording()
+    last = mcu.iloc[-1]
+    assert np.abs(rec.truth.counts[-1] - last[["n0", "n1", "n2"]].to_numpy()).max() <= 1
+    # every IMU sample the twin produced after the FIFO started reached the host, on time
+    imu = pd.read_csv(tmp_path / "imu.csv")
+    t_true = rec.imu.t_device
+    idx = np.searchsorted(t_true, imu.t_device.to_numpy()).clip(1, len(t_true) - 1)
+    near = np.minimum(abs(t_true[idx] - imu.t_device), abs(t_true[idx - 1] - imu.t_device))
+    assert np.median(near) < 5e-4 and near.max() < 0.5 / 208
+    assert len(imu) >= len(t_true) - 30
+    # the platform followed (truth): closed loop on the realistic twin
+    tel = pd.read_csv(tmp_path / "telemetry.csv")
+    assert (tel.state == 4).sum() > 100
+
+
+def test_link_faults_are_survived_by_retransmission(tmp_path):
+    holder = {}
+
+    def wrap(link):
+        holder["faulty"] = FaultyLink(link, rate=0.002, seed=5)
+        return holder["faulty"]
+    res, dev, emu, link = _session(tmp_path, wrap, duration=2.0)
+    assert holder["faulty"].faults > 20
+    assert res.outcome == "completed", res.message
+    stats = dev.stats()
+    assert stats["retransmissions"] > 0 and stats["bad_frames"] > 0
+    assert stats["faults"] == [], stats
+    # the recording keeps every byte received, bad frames included
+    assert (tmp_path / "link.bin").stat().st_size > 0
+
+
+def test_a_pulled_link_stops_the_motors_within_the_queued_slots():
+    emu = make_emulator("ideal", "spmctl", seed=2)
+    link = LoopbackLink(emu)
+    dev = HostedDevice(link, spm=emu.twin.nominal)
+    for line in (b"E\n", b"T\n", b"0\n"):
+        dev.write(line)
+        dev.read(0.06)
+    dev.read(0.1)
+    assert emu.twin.motors_enabled
+    theta0 = emu.twin.true_actuator_angles()
+    dev.read(0.06)
+    assert np.abs(emu.twin.true_actuator_angles() - theta0).max() > 0  # motor 0 turns
+    link.cut()
+    slots = 0
+    while emu.twin.motors_enabled and slots < 20:
+        emu.run_ticks(1)
+        slots += 1
+    assert not emu.twin.motors_enabled
+    assert slots <= dev.lead + 1, slots  # the queue runs dry: stop and disable
+    theta = emu.twin.true_actuator_angles()
+    emu.run_for(0.2)
+    assert np.array_equal(emu.twin.true_actuator_angles(), theta)
+    assert emu.firmware.fw.fault == F.fw_constants()["F_DRY"]
+
+
+@pytest.mark.parametrize("position", range(16))
+def test_a_corrupted_slot_frame_never_moves_the_platform(position):
+    """Every single-byte corruption of a valid SLOT frame is refused; the twin's actuators stay
+    exactly where a control twin (same commands, no bad frame) leaves them."""
+    def run(bad: bool):
+        emu = make_emulator("ideal", "spmctl", seed=3)
+        emu.receive(F.encode_frame(0, F.msg_enable()))
+        emu.run_ticks(2)
+        s = emu.firmware.fw.slot_no + 2
+        frame = bytearray(F.encode_frame(1, F.msg_slot(s, (50, -50, 20))))
+        if bad:
+            for flip in (0x01, 0x80, 0xFF):
+                f = bytearray(frame)
+                f[position] ^= flip
+                emu.receive(bytes(f))
+        emu.run_ticks(5)
+        return emu.twin.true_actuator_angles(), emu.firmware.fw
+    good, _ = run(False)
+    bad, fw = run(True)
+    assert np.array_equal(good, bad)
+    assert fw.counts == [0, 0, 0] and fw.link.bad_frames + fw.link.out_of_order >= 1

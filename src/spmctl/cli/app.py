@@ -16,6 +16,7 @@ app = typer.Typer(
 def _register() -> None:
     # imported here so that `import spmctl` stays free of CLI work
     from spmctl.cli import analyze  # noqa: F401
+    from spmctl.cli import board  # noqa: F401
     from spmctl.cli import calibrate  # noqa: F401
     from spmctl.cli import design  # noqa: F401
     from spmctl.cli import device  # noqa: F401

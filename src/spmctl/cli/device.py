@@ -104,9 +104,15 @@ def stream_cmd(
                                   help="Telemetry every N ticks (0: do not ask; a seed device "
                                        "does not know the command)."),
     home_timeout: float = typer.Option(60.0, "--home-timeout", min=0.1, help="s to wait for #F."),
+    calibration: Path | None = typer.Option(None, "--calibration",
+                                            help="Calibration JSON (spmctl calibrate) for our "
+                                                 "firmware's host-side control."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
 ) -> None:
-    """One session: enable, home, go to the start pose, stream at 50 Hz with XON/XOFF, stop."""
+    """One session: enable, home, go to the start pose, stream at 50 Hz with XON/XOFF, stop.
+
+    The firmware is identified first: the seed's (text protocol, control on the device) or
+    ours (frames; estimation and control run here and send step slots ahead)."""
     from rich.progress import Progress
 
     from spmctl.host.link import LinkLost, open_link
@@ -134,6 +140,14 @@ def stream_cmd(
     except LinkLost as exc:
         _err.print(f"[red]{exc}[/]")
         raise typer.Exit(2) from None
+    from spmctl.host.hosted import HostedDevice, probe_board
+
+    ident = probe_board(link)
+    if ident is not None:  # our firmware: estimation and control run here, on the host
+        from spmctl.cli.board import hosted_options
+
+        link = HostedDevice(link, record_dir=run_dir, **hosted_options(calibration))
+        _err.print(f"spmfw {ident.get('version')} on {port}: control runs on this computer")
     settings = SessionSettings(mode=mode, clock_correction=clock_correction,
                                telemetry_period_ticks=telemetry or None,
                                home_timeout_s=home_timeout)
@@ -188,8 +202,24 @@ def console_cmd(
     except LinkLost as exc:
         _err.print(f"[red]{exc}[/]")
         raise typer.Exit(2) from None
-    rec = Recorder(log, meta={"port": port, "console": True}) if log else None
     out = Console()
+    from spmctl.host.hosted import probe_board
+
+    if probe_board(link) is not None:
+        from spmctl.cli.board import framed_console
+
+        raw = None
+        if log:
+            log.mkdir(parents=True, exist_ok=True)
+            raw = open(log / "link.bin", "wb")
+        try:
+            framed_console(link, out, raw)
+        finally:
+            link.close()
+            if raw:
+                raw.close()
+        return
+    rec = Recorder(log, meta={"port": port, "console": True}) if log else None
     stop = threading.Event()
     lost = threading.Event()
 

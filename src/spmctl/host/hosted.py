@@ -34,7 +34,7 @@ from spmctl.host import frames as F
 from spmctl.host.mcu import ClockFit, ImuTimeline, McuLink, Unwrapper
 from spmctl.twin.hardware import HardwareInterface, ImuSamples
 
-__all__ = ["BoardHardware", "HostedDevice"]
+__all__ = ["BoardHardware", "HostedDevice", "probe_board"]
 
 
 class BoardHardware(HardwareInterface):
@@ -302,3 +302,16 @@ class HostedDevice:
         if self._record_dir is not None:
             (self._record_dir / "link.json").write_text(json.dumps(self.stats(), indent=1))
         self.link.close()
+
+
+def probe_board(link, timeout: float = 0.6) -> dict | None:
+    """The identity of our firmware on ``link``, or None when something else answers (the
+    seed's text firmware: the probe's bytes are then ended with a newline, which it refuses
+    with one error line and otherwise ignores)."""
+    from spmctl.host.link import LinkLost
+
+    try:
+        return McuLink(link, silence_s=timeout + 1.0).identify(timeout=timeout)
+    except (LinkLost, ValueError):
+        link.write(b"\n")
+        return None

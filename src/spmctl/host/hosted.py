@@ -291,9 +291,13 @@ class HostedDevice:
     def close(self) -> None:
         try:
             self.mcu.send(F.msg_disable())
-            for msg in self.mcu.poll(0.03):
-                if isinstance(msg, F.Report):
-                    self._on_report(msg)
+            # listen until the board has passed the last slot planned (telemetry runs ``lead``
+            # slots ahead of it), so that its reports, and a twin's record, cover them all
+            end = self.link.now() + (self.lead + 1) * self.slot_s
+            while self.link.now() < end:
+                for msg in self.mcu.poll(0.01):
+                    if isinstance(msg, F.Report):
+                        self._on_report(msg)
         except Exception:  # noqa: BLE001 - closing must not raise
             pass
         for f in self._files:

@@ -95,7 +95,7 @@ def check_completed_run(res, run_dir, traj):
 # ---------------------------------------------------------------------- virtual clock
 def test_yprt_closed_loop_over_loopback(tmp_path):
     traj = trial("YPRT")
-    emu = make_emulator("realistic", "spmctl", seed=1)
+    emu = make_emulator("realistic", "spmctl", seed=1, board=False)
     executed = []
     original = emu.firmware.execute
 
@@ -144,12 +144,24 @@ def _stop(proc):
             proc.wait()
 
 
+def _open(path):
+    """The serial link to ``spmctl device``; our firmware is the board's, so the session talks
+    to it through the host-side driver, as ``spmctl stream`` does."""
+    from spmctl.host.hosted import REALTIME_LEAD_SLOTS, HostedDevice, probe_board
+    from spmctl.twin import preset
+
+    link = SerialLink(path)
+    assert probe_board(link) is not None
+    return HostedDevice(link, lever_arm_m=preset("realistic").imu.lever_arm_m,
+                        lead_slots=REALTIME_LEAD_SLOTS)
+
+
 @pytest.mark.slow
 def test_yprt_closed_loop_over_a_real_pty(tmp_path):
     traj = trial("YPRT")
     proc, path = _start_device(120.0)
     try:
-        link = SerialLink(path)
+        link = _open(path)
         t0 = time.monotonic()
         res = run_session(link, traj, tmp_path, SETTINGS, meta={"port": path})
         wall = time.monotonic() - t0
@@ -176,7 +188,7 @@ def test_killing_the_device_mid_stream(tmp_path):
             proc.wait()
 
     try:
-        link = SerialLink(path)
+        link = _open(path)
         res = run_session(link, traj, tmp_path, SETTINGS, progress=progress)
         link.close()
     finally:

@@ -73,7 +73,7 @@ def raw_arm_gaps(theta) -> np.ndarray:
 
 
 def homed(preset="realistic", firmware="spmctl", seed=3):
-    emu = make_emulator(preset, firmware, seed=seed)
+    emu = make_emulator(preset, firmware, seed=seed, board=False)
     emu.receive(b"E\nH\n")
     t, out = run_until(emu, b"#F", 15.0, 0.1)
     assert t is not None, f"homing gave no #F: {out!r}"
@@ -108,7 +108,7 @@ def at_position(emu, ypr_mrad=(200, 100, -50)):
 @pytest.mark.parametrize("preset,firmware", [("ideal", "spmctl"), ("realistic", "spmctl"),
                                              ("realistic", "seed")])
 def test_home_gives_one_F_level_and_idle(preset, firmware):
-    emu = make_emulator(preset, firmware, seed=5)
+    emu = make_emulator(preset, firmware, seed=5, board=False)
     emu.receive(b"E\nS1\nH\n")
     t_f, out = run_until(emu, b"#F", 10.0)
     assert t_f is not None, out
@@ -128,7 +128,7 @@ def test_home_gives_one_F_level_and_idle(preset, firmware):
 
 
 def test_home_from_a_tilted_start_drives_level():
-    emu = make_emulator("ideal", "spmctl", seed=1, start="power_up")
+    emu = make_emulator("ideal", "spmctl", seed=1, start="power_up", board=False)
     emu.receive(b"E\nH\n")
     assert run_until(emu, b"#F", 10.0)[0] is not None
     emu.receive(b"P\nMY0P300R200\n")
@@ -460,7 +460,7 @@ def test_telemetry_lines_parse_and_match_truth(dev):
 
 @pytest.mark.parametrize("preset", ["realistic", "thesis"])
 def test_clock_query_monotonic_and_tracks_mcu_clock(preset):
-    emu = make_emulator(preset, "spmctl", seed=2)
+    emu = make_emulator(preset, "spmctl", seed=2, board=False)
     rng = np.random.default_rng(7)
     lab, dev_t = [], []
     for tag in range(1, 80):

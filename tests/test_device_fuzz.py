@@ -51,7 +51,7 @@ def spec_code(line: bytes) -> int | None:
 
 # ---------------------------------------------------------------------- devices
 def _homed(firmware: str, state: int):
-    emu = make_emulator("realistic", firmware, seed=11)
+    emu = make_emulator("realistic", firmware, seed=11, board=False)
     emu.receive(b"E\nH\n")
     out = b""
     for _ in range(150):

@@ -66,7 +66,7 @@ def instrument(emu) -> dict:
 
 
 def device(firmware="spmctl", preset="realistic", seed=4):
-    emu = make_emulator(preset, firmware, seed=seed)
+    emu = make_emulator(preset, firmware, seed=seed, board=False)
     return emu, LoopbackLink(emu), instrument(emu)
 
 
@@ -239,7 +239,7 @@ def test_flow_control_never_overflows(tmp_path, rate_hz):
 def test_a_host_that_ignores_xoff_overflows():
     """The control for the test above: writing at 2x without honouring XOFF fills the FIFO
     (1024 B) in about a second, and the device drops and reports what does not fit."""
-    emu = make_emulator("realistic", "spmctl", seed=4)
+    emu = make_emulator("realistic", "spmctl", seed=4, board=False)
     emu.receive(b"E\nH\n")
     for _ in range(100):
         emu.run_for(0.1)

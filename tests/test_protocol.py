@@ -216,7 +216,7 @@ def test_line_length_limit_is_127_bytes_before_the_terminator():
 
 def test_error_codes_are_unique_documented_and_stable():
     codes = [int(c) for c in ErrorCode]
-    assert codes == list(range(1, 10))
+    assert codes == list(range(1, 11))
     assert set(p.ERROR_DESCRIPTIONS) == set(ErrorCode)
     with open(_docs_path()) as fh:
         doc = fh.read()

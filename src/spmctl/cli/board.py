@@ -172,29 +172,39 @@ def framed_console(link, out: Console, raw_log=None) -> None:
     thread = threading.Thread(target=_reader, daemon=True)
     thread.start()
     out.print(f"spmfw firmware: framed link. {_HELP}")
+
+    def _send(payload: bytes) -> bool:
+        try:
+            with lock:
+                mcu.send(payload)
+            return True
+        except LinkLost as exc:
+            out.print(f"[red]link lost: {exc}[/]")
+            return False
     try:
-        while not lost.is_set():
-            try:
-                line = input().strip()
-            except EOFError:
-                break
-            if line in ("quit", "exit"):
-                break
-            if not line:
-                continue
+        for line in _typed_lines(lost):
             try:
                 payload = framed_payload(line)
             except SpmError as exc:
                 out.print(f"[red]not sent:[/] {exc}")
-                continue
-            try:
-                with lock:
-                    mcu.send(payload)
-            except LinkLost as exc:
-                out.print(f"[red]link lost: {exc}[/]")
-                break
+            else:
+                if not _send(payload):
+                    break
     except KeyboardInterrupt:
         pass
     finally:
         stop.set()
         thread.join(timeout=1.0)
+
+
+def _typed_lines(lost: threading.Event):
+    """The non-blank lines typed, until EOF, ``quit`` or a lost link."""
+    while not lost.is_set():
+        try:
+            line = input().strip()
+        except EOFError:
+            return
+        if line in ("quit", "exit"):
+            return
+        if line:
+            yield line

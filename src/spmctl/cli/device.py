@@ -140,13 +140,14 @@ def stream_cmd(
     except LinkLost as exc:
         _err.print(f"[red]{exc}[/]")
         raise typer.Exit(2) from None
-    from spmctl.host.hosted import HostedDevice, probe_board
+    from spmctl.host.hosted import REALTIME_LEAD_SLOTS, HostedDevice, probe_board
 
     ident = probe_board(link)
     if ident is not None:  # our firmware: estimation and control run here, on the host
         from spmctl.cli.board import hosted_options
 
-        link = HostedDevice(link, record_dir=run_dir, **hosted_options(calibration))
+        link = HostedDevice(link, record_dir=run_dir, lead_slots=REALTIME_LEAD_SLOTS,
+                            **hosted_options(calibration))
         _err.print(f"spmfw {ident.get('version')} on {port}: control runs on this computer")
     settings = SessionSettings(mode=mode, clock_correction=clock_correction,
                                telemetry_period_ticks=telemetry or None,

@@ -225,24 +225,24 @@ def decode_payload(payload: bytes):
     raise ValueError(f"unknown message id {mid:#04x}")
 
 
+_DESCRIBE = {
+    Report: lambda m: (f"slot {m.slot} t={m.t_us} us counts={list(m.counts)} "
+                       f"{'enabled' if m.enabled else 'disabled'} queued={m.queued} "
+                       f"imu_words={len(m.raw) // 7} fault={fault_name(m.fault)}"),
+    ClockTime: lambda m: f"clock tag {m.tag}: {m.ticks_us} us",
+    Identity: lambda m: f"identity bytes {m.offset}+{len(m.chunk)} of {m.total}",
+    Refused: lambda m: f"REFUSED slot {m.slot}: {refuse_name(m.reason)} (motors stopped)",
+    FwError: lambda m: "ERROR {} (message id {:#04x})".format(
+        {1: "unknown message", 2: "bad length"}.get(m.code, f"code {m.code}"), m.msg_id),
+}
+
+
 def describe(seq: int, msg) -> str:
     """One readable line for ``spmctl console``."""
     if isinstance(msg, Ack):
         return f"ack  (expects host frame {seq})"
-    if isinstance(msg, Report):
-        return (f"slot {msg.slot} t={msg.t_us} us counts={list(msg.counts)} "
-                f"{'enabled' if msg.enabled else 'disabled'} queued={msg.queued} "
-                f"imu_words={len(msg.raw) // 7} fault={fault_name(msg.fault)}")
-    if isinstance(msg, ClockTime):
-        return f"clock tag {msg.tag}: {msg.ticks_us} us"
-    if isinstance(msg, Identity):
-        return f"identity bytes {msg.offset}+{len(msg.chunk)} of {msg.total}"
-    if isinstance(msg, Refused):
-        return f"REFUSED slot {msg.slot}: {refuse_name(msg.reason)} (motors stopped)"
-    if isinstance(msg, FwError):
-        kind = {1: "unknown message", 2: "bad length"}.get(msg.code, f"code {msg.code}")
-        return f"ERROR {kind} (message id {msg.msg_id:#04x})"
-    return repr(msg)
+    show = _DESCRIBE.get(type(msg))
+    return show(msg) if show else repr(msg)
 
 
 def parse_identity(text: bytes) -> dict:

@@ -34,7 +34,11 @@ from spmctl.host import frames as F
 from spmctl.host.mcu import ClockFit, ImuTimeline, McuLink, Unwrapper
 from spmctl.twin.hardware import HardwareInterface, ImuSamples
 
-__all__ = ["BoardHardware", "HostedDevice", "probe_board"]
+__all__ = ["BoardHardware", "HostedDevice", "probe_board", "REALTIME_LEAD_SLOTS"]
+
+REALTIME_LEAD_SLOTS = 10
+"""Slots planned ahead on a link in real time (a serial port): the host may be descheduled for
+up to 200 ms before the board's queue runs dry. In process, on a virtual clock, 4 suffice."""
 
 
 class BoardHardware(HardwareInterface):
@@ -101,6 +105,7 @@ class HostedDevice:
         i = self.ident
         self.slot_s = i["slot_us"] * 1e-6
         self.max_steps = int(i["max_steps_per_slot"])
+        self.queue_slots = int(i["queue_slots"])
         limits = ActuatorLimits(int(i["steps_per_rev"]), int(i["microsteps"]),
                                 float(i["pulley_ratio"]), float(i["max_step_rate"]))
         v = get_variant(variant) if isinstance(variant, str) else variant
@@ -211,7 +216,9 @@ class HostedDevice:
         t_mcu = self.clock_fit.mcu_at(self.link.now())
         if t_mcu is not None:
             now_slot = max(now_slot, s0 + int((t_mcu - t0) // self.slot_s))
-        while self.planned_slot <= now_slot + self.lead:
+        # never more than the board can queue beyond the last slot it reported
+        last = min(now_slot + self.lead, self.last_report.slot + self.queue_slots - 1)
+        while self.planned_slot <= last:
             p = self.planned_slot
             self.planned_time = t0 + (p - s0) * self.slot_s
             self.fw.tick()

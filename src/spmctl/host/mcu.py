@@ -122,7 +122,7 @@ class ImuTimeline:
 class McuLink:
     """Reliable frames to the board over ``link``; ``poll`` returns the messages received."""
 
-    def __init__(self, link, rto_s: float = 0.06, window: int = 12, silence_s: float = 0.5):
+    def __init__(self, link, rto_s: float = 0.06, window: int = 12, silence_s: float = 2.0):
         self.link = link
         self.rto_s = rto_s
         self.window = window

@@ -102,9 +102,9 @@ def main():
     check('slot out of sequence refused', not fw.enabled and fw.fault == 3 and
           out[-1][3] == 1)
     send(fw, 10, bytes([3]))
-    for k in range(5):
+    for k in range(10):
         slot(fw, mem, clock)
-    check('host silence of 5 slots tolerated', fw.enabled)
+    check('host silence of 10 slots tolerated', fw.enabled)
     slot(fw, mem, clock)
     check('host silence stops', not fw.enabled and fw.fault == 2, 'fault %d' % fw.fault)
     send(fw, 11, bytes([3]))

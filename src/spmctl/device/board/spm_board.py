@@ -15,6 +15,6 @@ PULLEY_RATIO = '5.2'      # motor turns per actuator turn (text: no float in the
 MAX_STEP_RATE = const(5000)  # microsteps per second
 SLOT_US = const(20000)
 MAX_STEPS_PER_SLOT = const(100)  # MAX_STEP_RATE * SLOT_US / 1e6
-QUEUE_SLOTS = const(8)           # slots the firmware can hold ahead
-SILENCE_SLOTS = const(5)         # host silence (no valid frame) that stops the motors
+QUEUE_SLOTS = const(16)          # slots the firmware can hold ahead
+SILENCE_SLOTS = const(10)        # host silence (no valid frame) that stops the motors
 PULSE_US = const(2)              # STEP high time (drivers need >= 1 us)

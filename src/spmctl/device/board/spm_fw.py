@@ -15,8 +15,9 @@
 #         nwords:u8, then nwords raw LSM6DSO FIFO words (tag byte + X, Y, Z int16 LE).
 # ENABLE, DISABLE and ESTOP act on reception. A slot is refused (the motors stop and are
 # disabled) when its number is not the next one, it asks more than MAX_STEPS_PER_SLOT, or the
-# queue is full. A dry queue once slots have come (ENABLE holds until the first), host silence for SILENCE_SLOTS slots, a sequence
-# that overran its slot or a slot found late stop the motors and disable them too.
+# queue is full. A dry queue once slots have come (ENABLE holds until the first), host silence
+# for SILENCE_SLOTS slots, a sequence that overran its slot or a slot found late stop the
+# motors and disable them too.
 import struct
 import micropython
 from micropython import const
@@ -58,7 +59,7 @@ FLAG_IMU_OVERRUN = const(8)
 FLAG_LINK_ERRORS = const(16)
 REPORT_HEAD = const(27)
 REPORT_FMT = '<BIIiiiBBBHB'
-_Q = const(8)  # = spm_board.QUEUE_SLOTS
+_Q = const(16)  # = spm_board.QUEUE_SLOTS
 _IDENT_CHUNK = const(160)
 
 

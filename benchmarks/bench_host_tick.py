@@ -25,7 +25,7 @@ def _hosted(calibrated: bool, duration: float) -> np.ndarray:
     from spmctl.device.emulator import LoopbackLink, make_emulator
     from spmctl.host.hosted import HostedDevice
     from spmctl.host.session import SessionSettings, run_session
-    from spmctl.kinematics.calibration import Calibration
+    from spmctl.calibration import Calibration
     from spmctl.trajectory import trial
 
     emu = make_emulator("thesis", "spmctl", seed=0)

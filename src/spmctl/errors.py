@@ -41,3 +41,11 @@ class TrajectoryError(SpmError, ValueError):
 
 class PeripheralError(SpmError, RuntimeError):
     """Firmware drove an emulated peripheral (register, bus) in a way its datasheet forbids."""
+
+
+class CueingError(SpmError, ValueError):
+    """A vehicle recording that cannot be read, or a cue the device cannot make."""
+
+
+class LinkLost(SpmError, ConnectionError):
+    """The serial link went away (cable pulled, device reset, port closed)."""

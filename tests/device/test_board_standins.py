@@ -13,7 +13,7 @@ from spmctl.device.board_runtime import load_board, micropython_module, ticks_mo
 from spmctl.device.lsm6dso_model import I2cBus, Lsm6dsoModel, decode_fifo_words
 from spmctl.device.nrf52_model import PWM_BASES, Ram, RegisterFile
 from spmctl.errors import PeripheralError
-from spmctl.twin.hardware import ImuSamples
+from spmctl.hardware import ImuSamples
 
 
 class _Clock:

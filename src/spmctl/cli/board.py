@@ -85,7 +85,7 @@ def flash_cmd(
 def hosted_options(calibration: Path | None) -> dict:
     """What the host-side control of our firmware needs to know about the build: the nominal
     geometry, the IMU's designed position, and the calibration if one was made."""
-    from spmctl.kinematics.calibration import Calibration
+    from spmctl.calibration import Calibration
     from spmctl.kinematics.spm import CoaxialSPM
     from spmctl.twin.settings import ImuSettings
 

@@ -29,10 +29,9 @@ from spmctl import protocol as P
 from spmctl.control import ActuatorLimits
 from spmctl.device.firmware import Firmware
 from spmctl.device.variants import FirmwareVariant, variant as get_variant
-from spmctl.errors import SpmError
 from spmctl.host import frames as F
 from spmctl.host.mcu import ClockFit, ImuTimeline, McuLink, Unwrapper
-from spmctl.twin.hardware import HardwareInterface, ImuSamples
+from spmctl.hardware import HardwareInterface, ImuSamples
 
 __all__ = ["BoardHardware", "HostedDevice", "probe_board", "REALTIME_LEAD_SLOTS"]
 
@@ -73,12 +72,6 @@ class BoardHardware(HardwareInterface):
 
     def mcu_time_s(self) -> float:
         return self.dev.planned_time
-
-    def _no_lab(self, *args):
-        raise SpmError("a real device has no lab view (true pose, lab time)")
-
-    advance = advance_to_device_time = true_time_s = true_pose = _no_lab
-    true_actuator_angles = read_mocap = _no_lab
 
 
 class HostedDevice:

@@ -21,7 +21,7 @@ import numpy as np
 
 from spmctl.host import frames as F
 from spmctl.host.link import LinkLost
-from spmctl.twin.hardware import ImuSamples
+from spmctl.hardware import ImuSamples
 
 __all__ = ["McuLink", "ImuTimeline", "ClockFit", "Unwrapper"]
 
@@ -72,7 +72,7 @@ class ImuTimeline:
 
     def __init__(self, ident: dict, window: int = 256):
         self.g_scale = math.radians(ident["gyro_udps_per_lsb"] * 1e-6)
-        from spmctl.twin.settings import GRAVITY
+        from spmctl.estimation.base import STANDARD_GRAVITY as GRAVITY
 
         self.a_scale = ident["accel_ug_per_lsb"] * 1e-6 * GRAVITY
         self.tag_gyro, self.tag_accel = ident["tag_gyro"], ident["tag_accel"]

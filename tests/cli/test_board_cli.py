@@ -10,14 +10,12 @@ from rich.console import Console
 from typer.testing import CliRunner
 
 from spmctl.cli import app
-from spmctl.cli.app import _register
 from spmctl.cli.board import framed_console, framed_payload, mpremote_flash_command
 from spmctl.device.board_runtime import board_files
 from spmctl.device.emulator import LoopbackLink, make_emulator
 from spmctl.errors import SpmError
 from spmctl.host import frames as F
 
-_register()
 runner = CliRunner()
 
 

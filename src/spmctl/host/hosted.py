@@ -30,6 +30,7 @@ from spmctl.control import ActuatorLimits
 from spmctl.device.firmware import Firmware
 from spmctl.device.variants import FirmwareVariant, variant as get_variant
 from spmctl.host import frames as F
+from spmctl.errors import LinkLost
 from spmctl.host.mcu import ClockFit, ImuTimeline, McuLink, Unwrapper
 from spmctl.hardware import HardwareInterface, ImuSamples
 
@@ -88,6 +89,7 @@ class HostedDevice:
         import dataclasses
 
         self.link = link
+        self._lost: LinkLost | None = None
         self.mcu = McuLink(link)
         self._files = []
         self._mcu_csv = self._imu_csv = None
@@ -265,11 +267,19 @@ class HostedDevice:
 
     # ------------------------------------------------------------------ text link (Session)
     def write(self, data: bytes) -> None:
+        if self._lost is not None:  # nothing typed now can reach the board
+            raise LinkLost(str(self._lost))
         self.fw.receive(bytes(data))
 
     def read(self, timeout: float) -> bytes:
+        if self._lost is not None:
+            raise LinkLost(str(self._lost))
         if not self.fw.out:
-            self.service(timeout)
+            try:
+                self.service(timeout)
+            except LinkLost as exc:
+                self._lost = exc
+                raise
         return self.fw.take_output()
 
     def now(self) -> float:

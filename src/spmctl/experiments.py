@@ -202,9 +202,22 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
     extra = {} if duration_s is None else {"duration_s": duration_s}
     traj = calibration_sweep(**extra) if name == CALIBRATION_TRIAL else trial(name, **extra)
     preset_name = hardware if isinstance(hardware, str) else hardware.name
-    res = run_session(LoopbackLink(emu), traj, folder, settings,
+    link = LoopbackLink(emu)
+    if ours:
+        # our firmware: the board's source on the emulated MCU, estimation and control here
+        from spmctl.calibration import Calibration
+        from spmctl.host.hosted import HostedDevice
+
+        cal = calibration
+        if cal is not None and not isinstance(cal, Calibration):
+            cal = Calibration.load(cal)
+        link = HostedDevice(link, "spmctl", spm=emu.twin.nominal, calibration=cal,
+                            lever_arm_m=emu.twin.settings.imu.lever_arm_m, record_dir=folder)
+    res = run_session(link, traj, folder, settings,
                       meta={"firmware": firmware, "preset": preset_name, "seed": seed,
                             "calibration": None if calibration is None else str(calibration)})
+    if ours:
+        link.close()
     emu.finish()
     rec = emu.twin.recording()
     write_recording(rec, folder / "twin", emu.twin.settings, seed)

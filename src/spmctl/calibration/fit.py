@@ -310,6 +310,15 @@ class Calibration:
         return self.mocap_from_base.as_matrix()
 
     @cached_property
+    def _inverse_frames(self) -> tuple[Rotation, Rotation]:
+        return self.mocap_from_base.inv(), self.platform_from_markers.inv()
+
+    def _base_of(self, rot: Rotation) -> Rotation:
+        """``F^-1 . rot . G^-1``: a motion-capture pose as the mechanism's own."""
+        f_inv, g_inv = self._inverse_frames
+        return f_inv * rot * g_inv
+
+    @cached_property
     def _scalar(self) -> tuple:
         m = self.mechanism
         return (m._s1.tolist(), m._c1.tolist(), m._c2.tolist(), _ETA.tolist(),
@@ -346,8 +355,7 @@ class Calibration:
         """
         g = None
         if guess is not None:
-            g = _check_rotation(guess, "guess")
-            g = self.mocap_from_base.inv() * g * self.platform_from_markers.inv()
+            g = self._base_of(_check_rotation(guess, "guess"))
         base = self.base_pose(theta_fw, g)
         return self.mocap_from_base * base * self.platform_from_markers
 
@@ -359,8 +367,9 @@ class Calibration:
         """Firmware actuator angles (rad, (3,) or (N, 3)) that put the platform at ``rot`` (as
         the motion capture sees it): the inverse of ``model``. ``reference``: firmware angles
         near which to pick the representative (default the actuator origin)."""
-        _check_rotation(rot, "rot")
-        base = self.mocap_from_base.inv() * rot * self.platform_from_markers.inv()
+        return self._ipk_base(self._base_of(_check_rotation(rot, "rot")), reference)
+
+    def _ipk_base(self, base: Rotation, reference=None) -> np.ndarray:
         theta = self.mechanism.ipk(base) - self.zero_offset
         ref = np.broadcast_to(np.full(3, self.actuator_origin) if reference is None
                               else np.asarray(reference, dtype=float), theta.shape)
@@ -371,9 +380,8 @@ class Calibration:
         velocity in the motion-capture frame; (3, 3) or (N, 3, 3). Per limb the closure
         gives ``((u x w_i) . v_i) theta_i_dot = (w_i x v_i) . omega_base``, and
         ``omega_base = F^T omega``. Raises ``UnreachableError`` outside the workspace."""
-        _check_rotation(rot, "rot")
-        theta = np.asarray(self.ipk(rot), dtype=float).reshape(-1, 3)
-        base = self.mocap_from_base.inv() * rot * self.platform_from_markers.inv()
+        base = self._base_of(_check_rotation(rot, "rot"))
+        theta = np.asarray(self._ipk_base(base), dtype=float).reshape(-1, 3)
         m = base.as_matrix().reshape(-1, 3, 3)
         mech = self.mechanism
         v = np.einsum("nij,kj->nki", m, mech.v_home)

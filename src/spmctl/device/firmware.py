@@ -83,6 +83,7 @@ class Firmware:
         self.state = P.DeviceState.IDLE
         self.motors_on = False
         self.fifo = CommandFifo()
+        self._peeked = (None, None, None)  # the line _next_reference parsed: (line, cmd, rot)
         self.splitter = P.LineSplitter(strip_flow_control=False)
         self.out = bytearray()
         self.count_offset = np.zeros(3, dtype=np.int64)
@@ -333,7 +334,9 @@ class Firmware:
             self.position_reported = False
             self.setpoint.reset()
         elif isinstance(cmd, P.MoveTrajectory):
-            rot = rotation_from_ypr(cmd.ypr)
+            _, peeked, rot = self._peeked
+            if cmd is not peeked:
+                rot = rotation_from_ypr(cmd.ypr)
             if self.variant.check_targets and not self._target_ok(rot):
                 self.out_of_bounds("trajectory pose outside the workspace")
                 return
@@ -391,7 +394,9 @@ class Firmware:
         self.out += popped.flow
         got_line = False
         if popped.line is not None:
-            cmd = P.parse_command(popped.line)
+            line, cmd, _ = self._peeked
+            if line is not popped.line:  # the same queued line: parsed when it was peeked
+                cmd = P.parse_command(popped.line)
             if isinstance(cmd, P.ErrorReply):
                 self.print(cmd)
             else:
@@ -524,7 +529,8 @@ class Firmware:
         line = self.fifo.peek()
         if line is None:
             return None
-        cmd = P.parse_command(line)
-        if isinstance(cmd, P.MoveTrajectory):
-            return rotation_from_ypr(cmd.ypr)
-        return None
+        if line is not self._peeked[0]:
+            cmd = P.parse_command(line)
+            rot = rotation_from_ypr(cmd.ypr) if isinstance(cmd, P.MoveTrajectory) else None
+            self._peeked = (line, cmd, rot)
+        return self._peeked[2]

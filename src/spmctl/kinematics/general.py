@@ -149,7 +149,7 @@ class GeneralSPM:
 
         def platform_axes(mm):
             # v[i, a] = sum_j m[a, j] vh[i, j]  ->  (3 limbs, 3 xyz, N)
-            return np.stack([vh @ mm[a_] for a_ in range(3)], axis=1)
+            return (vh @ mm).transpose(1, 0, 2)
 
         for _ in range(_MAX_ITER):
             v = platform_axes(mm)

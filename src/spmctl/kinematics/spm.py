@@ -58,25 +58,19 @@ def quat_xyzw_from_matrix(m: np.ndarray) -> np.ndarray:
     orthonormal to rounding already, so this is the cheap, exact path.
     """
     m = np.asarray(m)
-    tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
-    diag = np.stack([m[..., 0, 0], m[..., 1, 1], m[..., 2, 2], tr], axis=-1)
-    k = np.argmax(diag, axis=-1)
-    q = np.empty(m.shape[:-2] + (4,))
-    # case w largest
-    qw = np.stack(
-        [m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1],
-         1.0 + tr], axis=-1)
-    qx = np.stack(
-        [1.0 + 2 * m[..., 0, 0] - tr, m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0],
-         m[..., 2, 1] - m[..., 1, 2]], axis=-1)
-    qy = np.stack(
-        [m[..., 0, 1] + m[..., 1, 0], 1.0 + 2 * m[..., 1, 1] - tr, m[..., 1, 2] + m[..., 2, 1],
-         m[..., 0, 2] - m[..., 2, 0]], axis=-1)
-    qz = np.stack(
-        [m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1], 1.0 + 2 * m[..., 2, 2] - tr,
-         m[..., 1, 0] - m[..., 0, 1]], axis=-1)
-    q = np.where((k == 3)[..., None], qw, np.where((k == 0)[..., None], qx,
-                                                   np.where((k == 1)[..., None], qy, qz)))
+    m00, m01, m02 = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
+    m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
+    m20, m21, m22 = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
+    tr = m00 + m11 + m22
+    k = np.argmax(np.stack([m00, m11, m22, tr], axis=-1), axis=-1)
+    d21, d02, d10 = m21 - m12, m02 - m20, m10 - m01
+    s01, s02, s12 = m01 + m10, m02 + m20, m12 + m21
+    # the four candidates, one per largest component (x, y, z, w), picked by k
+    cand = np.stack([1.0 + 2 * m00 - tr, s01, s02, d21,
+                     s01, 1.0 + 2 * m11 - tr, s12, d02,
+                     s02, s12, 1.0 + 2 * m22 - tr, d10,
+                     d21, d02, d10, 1.0 + tr], axis=-1).reshape(m.shape[:-2] + (4, 4))
+    q = np.take_along_axis(cand, k[..., None, None], axis=-2)[..., 0, :]
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 

@@ -14,7 +14,8 @@ from typer.testing import CliRunner
 from spmctl import CoaxialSPM
 from spmctl.cli.app import app
 from spmctl.kinematics.lookup import NO_POSE, YawTable, build_yaw_table
-from spmctl.kinematics.workspace import analyse_workspace, tilt_rotation
+from spmctl.kinematics.workspace import analyse_workspace
+from spmctl.rotations import rotation_from_yaw_tilt as tilt_rotation
 from spmctl.rotations import wrap_angle, ypr_from_rotation
 
 DEVICE = CoaxialSPM.device()

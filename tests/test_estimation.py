@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from spmctl.errors import ConfigError
 from spmctl.estimation import Mekf, SeedEkf, estimate, make_estimator
-from spmctl.estimation.base import yaw_of_matrix
+from spmctl.rotations import yaw_from_matrix as yaw_of_matrix
 from spmctl.estimation.seed_ekf import EstimatorDivergedError
 from spmctl.estimation.seed_ekf import seed_accel_pitch_roll, seed_quat_wxyz_from_ypr
 from spmctl.rotations import geodesic_error, wrap_angle
@@ -359,11 +359,11 @@ def test_missing_baseline_names_the_extra(monkeypatch):
 
 def test_update_returns_the_same_rotation_as_the_state_matrix():
     # the per-sample path converts the matrix with its own quaternion code: compare with scipy
-    from spmctl.estimation.base import quat_xyzw_from_matrix
+    from spmctl.rotations import quat_xyzw_from_matrix_scalar
     rots = Rotation.concatenate([Rotation.random(500, random_state=np.random.default_rng(3)),
                                  Rotation.from_rotvec(np.pi * np.eye(3)),
                                  Rotation.from_rotvec([[0.0, 0.0, 0.0], [3.1, 0.0, 0.1]])])
-    q = np.array([quat_xyzw_from_matrix(m) for m in rots.as_matrix()])
+    q = np.array([quat_xyzw_from_matrix_scalar(m.ravel().tolist()) for m in rots.as_matrix()])
     assert np.allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
     assert np.max((Rotation.from_quat(q).inv() * rots).magnitude()) < 1e-12
 

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from spmctl import CoaxialSPM, GeometryError, KinematicsError, UnreachableError
-from spmctl.kinematics.workspace import tilt_rotation
+from spmctl.rotations import rotation_from_yaw_tilt as tilt_rotation
 
 DEVICE = CoaxialSPM.device()
 TEXTBOOK = CoaxialSPM.textbook()

@@ -11,7 +11,8 @@ from spmctl.control import DEVICE_LIMITS
 from spmctl.cueing import MANOEUVRES, DeviceEnvelope, cue, felt_motion, manoeuvre, profile
 from spmctl.cueing.profiles import BEST_MOUNT_YAW_DEG
 from spmctl.kinematics.spm import CoaxialSPM
-from spmctl.kinematics.workspace import analyse_workspace, tilt_rotation
+from spmctl.kinematics.workspace import analyse_workspace
+from spmctl.rotations import rotation_from_yaw_tilt
 from spmctl.trajectory import check_trajectory
 from spmctl.twin.settings import GRAVITY, StepperSettings
 
@@ -104,12 +105,12 @@ def test_best_mount_is_the_most_tiltable_direction():
 def test_envelope_tilt_limit_is_inside_the_workspace():
     env = DeviceEnvelope()
     az = np.linspace(0, 2 * np.pi, 997)
-    rot = tilt_rotation(np.zeros_like(az), az, env.tilt_limit(az))
+    rot = rotation_from_yaw_tilt(np.zeros_like(az), az, env.tilt_limit(az))
     chk = env.check(rot, np.zeros((len(az), 3)))
     assert np.all(chk.reachable) and chk.min_gap.min() >= math.radians(25.0)
     # 2° beyond the limit along the worst directions the arm-gap rule fails
     worst = az[np.argsort(env.tilt_limit(az))[:5]]
-    far = tilt_rotation(np.zeros(5), worst, env.tilt_limit(worst) + math.radians(2.0))
+    far = rotation_from_yaw_tilt(np.zeros(5), worst, env.tilt_limit(worst) + math.radians(2.0))
     assert not env.check(far, np.zeros((5, 3))).ok
 
 

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from spmctl.rotations import wrap_angle
+
 __all__ = ["MODE_TITLES", "suite_json", "seed_table", "write_suite_report"]
 
 MODE_TITLES = {
@@ -117,7 +119,7 @@ def _plot_session(series: pd.DataFrame, title: str, path: Path) -> None:
     for a in AXES:
         axes[0].plot(series.t, series[f"ref_{a}"], ":", color=colours[a], lw=1.2)
         axes[0].plot(series.t, series[a], "-", color=colours[a], lw=1.0, label=a)
-        err = (series[a] - series[f"ref_{a}"] + np.pi) % (2 * np.pi) - np.pi
+        err = wrap_angle(series[a] - series[f"ref_{a}"])
         axes[1].plot(series.t, err, color=colours[a], lw=0.8, label=a)
     axes[1].plot(series.t, series.geodesic, color="k", lw=0.8, label="geodesic")
     axes[0].set_ylabel("angle (rad)\nreference dotted")

@@ -53,7 +53,16 @@ from spmctl.analysis.mocap import (
 from spmctl.analysis.runfolder import read_run_folder
 from spmctl.errors import KinematicsError, SpmError, UnreachableError
 from spmctl.kinematics.general import GeneralSPM
-from spmctl.kinematics.spm import CoaxialSPM, newton_update_scalar, quat_xyzw_from_matrix
+from spmctl.kinematics.spm import CoaxialSPM, newton_update_scalar
+from spmctl.rotations import (
+    left_jacobian,
+    left_jacobian_inv,
+    matrix_from_rotvec,
+    matrix_nearest,
+    quat_xyzw_from_matrix,
+    rotvec_from_matrix,
+    wrap_angle,
+)
 
 __all__ = [
     "STEP_RAD",
@@ -158,61 +167,6 @@ def theta_from_counts(counts, origin: float, step_rad: float = STEP_RAD) -> np.n
     if c.shape[-1:] != (3,) or c.ndim > 2:
         raise ValueError(f"counts must have shape (3,) or (N, 3), got {c.shape}")
     return origin + c * step_rad
-
-
-# ------------------------------------------------------------------------ SO(3) helpers
-def _hat(v: np.ndarray) -> np.ndarray:
-    """Skew matrices (N, 3, 3) of vectors (N, 3)."""
-    k = np.zeros(v.shape[:-1] + (3, 3))
-    k[..., 0, 1], k[..., 0, 2] = -v[..., 2], v[..., 1]
-    k[..., 1, 0], k[..., 1, 2] = v[..., 2], -v[..., 0]
-    k[..., 2, 0], k[..., 2, 1] = -v[..., 1], v[..., 0]
-    return k
-
-
-def _exp(v: np.ndarray) -> np.ndarray:
-    """exp(hat(v)) for rotation vectors (N, 3) -> (N, 3, 3)."""
-    th2 = np.einsum("...i,...i->...", v, v)
-    small = th2 < 1e-12
-    th = np.sqrt(np.where(small, 1.0, th2))
-    a = np.where(small, 1.0 - th2 / 6.0, np.sin(th) / th)
-    b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(th)) / (th * th))
-    k = _hat(v)
-    return np.eye(3) + a[..., None, None] * k + b[..., None, None] * (k @ k)
-
-
-def _log(m: np.ndarray) -> np.ndarray:
-    """Rotation vectors (N, 3) of rotation matrices (N, 3, 3)."""
-    return Rotation.from_quat(quat_xyzw_from_matrix(m)).as_rotvec().reshape(-1, 3)
-
-
-def _jl(v: np.ndarray) -> np.ndarray:
-    """Left Jacobian of SO(3): exp(hat(v + d)) ~ exp(hat(J_l(v) d)) exp(hat(v))."""
-    th2 = np.einsum("...i,...i->...", v, v)
-    small = th2 < 1e-8
-    th = np.sqrt(np.where(small, 1.0, th2))
-    a = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(th)) / (th * th))
-    b = np.where(small, 1.0 / 6.0 - th2 / 120.0, (th - np.sin(th)) / (th * th * th))
-    k = _hat(v)
-    return np.eye(3) + a[..., None, None] * k + b[..., None, None] * (k @ k)
-
-
-def _jl_inv(v: np.ndarray) -> np.ndarray:
-    """Inverse left Jacobian: log(exp(hat(d)) exp(hat(v))) ~ v + J_l^-1(v) d."""
-    th2 = np.einsum("...i,...i->...", v, v)
-    small = th2 < 1e-8
-    th = np.sqrt(np.where(small, 1.0, th2))
-    c = np.where(small, 1.0 / 12.0 + th2 / 720.0,
-                 1.0 / (th * th) - (1.0 + np.cos(th)) / (2.0 * th * np.sin(th)))
-    k = _hat(v)
-    return np.eye(3) - 0.5 * k + c[..., None, None] * (k @ k)
-
-
-def _project_so3(m: np.ndarray) -> np.ndarray:
-    """Nearest rotation matrix (Frobenius) to a 3x3 matrix."""
-    u, _, vt = np.linalg.svd(m)
-    d = np.sign(np.linalg.det(u @ vt)) or 1.0
-    return u @ np.diag([1.0, 1.0, d]) @ vt
 
 
 # ------------------------------------------------------------------------ the model
@@ -364,7 +318,7 @@ class Calibration:
         theta = self.mechanism.ipk(base) - self.zero_offset
         ref = np.broadcast_to(np.full(3, self.actuator_origin) if reference is None
                               else np.asarray(reference, dtype=float), theta.shape)
-        return ref + (theta - ref + np.pi) % (2.0 * np.pi) - np.pi
+        return ref + wrap_angle(theta - ref)
 
     def jacobian(self, rot: Rotation) -> np.ndarray:
         """J with ``theta_fw_dot = J @ omega`` (rad/s), ``omega`` the platform's angular
@@ -645,12 +599,12 @@ class _Track:
         self.m = rot.as_matrix().reshape(-1, 3, 3)
         self.h = np.diff(self.t)
         rel = np.einsum("nji,njk->nik", self.m[:-1], self.m[1:])
-        self.w = _log(rel) / self.h[:, None]  # body rate per interval (rad/s)
+        self.w = rotvec_from_matrix(rel) / self.h[:, None]  # body rate per interval (rad/s)
 
     def __call__(self, tq: np.ndarray):
         j = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, len(self.t) - 2)
         dt = np.asarray(tq, dtype=float) - self.t[j]
-        return self.m[j] @ _exp(self.w[j] * dt[:, None]), self.w[j], self.h[j], j
+        return self.m[j] @ matrix_from_rotvec(self.w[j] * dt[:, None]), self.w[j], self.h[j], j
 
     def covered(self, tq: np.ndarray, max_gap_s: float, margin_s: float = 0.0) -> np.ndarray:
         j = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, len(self.t) - 2)
@@ -661,7 +615,7 @@ class _Track:
 def _speed(m: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Angular speed (rad/s) between consecutive orientations, at the midpoints."""
     rel = np.einsum("nji,njk->nik", m[:-1], m[1:])
-    return 0.5 * (t[1:] + t[:-1]), np.linalg.norm(_log(rel), axis=1) / np.diff(t)
+    return 0.5 * (t[1:] + t[:-1]), np.linalg.norm(rotvec_from_matrix(rel), axis=1) / np.diff(t)
 
 
 def _coarse_offset(t_host: np.ndarray, m_model: np.ndarray, track: _Track) -> float:
@@ -679,7 +633,7 @@ def _coarse_offset(t_host: np.ndarray, m_model: np.ndarray, track: _Track) -> fl
         raise CalibrationError("the recording or the telemetry is too short to align")
     ma, _, _, _ = track(gm - 0.02)
     mb, _, _, _ = track(gm + 0.02)
-    sm = np.linalg.norm(_log(np.einsum("nji,njk->nik", ma, mb)), axis=1) / 0.04
+    sm = np.linalg.norm(rotvec_from_matrix(np.einsum("nji,njk->nik", ma, mb)), axis=1) / 0.04
     # a running median over 0.11 s removes the spikes of single bad frames (and a tick's
     # quantisation) without moving the edges that fix the alignment
     sm, f = median_filter(sm, size=11, mode="nearest"), median_filter(f, size=11, mode="nearest")
@@ -712,8 +666,8 @@ def _initial_frames(m_mocap: np.ndarray, m_model: np.ndarray) -> tuple[np.ndarra
     """F, G minimising sum |log(M_k^T F P_k G)|^2 approximately (chordal, alternating)."""
     f, g = np.eye(3), np.eye(3)
     for _ in range(50):
-        f_new = _project_so3(np.einsum("nij,kj,nlk->il", m_mocap, g, m_model))  # M G^T P^T
-        g_new = _project_so3(np.einsum("nji,kj,nkl->il", m_model, f_new, m_mocap))  # P^T F^T M
+        f_new = matrix_nearest(np.einsum("nij,kj,nlk->il", m_mocap, g, m_model))  # M G^T P^T
+        g_new = matrix_nearest(np.einsum("nji,kj,nkl->il", m_model, f_new, m_mocap))  # P^T F^T M
         done = np.abs(f_new - f).max() < 1e-12 and np.abs(g_new - g).max() < 1e-12
         f, g = f_new, g_new
         if done:
@@ -752,7 +706,7 @@ class _Problem:
                 eta + np.concatenate([[0.0], x[9:11]]), x[11:14].copy())
 
     def frames(self, x):
-        return _exp(x[14:17][None])[0] @ self.f0, self.g0 @ _exp(x[17:20][None])[0]
+        return matrix_from_rotvec(x[14:17][None])[0] @ self.f0, self.g0 @ matrix_from_rotvec(x[17:20][None])[0]
 
     def times(self, x, s=None):
         s = self.s if s is None else s
@@ -774,7 +728,7 @@ class _Problem:
         f, g = self.frames(x)
         mk, wb, _, _ = self.track(self.times(x))
         e_mat = np.swapaxes(mk, 1, 2) @ (f @ rb @ g)
-        e = _log(e_mat)
+        e = rotvec_from_matrix(e_mat)
         out = (mech, rb, f, g, mk, wb, e)
         self._cache = (x.copy(), out)
         return out
@@ -793,7 +747,7 @@ class _Problem:
         n = len(e)
         a1, a2, b, eta, z = self.geometry(x)
         phys = self.theta + z
-        jli = _jl_inv(e)  # (N, 3, 3)
+        jli = left_jacobian_inv(e)  # (N, 3, 3)
         mk_t = np.swapaxes(mk, 1, 2)
         a_left = jli @ (mk_t @ f)  # J_l^-1 M^T F
         cols = []
@@ -823,9 +777,9 @@ class _Problem:
             cols += [kmat[:, :, i] * dr["z"][:, i:i + 1] for i in range(3)]
         else:
             cols += [np.zeros((n, 3))] * _N_GEOM
-        jf = jli @ (mk_t @ _jl(x[14:17][None])[0])
+        jf = jli @ (mk_t @ left_jacobian(x[14:17][None])[0])
         cols += [jf[:, :, i] for i in range(3)]
-        jg = _jl_inv(-e) @ _jl(-x[17:20][None])[0]
+        jg = left_jacobian_inv(-e) @ left_jacobian(-x[17:20][None])[0]
         cols += [jg[:, :, i] for i in range(3)]
         jt = -np.einsum("nij,nj->ni", jli, wb)
         cols += [jt * (self.s ** k)[:, None] for k in range(self.degree + 1)]
@@ -1072,7 +1026,7 @@ def calibrate(session: SessionData, nominal: CoaxialSPM | None = None,
     x, prob, e = full.x, full.problem, full.residual
     # the firmware's model as it is: nominal geometry, F = G = I (on the calibrated time map)
     mk, _, _, _ = fitter.track(prob.times(x))
-    e_id = _log(np.swapaxes(mk, 1, 2) @ fitter.m_start[full.used])
+    e_id = rotvec_from_matrix(np.swapaxes(mk, 1, 2) @ fitter.m_start[full.used])
     sigma = max(_robust_sigma(e), s.sigma_floor_rad)
     prob.sigma_d = sigma
     jac = prob.jacobian(x)
@@ -1134,7 +1088,7 @@ def evaluate(calibration: Calibration, session: SessionData,
     nom_base = _nominal_base(cal.nominal)
     mk, _, _, _ = fitter.track(run_cal.problem.times(run_cal.x))
     m_nom = nom_spm.fpk(fitter.theta[run_cal.used]).as_matrix().reshape(-1, 3, 3)
-    e_id = _log(np.swapaxes(mk, 1, 2) @ m_nom)
+    e_id = rotvec_from_matrix(np.swapaxes(mk, 1, 2) @ m_nom)
     f0, g0 = _initial_frames(mk, m_nom)
     frames_time = time_only.copy()
     frames_time[_N_GEOM:_N_GEOM + 6] = True

@@ -23,8 +23,7 @@ from spmctl.cueing.envelope import DeviceEnvelope, EnvelopeCheck, actuator_path
 from spmctl.cueing.profiles import CueingProfile
 from spmctl.cueing.vehicle import VehicleMotion
 from spmctl.errors import CueingError, KinematicsError
-from spmctl.kinematics.workspace import tilt_rotation
-from spmctl.rotations import omega_from_ypr_rate, ypr_from_rotation
+from spmctl.rotations import omega_from_ypr_rate, rotation_from_yaw_tilt, ypr_from_rotation
 from spmctl.trajectory import Trajectory
 from spmctl.twin.settings import GRAVITY
 
@@ -121,7 +120,7 @@ def platform_rotation(u: np.ndarray, extra: np.ndarray, prof: CueingProfile) -> 
     ``mount_yaw_deg``: ``R_p = Rz(yaw) tilt(a + mount, t) M Ry(pitch) Rx(roll) M^T``."""
     az, tilt = _tilt_of_force(u)
     mount = math.radians(prof.mount_yaw_deg)
-    base = tilt_rotation(extra[:, 2], az + mount, tilt)
+    base = rotation_from_yaw_tilt(extra[:, 2], az + mount, tilt)
     if np.any(extra[:, :2]):
         m = Rotation.from_euler("z", mount)
         body = Rotation.from_euler("YX", extra[:, [1, 0]])

@@ -27,7 +27,8 @@ from scipy.spatial.transform import Rotation
 from spmctl.control.limits import DEVICE_LIMITS
 from spmctl.errors import ConfigError, CueingError
 from spmctl.kinematics.spm import CoaxialSPM
-from spmctl.kinematics.workspace import analyse_workspace, tilt_rotation
+from spmctl.kinematics.workspace import analyse_workspace
+from spmctl.rotations import rotation_from_yaw_tilt
 from spmctl.twin.settings import StepperSettings
 
 __all__ = ["DeviceEnvelope", "EnvelopeCheck", "tilt_of", "arm_gaps", "actuator_path"]
@@ -51,7 +52,7 @@ def tilt_of(rot: Rotation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     tilt = np.arccos(np.clip(n[:, 2], -1.0, 1.0))
     az = np.arctan2(-n[:, 1], -n[:, 0])
     az = np.where(tilt > 1e-12, az, 0.0)
-    rest = rot * tilt_rotation(np.zeros_like(az), az, tilt).inv()
+    rest = rot * rotation_from_yaw_tilt(np.zeros_like(az), az, tilt).inv()
     yaw = rest.as_rotvec().reshape(-1, 3)[:, 2]
     return yaw, az, tilt
 
@@ -186,7 +187,7 @@ class DeviceEnvelope:
         over = tilt > lim
         if not np.any(over):
             return rot, over
-        return tilt_rotation(yaw, az, np.minimum(tilt, lim)), over
+        return rotation_from_yaw_tilt(yaw, az, np.minimum(tilt, lim)), over
 
     def limit_actuators(self, theta_des: np.ndarray, theta0: np.ndarray | None = None,
                         dt: float = TICK_S) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -42,13 +42,13 @@ def _rate_radius(u: np.ndarray, env: DeviceEnvelope, mount: float, rate: float |
     """Largest |u_k+1 - u_k| (m/s²) per tick near the iterate ``u``: the tilt rate a step may
     use is the profile's limit or, for the device, the actuator rate limit over the largest
     |J e| of that step's rotation axis ``e``; a tilt rate w moves u by about g cos(tilt) w."""
-    from spmctl.kinematics.workspace import tilt_rotation
+    from spmctl.rotations import rotation_from_yaw_tilt
 
     mag = np.linalg.norm(u, axis=1)
     tilt = np.arcsin(np.clip(mag / GRAVITY, 0.0, 0.999))
     az = np.arctan2(-u[:, 1], -u[:, 0]) + mount
     cos_mid = np.cos(np.maximum(tilt[1:], tilt[:-1]))
-    rot = tilt_rotation(np.zeros(len(u)), az, tilt)
+    rot = rotation_from_yaw_tilt(np.zeros(len(u)), az, tilt)
     jac = env.spm.jacobian(rot).reshape(-1, 3, 3)
     step = (rot[1:] * rot[:-1].inv()).as_rotvec()
     norm = np.linalg.norm(step, axis=1)

@@ -17,9 +17,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.errors import ConfigError
+from spmctl.rotations import quat_xyzw_from_matrix_scalar
 
-__all__ = ["Estimator", "build_settings", "check_batch", "skew", "expmap", "tilt_rotation",
-           "yaw_of_matrix", "quat_xyzw_from_matrix", "STANDARD_GRAVITY"]
+__all__ = ["Estimator", "build_settings", "check_batch", "STANDARD_GRAVITY"]
 
 STANDARD_GRAVITY = 9.80665
 """Standard gravity (m/s^2)."""
@@ -82,66 +82,6 @@ def check_batch(t, gyro, accel, yaw=None):
     return t, gyro, accel, yaw
 
 
-def skew(v: np.ndarray) -> np.ndarray:
-    """The cross-product matrix [v]x (3, 3) with [v]x u = v x u."""
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-def expmap(phi: np.ndarray) -> np.ndarray:
-    """Rotation matrix exp([phi]x) (Rodrigues) of a rotation vector phi (rad), shape (3,)."""
-    a2 = float(phi @ phi)
-    k = skew(phi)
-    if a2 < 1e-12:
-        # second-order series; the error is O(|phi|^3) < 1e-18
-        return np.eye(3) + k + 0.5 * (k @ k)
-    a = math.sqrt(a2)
-    return np.eye(3) + (math.sin(a) / a) * k + ((1.0 - math.cos(a)) / a2) * (k @ k)
-
-
-def quat_xyzw_from_matrix(m: np.ndarray) -> list[float]:
-    """Unit quaternion (x, y, z, w) of a rotation matrix (3, 3), Shepperd's method.
-
-    The per-sample path of ``Estimator.update``: ~1 µs against ~40 µs for
-    ``Rotation.from_matrix``; which of q, -q comes out does not matter anywhere.
-    """
-    m00, m01, m02 = float(m[0, 0]), float(m[0, 1]), float(m[0, 2])
-    m10, m11, m12 = float(m[1, 0]), float(m[1, 1]), float(m[1, 2])
-    m20, m21, m22 = float(m[2, 0]), float(m[2, 1]), float(m[2, 2])
-    tr = m00 + m11 + m22
-    if tr >= m00 and tr >= m11 and tr >= m22:
-        w = 0.5 * math.sqrt(max(1.0 + tr, 0.0))
-        f = 0.25 / w
-        return [(m21 - m12) * f, (m02 - m20) * f, (m10 - m01) * f, w]
-    if m00 >= m11 and m00 >= m22:
-        x = 0.5 * math.sqrt(max(1.0 + m00 - m11 - m22, 0.0))
-        f = 0.25 / x
-        return [x, (m01 + m10) * f, (m02 + m20) * f, (m21 - m12) * f]
-    if m11 >= m22:
-        y = 0.5 * math.sqrt(max(1.0 - m00 + m11 - m22, 0.0))
-        f = 0.25 / y
-        return [(m01 + m10) * f, y, (m12 + m21) * f, (m02 - m20) * f]
-    z = 0.5 * math.sqrt(max(1.0 - m00 - m11 + m22, 0.0))
-    f = 0.25 / z
-    return [(m02 + m20) * f, (m12 + m21) * f, z, (m10 - m01) * f]
-
-
-def yaw_of_matrix(m: np.ndarray) -> float:
-    """ZYX yaw (rad) of a rotation matrix: atan2(R10, R00)."""
-    return math.atan2(m[1, 0], m[0, 0])
-
-
-def tilt_rotation(accel: np.ndarray, yaw: float = 0.0) -> np.ndarray:
-    """Rotation matrix with the given ZYX yaw (rad) whose body-frame up vector is accel/|accel|.
-
-    Roll = atan2(f_y, f_z), pitch = atan2(-f_x, sqrt(f_y^2 + f_z^2)), the exact inverse of
-    f = R^T (0, 0, g) for R = Rz(yaw) Ry(pitch) Rx(roll).
-    """
-    fx, fy, fz = accel
-    roll = math.atan2(fy, fz)
-    pitch = math.atan2(-fx, math.hypot(fy, fz))
-    return Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()
-
-
 class Estimator(ABC):
     """An attitude estimator updated one sample at a time.
 
@@ -181,8 +121,8 @@ class Estimator(ABC):
         yaw = float(yaw)
         if math.isinf(yaw):
             raise ValueError("yaw is infinite (use None or NaN for 'no measurement')")
-        return Rotation.from_quat(quat_xyzw_from_matrix(self._update_checked(t, gyro, accel,
-                                                                              yaw)))
+        m = self._update_checked(t, gyro, accel, yaw)
+        return Rotation.from_quat(quat_xyzw_from_matrix_scalar(m.ravel().tolist()))
 
     def run(self, t, gyro, accel, yaw=None, initial: Rotation | None = None) -> Rotation:
         """Reset (to ``initial`` if given), then update with every sample of a recording.

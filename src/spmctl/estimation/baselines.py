@@ -10,10 +10,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from spmctl.errors import ConfigError
 from spmctl.estimation.base import STANDARD_GRAVITY, Estimator
+from spmctl.rotations import matrix_from_accel_yaw, matrix_from_quat_wxyz_scalar
 
 __all__ = ["ImuFusionSettings", "ImuFusion", "VqfSettings", "Vqf", "BaselineMissingError"]
 
@@ -29,11 +29,6 @@ def _import(name: str):
         raise BaselineMissingError(
             f"the '{name}' estimator needs the package '{name}': install the baselines extra, "
             f"e.g. pip install 'spmctl[baselines]'") from exc
-
-
-def _matrix_from_wxyz(q) -> np.ndarray:
-    q = np.asarray(q, dtype=float)
-    return Rotation.from_quat([q[1], q[2], q[3], q[0]]).as_matrix()
 
 
 @dataclass(frozen=True)
@@ -84,7 +79,7 @@ class ImuFusion(Estimator):
             self._ahrs.update_no_magnetometer(g, a)
         else:
             self._ahrs.update_external_heading(g, a, math.degrees(yaw))
-        return _matrix_from_wxyz(self._ahrs.get_quaternion())
+        return matrix_from_quat_wxyz_scalar(self._ahrs.get_quaternion())
 
     def _first(self, t, gyro, accel, yaw):
         if self._init is not None:
@@ -137,8 +132,7 @@ class Vqf(Estimator):
         self._pending = (gyro, accel)
         r = np.eye(3)
         # tilt-only initial guess for the first sample
-        from spmctl.estimation.base import tilt_rotation
-        return tilt_rotation(accel) if np.linalg.norm(accel) > 0 else r
+        return matrix_from_accel_yaw(accel) if np.linalg.norm(accel) > 0 else r
 
     def _step(self, t, dt, gyro, accel, yaw):
         if self._vqf is None:
@@ -151,4 +145,4 @@ class Vqf(Estimator):
             self._vqf.update(np.ascontiguousarray(g0 * 0.0), np.ascontiguousarray(a0))
         scale = dt / self._ts
         self._vqf.update(np.ascontiguousarray(gyro * scale), np.ascontiguousarray(accel))
-        return _matrix_from_wxyz(self._vqf.getQuat6D())
+        return matrix_from_quat_wxyz_scalar(self._vqf.getQuat6D())

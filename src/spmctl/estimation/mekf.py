@@ -35,13 +35,19 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.errors import ConfigError
-from spmctl.estimation.base import STANDARD_GRAVITY, Estimator, skew, tilt_rotation
+from spmctl.estimation.base import STANDARD_GRAVITY, Estimator
+from spmctl.rotations import (
+    hat,
+    matrix_from_accel_yaw,
+    matrix_from_rotvec_scalar,
+    wrap_angle_scalar,
+)
 
 __all__ = ["MekfSettings", "MekfStep", "Mekf"]
 
 _EX = np.array([1.0, 0.0, 0.0])
 _EZ = np.array([0.0, 0.0, 1.0])
-_SKEW_EX = skew(_EX)
+_SKEW_EX = hat(_EX)
 
 
 @dataclass(frozen=True)
@@ -251,7 +257,7 @@ class Mekf(Estimator):
         if self._init_rotation is not None:
             r = self._init_rotation.copy()
         else:
-            r = tilt_rotation(accel, 0.0 if math.isnan(yaw) else yaw)
+            r = matrix_from_accel_yaw(accel, 0.0 if math.isnan(yaw) else yaw)
         # re-orthonormalise whatever came in
         u, _, vt = np.linalg.svd(r)
         self._r = u @ vt
@@ -304,7 +310,7 @@ class Mekf(Estimator):
     def _inject(self, dx: np.ndarray) -> None:
         """Move the nominal state by the error-state correction dx (6,) and reset P."""
         x, y, z = float(dx[0]), float(dx[1]), float(dx[2])
-        self._r = self._r @ _expmap3(x, y, z)
+        self._r = self._r @ np.reshape(matrix_from_rotvec_scalar(x, y, z), (3, 3))
         self._b = self._b + dx[3:]
         # covariance reset for the moved linearisation point (first order):
         # G = blockdiag(I - [dtheta/2]x, I)
@@ -324,7 +330,7 @@ class Mekf(Estimator):
         else:
             omega_int = 0.5 * (gyro + self._gyro_prev) - b
         wx, wy, wz = float(omega_int[0]) * dt, float(omega_int[1]) * dt, float(omega_int[2]) * dt
-        phi = _expmap3(wx, wy, wz)
+        phi = np.reshape(matrix_from_rotvec_scalar(wx, wy, wz), (3, 3))
         self._r = self._r @ phi
         f = self._f
         f[:3, :3] = phi.T
@@ -430,7 +436,7 @@ class Mekf(Estimator):
                 y_status = "singular"
             else:
                 pred = math.atan2(m10, m00)
-                y_innov = (yaw - pred + math.pi) % (2.0 * math.pi) - math.pi
+                y_innov = wrap_angle_scalar(yaw - pred)
                 # d(R[:, 0])/d(delta_theta) = -R [e_x]x, columns (0, -R[:, 2], R[:, 1])
                 jac = np.array([0.0,
                                 (m10 * m[0, 2] - m00 * m[1, 2]) / den,
@@ -457,17 +463,3 @@ class Mekf(Estimator):
         self._record(t, dt, a_innov, a_nis, sigma, a_status, y_innov, y_nis, y_status, at_rest)
         return self._r
 
-
-def _expmap3(x: float, y: float, z: float) -> np.ndarray:
-    """Rotation matrix exp([phi]x) of the rotation vector phi = (x, y, z) (rad), Rodrigues."""
-    a2 = x * x + y * y + z * z
-    if a2 < 1e-8:
-        # series: sin(a)/a = 1 - a2/6, (1 - cos a)/a2 = 1/2 - a2/24; error O(a^4) < 1e-17
-        s, c = 1.0 - a2 / 6.0, 0.5 - a2 / 24.0
-    else:
-        a = math.sqrt(a2)
-        s, c = math.sin(a) / a, (1.0 - math.cos(a)) / a2
-    xy, xz, yz = c * x * y, c * x * z, c * y * z
-    return np.array([[1.0 - c * (y * y + z * z), xy - s * z, xz + s * y],
-                     [xy + s * z, 1.0 - c * (x * x + z * z), yz - s * x],
-                     [xz - s * y, yz + s * x, 1.0 - c * (x * x + y * y)]])

@@ -24,6 +24,7 @@ from scipy.spatial.transform import Rotation
 
 from spmctl.errors import ConfigError, SpmError
 from spmctl.estimation.base import STANDARD_GRAVITY, Estimator
+from spmctl.rotations import matrix_from_quat_wxyz_scalar
 
 __all__ = ["EstimatorDivergedError", "SeedEkfSettings", "SeedEkf", "seed_accel_pitch_roll", "seed_quat_wxyz_from_ypr"]
 
@@ -116,15 +117,6 @@ def seed_quat_wxyz_from_ypr(yaw: float, pitch: float, roll: float) -> np.ndarray
     ])
 
 
-def _matrix_from_wxyz(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
 class SeedEkf(Estimator):
     """The seed's EKF (see the module docstring). ``yaw`` None/NaN means the seed's
     ``include_yaw_fpk = false``: the yaw entry of the measurement is 0.
@@ -169,7 +161,7 @@ class SeedEkf(Estimator):
                 f"seed-ekf: the state quaternion has zero norm ({n:.3g}) after the correction: "
                 f"the measurement {np.round(z, 6).tolist()} is the opposite sign of the state")
         self.state_wxyz = x / n
-        return _matrix_from_wxyz(self.state_wxyz)
+        return matrix_from_quat_wxyz_scalar(self.state_wxyz)
 
     def _first(self, t, gyro, accel, yaw):
         return self._correct(gyro - self._bias, accel, yaw)

@@ -21,7 +21,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.errors import KinematicsError, UnreachableError
-from spmctl.kinematics.spm import CoaxialSPM, quat_xyzw_from_matrix
+from spmctl.kinematics.spm import CoaxialSPM
+from spmctl.rotations import matrix_from_quat_xyzw, quat_xyzw_from_matrix, wrap_angle
 
 __all__ = ["GeneralSPM", "TrueMechanism"]
 
@@ -30,26 +31,6 @@ _U = np.array([0.0, 0.0, -1.0])
 _TOL = 1e-11  # |residual| at which Newton stops (quadratic: the pose is then good to ~1e-11 rad)
 _MAX_ITER = 20
 _COARSE = 16  # a long batch is first solved on every 16th sample, for warm starts
-
-
-def _wrap(a):
-    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
-
-
-def _matrix_from_quat_xyzw(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (N, 3, 3) of unit quaternions (N, 4) in (x, y, z, w) order."""
-    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    m = np.empty((len(q), 3, 3))
-    m[:, 0, 0] = 1 - 2 * (y * y + z * z)
-    m[:, 0, 1] = 2 * (x * y - z * w)
-    m[:, 0, 2] = 2 * (x * z + y * w)
-    m[:, 1, 0] = 2 * (x * y + z * w)
-    m[:, 1, 1] = 1 - 2 * (x * x + z * z)
-    m[:, 1, 2] = 2 * (y * z - x * w)
-    m[:, 2, 0] = 2 * (x * z - y * w)
-    m[:, 2, 1] = 2 * (y * z + x * w)
-    m[:, 2, 2] = 1 - 2 * (x * x + y * y)
-    return m
 
 
 class GeneralSPM:
@@ -121,10 +102,10 @@ class GeneralSPM:
             raise UnreachableError(f"pose {n}: limb {limb} of the built mechanism cannot close",
                                    limb=limb, index=n)
         phi = np.arctan2(v[..., 1], v[..., 0]) - np.arctan2(np.sqrt(disc), k)
-        theta = _wrap(_ETA - phi)
+        theta = wrap_angle(_ETA - phi)
         if reference is not None:
             ref = np.asarray(reference, dtype=float).reshape(theta.shape)
-            theta = ref + _wrap(theta - ref)
+            theta = ref + wrap_angle(theta - ref)
         return theta[0] if single else theta
 
     def residual(self, rot: Rotation, theta) -> np.ndarray:
@@ -235,7 +216,7 @@ class GeneralSPM:
             hi = np.minimum(lo + 1, len(idx) - 1)
             fr = (pos - lo)[:, None]
             qi = (1.0 - fr) * q[lo] + fr * q[hi]
-            m0 = _matrix_from_quat_xyzw(qi / np.linalg.norm(qi, axis=1, keepdims=True))
+            m0 = matrix_from_quat_xyzw(qi / np.linalg.norm(qi, axis=1, keepdims=True))
         m, ok = self._newton(t, np.asarray(m0))
         if not np.all(ok):
             # not time-ordered, or a far guess: start again from the nominal model's poses

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from spmctl.kinematics.spm import CoaxialSPM
-from spmctl.rotations import wrap_angle, ypr_from_rotation
+from spmctl.rotations import rotation_from_yaw_tilt, wrap_angle, ypr_from_rotation
 
 __all__ = ["YawTable", "build_yaw_table", "NO_POSE"]
 
@@ -137,13 +137,11 @@ class YawTable:
         spherical cap). Returns max, p95, mean |error| and the fraction of poses whose cell has a
         missing corner.
         """
-        from spmctl.kinematics.workspace import tilt_rotation
-
         rng = rng if rng is not None else np.random.default_rng(0)
         yaw = rng.uniform(-np.pi, np.pi, samples)
         az = rng.uniform(0.0, 2.0 * np.pi, samples)
         tilt = np.arccos(1.0 - rng.uniform(0.0, 1.0, samples) * (1.0 - math.cos(max_tilt)))
-        rot = tilt_rotation(yaw, az, tilt)
+        rot = rotation_from_yaw_tilt(yaw, az, tilt)
         keep = spm.is_reachable(rot)
         rot = rot[keep]
         theta = spm.ipk(rot)

@@ -31,8 +31,15 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.errors import GeometryError, KinematicsError, UnreachableError
+from spmctl.rotations import (
+    matrix_from_rotvec,
+    matrix_from_rotvec_scalar,
+    quat_xyzw_from_matrix_scalar,
+    rotation_from_matrix,
+    wrap_angle,
+)
 
-__all__ = ["CoaxialSPM", "quat_xyzw_from_matrix"]
+__all__ = ["CoaxialSPM", "newton_update_scalar"]
 
 _EZ = np.array([0.0, 0.0, 1.0])
 _U = np.array([0.0, 0.0, -1.0])
@@ -45,56 +52,6 @@ _NEWTON_MAX_ITER = 12
 _RESIDUAL_ACCEPT = 1e-10
 # Samples of the first limb's cone in the global solve (0.5° apart).
 _GLOBAL_SAMPLES = 720
-
-
-def _wrap(a):
-    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
-
-
-def quat_xyzw_from_matrix(m: np.ndarray) -> np.ndarray:
-    """Quaternions (x, y, z, w) of proper rotation matrices (..., 3, 3), Shepperd's method.
-
-    scipy's ``Rotation.from_matrix`` re-orthonormalises and costs 50 µs for one matrix; ours are
-    orthonormal to rounding already, so this is the cheap, exact path.
-    """
-    m = np.asarray(m)
-    tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
-    diag = np.stack([m[..., 0, 0], m[..., 1, 1], m[..., 2, 2], tr], axis=-1)
-    k = np.argmax(diag, axis=-1)
-    q = np.empty(m.shape[:-2] + (4,))
-    # case w largest
-    qw = np.stack(
-        [m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1],
-         1.0 + tr], axis=-1)
-    qx = np.stack(
-        [1.0 + 2 * m[..., 0, 0] - tr, m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0],
-         m[..., 2, 1] - m[..., 1, 2]], axis=-1)
-    qy = np.stack(
-        [m[..., 0, 1] + m[..., 1, 0], 1.0 + 2 * m[..., 1, 1] - tr, m[..., 1, 2] + m[..., 2, 1],
-         m[..., 0, 2] - m[..., 2, 0]], axis=-1)
-    qz = np.stack(
-        [m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1], 1.0 + 2 * m[..., 2, 2] - tr,
-         m[..., 1, 0] - m[..., 0, 1]], axis=-1)
-    q = np.where((k == 3)[..., None], qw, np.where((k == 0)[..., None], qx,
-                                                   np.where((k == 1)[..., None], qy, qz)))
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
-
-
-def _quat_xyzw_from_matrix_single(m) -> list[float]:
-    """Scalar version of ``quat_xyzw_from_matrix`` for one matrix given as 9 floats (row-major)."""
-    m00, m01, m02, m10, m11, m12, m20, m21, m22 = m
-    tr = m00 + m11 + m22
-    big = max(m00, m11, m22, tr)
-    if big == tr:
-        q = [m21 - m12, m02 - m20, m10 - m01, 1.0 + tr]
-    elif big == m00:
-        q = [1.0 + 2 * m00 - tr, m01 + m10, m02 + m20, m21 - m12]
-    elif big == m11:
-        q = [m01 + m10, 1.0 + 2 * m11 - tr, m12 + m21, m02 - m20]
-    else:
-        q = [m02 + m20, m12 + m21, 1.0 + 2 * m22 - tr, m10 - m01]
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    return [x / n for x in q]
 
 
 def newton_update_scalar(j, r, det: float, m: list, max_step: float) -> tuple[list, float]:
@@ -114,37 +71,10 @@ def newton_update_scalar(j, r, det: float, m: list, max_step: float) -> tuple[li
     if th2 > max_step * max_step:
         sc = max_step / math.sqrt(th2)
         dx, dy, dz, th2 = dx * sc, dy * sc, dz * sc, max_step * max_step
-    if th2 < 1e-12:
-        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
-    else:
-        th = math.sqrt(th2)
-        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
-    # E = I + a K + b K^2, K = hat(delta)
-    e = (1.0 - b * (dy * dy + dz * dz), -a * dz + b * dx * dy, a * dy + b * dx * dz,
-         a * dz + b * dx * dy, 1.0 - b * (dx * dx + dz * dz), -a * dx + b * dy * dz,
-         -a * dy + b * dx * dz, a * dx + b * dy * dz, 1.0 - b * (dx * dx + dy * dy))
+    e = matrix_from_rotvec_scalar(dx, dy, dz)
     m = [e[3 * i] * m[k] + e[3 * i + 1] * m[3 + k] + e[3 * i + 2] * m[6 + k]
          for i in range(3) for k in range(3)]
     return m, th2
-
-
-def _rotation_from_matrix(m: np.ndarray) -> Rotation:
-    return Rotation.from_quat(quat_xyzw_from_matrix(m))
-
-
-def _expmap(delta: np.ndarray) -> np.ndarray:
-    """Rotation matrices exp(hat(delta)) for rotation vectors (N, 3)."""
-    th2 = np.einsum("ni,ni->n", delta, delta)
-    th = np.sqrt(th2)
-    small = th2 < 1e-12
-    safe = np.where(small, 1.0, th)
-    a = np.where(small, 1.0 - th2 / 6.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
-    x, y, z = delta[:, 0], delta[:, 1], delta[:, 2]
-    zero = np.zeros_like(x)
-    k = np.stack([np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1),
-                  np.stack([-y, x, zero], -1)], -2)
-    return np.eye(3) + a[:, None, None] * k + b[:, None, None] * (k @ k)
 
 
 @dataclass(frozen=True)
@@ -310,7 +240,7 @@ class CoaxialSPM:
         theta, _ = self._ipk_matrices(m)
         if reference is not None:
             ref = np.asarray(reference, dtype=float).reshape(theta.shape)
-            theta = ref + _wrap(theta - ref)
+            theta = ref + wrap_angle(theta - ref)
         return theta[0] if single else theta
 
     def is_reachable(self, rot: Rotation) -> np.ndarray | bool:
@@ -423,7 +353,7 @@ class CoaxialSPM:
             # limit the step so a far start cannot jump across the workspace
             norm = np.linalg.norm(delta, axis=1)
             delta *= np.minimum(1.0, 0.5 / np.maximum(norm, 1e-300))[:, None]
-            m[active] = _expmap(delta) @ m[active]
+            m[active] = matrix_from_rotvec(delta) @ m[active]
         # a last residual after the final step
         r, _ = self._residual(m, w)
         res_max = np.max(np.abs(r), axis=1)
@@ -512,7 +442,7 @@ class CoaxialSPM:
             if single and m0.ndim == 2:  # the hot path of a control loop: one warm solve
                 m1 = self._newton_single(t[0], m0)
                 if m1 is not None:
-                    return Rotation.from_quat(_quat_xyzw_from_matrix_single(m1))
+                    return Rotation.from_quat(quat_xyzw_from_matrix_scalar(m1))
             if m0.ndim == 3 and m0.shape[0] != len(t):
                 raise ValueError(f"guess holds {m0.shape[0]} rotations for {len(t)} actuator "
                                  "sets")
@@ -522,7 +452,7 @@ class CoaxialSPM:
             if single:
                 m1 = self._newton_single(t[0], m0[0])
                 if m1 is not None:
-                    return Rotation.from_quat(_quat_xyzw_from_matrix_single(m1))
+                    return Rotation.from_quat(quat_xyzw_from_matrix_scalar(m1))
         m, ok = self._solve_batch(t, np.array(m0))
         if not np.all(ok):
             n = int(np.flatnonzero(~ok)[0])
@@ -530,7 +460,7 @@ class CoaxialSPM:
             raise KinematicsError(
                 f"{where}no platform pose in the device's assembly mode exists for actuator "
                 f"angles {np.round(np.degrees(t[n]), 4).tolist()}°")
-        return _rotation_from_matrix(m[0] if single else m)
+        return rotation_from_matrix(m[0] if single else m)
 
     def _solve_batch(self, t: np.ndarray, m0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Newton from ``m0``, the global solve for whatever did not reach the device's mode:
@@ -555,7 +485,7 @@ class CoaxialSPM:
         if not single:
             raise ValueError("fpk_all takes one set of actuator angles, shape (3,)")
         poses = self._global_all(t)[0]
-        return _rotation_from_matrix(poses.reshape(-1, 3, 3))
+        return rotation_from_matrix(poses.reshape(-1, 3, 3))
 
     def fpk_mask(self, theta) -> tuple[Rotation | None, np.ndarray]:
         """Batch ``fpk`` that flags instead of raising: (poses or None, ok (N,) bool).
@@ -564,7 +494,7 @@ class CoaxialSPM:
         """
         t, _ = self._check_theta(theta)
         m, ok = self._solve_batch(t, self._yaw_guess(t))
-        return _rotation_from_matrix(m), ok
+        return rotation_from_matrix(m), ok
 
     # ------------------------------------------------------------------ global solve
     def _global_device(self, theta: np.ndarray, chunk: int = 256):

@@ -27,20 +27,11 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.kinematics.spm import CoaxialSPM
+from spmctl.rotations import rotation_from_yaw_tilt
 
-__all__ = ["WorkspaceResult", "analyse_workspace", "tilt_rotation"]
+__all__ = ["WorkspaceResult", "analyse_workspace"]
 
 _CRITERIA = ("geometric", "dexterity", "separation")
-
-
-def tilt_rotation(yaw, azimuth, tilt) -> Rotation:
-    """Rotation(s) Rz(yaw) * tilt of the normal by ``tilt`` towards ``azimuth`` (all rad)."""
-    yaw, azimuth, tilt = np.broadcast_arrays(*(np.asarray(x, dtype=float)
-                                               for x in (yaw, azimuth, tilt)))
-    axis = np.stack([-np.sin(azimuth), np.cos(azimuth), np.zeros_like(azimuth)], axis=-1)
-    tilt_part = Rotation.from_rotvec(axis * tilt[..., None])
-    return Rotation.from_rotvec(np.stack([np.zeros_like(yaw), np.zeros_like(yaw), yaw], -1)) \
-        * tilt_part
 
 
 @dataclass(frozen=True)
@@ -158,7 +149,7 @@ def analyse_workspace(spm: CoaxialSPM, directions: int = 360, yaws: int = 8,
     n_rays = len(yy)
     # coarse scan: (rays, tilts)
     tt = np.broadcast_to(coarse, (n_rays, len(coarse)))
-    fails = _failures(spm, tilt_rotation(np.repeat(yy, len(coarse)), np.repeat(aa, len(coarse)),
+    fails = _failures(spm, rotation_from_yaw_tilt(np.repeat(yy, len(coarse)), np.repeat(aa, len(coarse)),
                                          tt.ravel()), max_cond, math.radians(min_gap_deg))
     fails = fails.reshape(n_rays, len(coarse), 3)
     limits = np.empty((n_rays, 3))
@@ -175,7 +166,7 @@ def analyse_workspace(spm: CoaxialSPM, directions: int = 360, yaws: int = 8,
             if not np.any(refine):
                 break
             mid = 0.5 * (lo + hi)
-            fm = _failures(spm, tilt_rotation(yy[refine], aa[refine], mid[refine]), max_cond,
+            fm = _failures(spm, rotation_from_yaw_tilt(yy[refine], aa[refine], mid[refine]), max_cond,
                            math.radians(min_gap_deg))[:, c]
             lo_r, hi_r = lo[refine], hi[refine]
             lo_r[~fm] = mid[refine][~fm]

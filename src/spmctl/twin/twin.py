@@ -18,13 +18,13 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.errors import KinematicsError
-from spmctl.kinematics.spm import CoaxialSPM, quat_xyzw_from_matrix
+from spmctl.hardware import ImuSamples
+from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.twin.clock import LinearClock, McuClock
-from spmctl.hardware import HardwareInterface, ImuSamples
 from spmctl.twin.lab import LabView
 from spmctl.twin.imu import ImuModel
 from spmctl.kinematics.general import TrueMechanism
-from spmctl.kinematics.spm import _expmap
+from spmctl.rotations import matrix_from_rotvec, quat_xyzw_from_matrix
 from spmctl.twin.mocap import MocapFrames, MocapModel
 from spmctl.twin.settings import TwinSettings, preset
 from spmctl.twin.stepper import StepEvent, StepperBank
@@ -291,7 +291,7 @@ class DigitalTwin(LabView):
         if len(uniq) <= 32 and np.any(self._omega_base):
             # short chunk: predict each pose from the last chunk's angular velocity
             d = (uniq - t0)[:, None] * self._omega_base
-            guess = _expmap(d) @ self._pose_m
+            guess = matrix_from_rotvec(d) @ self._pose_m
         try:
             mats = self.mechanism.fpk_matrices(theta, guess=guess)
         except KinematicsError as exc:

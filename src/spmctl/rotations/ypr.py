@@ -1,34 +1,32 @@
-"""Orientation helpers over ``scipy.spatial.transform.Rotation``.
-
-Conventions (docs/conventions.md): an orientation maps platform-frame vectors into the base
-frame; yaw-pitch-roll ``ypr = (yaw, pitch, roll)`` in rad with R = Rz(yaw) Ry(pitch) Rx(roll);
-angular velocity ``omega`` is expressed in the base frame.
+"""Yaw-pitch-roll: ``ypr = (yaw, pitch, roll)`` in rad with R = Rz(yaw) Ry(pitch) Rx(roll)
+(intrinsic ZYX), R mapping platform-frame vectors into the base frame; rates of yaw-pitch-roll
+against the base-frame angular velocity ``omega``; the attitude a gravity direction gives.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from spmctl.rotations.angles import wrap_angle
+
 __all__ = [
+    "check_ypr",
     "rotation_from_ypr",
     "ypr_from_rotation",
+    "yaw_from_matrix",
     "omega_from_ypr_rate",
     "ypr_rate_from_omega",
-    "wrap_angle",
-    "geodesic_error",
     "ypr_error",
-    "tilt_angle",
+    "matrix_from_accel_yaw",
 ]
 
 
-def wrap_angle(angle):
-    """Wrap angles (rad) to [-pi, pi)."""
-    a = np.asarray(angle, dtype=float)
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
-def _check_ypr(ypr) -> np.ndarray:
+def check_ypr(ypr) -> np.ndarray:
+    """``ypr`` as a float array, shape (3,) or (N, 3), returned; raises ValueError naming the
+    shape it got, or non-finite values. (Also used for any (3,)/(N, 3) vector of rates.)"""
     arr = np.asarray(ypr, dtype=float)
     if arr.shape[-1:] != (3,) or arr.ndim > 2:
         raise ValueError(f"yaw-pitch-roll must have shape (3,) or (N, 3), got {arr.shape}")
@@ -39,7 +37,7 @@ def _check_ypr(ypr) -> np.ndarray:
 
 def rotation_from_ypr(ypr) -> Rotation:
     """Rotation from yaw-pitch-roll (rad), shape (3,) or (N, 3)."""
-    return Rotation.from_euler("ZYX", _check_ypr(ypr))
+    return Rotation.from_euler("ZYX", check_ypr(ypr))
 
 
 def ypr_from_rotation(rot: Rotation) -> np.ndarray:
@@ -68,24 +66,19 @@ def _rate_matrix(ypr: np.ndarray) -> np.ndarray:
 
 def omega_from_ypr_rate(ypr, ypr_rate) -> np.ndarray:
     """Base-frame angular velocity (rad/s) from yaw-pitch-roll (rad) and its rates (rad/s)."""
-    ypr = _check_ypr(ypr)
-    rate = _check_ypr(ypr_rate)
+    ypr = check_ypr(ypr)
+    rate = check_ypr(ypr_rate)
     return np.einsum("...ij,...j->...i", _rate_matrix(ypr), rate)
 
 
 def ypr_rate_from_omega(ypr, omega) -> np.ndarray:
     """Yaw-pitch-roll rates (rad/s) from base-frame angular velocity; singular at pitch = ±pi/2."""
-    ypr = _check_ypr(ypr)
-    omega = _check_ypr(omega)
+    ypr = check_ypr(ypr)
+    omega = check_ypr(omega)
     cp = np.cos(ypr[..., 1])
     if np.any(np.abs(cp) < 1e-9):
         raise ValueError("yaw-pitch-roll rates are undefined at pitch = ±90°")
     return np.linalg.solve(_rate_matrix(ypr), omega[..., None])[..., 0]
-
-
-def geodesic_error(rot_ref: Rotation, rot: Rotation) -> np.ndarray:
-    """Geodesic angle |log(R_ref^-1 R)| in rad, in [0, pi]; independent of quaternion sign."""
-    return (rot_ref.inv() * rot).magnitude()
 
 
 def ypr_error(rot_ref: Rotation, rot: Rotation) -> np.ndarray:
@@ -93,7 +86,19 @@ def ypr_error(rot_ref: Rotation, rot: Rotation) -> np.ndarray:
     return wrap_angle(ypr_from_rotation(rot) - ypr_from_rotation(rot_ref))
 
 
-def tilt_angle(rot: Rotation) -> np.ndarray:
-    """Angle (rad) between the platform normal and the base z axis."""
-    n = rot.apply(np.array([0.0, 0.0, 1.0]))
-    return np.arccos(np.clip(n[..., 2], -1.0, 1.0))
+def yaw_from_matrix(m) -> float:
+    """ZYX yaw (rad) of one rotation matrix (3, 3): atan2(R10, R00)."""
+    return math.atan2(m[1, 0], m[0, 0])
+
+
+def matrix_from_accel_yaw(accel, yaw: float = 0.0) -> np.ndarray:
+    """Rotation matrix (3, 3) with the given ZYX yaw (rad) whose body-frame up vector is
+    accel/|accel| (accel: specific force at rest, (3,), any unit).
+
+    Roll = atan2(f_y, f_z), pitch = atan2(-f_x, sqrt(f_y^2 + f_z^2)), the exact inverse of
+    f = R^T (0, 0, g) for R = Rz(yaw) Ry(pitch) Rx(roll).
+    """
+    fx, fy, fz = accel
+    roll = math.atan2(fy, fz)
+    pitch = math.atan2(-fx, math.hypot(fy, fz))
+    return Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()

@@ -1,0 +1,58 @@
+"""Rotation maths, one module per representation (conventions: docs/conventions.md).
+
+* ``matrix``: rotation matrices (``check_matrix``, ``matrix_from_quat_xyzw``, ``matrix_nearest``);
+* ``quaternion``: unit quaternions in scipy's (x, y, z, w) order (``quat_xyzw_from_matrix`` and
+  its scalar fast path, ``rotation_from_matrix``);
+* ``so3``: rotation vectors, exp/log and the left Jacobian (``hat``, ``matrix_from_rotvec`` and
+  its scalar fast path, ``rotvec_from_matrix``, ``left_jacobian``, ``left_jacobian_inv``);
+* ``ypr``: yaw-pitch-roll (ZYX) and its rates, the attitude from a gravity direction;
+* ``tilt``: yaw and tilt direction/angle; ``angles``: wrapping, geodesic error.
+
+Names follow ``<target>_from_<source>``; each ``check_*`` returns the checked array and names the
+shape it got. Everything else in spmctl uses these (and scipy's ``Rotation``); nothing keeps a
+copy.
+"""
+
+from spmctl.rotations.angles import geodesic_error, wrap_angle, wrap_angle_scalar
+from spmctl.rotations.matrix import (
+    check_matrix,
+    matrix_from_quat_wxyz_scalar,
+    matrix_from_quat_xyzw,
+    matrix_nearest,
+)
+from spmctl.rotations.quaternion import (
+    check_quat_xyzw,
+    quat_xyzw_from_matrix,
+    quat_xyzw_from_matrix_scalar,
+    rotation_from_matrix,
+)
+from spmctl.rotations.so3 import (
+    check_rotvec,
+    hat,
+    left_jacobian,
+    left_jacobian_inv,
+    matrix_from_rotvec,
+    matrix_from_rotvec_scalar,
+    rotvec_from_matrix,
+)
+from spmctl.rotations.tilt import rotation_from_yaw_tilt, tilt_angle
+from spmctl.rotations.ypr import (
+    check_ypr,
+    matrix_from_accel_yaw,
+    omega_from_ypr_rate,
+    rotation_from_ypr,
+    yaw_from_matrix,
+    ypr_error,
+    ypr_from_rotation,
+    ypr_rate_from_omega,
+)
+
+__all__ = [
+    "check_matrix", "check_quat_xyzw", "check_rotvec", "check_ypr",
+    "geodesic_error", "hat", "left_jacobian", "left_jacobian_inv", "matrix_from_accel_yaw",
+    "matrix_from_quat_wxyz_scalar", "matrix_from_quat_xyzw", "matrix_from_rotvec", "matrix_from_rotvec_scalar",
+    "matrix_nearest", "omega_from_ypr_rate", "quat_xyzw_from_matrix",
+    "quat_xyzw_from_matrix_scalar", "rotation_from_matrix", "rotation_from_yaw_tilt",
+    "rotation_from_ypr", "rotvec_from_matrix", "tilt_angle", "wrap_angle", "wrap_angle_scalar", "yaw_from_matrix",
+    "ypr_error", "ypr_from_rotation", "ypr_rate_from_omega",
+]

@@ -1,0 +1,105 @@
+"""SO(3): the hat map, exp and log between rotation vectors and matrices, the left Jacobian.
+
+exp(hat(v)) = I + a K + b K^2 with K = hat(v), a = sin|v|/|v|, b = (1 - cos|v|)/|v|^2
+(Rodrigues); below |v|^2 = 1e-12 the series a = 1 - |v|^2/6, b = 1/2 - |v|^2/24 (error below
+1e-24). Batch functions take (..., 3); the ``_scalar`` forms take plain floats for per-sample
+loops (no array allocation beyond the result).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from spmctl.rotations.quaternion import quat_xyzw_from_matrix
+
+__all__ = ["check_rotvec", "hat", "matrix_from_rotvec", "matrix_from_rotvec_scalar",
+           "rotvec_from_matrix", "left_jacobian", "left_jacobian_inv"]
+
+_SMALL = 1e-12
+
+
+def check_rotvec(v) -> np.ndarray:
+    """``v`` as a float array of rotation vectors (rad), shape (3,) or (N, 3), returned; raises
+    ValueError naming the shape it got."""
+    arr = np.asarray(v, dtype=float)
+    if arr.shape[-1:] != (3,) or arr.ndim > 2:
+        raise ValueError(f"rotation vectors must have shape (3,) or (N, 3), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("rotation vectors contain NaN or infinite values")
+    return arr
+
+
+def hat(v) -> np.ndarray:
+    """The cross-product matrices [v]x, (..., 3) -> (..., 3, 3), with [v]x u = v x u."""
+    v = np.asarray(v, dtype=float)
+    if v.ndim == 1:  # the per-sample path
+        return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    k = np.zeros(v.shape[:-1] + (3, 3))
+    k[..., 0, 1], k[..., 0, 2] = -v[..., 2], v[..., 1]
+    k[..., 1, 0], k[..., 1, 2] = v[..., 2], -v[..., 0]
+    k[..., 2, 0], k[..., 2, 1] = -v[..., 1], v[..., 0]
+    return k
+
+
+def _exp_coefficients(th2):
+    small = th2 < _SMALL
+    th = np.sqrt(np.where(small, 1.0, th2))
+    a = np.where(small, 1.0 - th2 / 6.0, np.sin(th) / th)
+    b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(th)) / (th * th))
+    return a, b
+
+
+def matrix_from_rotvec(v) -> np.ndarray:
+    """exp(hat(v)): rotation matrices (..., 3, 3) of rotation vectors (..., 3) (rad)."""
+    v = np.asarray(v, dtype=float)
+    a, b = _exp_coefficients(np.einsum("...i,...i->...", v, v))
+    k = hat(v) if v.ndim > 1 else hat(v[None])[0]
+    return np.eye(3) + a[..., None, None] * k + b[..., None, None] * (k @ k)
+
+
+def matrix_from_rotvec_scalar(x: float, y: float, z: float) -> tuple[float, ...]:
+    """exp(hat((x, y, z))) as 9 floats, row-major: the scalar fast path of
+    ``matrix_from_rotvec``."""
+    th2 = x * x + y * y + z * z
+    if th2 < _SMALL:
+        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    else:
+        th = math.sqrt(th2)
+        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+    xy, xz, yz = b * x * y, b * x * z, b * y * z
+    return (1.0 - b * (y * y + z * z), xy - a * z, xz + a * y,
+            xy + a * z, 1.0 - b * (x * x + z * z), yz - a * x,
+            xz - a * y, yz + a * x, 1.0 - b * (x * x + y * y))
+
+
+def rotvec_from_matrix(m) -> np.ndarray:
+    """log: rotation vectors (N, 3) (rad, |v| <= pi) of rotation matrices (..., 3, 3)."""
+    return Rotation.from_quat(quat_xyzw_from_matrix(m)).as_rotvec().reshape(-1, 3)
+
+
+def left_jacobian(v) -> np.ndarray:
+    """Left Jacobian of SO(3), (..., 3) -> (..., 3, 3): exp(hat(v + d)) ~ exp(hat(J_l(v) d))
+    exp(hat(v)) for small d."""
+    v = np.asarray(v, dtype=float)
+    th2 = np.einsum("...i,...i->...", v, v)
+    small = th2 < 1e-8
+    th = np.sqrt(np.where(small, 1.0, th2))
+    a = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(th)) / (th * th))
+    b = np.where(small, 1.0 / 6.0 - th2 / 120.0, (th - np.sin(th)) / (th * th * th))
+    k = hat(v) if v.ndim > 1 else hat(v[None])[0]
+    return np.eye(3) + a[..., None, None] * k + b[..., None, None] * (k @ k)
+
+
+def left_jacobian_inv(v) -> np.ndarray:
+    """Inverse left Jacobian: log(exp(hat(d)) exp(hat(v))) ~ v + J_l^-1(v) d."""
+    v = np.asarray(v, dtype=float)
+    th2 = np.einsum("...i,...i->...", v, v)
+    small = th2 < 1e-8
+    th = np.sqrt(np.where(small, 1.0, th2))
+    c = np.where(small, 1.0 / 12.0 + th2 / 720.0,
+                 1.0 / (th * th) - (1.0 + np.cos(th)) / (2.0 * th * np.sin(th)))
+    k = hat(v) if v.ndim > 1 else hat(v[None])[0]
+    return np.eye(3) - 0.5 * k + c[..., None, None] * (k @ k)

@@ -29,7 +29,7 @@ from spmctl.analysis.report import (
     plot_tracking,
     write_table,
 )
-from spmctl.analysis.runfolder import RunFolderError, load_reference, read_run_folder
+from spmctl.runfolder import RunFolderError, load_reference, read_run_folder
 
 # a non-symmetric, coplanar layout (m, platform frame), as on the seed's platform
 LAYOUT = {"Center": (0.0, 0.0, -0.004), "+Y": (0.0, 0.085, -0.004), "+X": (0.07, 0.0, -0.004),

@@ -15,18 +15,17 @@ import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
 from spmctl.analysis.mocap import MeasuredOrientation
-from spmctl.calibration.fit import (
+from spmctl.calibration import (
     STEP_RAD,
     Calibration,
     CalibrationError,
     CalibrationSettings,
     SessionData,
-    _initial_frames,
-    _Problem,
     calibrate,
     evaluate,
     read_session,
 )
+from spmctl.calibration.fit import _initial_frames, _Problem
 from spmctl.kinematics.general import GeneralSPM
 from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.trajectory import trial
@@ -340,7 +339,7 @@ def _analysis_frames(folder):
 def _pose_errors(cal, folder, f, g):
     """Geodesic error (rad) of ``cal``'s pose from the session's telemetry counts against the
     true pose at each tick (device time), both in the mocap's analysis frame."""
-    from spmctl.analysis.runfolder import read_run_folder
+    from spmctl.runfolder import read_run_folder
 
     tel = read_run_folder(folder).telemetry
     first = int(np.flatnonzero(tel.state == 1)[-1]) + 2

@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from spmctl.trajectory import trial
 from spmctl.twin import DigitalTwin, preset, run_open_loop
-from spmctl.twin.settings import GRAVITY
+from spmctl.units import STANDARD_GRAVITY as GRAVITY
 
 R = dataclasses.replace
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 
 class SpmError(Exception):
     """Base class of every error raised on purpose by spmctl."""
@@ -45,3 +47,43 @@ class CueingError(SpmError, ValueError):
 
 class LinkLost(SpmError, ConnectionError):
     """The serial link went away (cable pulled, device reset, port closed)."""
+
+
+class CalibrationError(SpmError, ValueError):
+    """Input that cannot be calibrated from (missing files, too little data, no motion), or a
+    calibration file that cannot be read."""
+
+
+class RunFolderError(SpmError, ValueError):
+    """A run folder (or reference) that cannot be read."""
+
+
+class EstimatorDivergedError(SpmError, ArithmeticError):
+    """The seed's EKF state quaternion was pulled through zero (norm 0 after a correction)."""
+
+
+class BaselineMissingError(SpmError, ImportError):
+    """A baseline estimator whose package is not installed."""
+
+
+class SessionError(SpmError, RuntimeError):
+    """The session could not go on (a timeout, a device error); the device was stopped."""
+
+
+class AlignmentError(SpmError, ValueError):
+    """The recording and the reference cannot be aligned (too little overlap, no motion)."""
+
+
+class MocapFormatError(SpmError, ValueError):
+    """A motion-capture file that cannot be read; ``line`` is the 1-based line number or None."""
+
+    def __init__(self, message: str, path: str | Path | None = None, line: int | None = None):
+        where = ""
+        if path is not None:
+            where = f"{path}"
+            if line is not None:
+                where += f", line {line}"
+            where += ": "
+        super().__init__(where + message)
+        self.path = None if path is None else Path(path)
+        self.line = line

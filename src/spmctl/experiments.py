@@ -25,7 +25,9 @@ from scipy.spatial.transform import Rotation
 from spmctl.analysis.metrics import error_summary
 from spmctl.errors import ConfigError
 from spmctl.rotations import rotation_from_ypr
+from spmctl.runfolder import read_run_folder
 from spmctl.trajectory import SEED_TRIALS, TRIALS, trial
+from spmctl.units import TICK_S
 
 __all__ = ["MODES", "SuiteSettings", "SessionOutcome", "run_suite", "session_errors"]
 
@@ -35,7 +37,6 @@ CALIBRATION_TRIAL = "CAL"
 """The calibration session's trajectory (``trajectory.calibration_sweep``, not a trial)."""
 CALIBRATED = "spmctl+cal"
 """Our firmware loaded with the calibration identified from the calibration session."""
-TICK_S = 0.02
 
 
 @dataclass(frozen=True)
@@ -99,14 +100,13 @@ def _session_seed(seed: int, firmware: str, loop: str, name: str) -> int:
     return seed
 
 
-def _sent_trajectory(folder: Path) -> np.ndarray:
+def _sent_trajectory(serial: dict) -> np.ndarray:
     """The trajectory lines the host sent, in order: (K, 6) ypr (rad) and rates (rad/s)."""
     from spmctl import protocol as P
 
-    ser = pd.read_csv(folder / "serial.csv", keep_default_na=False)
     rows = []
-    for text in ser.loc[ser.dir == "tx", "text"]:
-        if text.startswith("M"):
+    for direction, text in zip(serial["dir"], serial["text"]):
+        if direction == "tx" and text.startswith("M"):
             cmd = P.parse_command(text)
             if isinstance(cmd, P.MoveTrajectory):
                 rows.append((*cmd.ypr, *cmd.ypr_rate))
@@ -122,22 +122,23 @@ def session_errors(folder: Path, traj_name: str, loop: str, truth, mocap_path: P
     Returns (errors, series, notes) keyed by mode.
     """
     errors, series, notes = {}, {}, {}
-    tel = pd.read_csv(folder / "telemetry.csv")
-    sent = _sent_trajectory(folder)
+    folder_data = read_run_folder(folder)
+    tel = folder_data.telemetry
+    sent = _sent_trajectory(folder_data.serial)
     state_code = 4 if loop == "closed" else 3
-    in_traj = tel[tel.state == state_code]
+    in_traj = np.flatnonzero(tel.state == state_code)
     if len(in_traj) == 0 or len(sent) == 0:
         return errors, series, {"error": "the trajectory never ran"}
     # line k runs on the k-th tick after the one that took C/O
-    t0_dev = float(in_traj.t_device.iloc[0]) + TICK_S
+    t0_dev = float(tel.t_device[in_traj[0]]) + TICK_S
     k = np.arange(len(sent))
     t_dev_lines = t0_dev + k * TICK_S
     ref_lines = rotation_from_ypr(sent[:, :3])
     # the device's own view, in either loop (in open loop: the seed's Figure 15)
-    tel_t = tel.t_device.to_numpy()
+    tel_t = tel.t_device
     idx = np.searchsorted(tel_t, t_dev_lines - 1e-6).clip(0, len(tel) - 1)
     ok = np.abs(tel_t[idx] - t_dev_lines) < 1e-3
-    est = Rotation.from_quat(tel[["qx", "qy", "qz", "qw"]].to_numpy()[idx[ok]])
+    est = tel.rotation[idx[ok]]
     own = "standalone" if loop == "closed" else "standalone-open"
     errors[own] = error_summary(ref_lines[ok], est)
     series[own] = _frame(t_dev_lines[ok] - t0_dev, ref_lines[ok], est)

@@ -14,7 +14,8 @@ from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.kinematics.workspace import analyse_workspace
 from spmctl.rotations import rotation_from_yaw_tilt
 from spmctl.trajectory import check_trajectory
-from spmctl.twin.settings import GRAVITY, StepperSettings
+from spmctl.twin.settings import StepperSettings
+from spmctl.units import STANDARD_GRAVITY as GRAVITY
 
 SPM = CoaxialSPM.device()
 _RESULTS: dict = {}

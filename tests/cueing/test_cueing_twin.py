@@ -12,15 +12,9 @@ from typer.testing import CliRunner
 
 from spmctl.cli.app import app
 from spmctl.cueing import manoeuvre, profile
-from spmctl.twin.settings import GRAVITY
+from spmctl.units import STANDARD_GRAVITY as GRAVITY
 
 runner = CliRunner()
-
-
-def _register():
-    # the commands register on first use of the console entry point; import them the same way
-    import spmctl.cli.cue  # noqa: F401
-    import spmctl.cli.simulate  # noqa: F401
 
 
 @pytest.mark.slow
@@ -28,7 +22,6 @@ def _register():
 def test_sustained_braking_on_the_twin(tmp_path, mode):
     """0.5 g held 7 s, brake-controller profile: from 3 s after onset to the end of the hold,
     the sensed longitudinal specific force on the twin is within 0.05 g of the vehicle's."""
-    _register()
     man = manoeuvre("braking-0.5g-hold7s")
     veh_csv = man.vehicle.write_csv(tmp_path / "drive.csv")
     traj = tmp_path / "traj.csv"

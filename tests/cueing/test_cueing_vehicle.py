@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from spmctl.cueing import manoeuvre, read_vehicle_csv
 from spmctl.errors import CueingError
-from spmctl.twin.settings import GRAVITY
+from spmctl.units import STANDARD_GRAVITY as GRAVITY
 
 
 def _write(path, header, rows):

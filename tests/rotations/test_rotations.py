@@ -127,3 +127,18 @@ def test_scalar_first_quaternions_give_the_same_matrix():
     for qk, mk in zip(q, ROTS.as_matrix()[:20]):
         wxyz = 3.0 * np.array([qk[3], qk[0], qk[1], qk[2]])  # not normalised on purpose
         np.testing.assert_allclose(R.matrix_from_quat_wxyz_scalar(wxyz), mk, atol=1e-14)
+
+
+def test_the_scalar_newton_step_solves_and_rotates():
+    j = RNG.normal(size=(3, 3))
+    r = RNG.normal(size=3)
+    m = ROTS.as_matrix()[5]
+    delta = np.linalg.solve(j, -r)
+    m_new, th2 = R.newton_update_scalar(j.tolist(), r.tolist(), float(np.linalg.det(j)),
+                                        m.ravel().tolist(), max_step=10.0)
+    np.testing.assert_allclose(np.reshape(m_new, (3, 3)), R.matrix_from_rotvec(delta) @ m,
+                               atol=1e-12)
+    assert th2 == pytest.approx(float(delta @ delta))
+    _, capped = R.newton_update_scalar(j.tolist(), r.tolist(), float(np.linalg.det(j)),
+                                       m.ravel().tolist(), max_step=1e-3)
+    assert capped == pytest.approx(1e-6)

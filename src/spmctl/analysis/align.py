@@ -36,7 +36,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from spmctl.analysis.metrics import error_series, stats
 from spmctl.analysis.mocap import MeasuredOrientation
-from spmctl.errors import SpmError
+from spmctl.errors import AlignmentError
 from spmctl.rotations import ypr_from_rotation
 from spmctl.trajectory import Trajectory
 
@@ -45,6 +45,7 @@ __all__ = [
     "TimeAlignment",
     "Comparison",
     "coarse_offset",
+    "ncc_peak",
     "align_time",
     "align_seed",
     "compare",
@@ -54,10 +55,6 @@ __all__ = [
 
 METHODS = ("offset+rate", "offset", "seed")
 """Alignment methods: ours (offset and rate), ours with the rate held at 1, the seed's."""
-
-
-class AlignmentError(SpmError, ValueError):
-    """The recording and the reference cannot be aligned (too little overlap, no motion)."""
 
 
 @dataclass(frozen=True)
@@ -157,6 +154,27 @@ def _parabolic(c: np.ndarray, k: int) -> float:
     return float(k)
 
 
+def ncc_peak(signal: np.ndarray, template: np.ndarray) -> float:
+    """The lag (samples, fractional) at which ``template`` (n, C), mean-free, best matches a
+    window of ``signal`` (L, C), L >= n: the normalised cross-correlation summed over the C
+    channels, each window made mean-free per lag, the peak refined by a parabola. 1-D inputs
+    are one channel. Raises AlignmentError when either holds no motion."""
+    m = signal.reshape(len(signal), -1)
+    r = template.reshape(len(template), -1)
+    n = len(r)
+    num = sum(correlate(m[:, c], r[:, c], mode="valid", method="fft") for c in range(m.shape[1]))
+    c1 = np.cumsum(np.vstack([np.zeros((1, m.shape[1])), m]), axis=0)
+    c2 = np.cumsum(np.vstack([np.zeros((1, m.shape[1])), m * m]), axis=0)
+    s1 = c1[n:] - c1[:-n]
+    s2 = c2[n:] - c2[:-n]
+    var = np.maximum(s2 - s1 * s1 / n, 0.0).sum(axis=1)
+    energy = float(np.sum(r * r))
+    if energy <= 0 or not np.any(var > 0):
+        raise AlignmentError("no motion in the reference or the recording to align on")
+    ncc = num / np.sqrt(energy * np.maximum(var, 1e-30))
+    return _parabolic(ncc, int(np.argmax(ncc)))
+
+
 def coarse_offset(reference: Trajectory, measured: MeasuredOrientation,
                   channels: str = "ypr", outside_fraction: float = 0.25) -> float:
     """Offset (s) at rate 1 that maximises the normalised cross-correlation of the reference
@@ -183,18 +201,7 @@ def coarse_offset(reference: Trajectory, measured: MeasuredOrientation,
         raise AlignmentError(f"the recording ({t_m[-1] - t_m[0]:.2f} s) is much shorter than "
                              f"the reference ({reference.duration:.2f} s)")
     m = np.concatenate([np.repeat(m[:1], pad, axis=0), m, np.repeat(m[-1:], pad, axis=0)])
-    num = sum(correlate(m[:, c], r[:, c], mode="valid", method="fft") for c in range(m.shape[1]))
-    c1 = np.cumsum(np.vstack([np.zeros((1, m.shape[1])), m]), axis=0)
-    c2 = np.cumsum(np.vstack([np.zeros((1, m.shape[1])), m * m]), axis=0)
-    s1 = c1[n:] - c1[:-n]
-    s2 = c2[n:] - c2[:-n]
-    var = np.maximum(s2 - s1 * s1 / n, 0.0).sum(axis=1)
-    energy = float(np.sum(r * r))
-    if energy <= 0 or not np.any(var > 0):
-        raise AlignmentError("no motion in the reference or the recording to align on")
-    ncc = num / np.sqrt(energy * np.maximum(var, 1e-30))
-    k = int(np.argmax(ncc))
-    lag = _parabolic(ncc, k)
+    lag = ncc_peak(m, r)
     return float(t_m[0] + (lag - pad) * h - reference.t[0])
 
 

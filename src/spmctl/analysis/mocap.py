@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from spmctl.errors import SpmError
+from spmctl.errors import MocapFormatError
 
 __all__ = [
     "MocapFormatError",
@@ -54,21 +54,6 @@ SECTION_NAMES = ("Trajectories", "Devices", "Joints", "Segments", "Model Outputs
 """Section titles of a Nexus CSV export (a line holding only the title starts a section)."""
 
 _UNITS_TO_M = {"mm": 1e-3, "m": 1.0, "cm": 1e-2}
-
-
-class MocapFormatError(SpmError, ValueError):
-    """A motion-capture file that cannot be read; ``line`` is the 1-based line number or None."""
-
-    def __init__(self, message: str, path: str | Path | None = None, line: int | None = None):
-        where = ""
-        if path is not None:
-            where = f"{path}"
-            if line is not None:
-                where += f", line {line}"
-            where += ": "
-        super().__init__(where + message)
-        self.path = None if path is None else Path(path)
-        self.line = line
 
 
 @dataclass(frozen=True)

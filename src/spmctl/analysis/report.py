@@ -8,7 +8,7 @@ Tables (pandas DataFrames, written as CSV and Markdown):
 * ``percentile_table``: per test, the 95th and 5th percentiles of |error| per axis (rad), the
   seed's Table 4.
 
-Figures (matplotlib, Agg backend, PNG; each function takes data and returns the path):
+Figures (matplotlib ``Figure`` objects, no backend chosen, PNG; each function takes data and returns the path):
 
 * ``plot_tracking``: reference (dotted) and measured (solid) yaw, pitch, roll over time
   (the seed's Figures 8, 10, 12, 15);
@@ -136,13 +136,11 @@ def write_table(df, folder: str | Path, stem: str, digits: int = 4) -> tuple[Pat
 
 
 # ---------------------------------------------------------------------------- figures
-def _pyplot():
-    import matplotlib
+def _figure(**kw):
+    """A figure that belongs to no GUI: drawn and saved without a backend being chosen."""
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
+    return Figure(**kw)
 
 
 _COLOURS = {"yaw": "tab:blue", "pitch": "tab:orange", "roll": "tab:green",
@@ -153,9 +151,6 @@ def _save(fig, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
     return path
 
 
@@ -178,8 +173,8 @@ def plot_tracking(t, ypr_ref, ypr_meas, path: str | Path, title: str = "",
     t, ref = _check_series(t, ypr_ref, "ypr_ref")
     tm, meas = _check_series(t if t_meas is None else t_meas, ypr_meas, "ypr_meas")
     k = 180.0 / math.pi if degrees else 1.0
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(9, 4.2))
+    fig = _figure(figsize=(9, 4.2))
+    ax = fig.subplots()
     for i, axis in enumerate(("yaw", "pitch", "roll")):
         ax.plot(t, k * ref[:, i], ":", color=_COLOURS[axis], lw=1.6, label=f"{axis} reference")
         ax.plot(tm, k * meas[:, i], "-", color=_COLOURS[axis], lw=1.0, label=f"{axis} measured")
@@ -196,8 +191,8 @@ def plot_error(t, errors: Mapping[str, np.ndarray], path: str | Path, title: str
     """Signed yaw, pitch, roll errors and the geodesic error (rad) over time (s); ``errors``
     as ``Comparison.errors`` / ``metrics.error_series`` (any subset of the four)."""
     t = np.asarray(t, dtype=float)
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(9, 4.2))
+    fig = _figure(figsize=(9, 4.2))
+    ax = fig.subplots()
     for axis in ("yaw", "pitch", "roll", "geodesic"):
         if axis in errors:
             e = np.asarray(errors[axis], dtype=float)
@@ -226,10 +221,10 @@ def plot_error_distributions(groups: Mapping[str, Mapping[str, np.ndarray]],
     """
     if not groups:
         raise ValueError("plot_error_distributions needs at least one group")
-    plt = _pyplot()
     labels = list(groups)
     n_ax = len(axes)
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.3 * len(labels) * n_ax * 0.45 + 2), 4.5))
+    fig = _figure(figsize=(max(6.0, 1.3 * len(labels) * n_ax * 0.45 + 2), 4.5))
+    ax = fig.subplots()
     width = 0.8 / n_ax
     for j, axis in enumerate(axes):
         data = []

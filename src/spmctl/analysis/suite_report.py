@@ -109,12 +109,10 @@ def _md(df: pd.DataFrame, cols, digits: int = 3) -> str:
 
 
 def _plot_session(series: pd.DataFrame, title: str, path: Path) -> None:
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    fig = Figure(figsize=(9, 6))
+    axes = fig.subplots(2, 1, sharex=True)
     colours = {"yaw": "C0", "pitch": "C1", "roll": "C2"}
     for a in AXES:
         axes[0].plot(series.t, series[f"ref_{a}"], ":", color=colours[a], lw=1.2)
@@ -130,17 +128,14 @@ def _plot_session(series: pd.DataFrame, title: str, path: Path) -> None:
     axes[0].set_title(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def _plot_bars(results, modes, trial: str, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     firmwares = sorted({r.firmware for r in results})
-    fig, axes = plt.subplots(1, len(modes), figsize=(4 * len(modes), 4), squeeze=False)
+    fig = Figure(figsize=(4 * len(modes), 4))
+    axes = fig.subplots(1, len(modes), squeeze=False)
     for ax, mode in zip(axes[0], modes):
         x = np.arange(4)
         width = 0.8 / max(1, len(firmwares))
@@ -166,7 +161,6 @@ def _plot_bars(results, modes, trial: str, path: Path) -> None:
     fig.suptitle(f"{trial}: error by test mode and firmware", fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 _EXPLAIN = {

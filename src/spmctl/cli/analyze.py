@@ -48,7 +48,7 @@ def analyze(
         read_vicon_csv,
     )
     from spmctl.analysis.report import write_report
-    from spmctl.analysis.runfolder import load_reference
+    from spmctl.runfolder import load_reference
     from spmctl.errors import SpmError
 
     if layout not in ("median", "first"):

@@ -9,6 +9,7 @@ import typer
 
 from spmctl.cli.app import app
 from spmctl.errors import SpmError
+from spmctl.units import STANDARD_GRAVITY
 
 
 @app.command("cue")
@@ -75,7 +76,7 @@ def cue_cmd(
     from rich.table import Table
 
     m = summary["fidelity"]
-    g = 9.80665
+    g = STANDARD_GRAVITY
     table = Table(title=f"{veh.name}: {mode} cue, profile {prof.name} "
                         f"({len(res.trajectory)} ticks, {res.trajectory.duration:.1f} s)")
     for col in ("axis", "force RMSE (g)", "force corr", "rate RMSE (deg/s)", "rate corr"):

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from spmctl.errors import ConfigError
+from spmctl.units import MAX_STEP_RATE, MICROSTEPS, PULLEY_RATIO, STEPS_PER_REV, step_angle
 
 __all__ = ["ActuatorLimits", "saturate_rates", "DEVICE_LIMITS"]
 
@@ -22,10 +23,10 @@ class ActuatorLimits:
     max_step_rate: the fastest step rate the firmware sets (microsteps/s). Default 5000.
     """
 
-    steps_per_rev: int = 200
-    microsteps: int = 4
-    pulley_ratio: float = 5.2
-    max_step_rate: float = 5000.0
+    steps_per_rev: int = STEPS_PER_REV
+    microsteps: int = MICROSTEPS
+    pulley_ratio: float = PULLEY_RATIO
+    max_step_rate: float = MAX_STEP_RATE
 
     def __post_init__(self):
         for name in ("steps_per_rev", "microsteps"):
@@ -41,7 +42,7 @@ class ActuatorLimits:
     @property
     def step_angle(self) -> float:
         """Actuator angle of one microstep (rad): 2π / (steps_per_rev·microsteps·pulley_ratio)."""
-        return 2.0 * math.pi / (self.steps_per_rev * self.microsteps * self.pulley_ratio)
+        return step_angle(self.steps_per_rev, self.microsteps, self.pulley_ratio)
 
     @property
     def max_rate(self) -> float:

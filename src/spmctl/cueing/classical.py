@@ -25,7 +25,7 @@ from spmctl.cueing.vehicle import VehicleMotion
 from spmctl.errors import CueingError, KinematicsError
 from spmctl.rotations import omega_from_ypr_rate, rotation_from_yaw_tilt, ypr_from_rotation
 from spmctl.trajectory import Trajectory
-from spmctl.twin.settings import GRAVITY
+from spmctl.units import STANDARD_GRAVITY as GRAVITY
 
 __all__ = ["Cue", "target_force", "rotational_channel", "platform_rotation", "limit_tilt_rate",
            "classical", "finish", "LIMIT_KINDS"]

@@ -30,10 +30,10 @@ from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.kinematics.workspace import analyse_workspace
 from spmctl.rotations import rotation_from_yaw_tilt
 from spmctl.twin.settings import StepperSettings
+from spmctl.units import TICK_S
 
 __all__ = ["DeviceEnvelope", "EnvelopeCheck", "tilt_of", "arm_gaps", "actuator_path"]
 
-TICK_S = 0.02
 """The firmware's control tick (s): one speed change per tick."""
 
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from spmctl.twin.settings import GRAVITY
+from spmctl.units import STANDARD_GRAVITY as GRAVITY
 
 __all__ = ["felt_motion", "Fidelity", "fidelity"]
 

@@ -19,7 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from spmctl.cueing.vehicle import VehicleMotion, vehicle_from_orientation
 from spmctl.errors import CueingError
-from spmctl.twin.settings import GRAVITY
+from spmctl.units import STANDARD_GRAVITY as GRAVITY
 
 __all__ = ["Manoeuvre", "braking", "double_lane_change", "constant_radius_turn", "hill_start",
            "MANOEUVRES", "manoeuvre"]

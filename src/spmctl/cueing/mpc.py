@@ -26,7 +26,7 @@ from spmctl.cueing.classical import rotational_channel, target_force
 from spmctl.cueing.envelope import DeviceEnvelope
 from spmctl.cueing.profiles import CueingProfile
 from spmctl.cueing.vehicle import VehicleMotion
-from spmctl.twin.settings import GRAVITY
+from spmctl.units import STANDARD_GRAVITY as GRAVITY
 
 __all__ = ["optimal"]
 

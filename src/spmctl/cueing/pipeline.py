@@ -20,13 +20,14 @@ import numpy as np
 
 from spmctl.cueing.classical import LIMIT_KINDS, Cue, classical, finish, limit_tilt_rate, \
     platform_rotation
-from spmctl.cueing.envelope import TICK_S, DeviceEnvelope
+from spmctl.cueing.envelope import DeviceEnvelope
 from spmctl.cueing.fidelity import Fidelity, felt_motion, fidelity
 from spmctl.cueing.mpc import optimal
 from spmctl.cueing.profiles import CueingProfile, profile as named_profile
 from spmctl.cueing.vehicle import VehicleMotion
 from spmctl.errors import CueingError, SpmError
 from spmctl.trajectory import Trajectory
+from spmctl.units import TICK_S
 
 __all__ = ["CueResult", "cue", "MODES", "write_trajectory_csv", "cue_fidelity"]
 

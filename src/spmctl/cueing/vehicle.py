@@ -19,7 +19,7 @@ from scipy.signal import butter, sosfiltfilt
 from scipy.spatial.transform import Rotation
 
 from spmctl.errors import CueingError
-from spmctl.twin.settings import GRAVITY
+from spmctl.units import STANDARD_GRAVITY as GRAVITY
 
 __all__ = ["VehicleMotion", "read_vehicle_csv", "vehicle_from_orientation", "FORMS"]
 

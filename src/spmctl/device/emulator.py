@@ -17,10 +17,11 @@ import dataclasses
 import math
 
 from spmctl.calibration import Calibration
-from spmctl.device.firmware import TICK_S, Firmware
+from spmctl.device.firmware import Firmware
 from spmctl.device.variants import FirmwareVariant, variant as get_variant
 from spmctl.errors import LinkLost
 from spmctl.twin import DigitalTwin, LabView, TwinSettings, preset
+from spmctl.units import TICK_S
 
 __all__ = ["Emulator", "LoopbackLink", "make_emulator"]
 

@@ -35,10 +35,10 @@ from spmctl.kinematics.lookup import YawTable, build_yaw_table
 from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.rotations import omega_from_ypr_rate, rotation_from_ypr, ypr_from_rotation
 from spmctl.hardware import HardwareInterface
+from spmctl.units import STANDARD_GRAVITY, TICK_S
 
 __all__ = ["Firmware", "TICK_S", "MIN_ARM_GAP", "cached_yaw_table"]
 
-TICK_S = 0.02
 """Control period (s of device time)."""
 MIN_ARM_GAP = math.radians(25.0)
 """Closest two neighbouring actuator arms may come (rad), the seed's safety rule."""
@@ -102,7 +102,7 @@ class Firmware:
         self.estimator = None
         self.estimate: Rotation = Rotation.identity()
         self._pose_guess: Rotation = Rotation.identity()
-        self._last_imu = (np.zeros(3), np.array([0.0, 0.0, 9.80665]))
+        self._last_imu = (np.zeros(3), np.array([0.0, 0.0, STANDARD_GRAVITY]))
         self._last_t = None
         self.out_of_bounds_events = 0
         self.out_of_bounds_reason = ""

@@ -18,11 +18,9 @@ from scipy.spatial.transform import Rotation
 
 from spmctl.errors import ConfigError
 from spmctl.rotations import quat_xyzw_from_matrix_scalar
+from spmctl.units import STANDARD_GRAVITY
 
 __all__ = ["Estimator", "build_settings", "check_batch", "STANDARD_GRAVITY"]
-
-STANDARD_GRAVITY = 9.80665
-"""Standard gravity (m/s^2)."""
 
 
 def build_settings(settings_type: type, settings: Any = None, **overrides) -> Any:

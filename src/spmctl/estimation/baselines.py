@@ -11,15 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from spmctl.errors import ConfigError
+from spmctl.errors import BaselineMissingError, ConfigError
 from spmctl.estimation.base import STANDARD_GRAVITY, Estimator
 from spmctl.rotations import matrix_from_accel_yaw, matrix_from_quat_wxyz_scalar
 
 __all__ = ["ImuFusionSettings", "ImuFusion", "VqfSettings", "Vqf", "BaselineMissingError"]
-
-
-class BaselineMissingError(ImportError):
-    """A baseline estimator whose package is not installed."""
 
 
 def _import(name: str):

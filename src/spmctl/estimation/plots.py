@@ -9,14 +9,12 @@ import numpy as np
 
 def broad_figure(trials: list, results: list[dict], path: str | Path) -> Path:
     """Inclination error (deg) over time for each trial and method; motion phases shaded."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     from spmctl.estimation.broad import inclination_error
 
-    fig, axes = plt.subplots(len(trials), 1, figsize=(9, 3.2 * len(trials)), squeeze=False)
+    fig = Figure(figsize=(9, 3.2 * len(trials)))
+    axes = fig.subplots(len(trials), 1, squeeze=False)
     for ax, trial, res in zip(axes[:, 0], trials, results):
         valid = trial.valid
         for m, est in res["_estimates"].items():
@@ -35,5 +33,4 @@ def broad_figure(trials: list, results: list[dict], path: str | Path) -> Path:
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

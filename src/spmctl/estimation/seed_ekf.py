@@ -22,15 +22,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from spmctl.errors import ConfigError, SpmError
+from spmctl.errors import ConfigError, EstimatorDivergedError
 from spmctl.estimation.base import STANDARD_GRAVITY, Estimator
 from spmctl.rotations import matrix_from_quat_wxyz_scalar
 
 __all__ = ["EstimatorDivergedError", "SeedEkfSettings", "SeedEkf", "seed_accel_pitch_roll", "seed_quat_wxyz_from_ypr"]
-
-
-class EstimatorDivergedError(SpmError, ArithmeticError):
-    """The seed's EKF state quaternion was pulled through zero (norm 0 after a correction)."""
 
 
 @dataclass(frozen=True)

@@ -1,13 +1,6 @@
-"""The run folder: every line sent and received, with host timestamps, flushed as it goes.
-
-Files in a run folder:
-
-* ``serial.csv``: ``t_host,dir,text``, one row per line or flow-control byte, ``dir`` is
-  ``tx`` (host to device), ``rx`` (device to host), ``xon``/``xoff`` (flow bytes) or ``note``
-  (a host event: a timeout, a lost link). Text is escaped to printable ASCII.
-* ``telemetry.csv``: ``t_host,t_device,state,qw,qx,qy,qz,n0,n1,n2,fifo`` for every ``#S`` line.
-* ``clock.csv``: ``t_host_send,t_host_recv,tag,t_device`` for every ``#Q`` reply.
-* ``meta.json``: what the session was (port, trial, mode, start time, outcome).
+"""The run folder's writer: every line sent and received, with host timestamps, flushed as it
+goes, in the format of ``spmctl.runfolder`` (its ``FILES``: serial.csv, telemetry.csv,
+clock.csv; and meta.json).
 
 Every row is flushed to the operating system at once, so a crash or a pulled cable loses nothing
 already received.
@@ -20,6 +13,7 @@ import json
 from pathlib import Path
 
 from spmctl.protocol import escape_text
+from spmctl.runfolder import FILES, META
 
 __all__ = ["Recorder"]
 
@@ -35,10 +29,8 @@ class Recorder:
             raise OSError(f"cannot create run folder {self.folder}: {exc.strerror}") from None
         self._files = {}
         self._writers = {}
-        self._open("serial", ["t_host", "dir", "text"])
-        self._open("telemetry", ["t_host", "t_device", "state", "qw", "qx", "qy", "qz", "n0",
-                                 "n1", "n2", "fifo"])
-        self._open("clock", ["t_host_send", "t_host_recv", "tag", "t_device"])
+        for name, columns in FILES.items():
+            self._open(name.removesuffix(".csv"), list(columns))
         self.meta = dict(meta or {})
         self.write_meta()
 
@@ -68,9 +60,9 @@ class Recorder:
 
     def write_meta(self, **updates) -> None:
         self.meta.update(updates)
-        tmp = self.folder / "meta.json.tmp"
+        tmp = self.folder / f"{META}.tmp"
         tmp.write_text(json.dumps(self.meta, indent=2, default=str))
-        tmp.replace(self.folder / "meta.json")
+        tmp.replace(self.folder / META)
 
     def close(self) -> None:
         for fh in self._files.values():

@@ -24,20 +24,17 @@ from pathlib import Path
 import numpy as np
 
 from spmctl import protocol as P
-from spmctl.errors import SpmError
+from spmctl.errors import SessionError
 from spmctl.host.link import Link, LinkLost
 from spmctl.host.recorder import Recorder
+from spmctl.runfolder import write_reference
 from spmctl.trajectory import Trajectory
+from spmctl.units import TICK_S
 
 __all__ = ["SessionSettings", "SessionResult", "SessionError", "run_session", "Session",
            "fit_clock_rate"]
 
-CONTROL_PERIOD_S = 0.02
 """The device's nominal control period (s): one trajectory line is used per tick."""
-
-
-class SessionError(SpmError, RuntimeError):
-    """The session could not go on (a timeout, a device error); the device was stopped."""
 
 
 @dataclass(frozen=True)
@@ -244,8 +241,8 @@ class Session:
     def stream_lines(self, traj: Trajectory, rate: float) -> list[P.MoveTrajectory]:
         """The trajectory as device-tick lines; with clock rate r (device s per host s) the
         host-time sample of tick k is at k·dt/r and its rates are divided by r."""
-        n = int(math.floor(traj.duration * rate / CONTROL_PERIOD_S + 1e-9)) + 1
-        t_host = traj.t[0] + np.arange(n) * CONTROL_PERIOD_S / rate
+        n = int(math.floor(traj.duration * rate / TICK_S + 1e-9)) + 1
+        t_host = traj.t[0] + np.arange(n) * TICK_S / rate
         ypr, ypr_rate = traj.at(t_host)
         ypr_rate = ypr_rate / rate
         return [P.MoveTrajectory(tuple(p), tuple(r)) for p, r in zip(ypr, ypr_rate)]
@@ -298,7 +295,7 @@ class Session:
                     raise SessionError(f"device error while streaming: {self.stop_error}")
             # the device uses one line per tick: wait for what is still queued (until the
             # telemetry shows an empty FIFO, when there is telemetry)
-            self._drain(CONTROL_PERIOD_S * 60 + s.drain_margin_s)
+            self._drain(TICK_S * 60 + s.drain_margin_s)
         except KeyboardInterrupt:
             res.outcome, res.message = "interrupted", "stopped by Ctrl-C"
         except TimeoutError as exc:
@@ -338,8 +335,5 @@ def run_session(link: Link, traj: Trajectory, run_dir: str | Path,
     settings = settings or SessionSettings()
     with Recorder(run_dir, meta={**(meta or {}), "trial": traj.name, "mode": settings.mode,
                                  "settings": settings.__dict__}) as rec:
-        traj_path = Path(run_dir) / "reference.csv"
-        np.savetxt(traj_path, np.column_stack([traj.t, traj.ypr, traj.ypr_rate]), delimiter=",",
-                   header="t,yaw,pitch,roll,yaw_rate,pitch_rate,roll_rate", comments="",
-                   fmt="%.9g")
+        write_reference(run_dir, traj)
         return Session(link, rec, settings, progress).run(traj)

@@ -183,13 +183,10 @@ def analyse_workspace(spm: CoaxialSPM, directions: int = 360, yaws: int = 8,
 
 def plot_workspace(result: WorkspaceResult, path) -> None:
     """Polar plot of the three tilt limits (degrees) against tilt direction, written as PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     az = np.append(result.azimuth, result.azimuth[0])
-    fig = plt.figure(figsize=(6.5, 6.5))
+    fig = Figure(figsize=(6.5, 6.5))
     ax = fig.add_subplot(projection="polar")
     for data, label, style in ((result.geometric, "geometric", "-"),
                                (result.dexterity, f"dexterity (cond ≤ {result.max_cond:g})", "--"),
@@ -201,4 +198,3 @@ def plot_workspace(result: WorkspaceResult, path) -> None:
     ax.legend(loc="lower left", bbox_to_anchor=(-0.1, -0.15), fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)

@@ -4,7 +4,8 @@
 * ``quaternion``: unit quaternions in scipy's (x, y, z, w) order (``quat_xyzw_from_matrix`` and
   its scalar fast path, ``rotation_from_matrix``);
 * ``so3``: rotation vectors, exp/log and the left Jacobian (``hat``, ``matrix_from_rotvec`` and
-  its scalar fast path, ``rotvec_from_matrix``, ``left_jacobian``, ``left_jacobian_inv``);
+  its scalar fast path, ``rotvec_from_matrix``, ``left_jacobian``, ``left_jacobian_inv``), one
+  Newton step on SO(3) in plain floats (``newton_update_scalar``);
 * ``ypr``: yaw-pitch-roll (ZYX) and its rates, the attitude from a gravity direction;
 * ``tilt``: yaw and tilt direction/angle; ``angles``: wrapping, geodesic error.
 
@@ -33,6 +34,7 @@ from spmctl.rotations.so3 import (
     left_jacobian_inv,
     matrix_from_rotvec,
     matrix_from_rotvec_scalar,
+    newton_update_scalar,
     rotvec_from_matrix,
 )
 from spmctl.rotations.tilt import rotation_from_yaw_tilt, tilt_angle
@@ -51,7 +53,7 @@ __all__ = [
     "check_matrix", "check_quat_xyzw", "check_rotvec", "check_ypr",
     "geodesic_error", "hat", "left_jacobian", "left_jacobian_inv", "matrix_from_accel_yaw",
     "matrix_from_quat_wxyz_scalar", "matrix_from_quat_xyzw", "matrix_from_rotvec", "matrix_from_rotvec_scalar",
-    "matrix_nearest", "omega_from_ypr_rate", "quat_xyzw_from_matrix",
+    "matrix_nearest", "newton_update_scalar", "omega_from_ypr_rate", "quat_xyzw_from_matrix",
     "quat_xyzw_from_matrix_scalar", "rotation_from_matrix", "rotation_from_yaw_tilt",
     "rotation_from_ypr", "rotvec_from_matrix", "tilt_angle", "wrap_angle", "wrap_angle_scalar", "yaw_from_matrix",
     "ypr_error", "ypr_from_rotation", "ypr_rate_from_omega",

@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 from spmctl.rotations.quaternion import quat_xyzw_from_matrix
 
 __all__ = ["check_rotvec", "hat", "matrix_from_rotvec", "matrix_from_rotvec_scalar",
-           "rotvec_from_matrix", "left_jacobian", "left_jacobian_inv"]
+           "rotvec_from_matrix", "left_jacobian", "left_jacobian_inv", "newton_update_scalar"]
 
 _SMALL = 1e-12
 
@@ -103,3 +103,26 @@ def left_jacobian_inv(v) -> np.ndarray:
                  1.0 / (th * th) - (1.0 + np.cos(th)) / (2.0 * th * np.sin(th)))
     k = hat(v) if v.ndim > 1 else hat(v[None])[0]
     return np.eye(3) - 0.5 * k + c[..., None, None] * (k @ k)
+
+
+def newton_update_scalar(j, r, det: float, m: list, max_step: float) -> tuple[list, float]:
+    """One Newton step on SO(3) in plain floats: solve ``J delta = -r`` (3x3, rows ``j``,
+    determinant ``det``) by Cramer's rule, cap ``|delta|`` at ``max_step`` (rad) and return
+    ``exp(hat(delta)) R`` (9 floats, row-major, from ``m``) and ``|delta|^2``."""
+    c0 = (j[1][1] * j[2][2] - j[1][2] * j[2][1], j[0][2] * j[2][1] - j[0][1] * j[2][2],
+          j[0][1] * j[1][2] - j[0][2] * j[1][1])
+    c1 = (j[1][2] * j[2][0] - j[1][0] * j[2][2], j[0][0] * j[2][2] - j[0][2] * j[2][0],
+          j[0][2] * j[1][0] - j[0][0] * j[1][2])
+    c2 = (j[1][0] * j[2][1] - j[1][1] * j[2][0], j[0][1] * j[2][0] - j[0][0] * j[2][1],
+          j[0][0] * j[1][1] - j[0][1] * j[1][0])
+    dx = -(c0[0] * r[0] + c0[1] * r[1] + c0[2] * r[2]) / det
+    dy = -(c1[0] * r[0] + c1[1] * r[1] + c1[2] * r[2]) / det
+    dz = -(c2[0] * r[0] + c2[1] * r[1] + c2[2] * r[2]) / det
+    th2 = dx * dx + dy * dy + dz * dz
+    if th2 > max_step * max_step:
+        sc = max_step / math.sqrt(th2)
+        dx, dy, dz, th2 = dx * sc, dy * sc, dz * sc, max_step * max_step
+    e = matrix_from_rotvec_scalar(dx, dy, dz)
+    m = [e[3 * i] * m[k] + e[3 * i + 1] * m[3 + k] + e[3 * i + 2] * m[6 + k]
+         for i in range(3) for k in range(3)]
+    return m, th2

@@ -24,6 +24,14 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from spmctl.units import (
+    MAX_STEP_RATE,
+    MICROSTEPS,
+    PULLEY_RATIO,
+    STANDARD_GRAVITY,
+    STEPS_PER_REV,
+    step_angle,
+)
 from spmctl.errors import ConfigError
 
 __all__ = [
@@ -39,14 +47,10 @@ __all__ = [
     "load_settings",
     "settings_from_dict",
     "settings_to_dict",
-    "GRAVITY",
 ]
 
-GRAVITY = 9.80665
-"""Standard gravity (m/s^2)."""
-
 _DPS = math.pi / 180.0
-_G = GRAVITY
+_G = STANDARD_GRAVITY
 
 
 @dataclass(frozen=True)
@@ -65,10 +69,10 @@ class StepperSettings:
     slip_microsteps: what the rotor loses per slipped electrical cycle (4 full steps = 16).
     """
 
-    steps_per_rev: int = 200
-    microsteps: int = 4
-    pulley_ratio: float = 5.2
-    max_speed_steps_s: float = 5000.0
+    steps_per_rev: int = STEPS_PER_REV
+    microsteps: int = MICROSTEPS
+    pulley_ratio: float = PULLEY_RATIO
+    max_speed_steps_s: float = MAX_STEP_RATE
     max_accel_steps_s2: float = 2.5e6
     pullout_lag_microsteps: float = 4.0
     slip_microsteps: int = 16
@@ -76,7 +80,7 @@ class StepperSettings:
     @property
     def rad_per_step(self) -> float:
         """Actuator rotation (rad) per microstep: 2 pi / (200 * 4 * 5.2) ~ 1.51 mrad."""
-        return 2.0 * math.pi / (self.steps_per_rev * self.microsteps * self.pulley_ratio)
+        return step_angle(self.steps_per_rev, self.microsteps, self.pulley_ratio)
 
 
 @dataclass(frozen=True)
@@ -231,7 +235,7 @@ class TwinSettings:
 
     name: str = "custom"
     physics_rate_hz: float = 1000.0
-    gravity: float = GRAVITY
+    gravity: float = STANDARD_GRAVITY
     stepper: StepperSettings = field(default_factory=StepperSettings)
     generator: StepGeneratorSettings = field(default_factory=StepGeneratorSettings)
     mechanism: MechanismSettings = field(default_factory=MechanismSettings)

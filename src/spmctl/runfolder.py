@@ -1,11 +1,21 @@
-"""Read a host run folder (written by ``spmctl.host.recorder`` and ``host.session``).
+"""The host run folder's format: one schema, the reference's writer, the one reader.
 
-Files used: ``reference.csv`` (the trajectory as streamed: ``t,yaw,pitch,roll,yaw_rate,
-pitch_rate,roll_rate``, s, rad, rad/s, on the trajectory's own time base), ``meta.json`` (trial,
-mode, outcome, the host's clock-rate estimate), ``telemetry.csv`` (the device's own estimate:
-``t_host`` s, ``t_device`` s on the MCU clock, state, quaternion w, x, y, z, step counts, FIFO
-bytes) and ``clock.csv`` (``Q`` replies: host send/receive times and the device time, s).
-``serial.csv`` is not parsed here. Only ``reference.csv`` is required.
+Files (``FILES``: name -> columns):
+
+* ``serial.csv``: ``t_host,dir,text``, one row per line or flow-control byte; ``dir`` is ``tx``
+  (host to device), ``rx`` (device to host), ``xon``/``xoff`` or ``note`` (a host event);
+  text escaped to printable ASCII;
+* ``telemetry.csv``: ``t_host`` s, ``t_device`` s on the MCU clock, state, quaternion w, x, y, z
+  (the device's own estimate), step counts, FIFO bytes, for every ``#S`` line;
+* ``clock.csv``: ``t_host_send,t_host_recv,tag,t_device`` (s) for every ``#Q`` reply;
+* ``reference.csv``: the trajectory as streamed, ``t,yaw,pitch,roll,yaw_rate,pitch_rate,
+  roll_rate`` (s, rad, rad/s, on the trajectory's own time base);
+* ``meta.json``: what the session was (port, trial, mode, start time, outcome, the host's
+  clock-rate estimate).
+
+``spmctl.host.recorder.Recorder`` writes the CSV files and the meta row by row with these
+headers (``write_reference`` writes the reference); ``read_run_folder`` reads them all back.
+Only ``reference.csv`` is required by the reader.
 """
 
 from __future__ import annotations
@@ -18,14 +28,23 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from spmctl.errors import SpmError, TrajectoryError
+from spmctl.errors import RunFolderError, TrajectoryError
 from spmctl.trajectory import TRIALS, Trajectory, from_csv, trial
 
-__all__ = ["RunFolderError", "Telemetry", "RunFolder", "read_run_folder", "load_reference"]
+__all__ = ["FILES", "META", "REFERENCE", "RunFolderError", "Telemetry", "RunFolder",
+           "read_run_folder", "load_reference", "write_reference"]
 
-
-class RunFolderError(SpmError, ValueError):
-    """A run folder (or reference) that cannot be read."""
+FILES: dict[str, tuple[str, ...]] = {
+    "serial.csv": ("t_host", "dir", "text"),
+    "telemetry.csv": ("t_host", "t_device", "state", "qw", "qx", "qy", "qz", "n0", "n1", "n2",
+                      "fifo"),
+    "clock.csv": ("t_host_send", "t_host_recv", "tag", "t_device"),
+}
+"""The CSV files the recorder writes row by row, with their columns."""
+REFERENCE = ("reference.csv", ("t", "yaw", "pitch", "roll", "yaw_rate", "pitch_rate",
+                               "roll_rate"))
+"""The reference trajectory's file and columns."""
+META = "meta.json"
 
 
 @dataclass(frozen=True)
@@ -48,13 +67,15 @@ class Telemetry:
 @dataclass(frozen=True)
 class RunFolder:
     """A host run folder: path, meta (dict), reference (Trajectory), telemetry, clock (dict of
-    arrays ``t_host_send``, ``t_host_recv``, ``tag``, ``t_device``, s)."""
+    arrays ``t_host_send``, ``t_host_recv``, ``tag``, ``t_device``, s), serial (the lines)."""
 
     path: Path
     meta: dict
     reference: Trajectory
     telemetry: Telemetry
     clock: dict = field(default_factory=dict)
+    serial: dict = field(default_factory=dict)
+    """``t_host`` (N,) s, ``dir`` and ``text`` (lists of N strings)."""
 
 
 def _read_table(path: Path, columns: list[str]) -> dict[str, np.ndarray]:
@@ -91,7 +112,7 @@ def read_run_folder(path: str | Path) -> RunFolder:
     if not path.is_dir():
         raise RunFolderError(f"{path} is not a folder")
     meta: dict = {}
-    meta_path = path / "meta.json"
+    meta_path = path / META
     if meta_path.exists():
         try:
             meta = json.loads(meta_path.read_text(encoding="utf-8"))
@@ -99,7 +120,7 @@ def read_run_folder(path: str | Path) -> RunFolder:
             raise RunFolderError(f"{meta_path}: not readable JSON ({exc})") from None
         if not isinstance(meta, dict):
             raise RunFolderError(f"{meta_path}: expected a JSON object")
-    ref_path = path / "reference.csv"
+    ref_path = path / REFERENCE[0]
     if not ref_path.exists():
         raise RunFolderError(f"{path} has no reference.csv: not a host run folder")
     try:
@@ -108,8 +129,7 @@ def read_run_folder(path: str | Path) -> RunFolder:
         raise RunFolderError(str(exc)) from None
     name = str(meta.get("trial") or path.name)
     ref = Trajectory(name, ref.t, ref.ypr, ref.ypr_rate)
-    cols = ["t_host", "t_device", "state", "qw", "qx", "qy", "qz", "n0", "n1", "n2", "fifo"]
-    tel = _read_table(path / "telemetry.csv", cols)
+    tel = _read_table(path / "telemetry.csv", list(FILES["telemetry.csv"]))
     rot = None
     if len(tel["t_host"]):
         q = np.column_stack([tel["qx"], tel["qy"], tel["qz"], tel["qw"]])
@@ -122,8 +142,41 @@ def read_run_folder(path: str | Path) -> RunFolder:
     telemetry = Telemetry(tel["t_host"], tel["t_device"], tel["state"].astype(np.int64), rot,
                           np.column_stack([tel["n0"], tel["n1"], tel["n2"]]).astype(np.int64),
                           tel["fifo"].astype(np.int64))
-    clock = _read_table(path / "clock.csv", ["t_host_send", "t_host_recv", "tag", "t_device"])
-    return RunFolder(path, meta, ref, telemetry, clock)
+    clock = _read_table(path / "clock.csv", list(FILES["clock.csv"]))
+    return RunFolder(path, meta, ref, telemetry, clock, _read_serial(path / "serial.csv"))
+
+
+def _read_serial(path: Path) -> dict:
+    out: dict = {"t_host": [], "dir": [], "text": []}
+    if not path.exists():
+        return {"t_host": np.empty(0), "dir": [], "text": []}
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as exc:
+        raise RunFolderError(f"cannot read {path}: {exc.strerror}") from None
+    if rows and [h.strip() for h in rows[0]] != list(FILES["serial.csv"]):
+        raise RunFolderError(f"{path}, line 1: expected the columns "
+                             f"{', '.join(FILES['serial.csv'])}")
+    for n, row in enumerate(rows[1:], start=2):
+        if not row:
+            continue
+        try:
+            out["t_host"].append(float(row[0]))
+        except (ValueError, IndexError):
+            raise RunFolderError(f"{path}, line {n}: not a serial row: {row!r}") from None
+        out["dir"].append(row[1] if len(row) > 1 else "")
+        out["text"].append(row[2] if len(row) > 2 else "")
+    out["t_host"] = np.asarray(out["t_host"], dtype=float)
+    return out
+
+
+def write_reference(folder: str | Path, traj: Trajectory) -> Path:
+    """Write the trajectory as streamed into the run folder's ``reference.csv``."""
+    path = Path(folder) / REFERENCE[0]
+    np.savetxt(path, np.column_stack([traj.t, traj.ypr, traj.ypr_rate]), delimiter=",",
+               header=",".join(REFERENCE[1]), comments="", fmt="%.9g")
+    return path
 
 
 def load_reference(spec: str | Path) -> Trajectory:

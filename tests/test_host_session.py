@@ -118,7 +118,7 @@ def test_link_cut_mid_stream_stops_and_keeps_the_recording(tmp_path):
 def test_device_after_a_pulled_link(tmp_path, firmware):
     """Open loop: after the host is gone the spmctl firmware holds the last reference pose
     (no feedforward); the seed's keeps its last rate and drives on (the documented difference
-    of ``hold_on_underflow``). The cut comes mid-ramp, where the reference rate is high."""
+    of the ``held-rate`` feedforward policy). The cut comes mid-ramp, where the reference rate is high."""
     emu, link, _ = device(firmware)
     cut_at = 50 + int(np.argmax(np.abs(SHORT.ypr_rate[50:150, 0])))
 

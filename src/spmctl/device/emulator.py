@@ -107,7 +107,7 @@ def make_emulator(preset_name: str | TwinSettings = "realistic",
     fw = get_variant(firmware) if isinstance(firmware, str) else firmware
     settings = dataclasses.replace(
         settings, generator=dataclasses.replace(settings.generator,
-                                                faulty=fw.faulty_step_generator))
+                                                faulty=fw.steps.faulty))
     if fw.estimator == "mekf" and fw.lever_arm_body_m is None:
         # our firmware is built knowing where its IMU sits (the design's lever arm); the
         # mounting *error* of the real part stays unknown to it

@@ -78,7 +78,7 @@ class Firmware:
         self.limits = limits
         self.step_angle = limits.step_angle
         self.table = yaw_table
-        if variant.yaw_source == "table" and self.table is None:
+        if variant.yaw.needs_table and self.table is None:
             self.table = cached_yaw_table(self.spm.link_angles)
         self.state = P.DeviceState.IDLE
         self.motors_on = False
@@ -139,7 +139,7 @@ class Firmware:
             if isinstance(cmd, P.ClockQuery):
                 self.print(P.ClockReply(cmd.tag, int(self.clock() * 1e6)))
                 continue
-            if self.variant.immediate_stop and isinstance(cmd, (P.EnterIdle, P.DisableMotors)):
+            if self.variant.stopping.on_reception(cmd):
                 _, flow = self.fifo.clear()
                 self.out += flow
                 self.execute(cmd)
@@ -171,15 +171,7 @@ class Firmware:
         """Yaw (rad) from actuator angles, or None when there is no pose."""
         if not self.arms_clear(theta):
             return None
-        if self.variant.yaw_source == "table":
-            yaw = self.table.interpolate(theta)
-            return None if not math.isfinite(yaw) else float(yaw)
-        try:
-            pose = self.spm.fpk(theta, guess=self._pose_guess)
-        except KinematicsError:
-            return None
-        self._pose_guess = pose
-        return float(ypr_from_rotation(pose)[0])
+        return self.variant.yaw.yaw(self, theta)
 
     def _target_ok(self, rot: Rotation) -> bool:
         if not self.spm.is_reachable(rot):
@@ -192,7 +184,7 @@ class Firmware:
         v = self.variant
         settings = dict(v.estimator_settings)
         if v.estimator == "seed-ekf":
-            settings.setdefault("dt_nominal", TICK_S if v.estimator_dt == "nominal" else None)
+            settings.setdefault("dt_nominal", v.feed.dt_nominal)
             settings["gyro_bias"] = tuple(self.gyro_bias)
         else:
             settings["initial_bias"] = tuple(self.gyro_bias)
@@ -206,40 +198,7 @@ class Firmware:
     def _estimate(self, t_now: float) -> bool:
         """Update the attitude estimate; False when the platform left the workspace."""
         imu = self.hw.read_imu()
-        t, gyro, accel = imu.t_device, imu.gyro, imu.accel
-        theta = self.actuator_angles()
-        if self.variant.estimator_dt == "nominal":
-            # the seed: one update per tick with the latest sample and the yaw now
-            if len(t):
-                self._last_imu = (gyro[-1], accel[-1])
-            yaw = self._yaw_from_actuators(theta)
-            if yaw is None:
-                return False
-            g, a = self._last_imu
-            self.estimate = self.estimator.update(t_now, g, a, yaw)
-            return True
-        # ours: every sample with its own timestamp; the yaw of the last sample from the
-        # actuator angles at that instant (the firmware knows the step rates it set)
-        if not len(t):
-            return self._yaw_from_actuators(theta) is not None
-        for k in range(len(t)):
-            yaw = None
-            if k == len(t) - 1:
-                theta_k = theta - self.speeds * self.step_angle * (t_now - t[k])
-                yaw = self._yaw_from_actuators(theta_k)
-                if yaw is None:
-                    return False
-            if self._last_t is not None and t[k] <= self._last_t:
-                continue
-            self.estimate = self.estimator.update(float(t[k]), gyro[k], accel[k], yaw)
-            self._last_t = float(t[k])
-        self._last_imu = (gyro[-1], accel[-1])
-        # the filter's estimate is at the last sample: carry it to the tick with that rate
-        bias = getattr(self.estimator, "bias", self.gyro_bias)
-        lag = t_now - float(t[-1])
-        if lag > 0.0:
-            self.estimate = self.estimate * Rotation.from_rotvec((gyro[-1] - bias) * lag)
-        return True
+        return self.variant.feed.update(self, t_now, imu, self.actuator_angles())
 
     # ------------------------------------------------------------------ motors
     def set_rates(self, rates: np.ndarray) -> None:
@@ -306,7 +265,7 @@ class Firmware:
             self.homing = None
         elif isinstance(cmd, P.MovePosition):
             rot = rotation_from_ypr(cmd.ypr)
-            if self.variant.check_targets and not self._target_ok(rot):
+            if not self.variant.target_check.ok(self, rot):
                 self.out_of_bounds("position target outside the workspace")
                 return
             self.target = rot
@@ -314,7 +273,7 @@ class Firmware:
             self.setpoint.reset()
         elif isinstance(cmd, P.MoveTrajectory):
             rot = rotation_from_ypr(cmd.ypr)
-            if self.variant.check_targets and not self._target_ok(rot):
+            if not self.variant.target_check.ok(self, rot):
                 self.out_of_bounds("trajectory pose outside the workspace")
                 return
             self.ref_rot = rot
@@ -483,16 +442,7 @@ class Firmware:
         if self.ref_rot is None:
             self.halt()
             return
-        if not got_line and not self.variant.hold_on_underflow:
-            # ours: no new line this tick -> hold the last reference pose, no feedforward
-            self.ref_omega = np.zeros(3)
-        rot_ff, omega_ff = self.ref_rot, self.ref_omega
-        if self.variant.lookahead_feedforward and got_line:
-            nxt = self._next_reference()
-            if nxt is not None:
-                # the chord rate from this line's pose to the next, Jacobian at mid-tick
-                omega_ff = (nxt * self.ref_rot.inv()).as_rotvec() / TICK_S
-                rot_ff = Rotation.from_rotvec(0.5 * TICK_S * omega_ff) * self.ref_rot
+        rot_ff, omega_ff = self.variant.reference.reference(self, got_line)
         if self.state == P.DeviceState.OPEN_LOOP:
             rates = self.open_loop.update(rot_ff, omega_ff)
         else:

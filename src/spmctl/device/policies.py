@@ -1,0 +1,237 @@
+"""Firmware behaviours as named policy objects: each kind has one object per behaviour, behind
+the same method, chosen by name in a ``FirmwareVariant`` (the seed's behaviour and ours).
+
+=================  ============================  ============================================
+kind               the seed                      ours
+=================  ============================  ============================================
+``yaw_source``     ``table``: bilinear yaw        ``fpk``: exact forward kinematics warm-started
+                   lookup table (2° cells)        from the previous pose
+``estimator_dt``   ``nominal``: one update per    ``measured``: every IMU sample, dt from the
+                   tick, latest sample, 20 ms     device timestamps
+``stop``           ``queued``: I and D wait       ``immediate``: I and D act on reception and
+                   behind queued motion           clear the FIFO
+``targets``        ``none``: noticed only once    ``workspace``: an unreachable or arm-crossing
+                   the platform gets there        M target is refused before any motion
+``feedforward``    ``held-rate``: J(R_k) w_k for  ``lookahead``: the chord rate to the next
+                   the whole tick; on underflow   queued line, Jacobian at mid-tick; on
+                   the last rate keeps moving     underflow hold the pose with zero rate
+``step_generator`` ``seed-isr``: drops steps      ``timer``: a timer-compare generator that
+                   when a speed is set at the     never drops one
+                   wrong moment
+=================  ============================  ============================================
+
+Each method takes the firmware (``device.firmware.Firmware``) it acts for.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from spmctl import protocol as P
+from spmctl.errors import ConfigError, KinematicsError
+from spmctl.rotations import ypr_from_rotation
+from spmctl.units import TICK_S
+
+__all__ = ["POLICIES", "policy"]
+
+
+# ------------------------------------------------------------------ yaw source
+@dataclass(frozen=True)
+class TableYaw:
+    """The seed's yaw: bilinear interpolation in the yaw lookup table over actuators 1, 2."""
+
+    name = "table"
+    needs_table = True
+
+    def yaw(self, fw, theta) -> float | None:
+        yaw = fw.table.interpolate(theta)
+        return None if not math.isfinite(yaw) else float(yaw)
+
+
+@dataclass(frozen=True)
+class ForwardKinematicsYaw:
+    """Ours: the yaw of the exact forward pose, Newton warm-started from the previous one."""
+
+    name = "fpk"
+    needs_table = False
+
+    def yaw(self, fw, theta) -> float | None:
+        try:
+            pose = fw.spm.fpk(theta, guess=fw._pose_guess)
+        except KinematicsError:
+            return None
+        fw._pose_guess = pose
+        return float(ypr_from_rotation(pose)[0])
+
+
+# ------------------------------------------------------------------ estimator feed
+@dataclass(frozen=True)
+class LatestSampleFeed:
+    """The seed: one filter update per tick with the latest IMU sample, dt = 20 ms."""
+
+    name = "nominal"
+    dt_nominal = TICK_S
+
+    def update(self, fw, t_now: float, imu, theta) -> bool:
+        if len(imu.t_device):
+            fw._last_imu = (imu.gyro[-1], imu.accel[-1])
+        yaw = fw._yaw_from_actuators(theta)
+        if yaw is None:
+            return False
+        g, a = fw._last_imu
+        fw.estimate = fw.estimator.update(t_now, g, a, yaw)
+        return True
+
+
+@dataclass(frozen=True)
+class EverySampleFeed:
+    """Ours: every IMU sample with its own timestamp; the yaw of the last sample from the
+    actuator angles at that instant (the firmware knows the step rates it set); the estimate
+    carried from the last sample to the tick with that sample's rate."""
+
+    name = "measured"
+    dt_nominal = None
+
+    def update(self, fw, t_now: float, imu, theta) -> bool:
+        t, gyro, accel = imu.t_device, imu.gyro, imu.accel
+        if not len(t):
+            return fw._yaw_from_actuators(theta) is not None
+        for k in range(len(t)):
+            yaw = None
+            if k == len(t) - 1:
+                theta_k = theta - fw.speeds * fw.step_angle * (t_now - t[k])
+                yaw = fw._yaw_from_actuators(theta_k)
+                if yaw is None:
+                    return False
+            if fw._last_t is not None and t[k] <= fw._last_t:
+                continue
+            fw.estimate = fw.estimator.update(float(t[k]), gyro[k], accel[k], yaw)
+            fw._last_t = float(t[k])
+        fw._last_imu = (gyro[-1], accel[-1])
+        bias = getattr(fw.estimator, "bias", fw.gyro_bias)
+        lag = t_now - float(t[-1])
+        if lag > 0.0:
+            fw.estimate = fw.estimate * Rotation.from_rotvec((gyro[-1] - bias) * lag)
+        return True
+
+
+# ------------------------------------------------------------------ stop
+@dataclass(frozen=True)
+class QueuedStop:
+    """The seed: I and D wait their turn in the FIFO like every other command."""
+
+    name = "queued"
+
+    def on_reception(self, cmd) -> bool:
+        return False
+
+
+@dataclass(frozen=True)
+class ImmediateStop:
+    """Ours: I and D act when they arrive and clear the FIFO."""
+
+    name = "immediate"
+
+    def on_reception(self, cmd) -> bool:
+        return isinstance(cmd, (P.EnterIdle, P.DisableMotors))
+
+
+# ------------------------------------------------------------------ targets
+@dataclass(frozen=True)
+class NoTargetCheck:
+    """The seed: a target is taken as it comes."""
+
+    name = "none"
+
+    def ok(self, fw, rot: Rotation) -> bool:
+        return True
+
+
+@dataclass(frozen=True)
+class WorkspaceCheck:
+    """Ours: a target the mechanism cannot reach, or that crosses two arms, is refused."""
+
+    name = "workspace"
+
+    def ok(self, fw, rot: Rotation) -> bool:
+        return fw._target_ok(rot)
+
+
+# ------------------------------------------------------------------ feedforward
+@dataclass(frozen=True)
+class HeldRate:
+    """The seed: this line's pose and rate for the whole tick (a left Riemann sum); with no
+    line this tick the last reference and its rate stay (the platform keeps moving)."""
+
+    name = "held-rate"
+
+    def reference(self, fw, got_line: bool) -> tuple[Rotation, object]:
+        return fw.ref_rot, fw.ref_omega
+
+
+@dataclass(frozen=True)
+class Lookahead:
+    """Ours: the chord rate that carries this tick's pose to the next queued line's, with the
+    Jacobian at mid-tick; with no line this tick, the last pose held with zero rate."""
+
+    name = "lookahead"
+
+    def reference(self, fw, got_line: bool) -> tuple[Rotation, object]:
+        if not got_line:
+            fw.ref_omega = np.zeros(3)
+            return fw.ref_rot, fw.ref_omega
+        rot_ff, omega_ff = fw.ref_rot, fw.ref_omega
+        nxt = fw._next_reference()
+        if nxt is not None:
+            omega_ff = (nxt * fw.ref_rot.inv()).as_rotvec() / TICK_S
+            rot_ff = Rotation.from_rotvec(0.5 * TICK_S * omega_ff) * fw.ref_rot
+        return rot_ff, omega_ff
+
+
+# ------------------------------------------------------------------ step generator
+@dataclass(frozen=True)
+class TimerSteps:
+    """Ours: a timer-compare step generator (never drops a step)."""
+
+    name = "timer"
+    faulty = False
+
+
+@dataclass(frozen=True)
+class SeedIsrSteps:
+    """The seed's interrupt-driven generator, which drops steps when a new speed is set at the
+    wrong moment (switches the twin's fault model on)."""
+
+    name = "seed-isr"
+    faulty = True
+
+
+POLICIES: dict[str, dict[str, object]] = {
+    kind: {p.name: p for p in impls}
+    for kind, impls in {
+        "yaw_source": (TableYaw(), ForwardKinematicsYaw()),
+        "estimator_dt": (LatestSampleFeed(), EverySampleFeed()),
+        "stop": (QueuedStop(), ImmediateStop()),
+        "targets": (NoTargetCheck(), WorkspaceCheck()),
+        "feedforward": (HeldRate(), Lookahead()),
+        "step_generator": (SeedIsrSteps(), TimerSteps()),
+    }.items()
+}
+"""Every policy by kind and name."""
+
+
+def policy(kind: str, name: str):
+    """The policy object of this kind and name; ConfigError naming the choices otherwise."""
+    try:
+        choices = POLICIES[kind]
+    except KeyError:
+        raise ConfigError(f"unknown firmware policy kind {kind!r}; choose one of "
+                          f"{', '.join(POLICIES)}") from None
+    try:
+        return choices[name]
+    except (KeyError, TypeError):
+        raise ConfigError(f"{kind} must be one of {', '.join(choices)}, got {name!r}") from None

@@ -157,10 +157,12 @@ def test_tests_mirror_src_and_call_no_private_api():
         rel = p.relative_to(TESTS)
         if p == Path(__file__).resolve():
             continue
-        if len(rel.parts) > 1 and rel.parts[0] not in packages | modules | {"structure"}:
+        if len(rel.parts) > 1 and rel.parts[0] not in packages | modules | {"structure", "cli"}:
             misplaced.append(str(rel))
         text = p.read_text()
         if re.search(r"import[^\n]*\b_register\b|\bapp\._register\(", text):
             private.append(str(rel))
+    flat = sorted(p.name for p in TESTS.glob("test_*.py"))
+    assert not flat, f"tests outside a folder mirroring src/spmctl: {flat}"
     assert not misplaced, f"test folders that mirror nothing in src/spmctl: {misplaced}"
     assert not private, f"tests calling the CLI's private _register(): {private}"

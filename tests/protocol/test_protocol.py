@@ -227,7 +227,7 @@ def test_error_codes_are_unique_documented_and_stable():
 def _docs_path():
     from pathlib import Path
 
-    return Path(__file__).resolve().parents[1] / "docs" / "protocol.md"
+    return Path(__file__).resolve().parents[2] / "docs" / "protocol.md"
 
 
 def test_out_of_bounds_message_is_the_seeds():

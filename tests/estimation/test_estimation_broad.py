@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from spmctl.estimation.broad import check_frames, evaluate_trial, inclination_error, load_trial
 
-BROAD = Path(__file__).resolve().parents[2] / "shared" / "data" / "broad"
+BROAD = Path(__file__).resolve().parents[3] / "shared" / "data" / "broad"
 TRIALS = sorted(BROAD.glob("*.mat")) if BROAD.is_dir() else []
 needs_broad = pytest.mark.skipif(not TRIALS, reason=f"BROAD data not found in {BROAD}")
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 
 from bench_kinematics import random_reachable_poses  # noqa: E402
 from seed_fpk import N_STARTS, SeedFPK, seed_check_passes, start_guess  # noqa: E402

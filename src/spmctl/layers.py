@@ -21,6 +21,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("spmctl.device",),
     ("spmctl.host",),
     ("spmctl.experiments",),
+    ("spmctl.sweep",),
     ("spmctl.cli", "spmctl.__main__", "spmctl"),
 )
 """Layers, bottom (0) to top. ``analysis`` (metrics, mocap import, time alignment, reports)

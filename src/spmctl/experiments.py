@@ -30,8 +30,9 @@ from spmctl.trajectory import SEED_TRIALS, TRIALS, trial
 from spmctl.twin.recording import write_recording
 from spmctl.units import TICK_S
 
-__all__ = ["MODES", "CALIBRATED", "CALIBRATION_TRIAL", "SuiteSettings", "SessionOutcome",
-           "run_suite", "run_twin_session", "calibrate_twin", "session_errors"]
+__all__ = ["MODES", "CALIBRATED", "CALIBRATION_TRIAL", "FIRMWARES", "FirmwareChoice",
+           "SuiteSettings", "SessionJob", "SessionOutcome", "plan", "run_suite",
+           "run_twin_session", "calibrate_twin", "session_errors"]
 
 MODES = ("standalone", "external-open", "external-closed")
 """The seed's three test modes."""
@@ -39,6 +40,26 @@ CALIBRATION_TRIAL = "CAL"
 """The calibration session's trajectory (``trajectory.calibration_sweep``, not a trial)."""
 CALIBRATED = "spmctl+cal"
 """Our firmware loaded with the calibration identified from the calibration session."""
+
+
+@dataclass(frozen=True)
+class FirmwareChoice:
+    """A firmware as the suite names it: the device variant it runs (``device.variants``),
+    whether the calibration session's model is loaded into it, and whether the host corrects
+    the device clock's rate (our host with our firmware: it answers ``Q``)."""
+
+    name: str
+    variant: str
+    calibrated: bool
+    clock_correction: bool
+
+
+FIRMWARES: dict[str, FirmwareChoice] = {c.name: c for c in (
+    FirmwareChoice("seed", "seed", calibrated=False, clock_correction=False),
+    FirmwareChoice("spmctl", "spmctl", calibrated=False, clock_correction=True),
+    FirmwareChoice(CALIBRATED, "spmctl", calibrated=True, clock_correction=True),
+)}
+"""The firmwares ``spmctl run --firmware`` chooses from, by name."""
 
 
 @dataclass(frozen=True)
@@ -63,13 +84,11 @@ class SuiteSettings:
         bad = [m for m in self.modes if m not in MODES]
         if bad:
             raise ConfigError(f"unknown mode(s) {bad}; choose from {', '.join(MODES)}")
-        from spmctl.device.variants import VARIANTS
         from spmctl.twin.settings import PRESETS
 
-        bad = [f for f in self.firmwares if f not in VARIANTS and f != CALIBRATED]
+        bad = [f for f in self.firmwares if f not in FIRMWARES]
         if bad:
-            raise ConfigError(f"unknown firmware(s) {bad}; choose from "
-                              f"{', '.join([*VARIANTS, CALIBRATED])}")
+            raise ConfigError(f"unknown firmware(s) {bad}; choose from {', '.join(FIRMWARES)}")
         if self.preset not in PRESETS:
             raise ConfigError(f"unknown preset {self.preset!r}; choose from "
                               f"{', '.join(PRESETS)}")
@@ -180,8 +199,34 @@ def _frame(t, ref: Rotation, meas: Rotation) -> pd.DataFrame:
                          "geodesic": (ref.inv() * meas).magnitude()})
 
 
-def _run_one(args) -> SessionOutcome:
-    return run_twin_session(*args)
+@dataclass(frozen=True)
+class SessionJob:
+    """One session of the suite: ``firmware`` (a name of ``FIRMWARES``) on the twin of
+    ``hardware`` (a preset name or ``TwinSettings``) built from ``seed``, in ``loop`` ("open" or
+    "closed"), on trial ``trial`` (or ``CAL``), recorded into ``folder``; ``calibration``: the
+    calibration's JSON path for a calibrated firmware; ``duration_s`` shortens the
+    trajectory."""
+
+    hardware: object
+    firmware: str
+    loop: str
+    trial: str
+    seed: int
+    folder: Path
+    calibration: str | None = None
+    duration_s: float | None = None
+
+    @property
+    def key(self) -> tuple[str, str, str]:
+        return (self.firmware, self.loop, self.trial)
+
+    def run(self) -> SessionOutcome:
+        return run_twin_session(self.hardware, self.firmware, self.loop, self.trial, self.seed,
+                                self.folder, self.calibration, self.duration_s)
+
+
+def _run_job(job: SessionJob) -> SessionOutcome:
+    return job.run()
 
 
 def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, folder,
@@ -196,10 +241,14 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
     from spmctl.trajectory import calibration_sweep
 
     folder = Path(folder)
-    variant = firmware.split("+")[0]
-    emu = make_emulator(hardware, variant, seed=seed, calibration=calibration)
-    ours = variant == "spmctl"
-    settings = SessionSettings(mode=loop, clock_correction=ours, telemetry_period_ticks=1)
+    try:
+        choice = FIRMWARES[firmware]
+    except KeyError:
+        raise ConfigError(f"unknown firmware {firmware!r}; choose from "
+                          f"{', '.join(FIRMWARES)}") from None
+    emu = make_emulator(hardware, choice.variant, seed=seed, calibration=calibration)
+    settings = SessionSettings(mode=loop, clock_correction=choice.clock_correction,
+                               telemetry_period_ticks=1)
     extra = {} if duration_s is None else {"duration_s": duration_s}
     traj = calibration_sweep(**extra) if name == CALIBRATION_TRIAL else trial(name, **extra)
     preset_name = hardware if isinstance(hardware, str) else hardware.name
@@ -238,7 +287,7 @@ def calibrate_twin(hardware, seed: int, folder, duration_s: float | None = None)
     return calibrate_session(folder, folder / "twin" / "mocap.csv")
 
 
-def plan(settings: SuiteSettings) -> list[tuple]:
+def plan(settings: SuiteSettings) -> list[SessionJob]:
     loops = []
     if "standalone" in settings.modes or "external-closed" in settings.modes:
         loops.append("closed")
@@ -250,9 +299,10 @@ def plan(settings: SuiteSettings) -> list[tuple]:
             for name in settings.trials:
                 name = name.upper()
                 folder = settings.out / "sessions" / fw / loop / name
-                cal = str(calibration_path(settings)) if fw == CALIBRATED else None
-                jobs.append((settings.preset, fw, loop, name,
-                             _session_seed(settings.seed, fw, loop, name), str(folder), cal))
+                cal = str(calibration_path(settings)) if FIRMWARES[fw].calibrated else None
+                jobs.append(SessionJob(settings.preset, fw, loop, name,
+                                       _session_seed(settings.seed, fw, loop, name), folder,
+                                       cal))
     return jobs
 
 
@@ -275,8 +325,8 @@ def run_suite(settings: SuiteSettings, progress=None) -> list[SessionOutcome]:
     builds the seed firmware's yaw table the first time it needs it.
     """
     jobs = plan(settings)
-    later = [j for j in jobs if j[1] == CALIBRATED]
-    now = [j for j in jobs if j[1] != CALIBRATED]
+    later = [j for j in jobs if FIRMWARES[j.firmware].calibrated]
+    now = [j for j in jobs if not FIRMWARES[j.firmware].calibrated]
     workers = settings.workers or min(len(jobs), os.cpu_count() or 1)
     results: list[SessionOutcome] = []
 
@@ -289,7 +339,7 @@ def run_suite(settings: SuiteSettings, progress=None) -> list[SessionOutcome]:
         if later:
             run_calibration(settings)
         for job in now + later:
-            _done(_run_one(job))
+            _done(job.run())
     else:
         import multiprocessing as mp
         from concurrent.futures import FIRST_COMPLETED, wait
@@ -297,7 +347,7 @@ def run_suite(settings: SuiteSettings, progress=None) -> list[SessionOutcome]:
         ctx = mp.get_context("fork") if hasattr(os, "fork") else mp.get_context()
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
             cal_future = pool.submit(run_calibration, settings) if later else None
-            pending = {pool.submit(_run_one, job) for job in now}
+            pending = {pool.submit(_run_job, job) for job in now}
             if cal_future is not None:
                 pending.add(cal_future)
             while pending:
@@ -305,9 +355,9 @@ def run_suite(settings: SuiteSettings, progress=None) -> list[SessionOutcome]:
                 for fut in finished:
                     if fut is cal_future:
                         fut.result()  # raises if the calibration failed
-                        pending |= {pool.submit(_run_one, job) for job in later}
+                        pending |= {pool.submit(_run_job, job) for job in later}
                     else:
                         _done(fut.result())
-    order = {j[1:4]: i for i, j in enumerate(jobs)}
+    order = {j.key: i for i, j in enumerate(jobs)}
     results.sort(key=lambda r: order[(r.firmware, r.loop, r.trial)])
     return results

@@ -301,13 +301,13 @@ def test_settings_are_checked():
 @pytest.fixture(scope="module")
 def twin_sessions(tmp_path_factory):
     """Two open-loop sessions of our firmware on the thesis hardware (one build: seed 0)."""
-    from spmctl.experiments import _run_one
+    from spmctl.experiments import SessionJob
 
     root = tmp_path_factory.mktemp("calibration")
     out = {}
     for name in ("YPRS", "YPRT"):
         folder = root / name
-        res = _run_one(("thesis", "spmctl", "open", name, 0, str(folder)))
+        res = SessionJob("thesis", "spmctl", "open", name, 0, folder).run()
         assert res.outcome == "completed", res.message
         out[name] = folder
     return out

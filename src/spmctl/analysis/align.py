@@ -384,6 +384,31 @@ class Comparison:
             cols[f"err_{axis}"] = e
         return pd.DataFrame(cols)
 
+    def plot(self, path=None):
+        """Reference and measured yaw-pitch-roll (deg) and the errors (deg) against the
+        reference's time; a matplotlib ``Figure`` (no backend chosen), also written as PNG
+        when ``path`` is given."""
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(9, 6))
+        top, bottom = fig.subplots(2, 1, sharex=True)
+        ref, meas = np.degrees(self.ypr_ref), np.degrees(self.ypr_meas)
+        for k, axis in enumerate(("yaw", "pitch", "roll")):
+            line, = top.plot(self.t_ref, meas[:, k], lw=0.9, label=axis)
+            top.plot(self.t_ref, ref[:, k], ":", color=line.get_color(), lw=1.2)
+        top.set_ylabel("angle (deg), reference dotted")
+        top.legend(fontsize=8)
+        for axis, e in self.errors.items():
+            bottom.plot(self.t_ref, np.degrees(e), lw=0.8, label=axis)
+        bottom.set_ylabel("error (deg)")
+        bottom.set_xlabel("t (s)")
+        bottom.legend(fontsize=8)
+        top.set_title(self.label or self.name)
+        fig.tight_layout()
+        if path is not None:
+            fig.savefig(path, dpi=110)
+        return fig
+
 
 def _unwrapped(rot: Rotation) -> np.ndarray:
     ypr = ypr_from_rotation(rot)

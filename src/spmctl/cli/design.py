@@ -49,14 +49,14 @@ def workspace_cmd(
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary only."),
 ) -> None:
     """Reachable tilt in every tilt direction: geometric, dexterity and arm-gap limits."""
-    from spmctl.kinematics.workspace import analyse_workspace, plot_workspace
+    from spmctl.kinematics.workspace import analyse_workspace
 
     spm = _geometry(alpha1_deg, alpha2_deg, beta_deg)
     result = analyse_workspace(spm, directions=directions, yaws=yaws, max_cond=max_cond,
                                min_gap_deg=min_gap_deg)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        plot_workspace(result, out)
+        result.plot(out)
     except OSError as exc:
         raise typer.BadParameter(f"cannot write {out}: {exc.strerror}", param_hint="--out")
     summary = result.to_dict()

@@ -81,6 +81,38 @@ class TrackingResult:
     error: np.ndarray
     geodesic: np.ndarray
 
+    def to_pandas(self):
+        """One row per tick: t (s), the commanded actuator rates (rad/s), the error vector and
+        the geodesic error (rad)."""
+        import pandas as pd
+
+        cols = {"t": self.t}
+        for k in range(3):
+            cols[f"rate_{k}"] = self.rates[:, k]
+        for k, axis in enumerate("xyz"):
+            cols[f"error_{axis}"] = self.error[:, k]
+        cols["geodesic"] = self.geodesic
+        return pd.DataFrame(cols)
+
+    def plot(self, path=None):
+        """Geodesic error (deg) and commanded actuator rates (rad/s) against time; a matplotlib
+        ``Figure`` (no backend chosen), also written as PNG when ``path`` is given."""
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(8, 5))
+        top, bottom = fig.subplots(2, 1, sharex=True)
+        top.plot(self.t, np.degrees(self.geodesic), color="k", lw=0.9)
+        top.set_ylabel("geodesic error (deg)")
+        for k in range(3):
+            bottom.plot(self.t, self.rates[:, k], lw=0.8, label=f"actuator {k}")
+        bottom.set_ylabel("rate (rad/s)")
+        bottom.set_xlabel("t (s)")
+        bottom.legend(fontsize=8)
+        fig.tight_layout()
+        if path is not None:
+            fig.savefig(path, dpi=110)
+        return fig
+
 
 def track(controller, plant: KinematicPlant, t, rot_ref: Rotation, omega_ref,
           measure: Callable[[Rotation], Rotation] | None = None) -> TrackingResult:

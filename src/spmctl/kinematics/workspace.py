@@ -96,6 +96,28 @@ class WorkspaceResult:
             "separation_deg": np.degrees(self.separation),
         })
 
+    def plot(self, path=None):
+        """Polar plot of the three tilt limits (degrees) against tilt direction; a matplotlib
+        ``Figure`` (no backend chosen), also written as PNG when ``path`` is given."""
+        from matplotlib.figure import Figure
+
+        az = np.append(self.azimuth, self.azimuth[0])
+        fig = Figure(figsize=(6.5, 6.5))
+        ax = fig.add_subplot(projection="polar")
+        for data, label, style in ((self.geometric, "geometric", "-"),
+                                   (self.dexterity, f"dexterity (cond ≤ {self.max_cond:g})",
+                                    "--"),
+                                   (self.separation,
+                                    f"arm gap ≥ {math.degrees(self.min_gap):g}°", ":")):
+            ax.plot(az, np.degrees(np.append(data, data[0])), style, label=label)
+        ax.plot(az, np.full_like(az, 40.0), color="0.5", lw=0.8, label="40° requirement")
+        ax.set_title(f"Reachable tilt (deg) by tilt direction\n{self.spm!r}", fontsize=10)
+        ax.legend(loc="lower left", bbox_to_anchor=(-0.1, -0.15), fontsize=8)
+        fig.tight_layout()
+        if path is not None:
+            fig.savefig(path, dpi=120)
+        return fig
+
 
 def _failures(spm: CoaxialSPM, rot: Rotation, max_cond: float, min_gap: float) -> np.ndarray:
     """Per pose, which criteria fail: (N, 3) bool in the order of ``_CRITERIA``."""
@@ -179,22 +201,3 @@ def analyse_workspace(spm: CoaxialSPM, directions: int = 360, yaws: int = 8,
     return WorkspaceResult(spm=spm, azimuth=az, geometric=per_dir[:, 0],
                            dexterity=per_dir[:, 1], separation=per_dir[:, 2], max_cond=max_cond,
                            min_gap=math.radians(min_gap_deg), yaws=yaw_values, yaw_spread=spread)
-
-
-def plot_workspace(result: WorkspaceResult, path) -> None:
-    """Polar plot of the three tilt limits (degrees) against tilt direction, written as PNG."""
-    from matplotlib.figure import Figure
-
-    az = np.append(result.azimuth, result.azimuth[0])
-    fig = Figure(figsize=(6.5, 6.5))
-    ax = fig.add_subplot(projection="polar")
-    for data, label, style in ((result.geometric, "geometric", "-"),
-                               (result.dexterity, f"dexterity (cond ≤ {result.max_cond:g})", "--"),
-                               (result.separation,
-                                f"arm gap ≥ {math.degrees(result.min_gap):g}°", ":")):
-        ax.plot(az, np.degrees(np.append(data, data[0])), style, label=label)
-    ax.plot(az, np.full_like(az, 40.0), color="0.5", lw=0.8, label="40° requirement")
-    ax.set_title(f"Reachable tilt (deg) by tilt direction\n{result.spm!r}", fontsize=10)
-    ax.legend(loc="lower left", bbox_to_anchor=(-0.1, -0.15), fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)

@@ -11,7 +11,8 @@ from __future__ import annotations
 __all__ = ["LAYERS", "layer_of"]
 
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("spmctl.errors", "spmctl.layers", "spmctl.units", "spmctl.rotations", "spmctl.hardware"),
+    ("spmctl.errors", "spmctl.layers", "spmctl.units", "spmctl.config", "spmctl.rotations",
+     "spmctl.hardware"),
     ("spmctl.kinematics",),
     ("spmctl.trajectory",),
     ("spmctl.estimation", "spmctl.control", "spmctl.twin", "spmctl.runfolder"),

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from spmctl.config import check_choice, check_number
+
 __all__ = ["CalibrationSettings"]
 
 
@@ -50,26 +52,16 @@ class CalibrationSettings:
     plus_y_marker: str = "+Y"
 
     def __post_init__(self):
-        if not isinstance(self.max_pairs, int) or self.max_pairs < 10:
-            raise ValueError(f"max_pairs must be an integer >= 10, got {self.max_pairs!r}")
-        if not isinstance(self.min_pairs, int) or not 10 <= self.min_pairs <= self.max_pairs:
-            raise ValueError(f"min_pairs must be an integer in [10, max_pairs], got "
-                             f"{self.min_pairs!r}")
-        if not self.max_gap_s > 0:
-            raise ValueError(f"max_gap_s must be positive (s), got {self.max_gap_s!r}")
-        if self.time_degree not in (1, 2, 3):
-            raise ValueError(f"time_degree must be 1, 2 or 3, got {self.time_degree!r}")
-        for name in ("link_prior_deg", "zero_prior_deg", "sigma_floor_rad", "bound_deg"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
-        if self.f_scale_rad is not None and not self.f_scale_rad > 0:
-            raise ValueError(f"f_scale_rad must be positive (rad) or None, got "
-                             f"{self.f_scale_rad!r}")
-        if self.loss not in ("linear", "soft_l1", "huber", "cauchy"):
-            raise ValueError(f"unknown loss {self.loss!r}")
-        if self.mocap_vertical not in ("lab", "markers"):
-            raise ValueError(f"mocap_vertical must be 'lab' or 'markers', got "
-                             f"{self.mocap_vertical!r}")
-        if self.mocap_layout not in ("median", "first"):
-            raise ValueError(f"mocap_layout must be 'median' or 'first', got "
-                             f"{self.mocap_layout!r}")
+        own = "CalibrationSettings"
+        check_number(own, "max_pairs", self.max_pairs, integer=True, minval=10)
+        check_number(own, "min_pairs", self.min_pairs, integer=True, minval=10,
+                     maxval=self.max_pairs)
+        check_number(own, "max_gap_s", self.max_gap_s, unit="s", above=0)
+        check_choice(own, "time_degree", self.time_degree, (1, 2, 3))
+        for name in ("link_prior_deg", "zero_prior_deg", "bound_deg"):
+            check_number(own, name, getattr(self, name), unit="deg", above=0)
+        check_number(own, "sigma_floor_rad", self.sigma_floor_rad, unit="rad", above=0)
+        check_number(own, "f_scale_rad", self.f_scale_rad, unit="rad", above=0, none_ok=True)
+        check_choice(own, "loss", self.loss, ("linear", "soft_l1", "huber", "cauchy"))
+        check_choice(own, "mocap_vertical", self.mocap_vertical, ("lab", "markers"))
+        check_choice(own, "mocap_layout", self.mocap_layout, ("median", "first"))

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from spmctl.config import check_number
 from spmctl.control.limits import DEVICE_LIMITS, ActuatorLimits, saturate_rates
 from spmctl.control.pid import PID, TRAJECTORY_PID, PIDSettings, check_dt
 from spmctl.errors import ConfigError
@@ -116,11 +117,9 @@ class SetpointSettings:
     tolerance: float = math.radians(0.2)
 
     def __post_init__(self):
-        for name in ("kp", "min_rate", "max_rate", "tolerance"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) \
-                    or v <= 0.0:
-                raise ConfigError(f"setpoint {name} must be a finite number > 0, got {v!r}")
+        for name, unit in (("kp", "1/s"), ("min_rate", "rad/s"), ("max_rate", "rad/s"),
+                           ("tolerance", "rad")):
+            check_number("SetpointSettings", name, getattr(self, name), unit=unit, above=0)
         if self.min_rate > self.max_rate:
             raise ConfigError(f"setpoint min_rate {self.min_rate} rad/s exceeds max_rate "
                               f"{self.max_rate} rad/s")

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from spmctl.errors import ConfigError
+from spmctl.config import check_number
 from spmctl.units import MAX_STEP_RATE, MICROSTEPS, PULLEY_RATIO, STEPS_PER_REV, step_angle
 
 __all__ = ["ActuatorLimits", "saturate_rates", "DEVICE_LIMITS"]
@@ -30,14 +29,10 @@ class ActuatorLimits:
 
     def __post_init__(self):
         for name in ("steps_per_rev", "microsteps"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ConfigError(f"{name} must be an integer >= 1, got {v!r}")
-        for name in ("pulley_ratio", "max_step_rate"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) \
-                    or v <= 0.0:
-                raise ConfigError(f"{name} must be a finite number > 0, got {v!r}")
+            check_number("ActuatorLimits", name, getattr(self, name), integer=True, minval=1)
+        check_number("ActuatorLimits", "pulley_ratio", self.pulley_ratio, above=0)
+        check_number("ActuatorLimits", "max_step_rate", self.max_step_rate,
+                     unit="microsteps/s", above=0)
 
     @property
     def step_angle(self) -> float:

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from spmctl.errors import ConfigError
+from spmctl.config import check_number
 
 __all__ = ["PIDSettings", "PID", "TRAJECTORY_PID", "check_dt"]
 
@@ -69,21 +69,13 @@ class PIDSettings:
 
     def __post_init__(self):
         for name in ("kp", "ki", "kd"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or isinstance(value, bool) \
-                    or not math.isfinite(value) or value < 0.0:
-                raise ConfigError(f"PID {name} must be a finite number >= 0, got {value!r}")
-        for name in ("output_limit", "integrator_limit"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or isinstance(value, bool) \
-                    or math.isnan(value) or value < 0.0:
-                raise ConfigError(f"PID {name} must be a number >= 0 (inf for none), "
-                                  f"got {value!r}")
-        if self.output_limit == 0.0:
-            raise ConfigError("PID output_limit must be > 0 (inf for none), got 0")
-        w = self.derivative_window
-        if not isinstance(w, int) or isinstance(w, bool) or w < 1:
-            raise ConfigError(f"PID derivative_window must be an integer >= 1, got {w!r}")
+            check_number("PIDSettings", name, getattr(self, name), minval=0)
+        # inf: no limit
+        check_number("PIDSettings", "output_limit", self.output_limit, above=0, finite=False)
+        check_number("PIDSettings", "integrator_limit", self.integrator_limit, minval=0,
+                     finite=False)
+        check_number("PIDSettings", "derivative_window", self.derivative_window, integer=True,
+                     minval=1)
 
 
 TRAJECTORY_PID = PIDSettings()

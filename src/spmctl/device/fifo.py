@@ -21,6 +21,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 
+from spmctl.config import check_number
 from spmctl.errors import ConfigError
 from spmctl.protocol import (
     FIFO_CAPACITY_BYTES,
@@ -59,12 +60,8 @@ class FifoSettings:
     def __post_init__(self):
         for name in ("high_water_bytes", "low_water_bytes", "capacity_bytes",
                      "max_command_bytes"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ConfigError(f"FifoSettings.{name} must be a positive integer, got {value!r}")
-        if self.max_command_bytes < 2:
-            raise ConfigError(
-                f"FifoSettings.max_command_bytes must be >= 2, got {self.max_command_bytes}")
+            check_number("FifoSettings", name, getattr(self, name), unit="bytes", integer=True,
+                         minval=2 if name == "max_command_bytes" else 1)
         if not self.low_water_bytes < self.high_water_bytes:
             raise ConfigError(
                 f"FifoSettings.low_water_bytes ({self.low_water_bytes}) must be below "

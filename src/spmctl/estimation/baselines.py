@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from spmctl.config import check_number
 from spmctl.errors import BaselineMissingError, ConfigError
 from spmctl.estimation.base import STANDARD_GRAVITY, Estimator
 from spmctl.rotations import matrix_from_accel_yaw, matrix_from_quat_wxyz_scalar
@@ -44,9 +45,7 @@ class ImuFusionSettings:
 
     def __post_init__(self):
         for name in ("gain", "acceleration_rejection", "rejection_timeout", "gyroscope_range"):
-            v = getattr(self, name)
-            if not (v >= 0 and math.isfinite(v)):
-                raise ConfigError(f"ImuFusionSettings.{name} must be finite and >= 0, got {v!r}")
+            check_number("ImuFusionSettings", name, getattr(self, name), minval=0)
 
 
 class ImuFusion(Estimator):
@@ -100,9 +99,7 @@ class VqfSettings:
     rest_bias: bool = True
 
     def __post_init__(self):
-        if not (self.tau_acc > 0 and math.isfinite(self.tau_acc)):
-            raise ConfigError(f"VqfSettings.tau_acc must be a positive time (s), got "
-                              f"{self.tau_acc!r}")
+        check_number("VqfSettings", "tau_acc", self.tau_acc, unit="s", above=0)
 
 
 class Vqf(Estimator):

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from spmctl.errors import ConfigError
+from spmctl.config import check_choice, check_number
 from spmctl.estimation.base import STANDARD_GRAVITY, Estimator
 from spmctl.rotations import (
     hat,
@@ -121,27 +121,16 @@ class MekfSettings:
     imu_samples: str = "interval"
 
     def __post_init__(self):
-        if self.imu_samples not in ("interval", "instant"):
-            raise ConfigError(f"MekfSettings.imu_samples must be 'interval' or 'instant', "
-                              f"got {self.imu_samples!r}")
+        check_choice("MekfSettings", "imu_samples", self.imu_samples, ("interval", "instant"))
         positive = ("gyro_noise", "accel_noise", "accel_adaptive_tau_s", "yaw_noise", "gravity", "initial_attitude_std",
                     "initial_bias_std", "accel_norm_gate", "accel_chi2_gate", "yaw_chi2_gate")
         for name in positive:
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and v > 0) or math.isnan(v):
-                raise ConfigError(f"MekfSettings.{name} must be a positive number, got {v!r}")
+            check_number("MekfSettings", name, getattr(self, name), above=0, finite=False)
         for name in ("rest_gyro_threshold", "rest_accel_threshold", "rest_min_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and v >= 0) or math.isnan(v):
-                raise ConfigError(f"MekfSettings.{name} must be a number >= 0, got {v!r}")
-        for name in ("accel_prefilter_hz", "gyro_rate_noise", "gyro_bias_walk", "accel_adaptive", "gate_recovery_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and v >= 0 and math.isfinite(v)):
-                raise ConfigError(f"MekfSettings.{name} must be a finite number >= 0, got {v!r}")
-        for name in ("lever_arm_m", "initial_bias"):
-            v = getattr(self, name)
-            if np.shape(v) != (3,) or not np.all(np.isfinite(np.asarray(v, dtype=float))):
-                raise ConfigError(f"MekfSettings.{name} must be 3 finite numbers, got {v!r}")
+            check_number("MekfSettings", name, getattr(self, name), minval=0, finite=False)
+        for name in ("accel_prefilter_hz", "gyro_rate_noise", "gyro_bias_walk", "accel_adaptive",
+                     "gate_recovery_s"):
+            check_number("MekfSettings", name, getattr(self, name), minval=0)
 
 
 @dataclass(frozen=True)

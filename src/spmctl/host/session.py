@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from spmctl import protocol as P
+from spmctl.config import check_choice, check_number
 from spmctl.errors import SessionError
 from spmctl.host.link import Link, LinkLost
 from spmctl.host.recorder import Recorder
@@ -66,16 +67,13 @@ class SessionSettings:
     drain_margin_s: float = 0.3
 
     def __post_init__(self):
-        if self.mode not in ("closed", "open"):
-            raise ValueError(f"mode must be 'closed' or 'open', got {self.mode!r}")
-        for name in ("home_timeout_s", "move_timeout_s", "send_rate_hz", "clock_query_period_s"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number, got {value!r}")
-        for name in ("settle_s", "drain_margin_s"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be >= 0, got {value!r}")
+        check_choice("SessionSettings", "mode", self.mode, ("closed", "open"))
+        for name in ("home_timeout_s", "move_timeout_s", "clock_query_period_s", "settle_s",
+                     "drain_margin_s"):
+            check_number("SessionSettings", name, getattr(self, name), unit="s",
+                         **({"minval": 0} if name in ("settle_s", "drain_margin_s")
+                            else {"above": 0}))
+        check_number("SessionSettings", "send_rate_hz", self.send_rate_hz, unit="Hz", above=0)
 
 
 @dataclass

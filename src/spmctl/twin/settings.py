@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from spmctl.config import check_number
 from spmctl.units import (
     MAX_STEP_RATE,
     MICROSTEPS,
@@ -248,13 +249,13 @@ class TwinSettings:
 
 
 def _positive(path: str, value: float):
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise ConfigError(f"{path} must be a positive number, got {value!r}")
+    owner, _, name = path.rpartition(".")
+    check_number("TwinSettings" + ("." + owner if owner else ""), name, value, above=0)
 
 
 def _nonneg(path: str, value: float):
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-        raise ConfigError(f"{path} must be a non-negative number, got {value!r}")
+    owner, _, name = path.rpartition(".")
+    check_number("TwinSettings" + ("." + owner if owner else ""), name, value, minval=0)
 
 
 def _validate(s: TwinSettings) -> None:

@@ -105,7 +105,7 @@ def run(quick: bool = False) -> list[dict]:
     solvers = [("Levenberg-Marquardt (ours)", own),
                ("least_squares trf, exact", _scipy_solver("exact")),
                ("least_squares trf, lsmr", _scipy_solver("lsmr"))]
-    repeats = 1 if quick else 3
+    repeats = 1
     rows, base_time = [], None
     try:
         for name, solver in solvers:

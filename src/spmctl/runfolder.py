@@ -31,7 +31,7 @@ from scipy.spatial.transform import Rotation
 from spmctl.errors import RunFolderError, TrajectoryError
 from spmctl.trajectory import TRIALS, Trajectory, from_csv, trial
 
-__all__ = ["FILES", "META", "REFERENCE", "RunFolderError", "Telemetry", "RunFolder",
+__all__ = ["FILES", "META", "REFERENCE", "RunFolderError", "TelemetryTable", "RunFolder",
            "read_run_folder", "load_reference", "write_reference"]
 
 FILES: dict[str, tuple[str, ...]] = {
@@ -48,7 +48,7 @@ META = "meta.json"
 
 
 @dataclass(frozen=True)
-class Telemetry:
+class TelemetryTable:
     """The device's ``#S`` lines: t_host (N,) s; t_device (N,) s, MCU clock; state (N,) int;
     rotation (N) the device's estimate, platform -> base; counts (N, 3) step counts; fifo (N,)
     bytes queued."""
@@ -72,7 +72,7 @@ class RunFolder:
     path: Path
     meta: dict
     reference: Trajectory
-    telemetry: Telemetry
+    telemetry: TelemetryTable
     clock: dict = field(default_factory=dict)
     serial: dict = field(default_factory=dict)
     """``t_host`` (N,) s, ``dir`` and ``text`` (lists of N strings)."""
@@ -139,9 +139,10 @@ def read_run_folder(path: str | Path) -> RunFolder:
             raise RunFolderError(f"{path / 'telemetry.csv'}: zero quaternion in data row "
                                  f"{bad[0] + 1}")
         rot = Rotation.from_quat(q / norm[:, None])
-    telemetry = Telemetry(tel["t_host"], tel["t_device"], tel["state"].astype(np.int64), rot,
-                          np.column_stack([tel["n0"], tel["n1"], tel["n2"]]).astype(np.int64),
-                          tel["fifo"].astype(np.int64))
+    telemetry = TelemetryTable(
+        tel["t_host"], tel["t_device"], tel["state"].astype(np.int64), rot,
+        np.column_stack([tel["n0"], tel["n1"], tel["n2"]]).astype(np.int64),
+        tel["fifo"].astype(np.int64))
     clock = _read_table(path / "clock.csv", list(FILES["clock.csv"]))
     return RunFolder(path, meta, ref, telemetry, clock, _read_serial(path / "serial.csv"))
 

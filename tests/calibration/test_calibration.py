@@ -25,7 +25,7 @@ from spmctl.calibration import (
     evaluate,
     read_session,
 )
-from spmctl.calibration.fit import _initial_frames, _Problem
+from spmctl.calibration.fit import initial_frames, FitProblem
 from spmctl.kinematics.general import GeneralSPM
 from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.trajectory import trial
@@ -128,15 +128,15 @@ def test_fit_jacobian_matches_finite_differences():
     mech = _built()
     truth = _truth_cal(mech)
     sess = _synthetic_session(truth, mech)
-    from spmctl.calibration.fit import _Track
+    from spmctl.calibration.fit import MocapTrack
 
-    track = _Track(sess.measured.t_mocap, sess.measured.rotation)
+    track = MocapTrack(sess.measured.t_mocap, sess.measured.rotation)
     idx = np.arange(100, 400, 7)
     theta = truth.theta_from_counts(sess.counts[idx])
     base = (np.full(3, NOM.alpha1), np.full(3, NOM.alpha2), np.full(3, NOM.beta),
             2 * np.pi * np.arange(3) / 3)
     free = np.ones(14 + 6 + 3, dtype=bool)
-    prob = _Problem(theta, sess.t_host[idx], track, base, np.eye(3), np.eye(3), 3.0, 10.0, 2,
+    prob = FitProblem(theta, sess.t_host[idx], track, base, np.eye(3), np.eye(3), 3.0, 10.0, 2,
                     np.full(14, 0.03), free)
     rng = np.random.default_rng(4)
     x = rng.standard_normal(prob.n) * 0.01
@@ -332,7 +332,7 @@ def _analysis_frames(folder):
     tr, rot = _truth(folder)
     ok = (t_true > tr.t_true_s.iloc[0]) & (t_true < tr.t_true_s.iloc[-1])
     true = Slerp(tr.t_true_s.to_numpy(), rot)(t_true[ok])
-    f, g = _initial_frames(meas.rotation[ok].as_matrix(), true.as_matrix())
+    f, g = initial_frames(meas.rotation[ok].as_matrix(), true.as_matrix())
     return Rotation.from_matrix(f), Rotation.from_matrix(g)
 
 

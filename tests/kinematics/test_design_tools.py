@@ -53,7 +53,7 @@ def test_workspace_limits_are_boundaries():
         # beyond the limit the device's mode is gone: a limb cannot close or the mode changes
         try:
             ok_out = DEVICE.is_reachable(outside) and DEVICE.condition_number(outside) < 1e6
-            det_side = np.sign(np.linalg.det(DEVICE._a_matrix(
+            det_side = np.sign(np.linalg.det(DEVICE.a_matrix(
                 outside.as_matrix()[None], DEVICE.ipk(outside)[None])[0]))
             assert not (ok_out and det_side == DEVICE._home_det_sign)
         except ValueError:

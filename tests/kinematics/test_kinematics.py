@@ -193,7 +193,7 @@ def test_ipk_of_fpk_reproduces_actuators(offsets, shift):
         # then no mode the device can be in exists: the exhaustive solve must agree
         all_modes = DEVICE.fpk_all(theta)
         for r in all_modes:
-            assert not DEVICE._device_mode(r.as_matrix()[None], theta[None])[0]
+            assert not DEVICE.device_mode(r.as_matrix()[None], theta[None])[0]
         return
     back = DEVICE.ipk(rot)
     diff = (back - theta + math.pi) % (2 * math.pi) - math.pi
@@ -225,7 +225,7 @@ def test_fpk_all_holds_every_mode_and_only_rotations():
         dist = (modes.inv() * rot).magnitude()
         assert np.sum(dist < 1e-9) == 1
         # the others are genuinely different poses (other working or assembly modes)
-        device = DEVICE._device_mode(m, np.broadcast_to(theta, (len(m), 3)))
+        device = DEVICE.device_mode(m, np.broadcast_to(theta, (len(m), 3)))
         assert device.sum() == 1 and dist[device][0] < 1e-9
 
 

@@ -162,7 +162,12 @@ def test_tests_mirror_src_and_call_no_private_api():
         text = p.read_text()
         if re.search(r"import[^\n]*\b_register\b|\bapp\._register\(", text):
             private.append(str(rel))
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("spmctl") \
+                    and any(a.name.startswith("_") for a in node.names):
+                private.append(f"{rel}: from {node.module} import "
+                               f"{', '.join(a.name for a in node.names)}")
     flat = sorted(p.name for p in TESTS.glob("test_*.py"))
     assert not flat, f"tests outside a folder mirroring src/spmctl: {flat}"
     assert not misplaced, f"test folders that mirror nothing in src/spmctl: {misplaced}"
-    assert not private, f"tests calling the CLI's private _register(): {private}"
+    assert not private, f"tests using spmctl's private API: {private}"

@@ -38,10 +38,11 @@ from spmctl.rotations import (
     rotvec_from_matrix,
 )
 
-__all__ = ["calibrate", "calibrate_session", "evaluate"]
+__all__ = ["calibrate", "calibrate_session", "evaluate", "FitProblem", "MocapTrack",
+           "initial_frames"]
 
 
-class _Track:
+class MocapTrack:
     """The measured orientation, interpolated on SO(3) (constant body rate between samples,
     i.e. Slerp), with the body rate and the gap length at each query."""
 
@@ -69,7 +70,7 @@ def _speed(m: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return 0.5 * (t[1:] + t[:-1]), np.linalg.norm(rotvec_from_matrix(rel), axis=1) / np.diff(t)
 
 
-def _coarse_offset(t_host: np.ndarray, m_model: np.ndarray, track: _Track) -> float:
+def _coarse_offset(t_host: np.ndarray, m_model: np.ndarray, track: MocapTrack) -> float:
     """Offset (s) with t_mocap ~ t_host + offset from the normalised cross-correlation of the
     angular speeds of the model (nominal FK of the counts) and of the motion capture: the
     angular speed is the same in any fixed frame and any body frame, so F and G do not
@@ -102,7 +103,7 @@ def _coarse_offset(t_host: np.ndarray, m_model: np.ndarray, track: _Track) -> fl
     return float(gm[0] + (lag - pad) * h - gf[0])
 
 
-def _initial_frames(m_mocap: np.ndarray, m_model: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def initial_frames(m_mocap: np.ndarray, m_model: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """F, G minimising sum |log(M_k^T F P_k G)|^2 approximately (chordal, alternating)."""
     f, g = np.eye(3), np.eye(3)
     for _ in range(50):
@@ -115,7 +116,7 @@ def _initial_frames(m_mocap: np.ndarray, m_model: np.ndarray) -> tuple[np.ndarra
     return f, g
 
 
-class _Problem:
+class FitProblem:
     """Residuals and the analytic Jacobian of the calibration fit.
 
     x = [d alpha1 (3), d alpha2 (3), d beta (3), d eta_1, d eta_2, zero (3), phi_F (3),
@@ -263,7 +264,7 @@ class _Solution:
     message: str
 
 
-def _levenberg_marquardt(prob: "_Problem", x0: np.ndarray, free: np.ndarray,
+def _levenberg_marquardt(prob: "FitProblem", x0: np.ndarray, free: np.ndarray,
                          lower: np.ndarray, upper: np.ndarray, loss: str, f_scale: float,
                          x_scale: np.ndarray, max_iter: int = 100) -> _Solution:
     """Robust Levenberg-Marquardt (iteratively reweighted normal equations, Marquardt's
@@ -338,7 +339,7 @@ class _Fitter:
                  step_rad: float, guess_model):
         s = self.settings = settings
         meas = session.measured
-        self.track = _Track(meas.t_mocap, meas.rotation)
+        self.track = MocapTrack(meas.t_mocap, meas.rotation)
         t_h = np.asarray(session.t_host, dtype=float)
         theta = theta_from_counts(session.counts, origin, step_rad)
         if len(t_h) > s.max_pairs:
@@ -369,7 +370,7 @@ class _Fitter:
 
     def initial_frames(self) -> tuple[np.ndarray, np.ndarray]:
         mk, _, _, _ = self.track(self.t_h[self.used] + self.offset)
-        return _initial_frames(mk, self.m_start[self.used])
+        return initial_frames(mk, self.m_start[self.used])
 
     def run(self, base, f0, g0, x0, free):
         """Robust fit from x0 over the ``free`` parameters; the pairs, the rejected outliers
@@ -382,7 +383,7 @@ class _Fitter:
         res = prob = None
         rejected = np.zeros(len(used), dtype=bool)
         for _ in range(6):
-            prob = _Problem(self.theta[used], self.t_h[used], self.track, base, f0, g0,
+            prob = FitProblem(self.theta[used], self.t_h[used], self.track, base, f0, g0,
                             self.t_c + self.offset, self.t_c, s.time_degree, self.sigma_p,
                             free)
             prob.sigma_d = sigma_d
@@ -423,7 +424,7 @@ class _Fitter:
 class _Run:
     x: np.ndarray
     solution: _Solution
-    problem: _Problem
+    problem: FitProblem
     used: np.ndarray
     f_scale: float
     residual: np.ndarray
@@ -529,7 +530,7 @@ def evaluate(calibration: Calibration, session: SessionData,
     mk, _, _, _ = fitter.track(run_cal.problem.times(run_cal.x))
     m_nom = nom_spm.fpk(fitter.theta[run_cal.used]).as_matrix().reshape(-1, 3, 3)
     e_id = rotvec_from_matrix(np.swapaxes(mk, 1, 2) @ m_nom)
-    f0, g0 = _initial_frames(mk, m_nom)
+    f0, g0 = initial_frames(mk, m_nom)
     frames_time = time_only.copy()
     frames_time[_N_GEOM:_N_GEOM + 6] = True
     x1 = run_cal.x.copy()

@@ -112,7 +112,7 @@ class CoaxialSPM:
         home = self.ipk(Rotation.identity())
         self.actuator_origin = float(home[0])
         """Actuator angle (rad) of every limb at the home pose (the same for all three)."""
-        self._home_det_sign = float(np.sign(np.linalg.det(self._a_matrix(
+        self._home_det_sign = float(np.sign(np.linalg.det(self.a_matrix(
             np.eye(3)[None], home[None])[0])))
         if self._home_det_sign == 0.0:
             raise GeometryError("geometry is singular at the home pose (det A = 0); change beta")
@@ -228,7 +228,9 @@ class CoaxialSPM:
         return bool(ok[0]) if single else ok
 
     # ------------------------------------------------------------------ velocity kinematics
-    def _a_matrix(self, m: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    def a_matrix(self, m: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """Rows w_i x v_i (N, 3, 3) of poses ``m`` (N, 3, 3) at actuator angles ``theta``:
+        their determinant's sign tells the assembly mode's side."""
         v = np.einsum("nij,kj->nki", m, self.v_home)
         return np.cross(self.intermediate_axes(theta), v)
 
@@ -381,7 +383,7 @@ class CoaxialSPM:
             return None
         return m
 
-    def _device_mode(self, m: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    def device_mode(self, m: np.ndarray, theta: np.ndarray) -> np.ndarray:
         """Which solved poses are the device's assembly mode: (N,) bool.
 
         Platform up, every limb in the working mode of ``ipk`` (B_i < 0, so ``ipk`` gives back
@@ -443,7 +445,7 @@ class CoaxialSPM:
         """Newton from ``m0``, the global solve for whatever did not reach the device's mode:
         matrices (N, 3, 3) (identity where none exists) and found (N,) bool."""
         sol = self._newton(t, m0)
-        ok = sol.converged & self._device_mode(sol.matrix, t)
+        ok = sol.converged & self.device_mode(sol.matrix, t)
         m = sol.matrix
         if not np.all(ok):
             bad = np.flatnonzero(~ok)
@@ -483,7 +485,7 @@ class CoaxialSPM:
             for j, poses in enumerate(self._global_all(theta[sl]), start=start):
                 if len(poses) == 0:
                     continue
-                mode = self._device_mode(poses, np.broadcast_to(theta[j], (len(poses), 3)))
+                mode = self.device_mode(poses, np.broadcast_to(theta[j], (len(poses), 3)))
                 if np.any(mode):
                     cand = poses[mode]
                     # several device-mode poses would be ambiguous: take the least tilted

@@ -1,15 +1,15 @@
-"""Calibration fit: the reweighted Levenberg-Marquardt against scipy.optimize.least_squares.
+"""Calibration fit: scipy.optimize.least_squares against a hand-written Levenberg-Marquardt.
 
 The same problem (``spmctl.calibration.fit``: residuals, analytic Jacobian, box bounds, x_scale,
-soft-L1 loss with the scale re-chosen per pass) solved by the fit's own
-``_levenberg_marquardt`` and by ``scipy.optimize.least_squares`` (method ``trf`` with the
-default exact trust-region solver, and with ``tr_solver="lsmr"``) swapped in for it. Data: a
+soft-L1 loss with the scale re-chosen per pass) solved by the fit's solver
+(``scipy.optimize.least_squares``, ``trf`` with the exact trust-region solver), by ``trf`` with
+``tr_solver="lsmr"``, and by the reweighted Levenberg-Marquardt that the fit used before
+(``levenberg_marquardt`` below, the baseline; it keeps the prior rows quadratic), each swapped
+in for ``fit._solve``. Data: a
 built device (link angles 0.5° off nominal, seed 3) traced through trial YPRS, the mocap at
 100 Hz with 1 mrad noise and 3 % outlier frames (the test suite's noisy session). Reported per
 solver: wall time of ``calibrate`` (median of the repeats) and the 95th-percentile pose error
-of the identified model against the true one on the session's poses (rad). scipy's loss
-applies to every residual row, the prior rows included, while the fit's own solver keeps the
-prior rows quadratic; the error column shows what that costs.
+of the identified model against the true one on the session's poses (rad). Ratios are the baseline's time over each solver's (> 1: faster than the old solver).
 Run alone: ``.venv/bin/python benchmarks/bench_calibration.py``.
 """
 
@@ -19,7 +19,9 @@ import time
 
 import numpy as np
 
-TITLE = "Calibration: Levenberg-Marquardt vs scipy least_squares"
+import spmctl.calibration.fit as fit
+
+TITLE = "Calibration: scipy least_squares vs a hand-written Levenberg-Marquardt"
 
 
 def _session():
@@ -63,6 +65,84 @@ def _session():
     return SessionData(t_dev, t_host, counts, meas, host), truth, th, nom
 
 
+_LOSSES = ("linear", "soft_l1", "huber", "cauchy")
+
+
+def _loss_weights(r: np.ndarray, loss: str, f_scale: float) -> tuple[np.ndarray, float]:
+    """IRLS weights rho'(r^2 / f^2) and the robust cost sum f^2 rho(r^2 / f^2) / 2 (the
+    losses of ``scipy.optimize.least_squares``)."""
+    z = (r / f_scale) ** 2
+    if loss == "linear":
+        return np.ones_like(r), 0.5 * float(np.sum(r * r))
+    if loss == "soft_l1":
+        q = np.sqrt(1.0 + z)
+        return 1.0 / q, float(f_scale ** 2 * np.sum(q - 1.0))
+    if loss == "huber":
+        big = z > 1.0
+        w = np.where(big, 1.0 / np.sqrt(np.maximum(z, 1.0)), 1.0)
+        rho = np.where(big, 2.0 * np.sqrt(np.maximum(z, 1.0)) - 1.0, z)
+        return w, 0.5 * float(f_scale ** 2 * np.sum(rho))
+    if loss == "cauchy":
+        return 1.0 / (1.0 + z), 0.5 * float(f_scale ** 2 * np.sum(np.log1p(z)))
+    raise ValueError(f"unknown loss {loss!r}; choose from {', '.join(_LOSSES)}")
+
+
+def levenberg_marquardt(prob, x0: np.ndarray, free: np.ndarray,
+                         lower: np.ndarray, upper: np.ndarray, loss: str, f_scale: float,
+                         x_scale: np.ndarray, max_iter: int = 100) -> _Solution:
+    """Robust Levenberg-Marquardt (iteratively reweighted normal equations, Marquardt's
+    diagonal scaling, box bounds by projection) over the ``free`` entries of x.
+
+    The normal equations are only (n x n) with n ~ 25, so no factorisation of the tall
+    Jacobian is needed (scipy's trust-region solvers take an SVD of it every iteration, which
+    a threaded BLAS on a busy machine makes ~100x slower than the whole model evaluation).
+    Data rows take the robust loss; the prior rows are plain quadratic.
+    """
+    nd = 3 * len(prob.theta)
+    x = np.clip(x0.astype(float), lower, upper)
+
+    def cost_of(x):
+        r = prob.residual(x)
+        w, c = _loss_weights(r[:nd], loss, f_scale)
+        return r, w, c + 0.5 * float(np.sum(r[nd:] ** 2))
+
+    r, w, cost = cost_of(x)
+    lam = 1e-3
+    nfev = 1
+    msg = "maximum number of iterations"
+    converged = False
+    it = 0
+    for it in range(1, max_iter + 1):
+        jac = prob.jacobian(x)[:, free]
+        jw = jac[:nd] * w[:, None]
+        h = jw.T @ jac[:nd] + jac[nd:].T @ jac[nd:]
+        g = jw.T @ r[:nd] + jac[nd:].T @ r[nd:]
+        d = np.maximum(np.diag(h), 1e-30)
+        while True:
+            try:
+                step = -np.linalg.solve(h + lam * np.diag(d), g)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            x_new = x.copy()
+            x_new[free] = np.clip(x[free] + step, lower[free], upper[free])
+            r_new, w_new, cost_new = cost_of(x_new)
+            nfev += 1
+            if cost_new <= cost:
+                break
+            lam *= 4.0
+            if lam > 1e12:
+                return fit._Solution(x, cost, it, nfev, converged, "no step decreases the cost")
+        small_step = np.all(np.abs(x_new[free] - x[free]) <= 1e-10 * x_scale[free])
+        small_cost = cost - cost_new <= 1e-14 * max(cost, 1e-300)
+        x, r, w, cost = x_new, r_new, w_new, cost_new
+        lam = max(lam / 3.0, 1e-9)
+        if small_step or small_cost:
+            converged, msg = True, "converged" if small_step else "cost no longer decreases"
+            break
+    return fit._Solution(x, cost, it, nfev, converged, msg)
+
+
 def _scipy_solver(tr_solver):
     from scipy.optimize import least_squares
 
@@ -97,19 +177,18 @@ def _scipy_solver(tr_solver):
 
 
 def run(quick: bool = False) -> list[dict]:
-    import spmctl.calibration.fit as fit
     from spmctl.calibration import calibrate
 
     sess, truth, th, nom = _session()
-    own = fit._levenberg_marquardt
-    solvers = [("Levenberg-Marquardt (ours)", own),
-               ("least_squares trf, exact", _scipy_solver("exact")),
+    own = fit._solve
+    solvers = [("hand-written Levenberg-Marquardt (before)", levenberg_marquardt),
+               ("least_squares trf, exact (the fit)", own),
                ("least_squares trf, lsmr", _scipy_solver("lsmr"))]
     repeats = 1
     rows, base_time = [], None
     try:
         for name, solver in solvers:
-            fit._levenberg_marquardt = solver
+            fit._solve = solver
             times, err = [], None
             for _ in range(repeats):
                 t0 = time.perf_counter()
@@ -122,12 +201,12 @@ def run(quick: bool = False) -> list[dict]:
             row = {"name": f"{name}: calibrate() wall time", "value": t, "unit": "s",
                    "note": f"p95 pose error {err:.2e} rad; median of {repeats}",
                    "section": "calibration"}
-            if solver is not own:
-                row["baseline"] = f"ours, {base_time:.2f} s"
+            if solver is not levenberg_marquardt:
+                row["baseline"] = f"Levenberg-Marquardt, {base_time:.2f} s"
                 row["ratio"] = base_time / t
             rows.append(row)
     finally:
-        fit._levenberg_marquardt = own
+        fit._solve = own
     return rows
 
 

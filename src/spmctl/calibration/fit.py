@@ -6,8 +6,7 @@ orientation interpolated at each tick's mocap time; device time maps to host tim
 fit of the clock queries, host time to mocap time by a polynomial whose coefficients are fitted
 together with the geometry (the MCU clock's warming is not linear; the coarse start comes from
 cross-correlating angular speed, which neither ``F`` nor ``G`` changes). Robust nonlinear least
-squares (soft-L1, the losses of ``scipy.optimize.least_squares``, solved by the
-reweighted Levenberg-Marquardt of ``_levenberg_marquardt``: see its docstring for why) on the rotation-vector residuals
+squares (``scipy.optimize.least_squares``, soft-L1) on the rotation-vector residuals
 ``log(R_mocap^-1 . model)`` with an analytic Jacobian (implicit differentiation of the loop
 closures), plus a weak Tikhonov prior towards the nominal geometry.
 """
@@ -21,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 from scipy.ndimage import median_filter
+from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from spmctl.analysis.align import ncc_peak
@@ -232,28 +232,6 @@ class FitProblem:
         return jac
 
 
-_LOSSES = ("linear", "soft_l1", "huber", "cauchy")
-
-
-def _loss_weights(r: np.ndarray, loss: str, f_scale: float) -> tuple[np.ndarray, float]:
-    """IRLS weights rho'(r^2 / f^2) and the robust cost sum f^2 rho(r^2 / f^2) / 2 (the
-    losses of ``scipy.optimize.least_squares``)."""
-    z = (r / f_scale) ** 2
-    if loss == "linear":
-        return np.ones_like(r), 0.5 * float(np.sum(r * r))
-    if loss == "soft_l1":
-        q = np.sqrt(1.0 + z)
-        return 1.0 / q, float(f_scale ** 2 * np.sum(q - 1.0))
-    if loss == "huber":
-        big = z > 1.0
-        w = np.where(big, 1.0 / np.sqrt(np.maximum(z, 1.0)), 1.0)
-        rho = np.where(big, 2.0 * np.sqrt(np.maximum(z, 1.0)) - 1.0, z)
-        return w, 0.5 * float(f_scale ** 2 * np.sum(rho))
-    if loss == "cauchy":
-        return 1.0 / (1.0 + z), 0.5 * float(f_scale ** 2 * np.sum(np.log1p(z)))
-    raise ValueError(f"unknown loss {loss!r}; choose from {', '.join(_LOSSES)}")
-
-
 @dataclass
 class _Solution:
     x: np.ndarray
@@ -264,60 +242,33 @@ class _Solution:
     message: str
 
 
-def _levenberg_marquardt(prob: "FitProblem", x0: np.ndarray, free: np.ndarray,
-                         lower: np.ndarray, upper: np.ndarray, loss: str, f_scale: float,
-                         x_scale: np.ndarray, max_iter: int = 100) -> _Solution:
-    """Robust Levenberg-Marquardt (iteratively reweighted normal equations, Marquardt's
-    diagonal scaling, box bounds by projection) over the ``free`` entries of x.
+def _solve(prob: "FitProblem", x0: np.ndarray, free: np.ndarray, lower: np.ndarray,
+           upper: np.ndarray, loss: str, f_scale: float, x_scale: np.ndarray,
+           max_iter: int = 100) -> _Solution:
+    """``scipy.optimize.least_squares`` (trust-region reflective, box bounds, the analytic
+    Jacobian, ``x_scale``, the robust ``loss`` at ``f_scale``) over the ``free`` entries of x.
 
-    The normal equations are only (n x n) with n ~ 25, so no factorisation of the tall
-    Jacobian is needed (scipy's trust-region solvers take an SVD of it every iteration, which
-    a threaded BLAS on a busy machine makes ~100x slower than the whole model evaluation).
-    Data rows take the robust loss; the prior rows are plain quadratic.
+    benchmarks/bench_calibration.py measured it against the reweighted Levenberg-Marquardt this
+    fit used before (kept there as the baseline): faster with BLAS on one thread and at least as
+    accurate, so there is no reason for a solver of our own.
     """
-    nd = 3 * len(prob.theta)
     x = np.clip(x0.astype(float), lower, upper)
+    lo, hi = lower[free], upper[free]
 
-    def cost_of(x):
-        r = prob.residual(x)
-        w, c = _loss_weights(r[:nd], loss, f_scale)
-        return r, w, c + 0.5 * float(np.sum(r[nd:] ** 2))
+    def full(xf):
+        xx = x.copy()
+        xx[free] = xf
+        return xx
 
-    r, w, cost = cost_of(x)
-    lam = 1e-3
-    nfev = 1
-    msg = "maximum number of iterations"
-    converged = False
-    it = 0
-    for it in range(1, max_iter + 1):
-        jac = prob.jacobian(x)[:, free]
-        jw = jac[:nd] * w[:, None]
-        h = jw.T @ jac[:nd] + jac[nd:].T @ jac[nd:]
-        g = jw.T @ r[:nd] + jac[nd:].T @ r[nd:]
-        d = np.maximum(np.diag(h), 1e-30)
-        while True:
-            try:
-                step = -np.linalg.solve(h + lam * np.diag(d), g)
-            except np.linalg.LinAlgError:
-                lam *= 10.0
-                continue
-            x_new = x.copy()
-            x_new[free] = np.clip(x[free] + step, lower[free], upper[free])
-            r_new, w_new, cost_new = cost_of(x_new)
-            nfev += 1
-            if cost_new <= cost:
-                break
-            lam *= 4.0
-            if lam > 1e12:
-                return _Solution(x, cost, it, nfev, converged, "no step decreases the cost")
-        small_step = np.all(np.abs(x_new[free] - x[free]) <= 1e-10 * x_scale[free])
-        small_cost = cost - cost_new <= 1e-14 * max(cost, 1e-300)
-        x, r, w, cost = x_new, r_new, w_new, cost_new
-        lam = max(lam / 3.0, 1e-9)
-        if small_step or small_cost:
-            converged, msg = True, "converged" if small_step else "cost no longer decreases"
-            break
-    return _Solution(x, cost, it, nfev, converged, msg)
+    x0f = np.clip(x[free], lo, hi)
+    span = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
+    x0f = np.where(x0f <= lo, lo + 1e-9 * span, np.where(x0f >= hi, hi - 1e-9 * span, x0f))
+    res = least_squares(lambda xf: prob.residual(full(xf)), x0f,
+                        jac=lambda xf: prob.jacobian(full(xf))[:, free], bounds=(lo, hi),
+                        method="trf", loss=loss, f_scale=f_scale, x_scale=x_scale[free],
+                        max_nfev=4 * max_iter)
+    return _Solution(full(res.x), float(res.cost), int(res.nfev), int(res.nfev),
+                     bool(res.success), str(res.message))
 
 
 def _robust_sigma(e: np.ndarray) -> float:
@@ -387,7 +338,7 @@ class _Fitter:
                             self.t_c + self.offset, self.t_c, s.time_degree, self.sigma_p,
                             free)
             prob.sigma_d = sigma_d
-            res = _levenberg_marquardt(prob, np.clip(x, self.lower, self.upper), free,
+            res = _solve(prob, np.clip(x, self.lower, self.upper), free,
                                        self.lower, self.upper, s.loss, f_scale, self.x_scale)
             x = res.x
             e = prob._evaluate(x)[-1]

@@ -20,6 +20,7 @@ def main() -> None:
 # Command registration: each command module adds its commands to ``app`` on import. This is the
 # one place a layer imports upward-looking modules of its own package (see spmctl.layers).
 from spmctl.cli import analyze  # noqa: E402,F401
+from spmctl.cli import board  # noqa: E402,F401
 from spmctl.cli import calibrate  # noqa: E402,F401
 from spmctl.cli import cue  # noqa: E402,F401
 from spmctl.cli import design  # noqa: E402,F401

@@ -224,6 +224,14 @@ class Firmware:
         self.homing = None
         self.print(P.out_of_bounds_error())
 
+    def drive_fault(self, message: str) -> None:
+        """The step drive stopped by itself (the board firmware's safety): IDLE, motors off."""
+        self.speeds = np.zeros(3)
+        self.motors_on = False
+        self.state = P.DeviceState.IDLE
+        self.homing = None
+        self.print(P.ErrorReply.make(P.ErrorCode.DRIVE_FAULT, message))
+
     # ------------------------------------------------------------------ commands
     def execute(self, cmd: P.Command) -> None:
         err = P.check_state(cmd, self.state)

@@ -100,10 +100,15 @@ class EverySampleFeed:
         t, gyro, accel = imu.t_device, imu.gyro, imu.accel
         if not len(t):
             return fw._yaw_from_actuators(theta) is not None
+        counts_at = getattr(fw.hw, "step_counts_at", None)
         for k in range(len(t)):
             yaw = None
             if k == len(t) - 1:
-                theta_k = theta - fw.speeds * fw.step_angle * (t_now - t[k])
+                if counts_at is not None:  # the host knows the step schedule exactly
+                    theta_k = fw.spm.actuator_origin + (counts_at(float(t[k])) -
+                                                        fw.count_offset) * fw.step_angle
+                else:
+                    theta_k = theta - fw.speeds * fw.step_angle * (t_now - t[k])
                 yaw = fw._yaw_from_actuators(theta_k)
                 if yaw is None:
                     return False
@@ -112,9 +117,17 @@ class EverySampleFeed:
             fw.estimate = fw.estimator.update(float(t[k]), gyro[k], accel[k], yaw)
             fw._last_t = float(t[k])
         fw._last_imu = (gyro[-1], accel[-1])
+        # the filter's estimate is at the last sample: carry it to the tick
         bias = getattr(fw.estimator, "bias", fw.gyro_bias)
         lag = t_now - float(t[-1])
-        if lag > 0.0:
+        if lag > 0.0 and counts_at is not None:
+            # a host plans slots ahead of the samples: carry the estimate over the lag by the
+            # motion the kinematics give for the steps scheduled in between
+            then = fw._pose_guess
+            if fw._yaw_from_actuators(theta) is None:
+                return False
+            fw.estimate = fw._pose_guess * then.inv() * fw.estimate
+        elif lag > 0.0:
             fw.estimate = fw.estimate * Rotation.from_rotvec((gyro[-1] - bias) * lag)
         return True
 

@@ -45,19 +45,21 @@ CALIBRATED = "spmctl+cal"
 @dataclass(frozen=True)
 class FirmwareChoice:
     """A firmware as the suite names it: the device variant it runs (``device.variants``),
-    whether the calibration session's model is loaded into it, and whether the host corrects
-    the device clock's rate (our host with our firmware: it answers ``Q``)."""
+    whether the calibration session's model is loaded into it, whether the host corrects the
+    device clock's rate (our host with our firmware: it answers ``Q``), and whether estimation
+    and control run on the host against the board firmware (``host.hosted.HostedDevice``)."""
 
     name: str
     variant: str
     calibrated: bool
     clock_correction: bool
+    hosted: bool
 
 
 FIRMWARES: dict[str, FirmwareChoice] = {c.name: c for c in (
-    FirmwareChoice("seed", "seed", calibrated=False, clock_correction=False),
-    FirmwareChoice("spmctl", "spmctl", calibrated=False, clock_correction=True),
-    FirmwareChoice(CALIBRATED, "spmctl", calibrated=True, clock_correction=True),
+    FirmwareChoice("seed", "seed", calibrated=False, clock_correction=False, hosted=False),
+    FirmwareChoice("spmctl", "spmctl", calibrated=False, clock_correction=True, hosted=True),
+    FirmwareChoice(CALIBRATED, "spmctl", calibrated=True, clock_correction=True, hosted=True),
 )}
 """The firmwares ``spmctl run --firmware`` chooses from, by name."""
 
@@ -253,7 +255,7 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
     traj = calibration_sweep(**extra) if name == CALIBRATION_TRIAL else trial(name, **extra)
     preset_name = hardware if isinstance(hardware, str) else hardware.name
     link = LoopbackLink(emu)
-    if ours:
+    if choice.hosted:
         # our firmware: the board's source on the emulated MCU, estimation and control here
         from spmctl.calibration import Calibration
         from spmctl.host.hosted import HostedDevice
@@ -266,7 +268,7 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
     res = run_session(link, traj, folder, settings,
                       meta={"firmware": firmware, "preset": preset_name, "seed": seed,
                             "calibration": None if calibration is None else str(calibration)})
-    if ours:
+    if choice.hosted:
         link.close()
     emu.finish()
     rec = emu.twin.recording()

@@ -17,10 +17,11 @@ import dataclasses
 import math
 
 from spmctl.calibration import Calibration
-from spmctl.device.firmware import TICK_S, Firmware
+from spmctl.device.firmware import Firmware
 from spmctl.device.variants import FirmwareVariant, variant as get_variant
 from spmctl.errors import LinkLost
 from spmctl.twin import DigitalTwin, LabView, TwinSettings, preset
+from spmctl.units import TICK_S
 
 __all__ = ["Emulator", "LoopbackLink", "make_emulator"]
 
@@ -111,7 +112,7 @@ def make_emulator(preset_name: str | TwinSettings = "realistic",
     fw = get_variant(firmware) if isinstance(firmware, str) else firmware
     settings = dataclasses.replace(
         settings, generator=dataclasses.replace(settings.generator,
-                                                faulty=fw.faulty_step_generator))
+                                                faulty=fw.steps.faulty))
     if fw.estimator == "mekf" and fw.lever_arm_body_m is None:
         # our firmware is built knowing where its IMU sits (the design's lever arm); the
         # mounting *error* of the real part stays unknown to it

@@ -35,10 +35,10 @@ from spmctl.kinematics.lookup import YawTable, build_yaw_table
 from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.rotations import omega_from_ypr_rate, rotation_from_ypr, ypr_from_rotation
 from spmctl.hardware import HardwareInterface
+from spmctl.units import STANDARD_GRAVITY, TICK_S
 
 __all__ = ["Firmware", "TICK_S", "MIN_ARM_GAP", "cached_yaw_table"]
 
-TICK_S = 0.02
 """Control period (s of device time)."""
 MIN_ARM_GAP = math.radians(25.0)
 """Closest two neighbouring actuator arms may come (rad), the seed's safety rule."""
@@ -78,7 +78,7 @@ class Firmware:
         self.limits = limits
         self.step_angle = limits.step_angle
         self.table = yaw_table
-        if variant.yaw_source == "table" and self.table is None:
+        if variant.yaw.needs_table and self.table is None:
             self.table = cached_yaw_table(self.spm.link_angles)
         self.state = P.DeviceState.IDLE
         self.motors_on = False
@@ -103,7 +103,7 @@ class Firmware:
         self.estimator = None
         self.estimate: Rotation = Rotation.identity()
         self._pose_guess: Rotation = Rotation.identity()
-        self._last_imu = (np.zeros(3), np.array([0.0, 0.0, 9.80665]))
+        self._last_imu = (np.zeros(3), np.array([0.0, 0.0, STANDARD_GRAVITY]))
         self._last_t = None
         self.out_of_bounds_events = 0
         self.out_of_bounds_reason = ""
@@ -140,7 +140,7 @@ class Firmware:
             if isinstance(cmd, P.ClockQuery):
                 self.print(P.ClockReply(cmd.tag, int(self.clock() * 1e6)))
                 continue
-            if self.variant.immediate_stop and isinstance(cmd, (P.EnterIdle, P.DisableMotors)):
+            if self.variant.stopping.on_reception(cmd):
                 _, flow = self.fifo.clear()
                 self.out += flow
                 self.execute(cmd)
@@ -172,15 +172,7 @@ class Firmware:
         """Yaw (rad) from actuator angles, or None when there is no pose."""
         if not self.arms_clear(theta):
             return None
-        if self.variant.yaw_source == "table":
-            yaw = self.table.interpolate(theta)
-            return None if not math.isfinite(yaw) else float(yaw)
-        try:
-            pose = self.spm.fpk(theta, guess=self._pose_guess)
-        except KinematicsError:
-            return None
-        self._pose_guess = pose
-        return float(ypr_from_rotation(pose)[0])
+        return self.variant.yaw.yaw(self, theta)
 
     def _target_ok(self, rot: Rotation) -> bool:
         if not self.spm.is_reachable(rot):
@@ -193,7 +185,7 @@ class Firmware:
         v = self.variant
         settings = dict(v.estimator_settings)
         if v.estimator == "seed-ekf":
-            settings.setdefault("dt_nominal", TICK_S if v.estimator_dt == "nominal" else None)
+            settings.setdefault("dt_nominal", v.feed.dt_nominal)
             settings["gyro_bias"] = tuple(self.gyro_bias)
         else:
             settings["initial_bias"] = tuple(self.gyro_bias)
@@ -207,52 +199,7 @@ class Firmware:
     def _estimate(self, t_now: float) -> bool:
         """Update the attitude estimate; False when the platform left the workspace."""
         imu = self.hw.read_imu()
-        t, gyro, accel = imu.t_device, imu.gyro, imu.accel
-        theta = self.actuator_angles()
-        if self.variant.estimator_dt == "nominal":
-            # the seed: one update per tick with the latest sample and the yaw now
-            if len(t):
-                self._last_imu = (gyro[-1], accel[-1])
-            yaw = self._yaw_from_actuators(theta)
-            if yaw is None:
-                return False
-            g, a = self._last_imu
-            self.estimate = self.estimator.update(t_now, g, a, yaw)
-            return True
-        # ours: every sample with its own timestamp; the yaw of the last sample from the
-        # actuator angles at that instant (the firmware knows the step rates it set)
-        if not len(t):
-            return self._yaw_from_actuators(theta) is not None
-        counts_at = getattr(self.hw, "step_counts_at", None)
-        for k in range(len(t)):
-            yaw = None
-            if k == len(t) - 1:
-                if counts_at is not None:  # the host knows the step schedule exactly
-                    theta_k = self.spm.actuator_origin + (counts_at(float(t[k])) -
-                                                          self.count_offset) * self.step_angle
-                else:
-                    theta_k = theta - self.speeds * self.step_angle * (t_now - t[k])
-                yaw = self._yaw_from_actuators(theta_k)
-                if yaw is None:
-                    return False
-            if self._last_t is not None and t[k] <= self._last_t:
-                continue
-            self.estimate = self.estimator.update(float(t[k]), gyro[k], accel[k], yaw)
-            self._last_t = float(t[k])
-        self._last_imu = (gyro[-1], accel[-1])
-        # the filter's estimate is at the last sample: carry it to the tick with that rate
-        bias = getattr(self.estimator, "bias", self.gyro_bias)
-        lag = t_now - float(t[-1])
-        if lag > 0.0 and counts_at is not None:
-            # a host plans slots ahead of the samples: carry the estimate over the lag by the
-            # motion the kinematics give for the steps scheduled in between
-            then = self._pose_guess
-            if self._yaw_from_actuators(theta) is None:
-                return False
-            self.estimate = self._pose_guess * then.inv() * self.estimate
-        elif lag > 0.0:
-            self.estimate = self.estimate * Rotation.from_rotvec((gyro[-1] - bias) * lag)
-        return True
+        return self.variant.feed.update(self, t_now, imu, self.actuator_angles())
 
     # ------------------------------------------------------------------ motors
     def set_rates(self, rates: np.ndarray) -> None:
@@ -327,7 +274,7 @@ class Firmware:
             self.homing = None
         elif isinstance(cmd, P.MovePosition):
             rot = rotation_from_ypr(cmd.ypr)
-            if self.variant.check_targets and not self._target_ok(rot):
+            if not self.variant.target_check.ok(self, rot):
                 self.out_of_bounds("position target outside the workspace")
                 return
             self.target = rot
@@ -337,7 +284,7 @@ class Firmware:
             _, peeked, rot = self._peeked
             if cmd is not peeked:
                 rot = rotation_from_ypr(cmd.ypr)
-            if self.variant.check_targets and not self._target_ok(rot):
+            if not self.variant.target_check.ok(self, rot):
                 self.out_of_bounds("trajectory pose outside the workspace")
                 return
             self.ref_rot = rot
@@ -508,16 +455,7 @@ class Firmware:
         if self.ref_rot is None:
             self.halt()
             return
-        if not got_line and not self.variant.hold_on_underflow:
-            # ours: no new line this tick -> hold the last reference pose, no feedforward
-            self.ref_omega = np.zeros(3)
-        rot_ff, omega_ff = self.ref_rot, self.ref_omega
-        if self.variant.lookahead_feedforward and got_line:
-            nxt = self._next_reference()
-            if nxt is not None:
-                # the chord rate from this line's pose to the next, Jacobian at mid-tick
-                omega_ff = (nxt * self.ref_rot.inv()).as_rotvec() / TICK_S
-                rot_ff = Rotation.from_rotvec(0.5 * TICK_S * omega_ff) * self.ref_rot
+        rot_ff, omega_ff = self.variant.reference.reference(self, got_line)
         if self.state == P.DeviceState.OPEN_LOOP:
             rates = self.open_loop.update(rot_ff, omega_ff)
         else:

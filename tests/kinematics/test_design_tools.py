@@ -14,7 +14,8 @@ from typer.testing import CliRunner
 from spmctl import CoaxialSPM
 from spmctl.cli.app import app
 from spmctl.kinematics.lookup import NO_POSE, YawTable, build_yaw_table
-from spmctl.kinematics.workspace import analyse_workspace, tilt_rotation
+from spmctl.kinematics.workspace import analyse_workspace
+from spmctl.rotations import rotation_from_yaw_tilt as tilt_rotation
 from spmctl.rotations import wrap_angle, ypr_from_rotation
 
 DEVICE = CoaxialSPM.device()
@@ -52,7 +53,7 @@ def test_workspace_limits_are_boundaries():
         # beyond the limit the device's mode is gone: a limb cannot close or the mode changes
         try:
             ok_out = DEVICE.is_reachable(outside) and DEVICE.condition_number(outside) < 1e6
-            det_side = np.sign(np.linalg.det(DEVICE._a_matrix(
+            det_side = np.sign(np.linalg.det(DEVICE.a_matrix(
                 outside.as_matrix()[None], DEVICE.ipk(outside)[None])[0]))
             assert not (ok_out and det_side == DEVICE._home_det_sign)
         except ValueError:

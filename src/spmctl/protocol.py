@@ -43,7 +43,7 @@ __all__ = [
     "TelemetryRequest", "ClockQuery", "COMMAND_TYPES", "VALID_STATES",
     # replies
     "Reply", "Finished", "ErrorReply", "Telemetry", "ClockReply", "AccelReading",
-    "GyroReading", "EstimateReading", "TableValue", "TextLine", "BadReply",
+    "GyroReading", "EstimateReading", "TableValue", "LostSteps", "TextLine", "BadReply",
     # functions
     "parse_command", "format_command", "encode_command", "parse_reply", "format_reply",
     "encode_reply", "is_valid_in", "check_state", "is_motion", "is_immediate",
@@ -674,6 +674,29 @@ class TableValue(Reply):
 
 
 @dataclass(frozen=True)
+class LostSteps(Reply):
+    """Extension ``#W<t_us>,<actuator>,<microsteps>,<repaired>``: the device found that an
+    actuator lost steps (``spmctl.estimation.loststeps``). t_device_us: device clock when it
+    concluded (us); actuator: 0, 1, 2; microsteps: the estimated loss, rotor minus count
+    (signed); repaired: 1 when the device corrected its count offset by it, 0 when the loss
+    was not observable (then the pose from the counts is off by it).
+    """
+
+    t_device_us: int
+    actuator: int
+    microsteps: int
+    repaired: bool
+
+    def __post_init__(self):
+        object.__setattr__(self, "t_device_us", _check_int(self.t_device_us, 0, 2**63 - 1,
+                                                           "t_device_us"))
+        object.__setattr__(self, "actuator", _check_int(self.actuator, 0, 2, "actuator"))
+        object.__setattr__(self, "microsteps", _check_int(self.microsteps, WIRE_INT_MIN,
+                                                          WIRE_INT_MAX, "microsteps"))
+        object.__setattr__(self, "repaired", bool(self.repaired))
+
+
+@dataclass(frozen=True)
 class TextLine(Reply):
     """A line that does not start with ``#``: free text (e.g. the seed firmware's traces)."""
 
@@ -939,6 +962,7 @@ _REPLY_PATTERNS: dict[str, re.Pattern] = {
     "G": re.compile(r"#G" + f"({_INT}),({_INT}),({_INT})"),
     "K": re.compile(r"#K" + f"({_INT}),({_INT}),({_INT}),({_INT})"),
     "L": re.compile(r"#L(\d+),(\d+),(N|" + _INT + ")"),
+    "W": re.compile(r"#W(\d+),([012])," + f"({_INT})" + r",([01])"),
 }
 
 
@@ -988,6 +1012,8 @@ def parse_reply(line: bytes | bytearray | str) -> Reply:
             return GyroReading(tuple(int(v) / GYRO_SCALE for v in g))
         if kind == "K":
             return EstimateReading(tuple(int(v) / QUAT_SCALE for v in g))
+        if kind == "W":
+            return LostSteps(int(g[0]), int(g[1]), int(g[2]), g[3] == "1")
         # kind == "L"
         yaw = None if g[2] == "N" else int(g[2]) / MRAD_PER_RAD
         return TableValue(int(g[0]), int(g[1]), yaw)
@@ -1019,6 +1045,9 @@ def format_reply(reply: Reply) -> str:
     if isinstance(reply, TableValue):
         yaw = "N" if reply.yaw is None else str(round(reply.yaw * MRAD_PER_RAD))
         return f"#L{reply.i},{reply.j},{yaw}"
+    if isinstance(reply, LostSteps):
+        return (f"#W{reply.t_device_us},{reply.actuator},{reply.microsteps},"
+                f"{int(reply.repaired)}")
     if isinstance(reply, TextLine):
         return escape_text(reply.text)
     if isinstance(reply, BadReply):

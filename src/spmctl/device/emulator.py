@@ -37,9 +37,13 @@ class Emulator:
     between ticks (the ``Q`` query) is interpolated on the MCU clock's rate.
     """
 
-    def __init__(self, twin: DigitalTwin, firmware: Firmware):
+    def __init__(self, twin: DigitalTwin, firmware: Firmware, faults=()):
         self.twin = twin
         self.firmware = firmware
+        self.faults = list(faults)
+        """``spmctl.twin.faults.Fault`` items, injected relative to the trajectory start."""
+        self.trajectory_start: float | None = None
+        """Lab time (s) of the first open- or closed-loop tick (when the faults were armed)."""
         firmware.clock = self.device_time_now
         self._next_tick = math.floor(twin.mcu_time_s() / TICK_S) * TICK_S + TICK_S
         self._rate = 1.0  # device s per lab s, learned from the twin as it runs
@@ -78,8 +82,16 @@ class Emulator:
                 self._rate = dt_d / dt_t
             self._host_time = max(self._host_time, twin.true_time_s())
             self.firmware.tick()
+            if self.trajectory_start is None and self.firmware.state in (3, 4):
+                self._arm_faults()
             self._next_tick += TICK_S
         self._host_time = max(self._host_time, target)
+
+    def _arm_faults(self) -> None:
+        t0 = self.twin.true_time_s()
+        self.trajectory_start = t0
+        for f in self.faults:
+            self.twin.inject_fault(t0 + f.t_s, f.actuator, f.microsteps, f.kind)
 
     def run_ticks(self, n: int) -> None:
         """Run exactly ``n`` firmware ticks."""
@@ -95,12 +107,13 @@ class Emulator:
 def make_emulator(preset_name: str | TwinSettings = "realistic",
                   firmware: str | FirmwareVariant = "spmctl", seed: int = 0,
                   record: bool = True, start: str = "power_up",
-                  calibration=None) -> Emulator:
+                  calibration=None, faults=()) -> Emulator:
     """An emulated device: a twin of the hardware preset running a firmware variant.
 
     The firmware variant decides the step generator's behaviour (the seed's faulty one or not);
     everything else about the hardware comes from the preset. ``calibration`` (a
-    ``Calibration`` or the path of its JSON file) is loaded into the firmware.
+    ``Calibration`` or the path of its JSON file) is loaded into the firmware. ``faults``
+    (``spmctl.twin.faults.Fault``) are injected at their times after the trajectory starts.
     """
     settings = preset(preset_name) if isinstance(preset_name, str) else preset_name
     fw = get_variant(firmware) if isinstance(firmware, str) else firmware
@@ -116,7 +129,8 @@ def make_emulator(preset_name: str | TwinSettings = "realistic",
         from spmctl.kinematics.calibration import Calibration
 
         calibration = Calibration.load(calibration)
-    return Emulator(twin, Firmware(twin, fw, spm=twin.nominal, calibration=calibration))
+    return Emulator(twin, Firmware(twin, fw, spm=twin.nominal, calibration=calibration),
+                    faults)
 
 
 class LoopbackLink:

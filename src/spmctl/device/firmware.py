@@ -31,6 +31,7 @@ from spmctl.device.fifo import CommandFifo
 from spmctl.device.variants import FirmwareVariant
 from spmctl.errors import KinematicsError
 from spmctl.estimation import make_estimator
+from spmctl.estimation.loststeps import LostStepDetector
 from spmctl.kinematics.lookup import YawTable, build_yaw_table
 from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.rotations import omega_from_ypr_rate, rotation_from_ypr, ypr_from_rotation
@@ -116,6 +117,12 @@ class Firmware:
         estimate is the calibrated model of the actuator angles (the build's true geometry and
         the homing offsets, identified against motion capture), not the IMU's."""
         self.homed = False
+        self.detector: LostStepDetector | None = None
+        """Watches the counts with the gyro once homed (variants with ``lost_steps``)."""
+        self.lost_step_events: list = []
+        self.estimation_log: list[tuple] = []
+        """With a calibration: per IMU sample (t_device, accel innovation (3), accel status,
+        pose innovation (3) (NaN except on a tick's last sample), pose NIS, pose status)."""
         self._reset_estimator(Rotation.identity())
 
     # ------------------------------------------------------------------ host I/O
@@ -207,6 +214,7 @@ class Firmware:
         """Update the attitude estimate; False when the platform left the workspace."""
         imu = self.hw.read_imu()
         t, gyro, accel = imu.t_device, imu.gyro, imu.accel
+        self._watch_steps(imu, t_now)
         theta = self.actuator_angles()
         if self.variant.estimator_dt == "nominal":
             # the seed: one update per tick with the latest sample and the yaw now
@@ -284,6 +292,7 @@ class Firmware:
                 self.homing = None
         elif isinstance(cmd, P.Home):
             self.halt()
+            self.detector = None
             self.state = s.HOME
             self.homing = _Homing(phase="settle", until=self.hw.mcu_time_s() + HOME_SETTLE_S,
                                   gyro_sum=np.zeros(3))
@@ -387,10 +396,7 @@ class Firmware:
                     self.state != P.DeviceState.HOME:
                 # the calibrated model of the actuator angles is the pose; the filter rests
                 # (homing restarts it) and its samples are only taken off the sensor
-                imu = self.hw.read_imu()
-                if len(imu):
-                    self._last_imu = (imu.gyro[-1], imu.accel[-1])
-                ok = self._calibrated_estimate()
+                ok = self._calibrated_estimate(t_now)
             else:
                 ok = self._estimate(t_now)
             if not ok and moving and self.motors_on:
@@ -453,6 +459,7 @@ class Firmware:
             self.state = P.DeviceState.IDLE
             self.homing = None
             self.homed = True
+            self._start_watch()
             return
         self.set_rates(rates)
 
@@ -462,14 +469,78 @@ class Firmware:
         self.estimator.reset(rot)
         self.estimate = rot
 
-    def _calibrated_estimate(self) -> bool:
-        """The pose from the calibrated model of the actuator angles; False when none."""
+    def _start_watch(self) -> None:
+        """Once homed: the lost-step detector on the model the firmware trusts, and (with a
+        calibration) the fused filter restarted at the calibrated pose."""
+        if self.calibration is not None:
+            cal = self.calibration
+            try:
+                rot = cal.model(self.actuator_angles())
+            except (KinematicsError, ValueError):
+                rot = self.estimate
+            self._reset_estimator_keep(rot)
+            self._last_t = None
+            pose, jac = (lambda th, g: cal.model(th, guess=g)), cal.jacobian
+        else:
+            pose, jac = (lambda th, g: self.spm.fpk(th, guess=g)), self.spm.jacobian
+        if self.variant.lost_steps:
+            self.detector = LostStepDetector(pose, jac, self.step_angle)
+
+    def _watch_steps(self, imu, t_now: float) -> None:
+        """Feed the detector; a concluded loss is reported (#W) and, where observable,
+        repaired in the count offset."""
+        if self.detector is None or not len(imu):
+            return
+        theta = self.actuator_angles() - self.speeds * self.step_angle * (
+            t_now - float(imu.t_device[-1]))
         try:
-            self.estimate = self.calibration.model(self.actuator_angles(),
-                                                   guess=self.estimate)
+            ev = self.detector.update(imu.t_device, imu.gyro, theta, self.gyro_bias)
+        except (KinematicsError, ValueError):
+            self.detector.reset()
+            return
+        if ev is None:
+            return
+        self.lost_step_events.append(ev)
+        if ev.repaired:
+            self.count_offset[ev.actuator] -= ev.microsteps
+        self.print(P.LostSteps(max(0, int(round(ev.t * 1e6))), ev.actuator, ev.microsteps,
+                               ev.repaired))
+
+    def _calibrated_estimate(self, t_now: float) -> bool:
+        """The pose from the calibrated model of the actuator angles (after the lost-step
+        watch); beside it the filter fuses gyro, accelerometer and that pose at every IMU
+        sample, its innovations logged. False when the model has no pose."""
+        imu = self.hw.read_imu()
+        self._watch_steps(imu, t_now)
+        theta = self.actuator_angles()
+        try:
+            if len(imu):
+                self._last_imu = (imu.gyro[-1], imu.accel[-1])
+                self._fuse(imu, theta - self.speeds * self.step_angle * (
+                    t_now - float(imu.t_device[-1])))
+            self.estimate = self.calibration.model(theta, guess=self.estimate)
         except (KinematicsError, ValueError):
             return False
         return True
+
+    def _fuse(self, imu, theta_last: np.ndarray) -> None:
+        est = self.estimator
+        if not hasattr(est, "fuse_pose"):
+            return
+        n = len(imu)
+        nan3 = (math.nan, math.nan, math.nan)
+        for k in range(n):
+            t = float(imu.t_device[k])
+            if self._last_t is not None and t <= self._last_t:
+                continue
+            est.update(t, imu.gyro[k], imu.accel[k])
+            self._last_t = t
+            if k == n - 1:
+                est.fuse_pose(self.calibration.model(theta_last, guess=self.estimate))
+            st = est.last
+            pose = tuple(st.pose_innovation) if st.pose_status != "absent" else nan3
+            self.estimation_log.append((t, *st.accel_innovation, st.accel_status, *pose,
+                                        st.pose_nis, st.pose_status))
 
     def _position_step(self) -> None:
         rates = self.setpoint.update(self.target, self.estimate)

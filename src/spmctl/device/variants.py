@@ -40,6 +40,9 @@ class FirmwareVariant:
     lever_arm_body_m: IMU position from the centre of rotation, platform frame (m), for the
         accelerometer's centripetal/tangential compensation (ours); the seed used a fixed
         16 mm and multiplied by g where it should divide (inside its estimator settings).
+    lost_steps: watch the step counts with the gyro (``spmctl.estimation.loststeps``): a loss
+        is reported with a ``#W`` line and repaired in the count offset where observable
+        (ours); the seed trusted its counts.
     """
 
     name: str
@@ -53,6 +56,7 @@ class FirmwareVariant:
     lookahead_feedforward: bool = False
     estimator_settings: dict = field(default_factory=dict)
     lever_arm_body_m: tuple[float, float, float] | None = None
+    lost_steps: bool = False
 
     def __post_init__(self):
         if self.estimator not in ("seed-ekf", "mekf"):
@@ -73,7 +77,7 @@ VARIANTS: dict[str, FirmwareVariant] = {
     "spmctl": FirmwareVariant(
         name="spmctl", estimator="mekf", estimator_dt="measured", yaw_source="fpk",
         faulty_step_generator=False, immediate_stop=True, check_targets=True,
-        hold_on_underflow=False, lookahead_feedforward=True,
+        hold_on_underflow=False, lookahead_feedforward=True, lost_steps=True,
     ),
 }
 """The two firmware variants, chosen with ``--firmware``."""

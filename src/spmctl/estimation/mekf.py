@@ -29,7 +29,7 @@ Each update leaves an ``MekfStep`` record (innovations, NIS, accept/reject reaso
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -73,6 +73,9 @@ class MekfSettings:
         chi-square gate is bypassed for the next sample that passes the norm gate.
     yaw_noise: yaw measurement noise (rad).
     yaw_chi2_gate: reject a yaw sample whose NIS (1 dof) exceeds this; math.inf = off.
+    pose_noise: noise (rad per axis) of a full kinematic orientation (``fuse_pose``).
+    pose_chi2_gate: reject a pose whose NIS (3 dof) exceeds this (math.inf = off); bypassed
+        after gate_recovery_s without an accepted pose, as for the accelerometer.
     lever_arm_m: position (m) of the IMU relative to the centre of rotation, body frame;
         (0, 0, 0) turns the centripetal/tangential compensation off.
     gravity: magnitude of gravity (m/s^2).
@@ -104,6 +107,8 @@ class MekfSettings:
     gate_recovery_s: float = 2.0
     yaw_noise: float = 0.01
     yaw_chi2_gate: float = math.inf
+    pose_noise: float = 0.005
+    pose_chi2_gate: float = math.inf
     lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gravity: float = STANDARD_GRAVITY
     initial_attitude_std: float = 0.1
@@ -119,7 +124,8 @@ class MekfSettings:
             raise ConfigError(f"MekfSettings.imu_samples must be 'interval' or 'instant', "
                               f"got {self.imu_samples!r}")
         positive = ("gyro_noise", "accel_noise", "accel_adaptive_tau_s", "yaw_noise", "gravity", "initial_attitude_std",
-                    "initial_bias_std", "accel_norm_gate", "accel_chi2_gate", "yaw_chi2_gate")
+                    "initial_bias_std", "accel_norm_gate", "accel_chi2_gate", "yaw_chi2_gate",
+                    "pose_noise", "pose_chi2_gate")
         for name in positive:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v > 0) or math.isnan(v):
@@ -149,6 +155,8 @@ class MekfStep:
     yaw_innovation: wrapped innovation (rad, NaN without a measurement); yaw_nis;
     yaw_status: "accepted", "absent", "chi2-gate", "singular" or "initial".
     at_rest: whether the rest detector fired (and a zero-rate update was made).
+    pose_innovation: log(R^T R_pose) (3,) rad, body frame, of a ``fuse_pose`` at this sample
+        (NaN without); pose_nis; pose_status: "accepted", "chi2-gate" or "absent".
     covariance: error-state covariance after the update (6, 6): rad^2 and (rad/s)^2 blocks.
     bias: gyro-bias estimate after the update (rad/s, body frame).
     """
@@ -165,6 +173,9 @@ class MekfStep:
     at_rest: bool
     covariance: np.ndarray = field(repr=False)
     bias: np.ndarray = field(repr=False)
+    pose_innovation: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))
+    pose_nis: float = math.nan
+    pose_status: str = "absent"
 
     @property
     def accel_rejected(self) -> bool:
@@ -216,9 +227,54 @@ class Mekf(Estimator):
             "yaw_innovation": np.array([s.yaw_innovation for s in h]),
             "yaw_rejected": np.array([s.yaw_rejected for s in h]),
             "at_rest": np.array([s.at_rest for s in h]),
+            "pose_innovation": np.array([s.pose_innovation for s in h]),
+            "pose_nis": np.array([s.pose_nis for s in h]),
+            "pose_rejected": np.array([s.pose_status == "chi2-gate" for s in h]),
             "covariance": np.array([s.covariance for s in h]),
             "bias": np.array([s.bias for s in h]),
         }
+
+    def fuse_pose(self, rotation: Rotation) -> Rotation:
+        """Fuse a full orientation measurement (body -> base, e.g. the kinematic pose from the
+        step counts) at the time of the latest sample; returns the new estimate.
+
+        Innovation log(R^T R_pose) (body frame, rad), H = [I 0], noise ``pose_noise``; gated
+        by ``pose_chi2_gate`` (with the recovery bypass). The outcome is added to ``last``
+        (and to the latest ``history`` entry).
+        """
+        if self._r is None:
+            raise ValueError("fuse_pose needs a sample first (call update)")
+        if not isinstance(rotation, Rotation) or not rotation.single:
+            raise ValueError("fuse_pose needs a single Rotation")
+        s = self.settings
+        m = self._r.T @ rotation.as_matrix()
+        nu = Rotation.from_matrix(m).as_rotvec()
+        p = self._p
+        sm = p[:3, :3].copy()
+        sm[np.diag_indices(3)] += s.pose_noise ** 2
+        s_inv = np.linalg.inv(sm)
+        nis = float(nu @ s_inv @ nu)
+        t = self._t_prev
+        if self._t_pose is None:
+            self._t_pose = t
+        if nis > s.pose_chi2_gate and t - self._t_pose <= s.gate_recovery_s:
+            status = "chi2-gate"
+        else:
+            status = "accepted"
+            k = p[:, :3] @ s_inv
+            self._p = p - k @ p[:3, :]
+            self._p = 0.5 * (self._p + self._p.T)
+            self._inject(k @ nu)
+            self._t_pose = t
+            self._matrix = self._r
+        if self.last is not None:
+            step = replace(self.last, pose_innovation=nu, pose_nis=nis,
+                                       pose_status=status, covariance=self._p.copy(),
+                                       bias=self._b.copy())
+            self.last = step
+            if self.record and self.history:
+                self.history[-1] = step
+        return Rotation.from_matrix(self._r)
 
     # ------------------------------------------------------------------ internals
     def _reset(self, rotation: Rotation | None) -> None:
@@ -235,6 +291,7 @@ class Mekf(Estimator):
         self._omega_prev = None
         self._t_accepted = None
         self._t_still = None
+        self._t_pose = None
         self._dyn = 0.0
         self._rs = np.eye(3)  # strapdown frame of the pre-filter
         self._z1 = None

@@ -41,10 +41,13 @@ _HALT = 1e-5  # |speed| below this halts a channel (the seed's threshold), micro
 
 @dataclass(frozen=True)
 class StepEvent:
-    """A stall of the faulty generator (kind "stall") or a loss of synchronism ("slip").
+    """A stall of the faulty generator (kind "stall"), a loss of synchronism ("slip"), or an
+    injected fault ("loss": step pulses the driver missed; "knock": a slip forced by a torque
+    impulse; ``StepperBank.inject``).
 
     t_device: when it started (s, MCU clock); motor: 0, 1, 2; microsteps: the rotor's loss
-    (slip: signed, whole electrical cycles) or the steps not generated (stall, >= 0, rounded);
+    (slip, loss, knock: signed, rotor minus count) or the steps not generated (stall, >= 0,
+    rounded);
     duration_s: how long a stall lasted (device s), 0 for a slip.
     """
 
@@ -116,6 +119,20 @@ class StepperBank:
         self.slip_total = np.zeros(3)     # microsteps
         self.enabled = False
         self.events: list[StepEvent] = []
+        self.faults: list[tuple[float, int, int, str]] = []
+        self._done_faults: list[tuple[float, int, int, str]] = []
+
+    def inject(self, t_device: float, motor: int, microsteps: int, kind: str = "loss") -> None:
+        """Schedule a fault: at MCU time ``t_device`` (s) the rotor of ``motor`` (0, 1, 2) moves
+        by ``microsteps`` (signed) against its count. ``kind`` "loss" (the driver missed step
+        pulses: any whole number) or "knock" (a torque impulse slipped the rotor by whole
+        electrical cycles). It takes effect in the chunk that contains ``t_device`` (or the next
+        one, if that time has passed), and is listed in ``events`` like a slip."""
+        if motor not in (0, 1, 2):
+            raise ValueError(f"motor must be 0, 1 or 2, got {motor!r}")
+        if kind not in ("loss", "knock"):
+            raise ValueError(f"kind must be 'loss' or 'knock', got {kind!r}")
+        self.faults.append((float(t_device), int(motor), int(microsteps), kind))
 
     # ------------------------------------------------------------------ helpers
     def rotor_now(self) -> np.ndarray:
@@ -247,20 +264,30 @@ class StepperBank:
         slip_t = [np.empty(0)] * 3
         slip_v = [np.empty(0)] * 3
         slip0 = self.slip_total.copy()
-        if np.any(over):
-            n_cyc = np.ceil((lag[over] - st.pullout_lag_microsteps) / st.slip_microsteps)
-            amount = -np.sign(dv_all[over]) * n_cyc * st.slip_microsteps
-            te = t_all[over] + np.minimum(t_acc[over], av_all[over])
-            mo = mo_all[over]
-            for mtr in range(3):
-                sel = mo == mtr
-                if np.any(sel):
-                    order = np.argsort(te[sel], kind="stable")
-                    slip_t[mtr] = te[sel][order]
-                    slip_v[mtr] = slip0[mtr] + np.cumsum(amount[sel][order])
-                    for tt, aa in zip(te[sel][order], amount[sel][order]):
-                        self.events.append(StepEvent("slip", float(tt), mtr, float(aa), 0.0))
-                    self.slip_total[mtr] = slip_v[mtr][-1]
+        n_cyc = np.ceil((lag[over] - st.pullout_lag_microsteps) / st.slip_microsteps)
+        te = list(t_all[over] + np.minimum(t_acc[over], av_all[over]))
+        amount = list(-np.sign(dv_all[over]) * n_cyc * st.slip_microsteps)
+        mo = list(mo_all[over])
+        kinds = ["slip"] * len(te)
+        # injected faults (``inject``) due in this chunk
+        due = [f for f in self.faults if f[0] < d_end and f not in self._done_faults]
+        for f in due:
+            self._done_faults.append(f)
+            te.append(max(f[0], d0))
+            mo.append(f[1])
+            amount.append(float(f[2]))
+            kinds.append(f[3])
+        te, amount, mo = np.asarray(te, float), np.asarray(amount, float), np.asarray(mo, int)
+        for mtr in range(3):
+            sel = mo == mtr
+            if np.any(sel):
+                order = np.argsort(te[sel], kind="stable")
+                slip_t[mtr] = te[sel][order]
+                slip_v[mtr] = slip0[mtr] + np.cumsum(amount[sel][order])
+                for tt, aa, kk in zip(te[sel][order], amount[sel][order],
+                                      np.asarray(kinds, dtype=object)[sel][order]):
+                    self.events.append(StepEvent(kk, float(tt), mtr, float(aa), 0.0))
+                self.slip_total[mtr] = slip_v[mtr][-1]
 
         motion = Motion(starts, phase0, rate, hold, slip_t, slip_v, slip0)
         # ---------------------------------------------------------- state at d_end

@@ -1,0 +1,252 @@
+"""Lost steps: the gyro's rotation against the kinematic pose's, attributed through the Jacobian.
+
+A stepper that loses steps (missed pulses, a knock) moves the platform while the step counts
+stay put. The gyro sees that rotation, the pose computed from the counts does not. Per control
+tick the detector compares the two *increments* over the tick, both in the platform frame:
+
+* kappa = log(P_prev^T P): the kinematic pose's rotation (``pose(theta)``, nominal or
+  calibrated model, theta the caller's actuator angles at the tick's last IMU sample);
+* gamma = log(prod exp((gyro_i - bias) dt_i)): the gyro's, over the same samples.
+
+A 3 x 3 map A with kappa = A gamma (the IMU's mounting, scale and misalignment: a 2° mount
+turns a 0.1 rad move by 3.5 mrad) is identified by exponentially forgotten least squares,
+regularised towards the identity, from ticks older than the detection window that no event
+touched. The tick's residual r = kappa - A gamma is minus the unseen rotation; through the
+Jacobian (theta_dot = J omega, omega in the model's world frame) it becomes actuator
+microsteps, d = -J P r / step, summed over a sliding window. When a component of the sum
+exceeds ``threshold_microsteps`` an event opens; ``settle_s`` later the window's sum is the
+estimate: the actuator with the largest component is blamed, the others measure the misfit.
+It is *repaired* (the caller moves its count offset by ``microsteps``) when the loss is
+observable: the gyro stayed within its range over the window (a saturated gyro cannot
+integrate the jump), the single-actuator explanation fits (misfit below ``max_misfit``) and
+the estimate rounds to at least one microstep; otherwise the event says why not.
+
+Interface: ``LostStepDetector(pose, jacobian, step_rad)``; per tick ``update(t, gyro, theta,
+bias)`` returns a ``LostStepEvent`` or None. After a repaired event the caller adds
+``event.microsteps * step_rad`` to that actuator's angle from the next call on (its count
+offset); the detector re-bases itself on the same correction.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from spmctl.errors import ConfigError
+from spmctl.estimation.base import build_settings, expmap
+
+__all__ = ["LostStepSettings", "LostStepEvent", "LostStepDetector"]
+
+
+@dataclass(frozen=True)
+class LostStepSettings:
+    """Settings of the lost-step detector, with units.
+
+    window_s: length (s) of the sliding window the residual is summed over; it must hold the
+        whole jump (>= settle_s plus a tick).
+    threshold_microsteps: an event opens when a component of the window's sum exceeds this
+        (actuator microsteps).
+    settle_s: time (s) from the opening to the estimate (lets a slip finish); the estimate
+        sums the ticks from window_s before the opening to the conclusion.
+    max_misfit: repair only when |other two components| / |blamed component| <= this.
+    gyro_limit: |gyro| (rad/s) above which a sample counts as saturated (the window's
+        integral is then unreliable and the loss unobservable).
+    map_tau_s: forgetting time (s) of the gyro-to-platform map's least squares.
+    map_prior: weight (rad^2) pulling that map towards the identity (the information of
+        ~0.05 s of 1 rad/s motion at 50 Hz ticks: directions the motion never excites stay
+        at the identity).
+    """
+
+    window_s: float = 0.04
+    threshold_microsteps: float = 8.0
+    settle_s: float = 0.02
+    max_misfit: float = 0.5
+    gyro_limit: float = 8.0
+    map_tau_s: float = 600.0
+    map_prior: float = 1e-3
+
+    def __post_init__(self):
+        for name in ("window_s", "threshold_microsteps", "settle_s", "max_misfit", "gyro_limit",
+                     "map_tau_s", "map_prior"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"LostStepSettings.{name} must be a positive number, "
+                                  f"got {v!r}")
+        if self.settle_s >= self.window_s:
+            raise ConfigError(f"LostStepSettings.settle_s ({self.settle_s}) must be shorter "
+                              f"than window_s ({self.window_s})")
+
+
+@dataclass(frozen=True)
+class LostStepEvent:
+    """A detected loss.
+
+    t: when it was concluded (s, the caller's clock: the tick's last IMU sample); t_onset:
+    the tick whose window first exceeded the threshold; actuator: 0, 1, 2 (the best
+    explanation); microsteps: the estimate, rotor minus count, rounded (the correction to add
+    to that actuator's count-derived angle); estimate: all three components (microsteps,
+    float); misfit: |other two| / |blamed|; repaired: whether the caller should apply it;
+    reason: why not ("" when repaired).
+    """
+
+    t: float
+    t_onset: float
+    actuator: int
+    microsteps: int
+    estimate: np.ndarray = field(repr=False)
+    misfit: float
+    repaired: bool
+    reason: str
+
+    def to_dict(self) -> dict:
+        return {"t_s": self.t, "t_onset_s": self.t_onset, "actuator": self.actuator,
+                "microsteps": self.microsteps, "estimate": [float(x) for x in self.estimate],
+                "misfit": self.misfit, "repaired": self.repaired, "reason": self.reason}
+
+
+def _log_matrix(m: np.ndarray) -> np.ndarray:
+    """Rotation vector (3,) of a rotation matrix (angles well below pi here)."""
+    c = max(-1.0, min(1.0, 0.5 * (m[0, 0] + m[1, 1] + m[2, 2] - 1.0)))
+    a = math.acos(c)
+    v = 0.5 * np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
+    return v if a < 1e-6 else v * (a / math.sin(a))
+
+
+class LostStepDetector:
+    """Detects, attributes and sizes lost steps from gyro samples and the kinematic pose.
+
+    pose: ``pose(theta, guess) -> Rotation`` (actuator angles rad -> platform orientation in
+    the model's world frame; e.g. ``Calibration.model`` or ``CoaxialSPM.fpk``); jacobian:
+    ``jacobian(rotation) -> (3, 3)`` with theta_dot = J omega (omega in that world frame);
+    step_rad: actuator angle (rad) per microstep. ``record=True`` keeps one row per tick in
+    ``history`` (t, window sum (3,) microsteps, saturated, kappa (3,), gamma (3,), the tick's
+    own residual (3,) microsteps).
+    """
+
+    def __init__(self, pose, jacobian, step_rad: float, settings: LostStepSettings | None = None,
+                 record: bool = False, **overrides):
+        if not (isinstance(step_rad, (int, float)) and step_rad > 0):
+            raise ConfigError(f"step_rad must be a positive angle (rad), got {step_rad!r}")
+        self.settings = build_settings(LostStepSettings, settings, **overrides)
+        self._pose = pose
+        self._jacobian = jacobian
+        self.step_rad = float(step_rad)
+        self.record = bool(record)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything (the next ``update`` initialises)."""
+        self._t_last: float | None = None
+        self._theta_prev: np.ndarray | None = None
+        self._pose_prev: Rotation | None = None
+        self._window: deque = deque()   # (t, d (3,) microsteps, saturated)
+        self._pending: deque = deque()  # (t, kappa, gamma) not yet in the map fit
+        self._s_kg = np.zeros((3, 3))
+        self._s_gg = np.zeros((3, 3))
+        self._onset: float | None = None
+        self.events: list[LostStepEvent] = []
+        self.history: list[tuple] = []
+
+    @property
+    def gyro_map(self) -> np.ndarray:
+        """The identified map A (3, 3) with kinematic rotation = A gyro rotation."""
+        p = self.settings.map_prior
+        return (self._s_kg + p * np.eye(3)) @ np.linalg.inv(self._s_gg + p * np.eye(3))
+
+    def update(self, t, gyro, theta, bias=(0.0, 0.0, 0.0)) -> LostStepEvent | None:
+        """One tick: IMU sample times t (n,) s and gyro (n, 3) rad/s since the last call,
+        actuator angles theta (3,) rad at t[-1] (with every correction applied so far), the
+        gyro bias (3,) rad/s. Returns an event when one is concluded, else None."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        gyro = np.asarray(gyro, dtype=float).reshape(-1, 3)
+        theta = np.asarray(theta, dtype=float)
+        if len(t) == 0:
+            return None
+        if self._t_last is None:
+            self._init(t[-1], theta)
+            return None
+        s = self.settings
+        bias = np.asarray(bias, dtype=float)
+        g = np.eye(3)
+        t_prev = self._t_last
+        saturated = False
+        for tk, wk in zip(t, gyro):
+            dt = tk - t_prev
+            if dt <= 0.0:
+                continue
+            if float(wk @ wk) > s.gyro_limit ** 2:
+                saturated = True
+            g = g @ expmap((wk - bias) * dt)
+            t_prev = tk
+        t_now = float(t[-1])
+        dt_tick = t_now - self._t_last
+        pose = self._pose(theta, self._pose_prev)
+        kappa = (self._pose_prev.inv() * pose).as_rotvec()
+        gamma = _log_matrix(g)
+        r = kappa - self.gyro_map @ gamma
+        d = -(self._jacobian(pose) @ pose.apply(r)) / self.step_rad
+        self._t_last, self._theta_prev, self._pose_prev = t_now, theta.copy(), pose
+        # the map learns from ticks once they leave the window untouched
+        self._pending.append((t_now, kappa, gamma))
+        lam = math.exp(-max(dt_tick, 0.0) / s.map_tau_s)
+        while self._pending and self._pending[0][0] < t_now - s.window_s:
+            _, k, gm = self._pending.popleft()
+            self._s_kg = lam * self._s_kg + np.outer(k, gm)
+            self._s_gg = lam * self._s_gg + np.outer(gm, gm)
+        self._window.append((t_now, d, saturated))
+        keep = s.window_s + s.settle_s + 1e-6 if self._onset is not None else s.window_s
+        while self._window and self._window[0][0] < t_now - keep:
+            self._window.popleft()
+        total = np.sum([w[1] for w in self._window if w[0] > t_now - s.window_s - 1e-9],
+                       axis=0)
+        if self.record:
+            self.history.append((t_now, *total.tolist(), saturated, *kappa, *gamma, *d))
+        if self._onset is None:
+            if float(np.max(np.abs(total))) > s.threshold_microsteps:
+                self._onset = t_now
+            return None
+        if t_now - self._onset < s.settle_s - 1e-9:
+            return None
+        span = [w for w in self._window if w[0] > self._onset - s.window_s - 1e-9]
+        return self._conclude(t_now, np.sum([w[1] for w in span], axis=0),
+                              any(w[2] for w in span))
+
+    # ------------------------------------------------------------------ internals
+    def _init(self, t: float, theta: np.ndarray) -> None:
+        self._t_last = float(t)
+        self._theta_prev = theta.copy()
+        self._pose_prev = self._pose(theta, None)
+
+    def _conclude(self, t_now: float, total: np.ndarray, saturated: bool) -> LostStepEvent:
+        s = self.settings
+        i = int(np.argmax(np.abs(total)))
+        main = float(total[i])
+        others = float(np.linalg.norm(np.delete(total, i)))
+        misfit = others / max(abs(main), 1e-12)
+        n = int(round(main))
+        if saturated:
+            reason = "the gyro saturated during the loss: its size is not observable"
+        elif misfit > s.max_misfit:
+            reason = (f"no single actuator explains the disagreement (misfit {misfit:.2f}): "
+                      f"not repaired")
+        elif n == 0:
+            reason = "below one microstep: nothing to repair"
+        else:
+            reason = ""
+        repaired = reason == ""
+        ev = LostStepEvent(t_now, float(self._onset), i, n, total.copy(), misfit, repaired,
+                           reason)
+        self.events.append(ev)
+        self._onset = None
+        self._window.clear()
+        self._pending.clear()
+        if repaired:
+            # the caller's angles move by the correction from the next call on
+            self._theta_prev = self._theta_prev.copy()
+            self._theta_prev[i] += n * self.step_rad
+            self._pose_prev = self._pose(self._theta_prev, self._pose_prev)
+        return ev

@@ -43,7 +43,9 @@ class SuiteSettings:
     """What ``spmctl run`` runs. trials: names from the catalogue; modes: subset of MODES;
     preset: hardware preset of the twin; firmwares: "seed" and/or "spmctl"; seed: random seed
     (each session derives its own from it); workers: processes (0 = one per core);
-    out: the run folder."""
+    out: the run folder; faults: a ``spmctl.twin.faults.FaultSpec`` injected into every
+    trajectory session (not the calibration session), or None; calibration_file: an
+    identified calibration (JSON) for ``spmctl+cal`` instead of a calibration session."""
 
     trials: tuple[str, ...] = SEED_TRIALS
     modes: tuple[str, ...] = MODES
@@ -52,6 +54,8 @@ class SuiteSettings:
     seed: int = 0
     workers: int = 0
     out: Path = Path("runs/suite")
+    faults: object = None
+    calibration_file: Path | None = None
 
     def __post_init__(self):
         bad = [t for t in self.trials if t.upper() not in TRIALS]
@@ -91,6 +95,7 @@ class SessionOutcome:
     errors: dict = field(default_factory=dict)  # mode -> error schema
     series: dict = field(default_factory=dict)  # mode -> DataFrame (t, ref ypr, meas ypr)
     notes: dict = field(default_factory=dict)
+    faults: dict = field(default_factory=dict)  # {"injected": [...], "detected": [...], ...}
 
 
 def _session_seed(seed: int, firmware: str, loop: str, name: str) -> int:
@@ -180,6 +185,7 @@ def _frame(t, ref: Rotation, meas: Rotation) -> pd.DataFrame:
 def _run_one(args) -> SessionOutcome:
     preset_name, firmware, loop, name, seed, folder = args[:6]
     calibration = args[6] if len(args) > 6 else None
+    spec = args[7] if len(args) > 7 else None
     from spmctl.device.emulator import LoopbackLink, make_emulator
     from spmctl.host.session import SessionSettings, run_session
     from spmctl.trajectory import calibration_sweep
@@ -187,10 +193,13 @@ def _run_one(args) -> SessionOutcome:
 
     folder = Path(folder)
     variant = firmware.split("+")[0]
-    emu = make_emulator(preset_name, variant, seed=seed, calibration=calibration)
+    traj = calibration_sweep() if name == CALIBRATION_TRIAL else trial(name)
+    faults = [] if spec is None or name == CALIBRATION_TRIAL else \
+        spec.draw(float(traj.t[-1]), f"{firmware}/{loop}/{name}", seed)
+    emu = make_emulator(preset_name, variant, seed=seed, calibration=calibration,
+                        faults=faults)
     ours = variant == "spmctl"
     settings = SessionSettings(mode=loop, clock_correction=ours, telemetry_period_ticks=1)
-    traj = calibration_sweep() if name == CALIBRATION_TRIAL else trial(name)
     res = run_session(LoopbackLink(emu), traj, folder, settings,
                       meta={"firmware": firmware, "preset": preset_name, "seed": seed,
                             "calibration": calibration})
@@ -209,9 +218,41 @@ def _run_one(args) -> SessionOutcome:
         e.microsteps for e in stalls)), "slips": len(slips),
         "slipped_microsteps": float(sum(abs(e.microsteps) for e in slips)),
         "longest_stall_s": max((e.duration_s for e in stalls), default=0.0)}
+    fault_report = _fault_report(emu, res, faults, folder)
     return SessionOutcome(firmware, loop, name, folder, res.outcome, res.message,
                           res.clock_rate, res.xoff_count, res.max_fifo_bytes, errors, series,
-                          notes)
+                          notes, fault_report)
+
+
+def _fault_report(emu, res, faults, folder: Path) -> dict:
+    """Injected faults and the host's lost-step reports, both in s after the trajectory
+    started (lab time); the device's own view of each detection goes to
+    ``device/lost_steps.json`` and, with a calibration, its fused filter's per-sample
+    innovations to ``device/estimation.csv``."""
+    import json
+
+    fw = emu.firmware
+    t0 = emu.trajectory_start
+    true_of = emu.twin.clock.true_from_device
+    detected, repaired = [], []
+    for ev in res.lost_steps:
+        t = float(true_of(ev["t_device_s"])) - t0 if t0 is not None else float("nan")
+        detected.append({"t_s": round(t, 4), "actuator": int(ev["actuator"]),
+                         "microsteps": int(ev["microsteps"])})
+        repaired.append(bool(ev["repaired"]))
+    dev = folder / "device"
+    dev.mkdir(parents=True, exist_ok=True)
+    (dev / "lost_steps.json").write_text(json.dumps(
+        [e.to_dict() for e in fw.lost_step_events], indent=2))
+    if fw.estimation_log:
+        cols = ["t_device", "accel_innov_x", "accel_innov_y", "accel_innov_z", "accel_status",
+                "pose_innov_x", "pose_innov_y", "pose_innov_z", "pose_nis", "pose_status"]
+        pd.DataFrame(fw.estimation_log, columns=cols).to_csv(dev / "estimation.csv",
+                                                              index=False)
+    return {"injected": [{"t_s": f.t_s, "actuator": f.actuator, "microsteps": f.microsteps}
+                         for f in faults],
+            "detected": detected, "repaired": repaired,
+            "kinds": [f.kind for f in faults]}
 
 
 def plan(settings: SuiteSettings) -> list[tuple]:
@@ -228,11 +269,14 @@ def plan(settings: SuiteSettings) -> list[tuple]:
                 folder = settings.out / "sessions" / fw / loop / name
                 cal = str(calibration_path(settings)) if fw == CALIBRATED else None
                 jobs.append((settings.preset, fw, loop, name,
-                             _session_seed(settings.seed, fw, loop, name), str(folder), cal))
+                             _session_seed(settings.seed, fw, loop, name), str(folder), cal,
+                             settings.faults))
     return jobs
 
 
 def calibration_path(settings: SuiteSettings) -> Path:
+    if settings.calibration_file is not None:
+        return Path(settings.calibration_file)
     return settings.out / "calibration" / "calibration.json"
 
 
@@ -255,8 +299,12 @@ def run_suite(settings: SuiteSettings, progress=None) -> list[SessionOutcome]:
     builds the seed firmware's yaw table the first time it needs it.
     """
     jobs = plan(settings)
-    later = [j for j in jobs if j[1] == CALIBRATED]
-    now = [j for j in jobs if j[1] != CALIBRATED]
+    if settings.calibration_file is not None:  # given: no calibration session
+        later = []
+        now = jobs
+    else:
+        later = [j for j in jobs if j[1] == CALIBRATED]
+        now = [j for j in jobs if j[1] != CALIBRATED]
     workers = settings.workers or min(len(jobs), os.cpu_count() or 1)
     results: list[SessionOutcome] = []
 

@@ -54,6 +54,8 @@ def suite_json(results, modes) -> dict:
                 entry["truth_error_rad"] = truth
             if mode in r.notes:
                 entry["alignment"] = r.notes[mode]
+            if getattr(r, "faults", None):
+                entry["faults"] = r.faults
             out.setdefault(r.firmware, {}).setdefault(mode, {})[r.trial] = entry
     return out
 

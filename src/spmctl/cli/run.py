@@ -34,6 +34,9 @@ def run_cmd(
     out: Path = typer.Option(Path("runs/suite"), "--out", help="Run folder."),
     workers: int = typer.Option(0, "--workers", min=0, help="Processes (0: one per core)."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+    faults: Path = typer.Option(None, "--faults", help="TOML file of faults to inject into "
+                                "every trajectory session ([step_loss], [knock]; "
+                                "docs/twin.md)."),
 ) -> None:
     """Run the seed's trials in its three test modes on the twin for both firmwares, through
     the same host -> protocol -> device path as a real session (virtual clock), and write a
@@ -43,11 +46,14 @@ def run_cmd(
     from spmctl.analysis.suite_report import suite_json, write_suite_report
     from spmctl.experiments import SuiteSettings, plan, run_suite
 
+    from spmctl.twin.faults import load_faults
+
     try:
+        spec = None if faults is None else load_faults(faults)
         settings = SuiteSettings(trials=tuple(t.upper() for t in _split(trials)),
                                  modes=_split(modes), preset=preset_name.lower(),
                                  firmwares=_split(firmwares), seed=seed, workers=workers,
-                                 out=out)
+                                 out=out, faults=spec)
     except SpmError as exc:
         raise typer.BadParameter(str(exc)) from None
     if out.exists() and not out.is_dir():

@@ -7,6 +7,8 @@ Files in a run folder:
   (a host event: a timeout, a lost link). Text is escaped to printable ASCII.
 * ``telemetry.csv``: ``t_host,t_device,state,qw,qx,qy,qz,n0,n1,n2,fifo`` for every ``#S`` line.
 * ``clock.csv``: ``t_host_send,t_host_recv,tag,t_device`` for every ``#Q`` reply.
+* ``events.csv``: ``t_host,t_device,kind,actuator,microsteps,repaired`` for every device
+  event (``#W``: kind ``lost_steps``).
 * ``meta.json``: what the session was (port, trial, mode, start time, outcome).
 
 Every row is flushed to the operating system at once, so a crash or a pulled cable loses nothing
@@ -39,6 +41,8 @@ class Recorder:
         self._open("telemetry", ["t_host", "t_device", "state", "qw", "qx", "qy", "qz", "n0",
                                  "n1", "n2", "fifo"])
         self._open("clock", ["t_host_send", "t_host_recv", "tag", "t_device"])
+        self._open("events", ["t_host", "t_device", "kind", "actuator", "microsteps",
+                              "repaired"])
         self.meta = dict(meta or {})
         self.write_meta()
 
@@ -65,6 +69,10 @@ class Recorder:
 
     def clock(self, t_send: float, t_recv: float, tag: int, t_device: float) -> None:
         self._row("clock", [f"{t_send:.6f}", f"{t_recv:.6f}", tag, f"{t_device:.6f}"])
+
+    def lost_steps(self, t_host: float, reply) -> None:
+        self._row("events", [f"{t_host:.6f}", f"{reply.t_device_us * 1e-6:.6f}", "lost_steps",
+                             reply.actuator, reply.microsteps, int(reply.repaired)])
 
     def write_meta(self, **updates) -> None:
         self.meta.update(updates)

@@ -17,6 +17,7 @@ time is the reference.
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +29,8 @@ from spmctl.errors import SpmError
 from spmctl.host.link import Link, LinkLost
 from spmctl.host.recorder import Recorder
 from spmctl.trajectory import Trajectory
+
+_log = logging.getLogger("spmctl.host")
 
 __all__ = ["SessionSettings", "SessionResult", "SessionError", "run_session", "Session",
            "fit_clock_rate"]
@@ -98,6 +101,7 @@ class SessionResult:
     clock_rate: float | None = None
     message: str = ""
     t_stream_start: float | None = None
+    lost_steps: list[dict] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return {"outcome": self.outcome, "run_dir": str(self.run_dir),
@@ -105,7 +109,7 @@ class SessionResult:
                 "xoff_count": self.xoff_count, "xon_count": self.xon_count,
                 "max_fifo_bytes": self.max_fifo_bytes, "errors": self.errors,
                 "clock_rate": self.clock_rate, "message": self.message,
-                "t_stream_start": self.t_stream_start}
+                "t_stream_start": self.t_stream_start, "lost_steps": self.lost_steps}
 
 
 def fit_clock_rate(t_send, t_recv, t_device) -> float | None:
@@ -190,6 +194,17 @@ class Session:
             if sent is not None:
                 self.rec.clock(sent, now, reply.tag, reply.t_device_us * 1e-6)
                 self._clock_rows.append((sent, now, reply.t_device_us * 1e-6))
+        elif isinstance(reply, P.LostSteps):
+            self.rec.lost_steps(now, reply)
+            self.result.lost_steps.append({"t_device_s": reply.t_device_us * 1e-6,
+                                           "actuator": reply.actuator,
+                                           "microsteps": reply.microsteps,
+                                           "repaired": reply.repaired})
+            _log.warning("device reports %d lost microsteps on actuator %d at t_device = "
+                         "%.3f s: %s", reply.microsteps, reply.actuator,
+                         reply.t_device_us * 1e-6,
+                         "count offset corrected" if reply.repaired else
+                         "NOT repaired (not observable); the pose from the counts is off")
         elif isinstance(reply, P.ErrorReply):
             text = P.format_reply(reply)
             self.result.errors.append(text)

@@ -91,7 +91,7 @@ class Emulator:
         t0 = self.twin.true_time_s()
         self.trajectory_start = t0
         for f in self.faults:
-            self.twin.inject_fault(t0 + f.t_s, f.actuator, f.microsteps, f.kind)
+            self.twin.inject_fault(t0 + f.t_s, f.actuator, f.microsteps, f.kind, f.duration_s)
 
     def run_ticks(self, n: int) -> None:
         """Run exactly ``n`` firmware ticks."""

@@ -16,6 +16,7 @@ A fault file (TOML) has a table per kind; every key is optional except as noted:
     actuators = [0, 1, 2]    # which actuators may lose steps
     margin_s = 3.0           # no random fault closer than this to the trajectory's ends (s)
     sign = "either"          # "either", "lag" (negative) or "lead" (positive)
+    duration_s = 0.02        # each loss spread over this long (the pulses it missed)
     at = [[4.5, 1, -20]]     # given faults: [t_s after the trajectory starts, actuator, microsteps]
 
     [knock]
@@ -24,9 +25,12 @@ A fault file (TOML) has a table per kind; every key is optional except as noted:
     seed = 7
     actuators = [0, 1, 2]
     margin_s = 3.0
+    duration_s = 0.005       # the slip's own time (rotor dynamics)
     at = [[6.0, 2, -1]]      # [t_s, actuator, signed cycles]
 
 Times are seconds after the trajectory starts (the first tick of the open or closed loop).
+A loss of tens of microsteps at once would turn the platform faster than the gyro's range
+(±500 dps): spread over ``duration_s`` it stays within it, as missed pulses at the step rate do.
 """
 
 from __future__ import annotations
@@ -49,16 +53,17 @@ _KINDS = ("step_loss", "knock")
 @dataclass(frozen=True)
 class Fault:
     """One fault: t_s after the trajectory starts (s), actuator 0|1|2, microsteps (signed,
-    rotor minus count), kind "loss" or "knock"."""
+    rotor minus count), kind "loss" or "knock", duration_s: over how long (s)."""
 
     t_s: float
     actuator: int
     microsteps: int
     kind: str = "loss"
+    duration_s: float = 0.0
 
     def to_dict(self) -> dict:
         return {"t_s": self.t_s, "actuator": self.actuator, "microsteps": self.microsteps,
-                "kind": self.kind}
+                "kind": self.kind, "duration_s": self.duration_s}
 
 
 @dataclass(frozen=True)
@@ -72,6 +77,7 @@ class FaultKind:
     margin_s: float = 3.0
     sign: str = "either"
     at: tuple[tuple[float, int, int], ...] = ()
+    duration_s: float = 0.02
 
 
 @dataclass(frozen=True)
@@ -79,7 +85,7 @@ class FaultSpec:
     """A fault file: ``step_loss`` and ``knock`` tables, and the stepper's slip size."""
 
     step_loss: FaultKind = FaultKind()
-    knock: FaultKind = FaultKind(size=(1, 1))
+    knock: FaultKind = FaultKind(size=(1, 1), duration_s=0.005)
     slip_microsteps: int = 16
 
     def draw(self, duration_s: float, key: str, device_seed: int = 0) -> list[Fault]:
@@ -89,7 +95,7 @@ class FaultSpec:
         for name, kind, unit, label in (("step_loss", self.step_loss, 1, "loss"),
                                         ("knock", self.knock, self.slip_microsteps, "knock")):
             for t, a, n in kind.at:
-                out.append(Fault(float(t), int(a), int(n) * unit, label))
+                out.append(Fault(float(t), int(a), int(n) * unit, label, kind.duration_s))
             if kind.per_session:
                 rng = np.random.default_rng([kind.seed, device_seed,
                                              zlib.crc32(f"{name}/{key}".encode())])
@@ -101,7 +107,7 @@ class FaultSpec:
                     a = int(rng.choice(kind.actuators))
                     n = int(rng.integers(kind.size[0], kind.size[1] + 1))
                     sgn = {"lag": -1, "lead": 1}.get(kind.sign) or int(rng.choice([-1, 1]))
-                    out.append(Fault(round(t, 3), a, sgn * n * unit, label))
+                    out.append(Fault(round(t, 3), a, sgn * n * unit, label, kind.duration_s))
         return sorted(out, key=lambda f: f.t_s)
 
 
@@ -120,7 +126,8 @@ def _kind(table, name: str) -> FaultKind:
     if not isinstance(table, dict):
         raise ConfigError(f"[{name}] must be a table")
     size_key = "microsteps" if name == "step_loss" else "cycles"
-    known = {"per_session", size_key, "seed", "actuators", "margin_s", "sign", "at"}
+    known = {"per_session", size_key, "seed", "actuators", "margin_s", "sign", "at",
+             "duration_s"}
     unknown = sorted(set(table) - known)
     if unknown:
         raise ConfigError(f"unknown key(s) {unknown} in [{name}]; known: {sorted(known)}")
@@ -141,6 +148,10 @@ def _kind(table, name: str) -> FaultKind:
     if not isinstance(margin, (int, float)) or isinstance(margin, bool) or \
             not math.isfinite(margin) or margin < 0:
         raise ConfigError(f"[{name}] margin_s must be a number >= 0 (s), got {margin!r}")
+    dur = table.get("duration_s", 0.02 if name == "step_loss" else 0.005)
+    if not isinstance(dur, (int, float)) or isinstance(dur, bool) or \
+            not math.isfinite(dur) or not 0 <= dur <= 1.0:
+        raise ConfigError(f"[{name}] duration_s must be a number in [0, 1] (s), got {dur!r}")
     sign = table.get("sign", "either")
     if sign not in ("either", "lag", "lead"):
         raise ConfigError(f"[{name}] sign must be 'either', 'lag' or 'lead', got {sign!r}")
@@ -154,7 +165,7 @@ def _kind(table, name: str) -> FaultKind:
                               f"non-zero whole {size_key}], got {item!r}")
         at.append((float(item[0]), int(item[1]), int(item[2])))
     return FaultKind(per, size, seed, tuple(int(a) for a in acts), float(margin), sign,
-                     tuple(at))
+                     tuple(at), float(dur))
 
 
 def faults_from_dict(d: dict, slip_microsteps: int = 16) -> FaultSpec:

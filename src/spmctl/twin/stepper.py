@@ -119,20 +119,31 @@ class StepperBank:
         self.slip_total = np.zeros(3)     # microsteps
         self.enabled = False
         self.events: list[StepEvent] = []
-        self.faults: list[tuple[float, int, int, str]] = []
-        self._done_faults: list[tuple[float, int, int, str]] = []
+        self.faults: list[tuple] = []  # (t_device, motor, microsteps, kind, event size)
+        self._done_faults: list[tuple] = []
 
-    def inject(self, t_device: float, motor: int, microsteps: int, kind: str = "loss") -> None:
-        """Schedule a fault: at MCU time ``t_device`` (s) the rotor of ``motor`` (0, 1, 2) moves
-        by ``microsteps`` (signed) against its count. ``kind`` "loss" (the driver missed step
-        pulses: any whole number) or "knock" (a torque impulse slipped the rotor by whole
-        electrical cycles). It takes effect in the chunk that contains ``t_device`` (or the next
-        one, if that time has passed), and is listed in ``events`` like a slip."""
+    def inject(self, t_device: float, motor: int, microsteps: int, kind: str = "loss",
+               duration_s: float = 0.0) -> None:
+        """Schedule a fault: from MCU time ``t_device`` (s) the rotor of ``motor`` (0, 1, 2)
+        moves by ``microsteps`` (signed) against its count, one microstep at a time spread
+        evenly over ``duration_s`` (device s; 0 = at once). ``kind`` "loss" (the driver missed
+        step pulses) or "knock" (a torque impulse slipped the rotor by whole electrical
+        cycles). Each part takes effect in the chunk that contains its time (or the next one,
+        if that time has passed); the fault is listed once in ``events``."""
         if motor not in (0, 1, 2):
             raise ValueError(f"motor must be 0, 1 or 2, got {motor!r}")
         if kind not in ("loss", "knock"):
             raise ValueError(f"kind must be 'loss' or 'knock', got {kind!r}")
-        self.faults.append((float(t_device), int(motor), int(microsteps), kind))
+        n = int(microsteps)
+        if n == 0:
+            return
+        if not (math.isfinite(duration_s) and duration_s >= 0):
+            raise ValueError(f"duration_s must be >= 0, got {duration_s!r}")
+        parts = abs(n) if duration_s > 0 else 1
+        for j in range(parts):
+            amount = float(np.sign(n)) if parts > 1 else float(n)
+            t = float(t_device) + duration_s * (j + 0.5) / parts if parts > 1 else t_device
+            self.faults.append((float(t), int(motor), amount, kind, n if j == 0 else 0))
 
     # ------------------------------------------------------------------ helpers
     def rotor_now(self) -> np.ndarray:
@@ -269,14 +280,17 @@ class StepperBank:
         amount = list(-np.sign(dv_all[over]) * n_cyc * st.slip_microsteps)
         mo = list(mo_all[over])
         kinds = ["slip"] * len(te)
-        # injected faults (``inject``) due in this chunk
+        # injected faults (``inject``) due in this chunk, listed once (at their first part)
         due = [f for f in self.faults if f[0] < d_end and f not in self._done_faults]
         for f in due:
             self._done_faults.append(f)
+            if f[4]:
+                self.events.append(StepEvent(f[3], float(max(f[0], d0)), f[1], float(f[4]),
+                                             0.0))
             te.append(max(f[0], d0))
             mo.append(f[1])
             amount.append(float(f[2]))
-            kinds.append(f[3])
+            kinds.append("")
         te, amount, mo = np.asarray(te, float), np.asarray(amount, float), np.asarray(mo, int)
         for mtr in range(3):
             sel = mo == mtr
@@ -286,7 +300,8 @@ class StepperBank:
                 slip_v[mtr] = slip0[mtr] + np.cumsum(amount[sel][order])
                 for tt, aa, kk in zip(te[sel][order], amount[sel][order],
                                       np.asarray(kinds, dtype=object)[sel][order]):
-                    self.events.append(StepEvent(kk, float(tt), mtr, float(aa), 0.0))
+                    if kk:
+                        self.events.append(StepEvent(kk, float(tt), mtr, float(aa), 0.0))
                 self.slip_total[mtr] = slip_v[mtr][-1]
 
         motion = Motion(starts, phase0, rate, hold, slip_t, slip_v, slip0)

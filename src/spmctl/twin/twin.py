@@ -211,13 +211,14 @@ class DigitalTwin(HardwareInterface):
         return out
 
     def inject_fault(self, t_true_s: float, motor: int, microsteps: int,
-                     kind: str = "loss") -> None:
-        """Lab side: at lab time ``t_true_s`` the rotor of ``motor`` moves by ``microsteps``
-        (signed, rotor minus count) without the count changing: a "loss" (the driver missed
-        step pulses) or a "knock" (a torque impulse slipped it by whole electrical cycles).
-        The platform moves with the rotor; the event is listed in the recording."""
+                     kind: str = "loss", duration_s: float = 0.0) -> None:
+        """Lab side: from lab time ``t_true_s``, over ``duration_s`` (s), the rotor of
+        ``motor`` moves by ``microsteps`` (signed, rotor minus count) without the count
+        changing: a "loss" (the driver missed step pulses) or a "knock" (a torque impulse
+        slipped it by whole electrical cycles). The platform moves with the rotor; the event
+        is listed in the recording."""
         self.steppers.inject(float(self.clock.device_from_true(t_true_s)), motor, microsteps,
-                             kind)
+                             kind, duration_s)
 
     # ------------------------------------------------------------------ time
     def advance(self, dt_true_s: float) -> None:

@@ -1,0 +1,59 @@
+"""Full-pose fusion in the MEKF: innovations, gating, convergence to the measured pose."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from spmctl.estimation import Mekf
+
+G = 9.80665
+
+
+def _still(rot: Rotation):
+    return np.zeros(3), rot.inv().apply([0.0, 0.0, G])
+
+
+def test_pose_pulls_yaw_and_innovation_is_the_rotation_vector():
+    truth = Rotation.from_euler("ZYX", [0.4, 0.05, -0.03])
+    est = Mekf(record=True)
+    est.reset(Rotation.from_euler("ZYX", [0.3, 0.05, -0.03]))
+    t = 0.0
+    first = None
+    for k in range(400):
+        t += 0.005
+        gyro, acc = _still(truth)
+        est.update(t, gyro, acc)
+        if k % 4 == 3:
+            est.fuse_pose(truth)
+            if first is None:
+                first = est.last
+    # the first innovation is log(R^T R_pose): 0.1 rad about the base z axis, in the body frame
+    expected = (Rotation.from_euler("ZYX", [0.3, 0.05, -0.03]).inv() * truth).as_rotvec()
+    np.testing.assert_allclose(first.pose_innovation, expected, atol=2e-3)
+    assert first.pose_status == "accepted"
+    assert (est.rotation.inv() * truth).magnitude() < 2e-3
+    h = est.history_arrays()
+    assert h["pose_innovation"].shape == (400, 3)
+    assert np.isnan(h["pose_innovation"][0]).all() and not h["pose_rejected"].any()
+
+
+def test_pose_gate_rejects_an_outlier_then_recovers():
+    truth = Rotation.identity()
+    est = Mekf(pose_chi2_gate=16.0, gate_recovery_s=0.5)
+    est.reset(truth)
+    t = 0.0
+    for _ in range(50):
+        t += 0.005
+        est.update(t, *_still(truth))
+        est.fuse_pose(truth)
+    jumped = Rotation.from_rotvec([0.0, 0.0, 0.05])  # 50 mrad: far outside 5 mrad noise
+    statuses = []
+    for _ in range(200):
+        t += 0.005
+        est.update(t, *_still(truth))
+        est.fuse_pose(jumped)
+        statuses.append(est.last.pose_status)
+    assert statuses[0] == "chi2-gate"
+    assert "accepted" in statuses  # the recovery bypass lets the filter follow at last
+    assert (statuses.index("accepted") + 1) * 0.005 >= 0.5 - 1e-9

@@ -1,0 +1,60 @@
+"""`spmctl run --faults`: a lost step injected into a session is found, reported, repaired.
+
+One short suite on the ideal twin (our firmware, nominal model = the build): the same trial
+with one given loss and without. The full acceptance (thesis hardware, calibrated firmware,
+8 trials x 3 seeds) is ``benchmarks/lost_steps_twin.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pandas as pd
+
+from spmctl.analysis.suite_report import suite_json
+from spmctl.experiments import SuiteSettings, run_suite
+from spmctl.twin.faults import faults_from_dict
+
+
+def test_loss_found_repaired_and_reported(tmp_path):
+    spec = faults_from_dict({"step_loss": {"at": [[6.0, 1, -30]]}})
+    common = dict(trials=("YS",), modes=("external-closed",), preset="ideal",
+                  firmwares=("spmctl",), workers=1)
+    (faulted,) = run_suite(SuiteSettings(out=tmp_path / "f", faults=spec, **common))
+    (clean,) = run_suite(SuiteSettings(out=tmp_path / "c", **common))
+    f = faulted.faults
+    assert f["injected"] == [{"t_s": 6.0, "actuator": 1, "microsteps": -30}]
+    assert len(f["detected"]) == 1 and f["repaired"] == [True]
+    det = f["detected"][0]
+    assert det["actuator"] == 1 and 0.0 <= det["t_s"] - 6.0 <= 0.5
+    assert abs(det["microsteps"] + 30) <= 2
+    assert clean.faults["detected"] == []
+    # repaired: the platform jumped with the rotor and the loop brings it back; 4 s later it
+    # tracks as without the fault (within the 1-2 microsteps the estimate may be off)
+    sf, sc = faulted.series["external-closed"], clean.series["external-closed"]
+    late_f = sf.geodesic[sf.t > 10.0].max()
+    late_c = sc.geodesic[sc.t > 10.0].max()
+    assert late_f <= late_c + 0.003
+    assert faulted.errors["external-closed"]["geodesic"]["p95"] <= 0.01
+    # the host recorded the report; the device's view and the JSON schema
+    ev = pd.read_csv(faulted.folder / "events.csv")
+    assert list(ev.kind) == ["lost_steps"] and int(ev.actuator.iloc[0]) == 1
+    dev = json.loads((faulted.folder / "device" / "lost_steps.json").read_text())
+    assert dev[0]["repaired"] and dev[0]["actuator"] == 1
+    js = suite_json([faulted], ("external-closed",))
+    entry = js["spmctl"]["external-closed"]["YS"]
+    assert "error_rad" in entry and entry["faults"]["detected"] == f["detected"]
+
+
+def test_bad_fault_file_is_one_error(tmp_path):
+    bad = tmp_path / "f.toml"
+    bad.write_text("[step_loss]\nmicrosteps = 'many'\n")
+    res = subprocess.run([sys.executable, "-m", "spmctl", "run", "--faults", str(bad),
+                          "--out", str(tmp_path / "o")], capture_output=True, text=True,
+                         timeout=120)
+    text = " ".join(res.stderr.replace("│", " ").split())
+    assert res.returncode == 2
+    assert "microsteps must be [low, high]" in text and "Traceback" not in text
+    assert not (tmp_path / "o").exists()

@@ -511,19 +511,23 @@ class Firmware:
         watch); beside it the filter fuses gyro, accelerometer and that pose at every IMU
         sample, its innovations logged. False when the model has no pose."""
         imu = self.hw.read_imu()
+        repaired = len(self.lost_step_events)
         self._watch_steps(imu, t_now)
         theta = self.actuator_angles()
         try:
             if len(imu):
                 self._last_imu = (imu.gyro[-1], imu.accel[-1])
+                det = self.detector
+                pose = det.last_pose if det is not None and det.last_pose is not None and \
+                    repaired == len(self.lost_step_events) else None
                 self._fuse(imu, theta - self.speeds * self.step_angle * (
-                    t_now - float(imu.t_device[-1])))
+                    t_now - float(imu.t_device[-1])), pose)
             self.estimate = self.calibration.model(theta, guess=self.estimate)
         except (KinematicsError, ValueError):
             return False
         return True
 
-    def _fuse(self, imu, theta_last: np.ndarray) -> None:
+    def _fuse(self, imu, theta_last: np.ndarray, pose: Rotation | None) -> None:
         est = self.estimator
         if not hasattr(est, "fuse_pose"):
             return
@@ -536,7 +540,8 @@ class Firmware:
             est.update(t, imu.gyro[k], imu.accel[k])
             self._last_t = t
             if k == n - 1:
-                est.fuse_pose(self.calibration.model(theta_last, guess=self.estimate))
+                est.fuse_pose(pose if pose is not None else
+                              self.calibration.model(theta_last, guess=self.estimate))
             st = est.last
             pose = tuple(st.pose_innovation) if st.pose_status != "absent" else nan3
             self.estimation_log.append((t, *st.accel_innovation, st.accel_status, *pose,

@@ -37,7 +37,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.errors import ConfigError
-from spmctl.estimation.base import build_settings, expmap
+from spmctl.estimation.base import build_settings, expmap, logmap
 
 __all__ = ["LostStepSettings", "LostStepEvent", "LostStepDetector"]
 
@@ -108,14 +108,6 @@ class LostStepEvent:
                 "misfit": self.misfit, "repaired": self.repaired, "reason": self.reason}
 
 
-def _log_matrix(m: np.ndarray) -> np.ndarray:
-    """Rotation vector (3,) of a rotation matrix (angles well below pi here)."""
-    c = max(-1.0, min(1.0, 0.5 * (m[0, 0] + m[1, 1] + m[2, 2] - 1.0)))
-    a = math.acos(c)
-    v = 0.5 * np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
-    return v if a < 1e-6 else v * (a / math.sin(a))
-
-
 class LostStepDetector:
     """Detects, attributes and sizes lost steps from gyro samples and the kinematic pose.
 
@@ -143,6 +135,9 @@ class LostStepDetector:
         self._t_last: float | None = None
         self._theta_prev: np.ndarray | None = None
         self._pose_prev: Rotation | None = None
+        self._pm_prev: np.ndarray | None = None
+        self.last_pose: Rotation | None = None
+        """The kinematic pose of the latest ``update``'s angles (a caller may reuse it)."""
         self._window: deque = deque()   # (t, d (3,) microsteps, saturated)
         self._pending: deque = deque()  # (t, kappa, gamma) not yet in the map fit
         self._s_kg = np.zeros((3, 3))
@@ -185,11 +180,14 @@ class LostStepDetector:
         t_now = float(t[-1])
         dt_tick = t_now - self._t_last
         pose = self._pose(theta, self._pose_prev)
-        kappa = (self._pose_prev.inv() * pose).as_rotvec()
-        gamma = _log_matrix(g)
+        pm = pose.as_matrix()
+        kappa = logmap(self._pm_prev.T @ pm)
+        gamma = logmap(g)
         r = kappa - self.gyro_map @ gamma
-        d = -(self._jacobian(pose) @ pose.apply(r)) / self.step_rad
-        self._t_last, self._theta_prev, self._pose_prev = t_now, theta.copy(), pose
+        d = -(self._jacobian(pose) @ (pm @ r)) / self.step_rad
+        self._t_last, self._theta_prev, self._pose_prev, self._pm_prev = (
+            t_now, theta.copy(), pose, pm)
+        self.last_pose = pose
         # the map learns from ticks once they leave the window untouched
         self._pending.append((t_now, kappa, gamma))
         lam = math.exp(-max(dt_tick, 0.0) / s.map_tau_s)
@@ -219,7 +217,8 @@ class LostStepDetector:
     def _init(self, t: float, theta: np.ndarray) -> None:
         self._t_last = float(t)
         self._theta_prev = theta.copy()
-        self._pose_prev = self._pose(theta, None)
+        self._pose_prev = self.last_pose = self._pose(theta, None)
+        self._pm_prev = self._pose_prev.as_matrix()
 
     def _conclude(self, t_now: float, total: np.ndarray, saturated: bool) -> LostStepEvent:
         s = self.settings
@@ -248,5 +247,6 @@ class LostStepDetector:
             # the caller's angles move by the correction from the next call on
             self._theta_prev = self._theta_prev.copy()
             self._theta_prev[i] += n * self.step_rad
-            self._pose_prev = self._pose(self._theta_prev, self._pose_prev)
+            self._pose_prev = self.last_pose = self._pose(self._theta_prev, self._pose_prev)
+            self._pm_prev = self._pose_prev.as_matrix()
         return ev

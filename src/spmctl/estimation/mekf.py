@@ -35,7 +35,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.errors import ConfigError
-from spmctl.estimation.base import STANDARD_GRAVITY, Estimator, skew, tilt_rotation
+from spmctl.estimation.base import (STANDARD_GRAVITY, Estimator, logmap,
+                                    quat_xyzw_from_matrix, skew, tilt_rotation)
 
 __all__ = ["MekfSettings", "MekfStep", "Mekf"]
 
@@ -247,8 +248,7 @@ class Mekf(Estimator):
         if not isinstance(rotation, Rotation) or not rotation.single:
             raise ValueError("fuse_pose needs a single Rotation")
         s = self.settings
-        m = self._r.T @ rotation.as_matrix()
-        nu = Rotation.from_matrix(m).as_rotvec()
+        nu = logmap(self._r.T @ rotation.as_matrix())
         p = self._p
         sm = p[:3, :3].copy()
         sm[np.diag_indices(3)] += s.pose_noise ** 2
@@ -274,7 +274,7 @@ class Mekf(Estimator):
             self.last = step
             if self.record and self.history:
                 self.history[-1] = step
-        return Rotation.from_matrix(self._r)
+        return Rotation.from_quat(quat_xyzw_from_matrix(self._r))
 
     # ------------------------------------------------------------------ internals
     def _reset(self, rotation: Rotation | None) -> None:

@@ -21,8 +21,17 @@ from scipy.spatial.transform import Rotation
 __all__ = ["BroadTrial", "load_trial", "find_trials", "inclination_error", "heading_error",
            "check_frames", "evaluate_trial", "DEFAULT_DIR"]
 
-DEFAULT_DIR = Path(__file__).resolve().parents[4] / "shared" / "data" / "broad"
-"""Where the BROAD trials live relative to the project root (../shared/data/broad)."""
+def _default_dir() -> Path:
+    here = Path(__file__).resolve()
+    for parent in here.parents[3:]:  # the checkout's parent, then further up (worktrees)
+        cand = parent / "shared" / "data" / "broad"
+        if cand.is_dir():
+            return cand
+    return here.parents[4] / "shared" / "data" / "broad"
+
+
+DEFAULT_DIR = _default_dir()
+"""Where the BROAD trials live: ``shared/data/broad`` beside the checkout (or further up)."""
 
 
 @dataclass(frozen=True)

@@ -62,7 +62,11 @@ class MekfSettings:
     accel_adaptive: weight (unitless) of the dynamic-acceleration power in the measurement
         variance: var = accel_noise^2 + accel_adaptive * D, with D the innovation power
         |f_c - g R^T e_z|^2 / 3 (m^2/s^4) low-passed over accel_adaptive_tau_s; 0 = fixed noise.
-    accel_adaptive_tau_s: time constant (s) of that low-pass.
+    accel_adaptive_tau_s: time constant (s) of that low-pass (and of the next one).
+    accel_norm_weight: weight (unitless) of the raw specific force's magnitude error in the
+        variance: var += accel_norm_weight * M, M = (|f_c| - g)^2 (m^2/s^4) low-passed over
+        accel_adaptive_tau_s, taken *before* the pre-filter: linear acceleration shows in it
+        even where the pre-filtered innovation is small; 0 = off.
     accel_prefilter_hz: cut-off (Hz) of a second-order Butterworth low-pass applied to the
         specific force in a gyro-integrated (strapdown) frame before the update; gravity is
         constant in that frame, dynamic acceleration is attenuated at 40 dB per decade (the
@@ -102,6 +106,7 @@ class MekfSettings:
     accel_noise: float = 0.3
     accel_adaptive: float = 1.0
     accel_adaptive_tau_s: float = 0.5
+    accel_norm_weight: float = 0.0
     accel_prefilter_hz: float = 0.1
     accel_norm_gate: float = math.inf
     accel_chi2_gate: float = math.inf
@@ -135,7 +140,8 @@ class MekfSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v >= 0) or math.isnan(v):
                 raise ConfigError(f"MekfSettings.{name} must be a number >= 0, got {v!r}")
-        for name in ("accel_prefilter_hz", "gyro_rate_noise", "gyro_bias_walk", "accel_adaptive", "gate_recovery_s"):
+        for name in ("accel_prefilter_hz", "gyro_rate_noise", "gyro_bias_walk", "accel_adaptive", "gate_recovery_s",
+                     "accel_norm_weight"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v >= 0 and math.isfinite(v)):
                 raise ConfigError(f"MekfSettings.{name} must be a finite number >= 0, got {v!r}")
@@ -293,6 +299,7 @@ class Mekf(Estimator):
         self._t_still = None
         self._t_pose = None
         self._dyn = 0.0
+        self._mag = 0.0
         self._rs = np.eye(3)  # strapdown frame of the pre-filter
         self._z1 = None
         self._z2 = None
@@ -436,6 +443,11 @@ class Mekf(Estimator):
                           az - (hx * ay - hy * ax))
         self._gyro_prev = gyro
         self._omega_prev = omega
+        lam = min(1.0, dt / s.accel_adaptive_tau_s)
+        if s.accel_norm_weight:
+            # linear acceleration shows in the raw magnitude before the pre-filter hides it
+            dm = math.sqrt(ax * ax + ay * ay + az * az) - g
+            self._mag += lam * (dm * dm - self._mag)
         fc = np.array([ax, ay, az])
         if s.accel_prefilter_hz > 0.0:
             fc = self._prefilter(fc, phi, dt)
@@ -444,9 +456,8 @@ class Mekf(Estimator):
         a_innov = fc - g * r[2, :]
         i0, i1, i2 = float(a_innov[0]), float(a_innov[1]), float(a_innov[2])
         # dynamic-acceleration power (m^2/s^4 per axis), low-passed over accel_adaptive_tau_s
-        lam = min(1.0, dt / s.accel_adaptive_tau_s)
         self._dyn += lam * ((i0 * i0 + i1 * i1 + i2 * i2) / 3.0 - self._dyn)
-        var = s.accel_noise ** 2 + s.accel_adaptive * self._dyn
+        var = s.accel_noise ** 2 + s.accel_adaptive * self._dyn + s.accel_norm_weight * self._mag
         sigma = math.sqrt(var)
         a_nis = math.nan
         fn = float(np.sqrt(fc @ fc))

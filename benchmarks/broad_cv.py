@@ -1,0 +1,104 @@
+"""BROAD: the MEKF's settings chosen on some trials, reported on the others (6-D, no yaw).
+
+A measurement script (not a benchmark module). The split is fixed by the recordings' own
+labels: BROAD recorded each motion type in sessions "A" and "B"; the settings are chosen on
+the A trials (01, 04, 08, 10, 26) and reported on the B trials (02, 14, 16, 18, 25), which
+played no part in the choice. Criterion on the tuning trials: the smallest worst-case ratio
+ours / VQF (inclination RMSE over the motion phases), rounded to 1 %, ties broken by the mean
+inclination RMSE; VQF runs with
+the vqf package's default settings on the same samples.
+
+    .venv/bin/python benchmarks/broad_cv.py [--data ../shared/data/broad] [--json]
+        [--candidates FILE.json]   # {name: {MekfSettings field: value}}; default: below
+
+Prints one table per set; exit status 0 when ours <= VQF on every held-out trial and the
+held-out mean is below VQF's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from spmctl.estimation import estimate
+from spmctl.estimation.broad import DEFAULT_DIR, find_trials, inclination_error, load_trial
+
+TUNE = ("01", "04", "08", "10", "26")
+HELD_OUT = ("02", "14", "16", "18", "25")
+_OLD = {"gyro_noise": 1e-3, "gyro_rate_noise": 0.0}
+CANDIDATES = {
+    "previous defaults": dict(_OLD),
+    "gyro_noise 2e-3": {"gyro_noise": 2e-3, "gyro_rate_noise": 0.0},
+    "rate noise 3e-3": {**_OLD, "gyro_rate_noise": 3e-3},
+    "rate noise 1e-2": {**_OLD, "gyro_rate_noise": 1e-2},
+    "rate noise 3e-2": {**_OLD, "gyro_rate_noise": 3e-2},
+    "pre-filter 0.15 Hz": {**_OLD, "accel_prefilter_hz": 0.15},
+    "pre-filter 0.3 Hz": {**_OLD, "accel_prefilter_hz": 0.3},
+    "2e-3 + rate 1e-3": {"gyro_noise": 2e-3, "gyro_rate_noise": 1e-3},
+    "2e-3 + rate 1e-3, bias prior": {"gyro_noise": 2e-3, "gyro_rate_noise": 1e-3,
+                                     "gyro_bias_walk": 1e-5, "initial_bias_std": 0.0087},
+    "1.5e-3 + rate 1e-3": {"gyro_noise": 1.5e-3, "gyro_rate_noise": 1e-3},
+    "2e-3 + rate 5e-4": {"gyro_noise": 2e-3, "gyro_rate_noise": 5e-4},
+    "2e-3 + rate 2e-3": {"gyro_noise": 2e-3, "gyro_rate_noise": 2e-3},
+    "2e-3 + rate 1e-3, pre-filter 0.15 Hz": {"gyro_noise": 2e-3, "gyro_rate_noise": 1e-3,
+                                             "accel_prefilter_hz": 0.15},
+}
+"""Every setting that was scored on the tuning trials (each names its gyro noise terms, so the
+list does not depend on the current defaults)."""
+
+
+def rmse_deg(trial, method: str, **settings) -> float:
+    mask = trial.movement & trial.valid
+    est = estimate(trial.t, trial.gyro, trial.accel, None, method=method, **settings)
+    inc = inclination_error(trial.ref[mask], est[mask])
+    return float(np.degrees(np.sqrt(np.mean(inc ** 2))))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, default=DEFAULT_DIR)
+    ap.add_argument("--candidates", type=Path, default=None)
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args(argv)
+    cands = json.loads(a.candidates.read_text()) if a.candidates else CANDIDATES
+    paths = {p.stem[:2]: p for p in find_trials(a.data)}
+    missing = [k for k in TUNE + HELD_OUT if k not in paths]
+    if missing:
+        print(f"BROAD trials {missing} not found in {a.data}", file=sys.stderr)
+        return 2
+    trials = {k: load_trial(paths[k]) for k in TUNE + HELD_OUT}
+    vqf = {k: rmse_deg(trials[k], "vqf") for k in trials}
+    tune = {}
+    for name, s in cands.items():
+        tune[name] = {k: rmse_deg(trials[k], "mekf", **s) for k in TUNE}
+        worst = max(tune[name][k] / vqf[k] for k in TUNE)
+        print(f"tune  {name:28s} worst ratio {worst:.3f} mean "
+              f"{np.mean(list(tune[name].values())):.4f}", file=sys.stderr, flush=True)
+    # worst ratios within 1 % count as equal (run-to-run and trial noise), then the mean
+    best = min(cands, key=lambda n: (round(max(tune[n][k] / vqf[k] for k in TUNE), 2),
+                                     np.mean(list(tune[n].values()))))
+    held = {k: rmse_deg(trials[k], "mekf", **cands[best]) for k in HELD_OUT}
+    ok = all(held[k] <= vqf[k] for k in HELD_OUT) and \
+        np.mean(list(held.values())) < np.mean([vqf[k] for k in HELD_OUT])
+    out = {"chosen": best, "settings": cands[best], "tune": tune, "held_out": held,
+           "vqf": vqf, "ok": bool(ok)}
+    if a.json:
+        print(json.dumps(out, indent=1))
+    else:
+        print(f"chosen on {', '.join(TUNE)}: {best} {cands[best]}")
+        print("| trial | set | mekf (chosen) | vqf |\n|---|---|---|---|")
+        for k in TUNE + HELD_OUT:
+            v = tune[best][k] if k in TUNE else held[k]
+            print(f"| {trials[k].name} | {'tune' if k in TUNE else 'held out'} | {v:.3f}° | "
+                  f"{vqf[k]:.3f}° |")
+        print(f"held-out mean: mekf {np.mean(list(held.values())):.4f}°, vqf "
+              f"{np.mean([vqf[k] for k in HELD_OUT]):.4f}°; ok = {ok}")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

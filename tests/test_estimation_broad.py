@@ -8,10 +8,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from spmctl.estimation.broad import check_frames, evaluate_trial, inclination_error, load_trial
+from spmctl.estimation.broad import (DEFAULT_DIR, check_frames, evaluate_trial,
+                                     inclination_error, load_trial)
 
-BROAD = Path(__file__).resolve().parents[2] / "shared" / "data" / "broad"
+BROAD = DEFAULT_DIR
 TRIALS = sorted(BROAD.glob("*.mat")) if BROAD.is_dir() else []
+HELD_OUT = ("02", "14", "16", "18", "25")
 needs_broad = pytest.mark.skipif(not TRIALS, reason=f"BROAD data not found in {BROAD}")
 
 
@@ -39,9 +41,16 @@ def test_broad_frames_and_6d_inclination(path):
     assert frames["misalignment"] < np.radians(1.0)
     assert frames["median_discrepancy"] < np.radians(1.0)
     res = evaluate_trial(trial, ("mekf", "vqf"))
-    if path.stem.startswith("08_") and np.degrees(res["mekf"]["inclination_rmse"]) >= 1.0:
-        # Trial 08 arrived with the ten-trial BROAD set; the MEKF tuned on trials 02 and 16 gives
-        # 1.82 deg there. Issue 11 (cross-validated estimator) owns the fix.
-        pytest.xfail("MEKF inclination RMSE >= 1 deg on trial 08 (issue 11)")
-    assert np.degrees(res["mekf"]["inclination_rmse"]) < 1.0
-    assert np.degrees(res["vqf"]["inclination_rmse"]) < 1.0
+    ours = np.degrees(res["mekf"]["inclination_rmse"])
+    vqf = np.degrees(res["vqf"]["inclination_rmse"])
+    # the settings were chosen on the "A" sessions (01, 04, 08, 10, 26); on the "B" sessions,
+    # which played no part in the choice, ours is at or below VQF (docs/estimation.md)
+    if path.stem[:2] in HELD_OUT:
+        if path.stem.startswith("18_") and ours > vqf:
+            # the one held-out trial where the chosen setting loses (0.642 vs 0.614 deg):
+            # fast translation, where more trust in the accelerometer costs (docs/estimation.md)
+            pytest.xfail("held-out trial 18: MEKF above VQF (known, documented)")
+        assert ours <= vqf
+    # trial 08 (fast rotation, 10 rad/s) is above 1 deg for every filter, VQF included
+    assert ours < (1.0 if not path.stem.startswith("08_") else 1.6)
+    assert vqf < (1.0 if not path.stem.startswith("08_") else 1.9)

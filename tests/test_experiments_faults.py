@@ -1,7 +1,8 @@
 """`spmctl run --faults`: a lost step injected into a session is found, reported, repaired.
 
-One short suite on the ideal twin (our firmware, nominal model = the build): the same trial
-with one given loss and without. The full acceptance (thesis hardware, calibrated firmware,
+One short suite on the ideal twin (our calibrated firmware; the ideal build *is* the nominal
+geometry, so its calibration is ``Calibration.from_nominal``): the same trial with one given
+loss and without. The full acceptance (thesis hardware, calibrated firmware,
 8 trials x 3 seeds) is ``benchmarks/lost_steps_twin.py``.
 """
 
@@ -15,13 +16,16 @@ import pandas as pd
 
 from spmctl.analysis.suite_report import suite_json
 from spmctl.experiments import SuiteSettings, run_suite
+from spmctl.kinematics.calibration import Calibration
+from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.twin.faults import faults_from_dict
 
 
 def test_loss_found_repaired_and_reported(tmp_path):
     spec = faults_from_dict({"step_loss": {"at": [[6.0, 1, -30]]}})
+    cal = Calibration.from_nominal(CoaxialSPM.device()).save(tmp_path / "cal.json")
     common = dict(trials=("YS",), modes=("external-closed",), preset="ideal",
-                  firmwares=("spmctl",), workers=1)
+                  firmwares=("spmctl+cal",), workers=1, calibration_file=cal)
     (faulted,) = run_suite(SuiteSettings(out=tmp_path / "f", faults=spec, **common))
     (clean,) = run_suite(SuiteSettings(out=tmp_path / "c", **common))
     f = faulted.faults
@@ -44,7 +48,7 @@ def test_loss_found_repaired_and_reported(tmp_path):
     dev = json.loads((faulted.folder / "device" / "lost_steps.json").read_text())
     assert dev[0]["repaired"] and dev[0]["actuator"] == 1
     js = suite_json([faulted], ("external-closed",))
-    entry = js["spmctl"]["external-closed"]["YS"]
+    entry = js["spmctl+cal"]["external-closed"]["YS"]
     assert "error_rad" in entry and entry["faults"]["detected"] == f["detected"]
 
 

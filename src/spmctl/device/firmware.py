@@ -120,6 +120,7 @@ class Firmware:
         self.detector: LostStepDetector | None = None
         """Watches the counts with the gyro once homed (variants with ``lost_steps``)."""
         self.lost_step_events: list = []
+        self._makeup = np.zeros(3)  # microsteps still to step after a repaired loss
         self.estimation_log: list[tuple] = []
         """With a calibration: per IMU sample (t_device, accel innovation (3), accel status,
         pose innovation (3) (NaN except on a tick's last sample), pose NIS, pose status)."""
@@ -214,7 +215,6 @@ class Firmware:
         """Update the attitude estimate; False when the platform left the workspace."""
         imu = self.hw.read_imu()
         t, gyro, accel = imu.t_device, imu.gyro, imu.accel
-        self._watch_steps(imu, t_now)
         theta = self.actuator_angles()
         if self.variant.estimator_dt == "nominal":
             # the seed: one update per tick with the latest sample and the yaw now
@@ -253,6 +253,13 @@ class Firmware:
     def set_rates(self, rates: np.ndarray) -> None:
         """Actuator rates (rad/s) -> step rates, whole vector scaled to the limit."""
         steps = np.asarray(rates, dtype=float) / self.step_angle
+        if self._makeup.any():
+            # a repaired loss: step the rotor back to where the counts say, at up to half the
+            # speed limit on top of the loop's own rates (the loop alone takes ~1 s)
+            cap = 0.5 * self.limits.max_step_rate * TICK_S
+            extra = np.clip(self._makeup, -cap, cap)
+            self._makeup = self._makeup - extra
+            steps = steps + extra / TICK_S
         peak = np.max(np.abs(steps))
         if peak > self.limits.max_step_rate:
             steps *= self.limits.max_step_rate / peak
@@ -285,6 +292,7 @@ class Firmware:
             self.hw.enable_motors()
         elif isinstance(cmd, P.DisableMotors):
             self.halt()
+            self._makeup[:] = 0.0
             self.motors_on = False
             self.hw.disable_motors()
             if self.state == s.HOME:  # homing cannot finish unpowered: give it up
@@ -293,6 +301,7 @@ class Firmware:
         elif isinstance(cmd, P.Home):
             self.halt()
             self.detector = None
+            self._makeup[:] = 0.0
             self.state = s.HOME
             self.homing = _Homing(phase="settle", until=self.hw.mcu_time_s() + HOME_SETTLE_S,
                                   gyro_sum=np.zeros(3))
@@ -470,21 +479,23 @@ class Firmware:
         self.estimate = rot
 
     def _start_watch(self) -> None:
-        """Once homed: the lost-step detector on the model the firmware trusts, and (with a
-        calibration) the fused filter restarted at the calibrated pose."""
-        if self.calibration is not None:
-            cal = self.calibration
-            try:
-                rot = cal.model(self.actuator_angles())
-            except (KinematicsError, ValueError):
-                rot = self.estimate
-            self._reset_estimator_keep(rot)
-            self._last_t = None
-            pose, jac = (lambda th, g: cal.model(th, guess=g)), cal.jacobian
-        else:
-            pose, jac = (lambda th, g: self.spm.fpk(th, guess=g)), self.spm.jacobian
+        """Once homed, with a calibration: the fused filter restarted at the calibrated pose
+        and (variants with ``lost_steps``) the lost-step watch on the calibrated model. The
+        nominal model of a 0.5°-tolerance build is not good enough for the watch: its own
+        increments disagree with the gyro by up to ~19 microsteps around trajectory corners
+        (open-loop YPRT on ``thesis``), which it cannot tell from a loss."""
+        cal = self.calibration
+        if cal is None:
+            return
+        try:
+            rot = cal.model(self.actuator_angles())
+        except (KinematicsError, ValueError):
+            rot = self.estimate
+        self._reset_estimator_keep(rot)
+        self._last_t = None
         if self.variant.lost_steps:
-            self.detector = LostStepDetector(pose, jac, self.step_angle)
+            self.detector = LostStepDetector(lambda th, g: cal.model(th, guess=g),
+                                             cal.jacobian, self.step_angle)
 
     def _watch_steps(self, imu, t_now: float) -> None:
         """Feed the detector; a concluded loss is reported (#W) and, where observable,
@@ -500,9 +511,12 @@ class Firmware:
             return
         if ev is None:
             return
+        if not ev.repaired and ev.misfit > self.detector.settings.max_misfit:
+            return  # no single actuator's loss explains it: not lost steps (kept in .events)
         self.lost_step_events.append(ev)
         if ev.repaired:
             self.count_offset[ev.actuator] -= ev.microsteps
+            self._makeup[ev.actuator] -= ev.microsteps
         self.print(P.LostSteps(max(0, int(round(ev.t * 1e6))), ev.actuator, ev.microsteps,
                                ev.repaired))
 
@@ -543,8 +557,8 @@ class Firmware:
                 est.fuse_pose(pose if pose is not None else
                               self.calibration.model(theta_last, guess=self.estimate))
             st = est.last
-            pose = tuple(st.pose_innovation) if st.pose_status != "absent" else nan3
-            self.estimation_log.append((t, *st.accel_innovation, st.accel_status, *pose,
+            innov = tuple(st.pose_innovation) if st.pose_status != "absent" else nan3
+            self.estimation_log.append((t, *st.accel_innovation, st.accel_status, *innov,
                                         st.pose_nis, st.pose_status))
 
     def _position_step(self) -> None:

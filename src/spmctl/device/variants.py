@@ -40,9 +40,9 @@ class FirmwareVariant:
     lever_arm_body_m: IMU position from the centre of rotation, platform frame (m), for the
         accelerometer's centripetal/tangential compensation (ours); the seed used a fixed
         16 mm and multiplied by g where it should divide (inside its estimator settings).
-    lost_steps: watch the step counts with the gyro (``spmctl.estimation.loststeps``): a loss
-        is reported with a ``#W`` line and repaired in the count offset where observable
-        (ours); the seed trusted its counts.
+    lost_steps: with a calibration, watch the step counts with the gyro
+        (``spmctl.estimation.loststeps``): a loss is reported with a ``#W`` line and repaired
+        in the count offset where observable (ours); the seed trusted its counts.
     """
 
     name: str

@@ -61,9 +61,9 @@ class LostStepSettings:
         at the identity).
     """
 
-    window_s: float = 0.04
+    window_s: float = 0.06
     threshold_microsteps: float = 8.0
-    settle_s: float = 0.02
+    settle_s: float = 0.04
     max_misfit: float = 0.5
     gyro_limit: float = 8.0
     map_tau_s: float = 600.0
@@ -106,6 +106,11 @@ class LostStepEvent:
         return {"t_s": self.t, "t_onset_s": self.t_onset, "actuator": self.actuator,
                 "microsteps": self.microsteps, "estimate": [float(x) for x in self.estimate],
                 "misfit": self.misfit, "repaired": self.repaired, "reason": self.reason}
+
+
+def _single(rot: Rotation) -> Rotation:
+    """A single Rotation from a model that may answer with a stack of one."""
+    return rot if rot.single else rot[0]
 
 
 class LostStepDetector:
@@ -179,12 +184,13 @@ class LostStepDetector:
             t_prev = tk
         t_now = float(t[-1])
         dt_tick = t_now - self._t_last
-        pose = self._pose(theta, self._pose_prev)
+        pose = _single(self._pose(theta, self._pose_prev))
         pm = pose.as_matrix()
         kappa = logmap(self._pm_prev.T @ pm)
         gamma = logmap(g)
         r = kappa - self.gyro_map @ gamma
-        d = -(self._jacobian(pose) @ (pm @ r)) / self.step_rad
+        w = pm @ r  # minus the rotation the counts missed, world frame (rad)
+        d = -(self._jacobian(pose) @ w) / self.step_rad
         self._t_last, self._theta_prev, self._pose_prev, self._pm_prev = (
             t_now, theta.copy(), pose, pm)
         self.last_pose = pose
@@ -195,7 +201,7 @@ class LostStepDetector:
             _, k, gm = self._pending.popleft()
             self._s_kg = lam * self._s_kg + np.outer(k, gm)
             self._s_gg = lam * self._s_gg + np.outer(gm, gm)
-        self._window.append((t_now, d, saturated))
+        self._window.append((t_now, d, saturated, w))
         keep = s.window_s + s.settle_s + 1e-6 if self._onset is not None else s.window_s
         while self._window and self._window[0][0] < t_now - keep:
             self._window.popleft()
@@ -210,14 +216,25 @@ class LostStepDetector:
         if t_now - self._onset < s.settle_s - 1e-9:
             return None
         span = [w for w in self._window if w[0] > self._onset - s.window_s - 1e-9]
-        return self._conclude(t_now, np.sum([w[1] for w in span], axis=0),
-                              any(w[2] for w in span))
+        total = np.sum([w[1] for w in span], axis=0)
+        # the Jacobian at the believed pose is off by the loss itself: once more at the
+        # midpoint between the believed and the corrected angles
+        i = int(np.argmax(np.abs(total)))
+        mid = self._theta_prev.copy()
+        mid[i] += 0.5 * total[i] * self.step_rad
+        try:
+            p_mid = _single(self._pose(mid, self._pose_prev))
+            total = -(self._jacobian(p_mid) @ np.sum([w[3] for w in span], axis=0)) / \
+                self.step_rad
+        except ValueError:  # no pose there (KinematicsError is a ValueError): keep the first
+            pass
+        return self._conclude(t_now, total, any(w[2] for w in span))
 
     # ------------------------------------------------------------------ internals
     def _init(self, t: float, theta: np.ndarray) -> None:
         self._t_last = float(t)
         self._theta_prev = theta.copy()
-        self._pose_prev = self.last_pose = self._pose(theta, None)
+        self._pose_prev = self.last_pose = _single(self._pose(theta, None))
         self._pm_prev = self._pose_prev.as_matrix()
 
     def _conclude(self, t_now: float, total: np.ndarray, saturated: bool) -> LostStepEvent:
@@ -247,6 +264,7 @@ class LostStepDetector:
             # the caller's angles move by the correction from the next call on
             self._theta_prev = self._theta_prev.copy()
             self._theta_prev[i] += n * self.step_rad
-            self._pose_prev = self.last_pose = self._pose(self._theta_prev, self._pose_prev)
+            self._pose_prev = self.last_pose = _single(self._pose(self._theta_prev,
+                                                                  self._pose_prev))
             self._pm_prev = self._pose_prev.as_matrix()
         return ev

@@ -100,8 +100,8 @@ class MekfSettings:
         samples is their mean (trapezoid) and the accelerometer belongs to the timestamp.
     """
 
-    gyro_noise: float = 1e-3
-    gyro_rate_noise: float = 0.0
+    gyro_noise: float = 2e-3
+    gyro_rate_noise: float = 1e-3
     gyro_bias_walk: float = 5e-5
     accel_noise: float = 0.3
     accel_adaptive: float = 1.0
@@ -251,6 +251,8 @@ class Mekf(Estimator):
         """
         if self._r is None:
             raise ValueError("fuse_pose needs a sample first (call update)")
+        if isinstance(rotation, Rotation) and not rotation.single and len(rotation) == 1:
+            rotation = rotation[0]
         if not isinstance(rotation, Rotation) or not rotation.single:
             raise ValueError("fuse_pose needs a single Rotation")
         s = self.settings

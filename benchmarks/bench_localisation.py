@@ -28,7 +28,7 @@ TITLE = "Localisation: fused update + lost-step watch per 50 Hz tick"
 
 
 def _inputs(seconds: float):
-    from spmctl.kinematics.calibration import Calibration
+    from spmctl.calibration import Calibration
     from spmctl.twin import DigitalTwin
 
     twin = DigitalTwin("thesis", seed=0, record=False)

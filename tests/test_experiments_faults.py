@@ -16,7 +16,7 @@ import pandas as pd
 
 from spmctl.analysis.suite_report import suite_json
 from spmctl.experiments import SuiteSettings, run_suite
-from spmctl.kinematics.calibration import Calibration
+from spmctl.calibration import Calibration
 from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.twin.faults import faults_from_dict
 

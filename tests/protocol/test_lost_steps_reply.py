@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 from spmctl import protocol as P
 
 
-@given(st.integers(0, 2**40), st.integers(0, 2), st.integers(-10**6, 10**6), st.booleans())
+@given(st.integers(0, 2**40), st.integers(0, 2), st.integers(-10**6, 10**6), st.integers(0, 1))
 def test_round_trip(t_us, actuator, microsteps, repaired):
     r = P.LostSteps(t_us, actuator, microsteps, repaired)
     assert P.parse_reply(P.encode_reply(r)) == r

@@ -39,6 +39,10 @@ class TrajectoryError(SpmError, ValueError):
         self.index = index
 
 
+class PeripheralError(SpmError, RuntimeError):
+    """Firmware drove an emulated peripheral (register, bus) in a way its datasheet forbids."""
+
+
 class CueingError(SpmError, ValueError):
     """A vehicle recording that cannot be read, or a cue the device cannot make."""
 

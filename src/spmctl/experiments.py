@@ -212,9 +212,24 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
     ours = variant == "spmctl"
     settings = SessionSettings(mode=loop, clock_correction=ours, telemetry_period_ticks=1)
     preset_name = hardware if isinstance(hardware, str) else hardware.name
-    res = run_session(LoopbackLink(emu), traj, folder, settings,
+    link = LoopbackLink(emu)
+    if ours:
+        # our firmware: the board's source on the emulated MCU, estimation and control here
+        from spmctl.calibration import Calibration
+        from spmctl.host.hosted import HostedDevice
+
+        cal = calibration
+        if cal is not None and not isinstance(cal, Calibration):
+            cal = Calibration.load(cal)
+        link = HostedDevice(link, "spmctl", spm=emu.twin.nominal, calibration=cal,
+                            lever_arm_m=emu.twin.settings.imu.lever_arm_m, record_dir=folder)
+        hosted = link
+        emu.arm_when = lambda: hosted.fw.state in (3, 4)
+    res = run_session(link, traj, folder, settings,
                       meta={"firmware": firmware, "preset": preset_name, "seed": seed,
                             "calibration": None if calibration is None else str(calibration)})
+    if ours:
+        link.close()
     emu.finish()
     rec = emu.twin.recording()
     write_recording(rec, folder / "twin", emu.twin.settings, seed)
@@ -230,20 +245,19 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
         e.microsteps for e in stalls)), "slips": len(slips),
         "slipped_microsteps": float(sum(abs(e.microsteps) for e in slips)),
         "longest_stall_s": max((e.duration_s for e in stalls), default=0.0)}
-    fault_report = _fault_report(emu, res, drawn, folder)
+    fault_report = _fault_report(emu, link.fw if ours else emu.firmware, res, drawn, folder)
     return SessionOutcome(firmware, loop, name, folder, res.outcome, res.message,
                           res.clock_rate, res.xoff_count, res.max_fifo_bytes, errors, series,
                           notes, fault_report)
 
 
-def _fault_report(emu, res, faults, folder: Path) -> dict:
+def _fault_report(emu, fw, res, faults, folder: Path) -> dict:
     """Injected faults and the host's lost-step reports, both in s after the trajectory
     started (lab time); the device's own view of each detection goes to
     ``device/lost_steps.json`` and, with a calibration, its fused filter's per-sample
     innovations to ``device/estimation.csv``."""
     import json
 
-    fw = emu.firmware
     t0 = emu.trajectory_start
     true_of = emu.twin.clock.true_from_device
     detected, repaired = [], []

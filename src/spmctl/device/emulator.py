@@ -42,6 +42,9 @@ class Emulator:
         self.firmware = firmware
         self.faults = list(faults)
         """``spmctl.twin.faults.Fault`` items, injected relative to the trajectory start."""
+        self.arm_when = lambda: getattr(self.firmware, "state", None) in (3, 4)
+        """When the faults are armed (default: the firmware is in its open or closed loop; a
+        host-side driver says it instead)."""
         self.trajectory_start: float | None = None
         """Lab time (s) of the first open- or closed-loop tick (when the faults were armed)."""
         firmware.clock = self.device_time_now
@@ -82,7 +85,7 @@ class Emulator:
                 self._rate = dt_d / dt_t
             self._host_time = max(self._host_time, twin.true_time_s())
             self.firmware.tick()
-            if self.trajectory_start is None and self.firmware.state in (3, 4):
+            if self.trajectory_start is None and self.arm_when():
                 self._arm_faults()
             self._next_tick += TICK_S
         self._host_time = max(self._host_time, target)
@@ -107,13 +110,18 @@ class Emulator:
 def make_emulator(preset_name: str | TwinSettings = "realistic",
                   firmware: str | FirmwareVariant = "spmctl", seed: int = 0,
                   record: bool = True, start: str = "power_up",
-                  calibration=None, faults=()) -> Emulator:
+                  calibration=None, board: bool = True, faults=()) -> Emulator:
     """An emulated device: a twin of the hardware preset running a firmware variant.
 
     The firmware variant decides the step generator's behaviour (the seed's faulty one or not);
     everything else about the hardware comes from the preset. ``calibration`` (a
     ``Calibration`` or the path of its JSON file) is loaded into the firmware. ``faults``
     (``spmctl.twin.faults.Fault``) are injected at their times after the trajectory starts.
+
+    ``spmctl`` is the board firmware (framed link, ``spmctl.device.board_runtime``) unless
+    ``board=False``: then the device runs our firmware logic itself behind the text protocol
+    (the emulator-only model that the host-side driver, ``spmctl.host.hosted``, now runs on
+    the PC; kept for the state-machine tests).
     """
     settings = preset(preset_name) if isinstance(preset_name, str) else preset_name
     fw = get_variant(firmware) if isinstance(firmware, str) else firmware
@@ -125,6 +133,12 @@ def make_emulator(preset_name: str | TwinSettings = "realistic",
         # mounting *error* of the real part stays unknown to it
         fw = dataclasses.replace(fw, lever_arm_body_m=tuple(settings.imu.lever_arm_m))
     twin = DigitalTwin(settings, seed=seed, start=start, record=record)
+    if fw.name == "spmctl" and board:
+        # our firmware: the board's MicroPython source runs here; its control logic runs on
+        # the host (``spmctl.host.hosted``), which therefore takes the calibration
+        from spmctl.device.board_runtime import BoardDevice
+
+        return Emulator(twin, BoardDevice(twin), faults)
     if calibration is not None and not isinstance(calibration, Calibration):
         calibration = Calibration.load(calibration)
     return Emulator(twin, Firmware(twin, fw, spm=twin.nominal, calibration=calibration),

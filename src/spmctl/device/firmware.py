@@ -230,10 +230,15 @@ class Firmware:
         # actuator angles at that instant (the firmware knows the step rates it set)
         if not len(t):
             return self._yaw_from_actuators(theta) is not None
+        counts_at = getattr(self.hw, "step_counts_at", None)
         for k in range(len(t)):
             yaw = None
             if k == len(t) - 1:
-                theta_k = theta - self.speeds * self.step_angle * (t_now - t[k])
+                if counts_at is not None:  # the host knows the step schedule exactly
+                    theta_k = self.spm.actuator_origin + (counts_at(float(t[k])) -
+                                                          self.count_offset) * self.step_angle
+                else:
+                    theta_k = theta - self.speeds * self.step_angle * (t_now - t[k])
                 yaw = self._yaw_from_actuators(theta_k)
                 if yaw is None:
                     return False
@@ -245,7 +250,14 @@ class Firmware:
         # the filter's estimate is at the last sample: carry it to the tick with that rate
         bias = getattr(self.estimator, "bias", self.gyro_bias)
         lag = t_now - float(t[-1])
-        if lag > 0.0:
+        if lag > 0.0 and counts_at is not None:
+            # a host plans slots ahead of the samples: carry the estimate over the lag by the
+            # motion the kinematics give for the steps scheduled in between
+            then = self._pose_guess
+            if self._yaw_from_actuators(theta) is None:
+                return False
+            self.estimate = self._pose_guess * then.inv() * self.estimate
+        elif lag > 0.0:
             self.estimate = self.estimate * Rotation.from_rotvec((gyro[-1] - bias) * lag)
         return True
 
@@ -279,6 +291,14 @@ class Firmware:
         self.state = P.DeviceState.IDLE
         self.homing = None
         self.print(P.out_of_bounds_error())
+
+    def drive_fault(self, message: str) -> None:
+        """The step drive stopped by itself (the board firmware's safety): IDLE, motors off."""
+        self.speeds = np.zeros(3)
+        self.motors_on = False
+        self.state = P.DeviceState.IDLE
+        self.homing = None
+        self.print(P.ErrorReply.make(P.ErrorCode.DRIVE_FAULT, message))
 
     # ------------------------------------------------------------------ commands
     def execute(self, cmd: P.Command) -> None:
@@ -497,13 +517,22 @@ class Firmware:
             self.detector = LostStepDetector(lambda th, g: cal.model(th, guess=g),
                                              cal.jacobian, self.step_angle)
 
+    def _angles_at(self, t: float, t_now: float) -> np.ndarray:
+        """Actuator angles (rad) at device time ``t``: from the step schedule where the
+        hardware knows it (a host planning slots), else carried back from now at the rates
+        in force."""
+        counts_at = getattr(self.hw, "step_counts_at", None)
+        if counts_at is not None:
+            return self.spm.actuator_origin + (counts_at(t) - self.count_offset) * \
+                self.step_angle
+        return self.actuator_angles() - self.speeds * self.step_angle * (t_now - t)
+
     def _watch_steps(self, imu, t_now: float) -> None:
         """Feed the detector; a concluded loss is reported (#W) and, where observable,
         repaired in the count offset."""
         if self.detector is None or not len(imu):
             return
-        theta = self.actuator_angles() - self.speeds * self.step_angle * (
-            t_now - float(imu.t_device[-1]))
+        theta = self._angles_at(float(imu.t_device[-1]), t_now)
         try:
             ev = self.detector.update(imu.t_device, imu.gyro, theta, self.gyro_bias)
         except (KinematicsError, ValueError):
@@ -534,8 +563,7 @@ class Firmware:
                 det = self.detector
                 pose = det.last_pose if det is not None and det.last_pose is not None and \
                     repaired == len(self.lost_step_events) else None
-                self._fuse(imu, theta - self.speeds * self.step_angle * (
-                    t_now - float(imu.t_device[-1])), pose)
+                self._fuse(imu, self._angles_at(float(imu.t_device[-1]), t_now), pose)
             self.estimate = self.calibration.model(theta, guess=self.estimate)
         except (KinematicsError, ValueError):
             return False

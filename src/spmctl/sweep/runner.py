@@ -50,7 +50,7 @@ def _in_process(store: ResultStore, sessions, progress) -> int:
         if cal.key in cal_needed and cal.key not in store.calibrations:
             res = run_calibration_task(cal)
             store.add_calibration(res)
-            store.add_timing(cal.key, res["worker"], res["elapsed_s"])
+            store.add_timing(res)
     for task in sessions:
         res = run_session_task(task, store.calibrations.get(task.calibration))
         failed += _take(store, res, progress)
@@ -59,10 +59,16 @@ def _in_process(store: ResultStore, sessions, progress) -> int:
 
 def _take(store: ResultStore, res: dict, progress) -> int:
     new = store.add_rows(res["rows"])
-    store.add_timing(res["key"], res["worker"], res["elapsed_s"])
+    store.add_timing(res)
     if progress and new:
         progress(len(store.done), res)
     return sum(1 for r in res["rows"] if r["status"] != "ok") if new else 0
+
+
+def _has_bokeh() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("bokeh") is not None
 
 
 def _client(scheduler: str | None, workers: int):
@@ -77,13 +83,8 @@ def _client(scheduler: str | None, workers: int):
         except (OSError, TimeoutError, ValueError) as exc:
             raise ConfigError(f"cannot reach the Dask scheduler at {scheduler}: "
                               f"{' '.join(str(exc).split())}") from None
-    try:
-        import bokeh  # noqa: F401
-        dashboard = ":0"
-    except ImportError:
-        dashboard = None
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=dashboard, host="127.0.0.1")
+                           dashboard_address=":0" if _has_bokeh() else None, host="127.0.0.1")
     return Client(cluster), cluster
 
 
@@ -115,7 +116,9 @@ def run_sweep(store: ResultStore, *, scheduler: str | None = None, workers: int 
         address = client.scheduler.address
         client.run(_warm_up)
         info = client.scheduler_info()
-        dashboard = client.dashboard_link if "dashboard" in info.get("services", {}) else None
+        # the scheduler serves its HTTP routes either way; the dashboard pages need bokeh
+        served = "dashboard" in info.get("services", {}) and (cluster is None or _has_bokeh())
+        dashboard = client.dashboard_link if served else None
         n_workers = len(info.get("workers", {})) or n
         if on_start:
             on_start(address, dashboard, n_workers, client)
@@ -159,6 +162,6 @@ def _on_cluster(client, store: ResultStore, sessions, progress, as_completed) ->
             failed += _take(store, res, progress)
         else:
             store.add_calibration(res)
-            store.add_timing(res["key"], res["worker"], res["elapsed_s"])
+            store.add_timing(res)
         fut.release()
     return failed

@@ -266,9 +266,10 @@ class Firmware:
         """Actuator rates (rad/s) -> step rates, whole vector scaled to the limit."""
         steps = np.asarray(rates, dtype=float) / self.step_angle
         if self._makeup.any():
-            # a repaired loss: step the rotor back to where the counts say, at up to half the
-            # speed limit on top of the loop's own rates (the loop alone takes ~1 s)
-            cap = 0.5 * self.limits.max_step_rate * TICK_S
+            # a repaired loss: step the rotor back to where the counts say, at up to a fifth of
+            # the speed limit on top of the loop's own rates (the loop alone takes ~1 s; half
+            # the limit made the rotor pull out of synchronism on top of a fast trajectory)
+            cap = 0.2 * self.limits.max_step_rate * TICK_S
             extra = np.clip(self._makeup, -cap, cap)
             self._makeup = self._makeup - extra
             steps = steps + extra / TICK_S

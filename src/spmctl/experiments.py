@@ -25,11 +25,14 @@ from scipy.spatial.transform import Rotation
 from spmctl.analysis.metrics import error_summary
 from spmctl.errors import ConfigError
 from spmctl.rotations import rotation_from_ypr
+from spmctl.runfolder import ESTIMATION, LOST_STEPS, read_run_folder
 from spmctl.trajectory import SEED_TRIALS, TRIALS, trial
 from spmctl.twin.recording import write_recording
+from spmctl.units import TICK_S
 
-__all__ = ["MODES", "CALIBRATED", "CALIBRATION_TRIAL", "SuiteSettings", "SessionOutcome",
-           "run_suite", "run_twin_session", "calibrate_twin", "session_errors"]
+__all__ = ["MODES", "CALIBRATED", "CALIBRATION_TRIAL", "FIRMWARES", "FirmwareChoice",
+           "SuiteSettings", "SessionJob", "SessionOutcome", "plan", "run_suite",
+           "run_twin_session", "calibrate_twin", "session_errors"]
 
 MODES = ("standalone", "external-open", "external-closed")
 """The seed's three test modes."""
@@ -37,7 +40,28 @@ CALIBRATION_TRIAL = "CAL"
 """The calibration session's trajectory (``trajectory.calibration_sweep``, not a trial)."""
 CALIBRATED = "spmctl+cal"
 """Our firmware loaded with the calibration identified from the calibration session."""
-TICK_S = 0.02
+
+
+@dataclass(frozen=True)
+class FirmwareChoice:
+    """A firmware as the suite names it: the device variant it runs (``device.variants``),
+    whether the calibration session's model is loaded into it, whether the host corrects the
+    device clock's rate (our host with our firmware: it answers ``Q``), and whether estimation
+    and control run on the host against the board firmware (``host.hosted.HostedDevice``)."""
+
+    name: str
+    variant: str
+    calibrated: bool
+    clock_correction: bool
+    hosted: bool
+
+
+FIRMWARES: dict[str, FirmwareChoice] = {c.name: c for c in (
+    FirmwareChoice("seed", "seed", calibrated=False, clock_correction=False, hosted=False),
+    FirmwareChoice("spmctl", "spmctl", calibrated=False, clock_correction=True, hosted=True),
+    FirmwareChoice(CALIBRATED, "spmctl", calibrated=True, clock_correction=True, hosted=True),
+)}
+"""The firmwares ``spmctl run --firmware`` chooses from, by name."""
 
 
 @dataclass(frozen=True)
@@ -66,13 +90,11 @@ class SuiteSettings:
         bad = [m for m in self.modes if m not in MODES]
         if bad:
             raise ConfigError(f"unknown mode(s) {bad}; choose from {', '.join(MODES)}")
-        from spmctl.device.variants import VARIANTS
         from spmctl.twin.settings import PRESETS
 
-        bad = [f for f in self.firmwares if f not in VARIANTS and f != CALIBRATED]
+        bad = [f for f in self.firmwares if f not in FIRMWARES]
         if bad:
-            raise ConfigError(f"unknown firmware(s) {bad}; choose from "
-                              f"{', '.join([*VARIANTS, CALIBRATED])}")
+            raise ConfigError(f"unknown firmware(s) {bad}; choose from {', '.join(FIRMWARES)}")
         if self.preset not in PRESETS:
             raise ConfigError(f"unknown preset {self.preset!r}; choose from "
                               f"{', '.join(PRESETS)}")
@@ -106,14 +128,13 @@ def _session_seed(seed: int, firmware: str, loop: str, name: str) -> int:
     return seed
 
 
-def _sent_trajectory(folder: Path) -> np.ndarray:
+def _sent_trajectory(serial: dict) -> np.ndarray:
     """The trajectory lines the host sent, in order: (K, 6) ypr (rad) and rates (rad/s)."""
     from spmctl import protocol as P
 
-    ser = pd.read_csv(folder / "serial.csv", keep_default_na=False)
     rows = []
-    for text in ser.loc[ser.dir == "tx", "text"]:
-        if text.startswith("M"):
+    for direction, text in zip(serial["dir"], serial["text"]):
+        if direction == "tx" and text.startswith("M"):
             cmd = P.parse_command(text)
             if isinstance(cmd, P.MoveTrajectory):
                 rows.append((*cmd.ypr, *cmd.ypr_rate))
@@ -129,22 +150,23 @@ def session_errors(folder: Path, traj_name, loop: str, truth, mocap_path: Path |
     Returns (errors, series, notes) keyed by mode.
     """
     errors, series, notes = {}, {}, {}
-    tel = pd.read_csv(folder / "telemetry.csv")
-    sent = _sent_trajectory(folder)
+    folder_data = read_run_folder(folder)
+    tel = folder_data.telemetry
+    sent = _sent_trajectory(folder_data.serial)
     state_code = 4 if loop == "closed" else 3
-    in_traj = tel[tel.state == state_code]
+    in_traj = np.flatnonzero(tel.state == state_code)
     if len(in_traj) == 0 or len(sent) == 0:
         return errors, series, {"error": "the trajectory never ran"}
     # line k runs on the k-th tick after the one that took C/O
-    t0_dev = float(in_traj.t_device.iloc[0]) + TICK_S
+    t0_dev = float(tel.t_device[in_traj[0]]) + TICK_S
     k = np.arange(len(sent))
     t_dev_lines = t0_dev + k * TICK_S
     ref_lines = rotation_from_ypr(sent[:, :3])
     # the device's own view, in either loop (in open loop: the seed's Figure 15)
-    tel_t = tel.t_device.to_numpy()
+    tel_t = tel.t_device
     idx = np.searchsorted(tel_t, t_dev_lines - 1e-6).clip(0, len(tel) - 1)
     ok = np.abs(tel_t[idx] - t_dev_lines) < 1e-3
-    est = Rotation.from_quat(tel[["qx", "qy", "qz", "qw"]].to_numpy()[idx[ok]])
+    est = tel.rotation[idx[ok]]
     own = "standalone" if loop == "closed" else "standalone-open"
     errors[own] = error_summary(ref_lines[ok], est)
     series[own] = _frame(t_dev_lines[ok] - t0_dev, ref_lines[ok], est)
@@ -184,13 +206,42 @@ def _frame(t, ref: Rotation, meas: Rotation) -> pd.DataFrame:
                          "geodesic": (ref.inv() * meas).magnitude()})
 
 
-def _run_one(args) -> SessionOutcome:
-    return run_twin_session(*args)
+@dataclass(frozen=True)
+class SessionJob:
+    """One session of the suite: ``firmware`` (a name of ``FIRMWARES``) on the twin of
+    ``hardware`` (a preset name or ``TwinSettings``) built from ``seed``, in ``loop`` ("open" or
+    "closed"), on trial ``trial`` (or ``CAL``), recorded into ``folder``; ``calibration``: the
+    calibration's JSON path for a calibrated firmware; ``duration_s`` shortens the
+    trajectory; ``faults``: a ``spmctl.twin.faults.FaultSpec`` drawn for the session, or
+    None."""
+
+    hardware: object
+    firmware: str
+    loop: str
+    trial: str
+    seed: int
+    folder: Path
+    calibration: str | None = None
+    duration_s: float | None = None
+    faults: object = None
+
+    @property
+    def key(self) -> tuple[str, str, str]:
+        return (self.firmware, self.loop, self.trial)
+
+    def run(self) -> SessionOutcome:
+        return run_twin_session(self.hardware, self.firmware, self.loop, self.trial, self.seed,
+                                self.folder, self.calibration, self.duration_s,
+                                faults=self.faults)
+
+
+def _run_job(job: SessionJob) -> SessionOutcome:
+    return job.run()
 
 
 def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, folder,
-                     calibration=None, faults=None,
-                     duration_s: float | None = None) -> SessionOutcome:
+                     calibration=None, duration_s: float | None = None, *,
+                     faults=None) -> SessionOutcome:
     """One session of the suite, exactly as ``spmctl run`` runs it: ``firmware`` (a variant,
     or ``spmctl+cal`` with ``calibration``, a ``Calibration`` or its JSON path) on the twin of
     ``hardware`` (a preset name or ``TwinSettings``) built from ``seed``, in ``loop`` ("open"
@@ -203,17 +254,22 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
     from spmctl.trajectory import calibration_sweep
 
     folder = Path(folder)
-    variant = firmware.split("+")[0]
+    try:
+        choice = FIRMWARES[firmware]
+    except KeyError:
+        raise ConfigError(f"unknown firmware {firmware!r}; choose from "
+                          f"{', '.join(FIRMWARES)}") from None
     extra = {} if duration_s is None else {"duration_s": duration_s}
     traj = calibration_sweep(**extra) if name == CALIBRATION_TRIAL else trial(name, **extra)
     drawn = [] if faults is None or name == CALIBRATION_TRIAL else \
         faults.draw(float(traj.t[-1]), f"{firmware}/{loop}/{name}", seed)
-    emu = make_emulator(hardware, variant, seed=seed, calibration=calibration, faults=drawn)
-    ours = variant == "spmctl"
-    settings = SessionSettings(mode=loop, clock_correction=ours, telemetry_period_ticks=1)
+    emu = make_emulator(hardware, choice.variant, seed=seed, calibration=calibration,
+                        faults=drawn)
+    settings = SessionSettings(mode=loop, clock_correction=choice.clock_correction,
+                               telemetry_period_ticks=1)
     preset_name = hardware if isinstance(hardware, str) else hardware.name
     link = LoopbackLink(emu)
-    if ours:
+    if choice.hosted:
         # our firmware: the board's source on the emulated MCU, estimation and control here
         from spmctl.calibration import Calibration
         from spmctl.host.hosted import HostedDevice
@@ -228,7 +284,7 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
     res = run_session(link, traj, folder, settings,
                       meta={"firmware": firmware, "preset": preset_name, "seed": seed,
                             "calibration": None if calibration is None else str(calibration)})
-    if ours:
+    if choice.hosted:
         link.close()
     emu.finish()
     rec = emu.twin.recording()
@@ -245,7 +301,8 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
         e.microsteps for e in stalls)), "slips": len(slips),
         "slipped_microsteps": float(sum(abs(e.microsteps) for e in slips)),
         "longest_stall_s": max((e.duration_s for e in stalls), default=0.0)}
-    fault_report = _fault_report(emu, link.fw if ours else emu.firmware, res, drawn, folder)
+    fault_report = _fault_report(emu, link.fw if choice.hosted else emu.firmware, res, drawn,
+                                 folder)
     return SessionOutcome(firmware, loop, name, folder, res.outcome, res.message,
                           res.clock_rate, res.xoff_count, res.max_fifo_bytes, errors, series,
                           notes, fault_report)
@@ -266,15 +323,12 @@ def _fault_report(emu, fw, res, faults, folder: Path) -> dict:
         detected.append({"t_s": round(t, 4), "actuator": int(ev["actuator"]),
                          "microsteps": int(ev["microsteps"])})
         repaired.append(bool(ev["repaired"]))
-    dev = folder / "device"
-    dev.mkdir(parents=True, exist_ok=True)
-    (dev / "lost_steps.json").write_text(json.dumps(
+    (folder / LOST_STEPS).parent.mkdir(parents=True, exist_ok=True)
+    (folder / LOST_STEPS).write_text(json.dumps(
         [e.to_dict() for e in fw.lost_step_events], indent=2))
     if fw.estimation_log:
-        cols = ["t_device", "accel_innov_x", "accel_innov_y", "accel_innov_z", "accel_status",
-                "pose_innov_x", "pose_innov_y", "pose_innov_z", "pose_nis", "pose_status"]
-        pd.DataFrame(fw.estimation_log, columns=cols).to_csv(dev / "estimation.csv",
-                                                              index=False)
+        pd.DataFrame(fw.estimation_log, columns=list(ESTIMATION[1])).to_csv(
+            folder / ESTIMATION[0], index=False)
     return {"injected": [{"t_s": f.t_s, "actuator": f.actuator, "microsteps": f.microsteps}
                          for f in faults],
             "detected": detected, "repaired": repaired,
@@ -293,7 +347,7 @@ def calibrate_twin(hardware, seed: int, folder, duration_s: float | None = None)
     return calibrate_session(folder, folder / "twin" / "mocap.csv")
 
 
-def plan(settings: SuiteSettings) -> list[tuple]:
+def plan(settings: SuiteSettings) -> list[SessionJob]:
     loops = []
     if "standalone" in settings.modes or "external-closed" in settings.modes:
         loops.append("closed")
@@ -305,10 +359,10 @@ def plan(settings: SuiteSettings) -> list[tuple]:
             for name in settings.trials:
                 name = name.upper()
                 folder = settings.out / "sessions" / fw / loop / name
-                cal = str(calibration_path(settings)) if fw == CALIBRATED else None
-                jobs.append((settings.preset, fw, loop, name,
-                             _session_seed(settings.seed, fw, loop, name), str(folder), cal,
-                             settings.faults))
+                cal = str(calibration_path(settings)) if FIRMWARES[fw].calibrated else None
+                jobs.append(SessionJob(settings.preset, fw, loop, name,
+                                       _session_seed(settings.seed, fw, loop, name), folder,
+                                       cal, faults=settings.faults))
     return jobs
 
 
@@ -333,12 +387,11 @@ def run_suite(settings: SuiteSettings, progress=None) -> list[SessionOutcome]:
     builds the seed firmware's yaw table the first time it needs it.
     """
     jobs = plan(settings)
-    if settings.calibration_file is not None:  # given: no calibration session
-        later = []
-        now = jobs
-    else:
-        later = [j for j in jobs if j[1] == CALIBRATED]
-        now = [j for j in jobs if j[1] != CALIBRATED]
+    # a calibration session first unless a calibration file is given
+    needs_session = settings.calibration_file is None
+    waits = [needs_session and FIRMWARES[j.firmware].calibrated for j in jobs]
+    later = [j for j, w in zip(jobs, waits) if w]
+    now = [j for j, w in zip(jobs, waits) if not w]
     workers = settings.workers or min(len(jobs), os.cpu_count() or 1)
     results: list[SessionOutcome] = []
 
@@ -351,7 +404,7 @@ def run_suite(settings: SuiteSettings, progress=None) -> list[SessionOutcome]:
         if later:
             run_calibration(settings)
         for job in now + later:
-            _done(_run_one(job))
+            _done(job.run())
     else:
         import multiprocessing as mp
         from concurrent.futures import FIRST_COMPLETED, wait
@@ -359,7 +412,7 @@ def run_suite(settings: SuiteSettings, progress=None) -> list[SessionOutcome]:
         ctx = mp.get_context("fork") if hasattr(os, "fork") else mp.get_context()
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
             cal_future = pool.submit(run_calibration, settings) if later else None
-            pending = {pool.submit(_run_one, job) for job in now}
+            pending = {pool.submit(_run_job, job) for job in now}
             if cal_future is not None:
                 pending.add(cal_future)
             while pending:
@@ -367,9 +420,9 @@ def run_suite(settings: SuiteSettings, progress=None) -> list[SessionOutcome]:
                 for fut in finished:
                     if fut is cal_future:
                         fut.result()  # raises if the calibration failed
-                        pending |= {pool.submit(_run_one, job) for job in later}
+                        pending |= {pool.submit(_run_job, job) for job in later}
                     else:
                         _done(fut.result())
-    order = {j[1:4]: i for i, j in enumerate(jobs)}
+    order = {j.key: i for i, j in enumerate(jobs)}
     results.sort(key=lambda r: order[(r.firmware, r.loop, r.trial)])
     return results

@@ -36,8 +36,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from spmctl.config import check_number
 from spmctl.errors import ConfigError
-from spmctl.estimation.base import build_settings, expmap, logmap
+from spmctl.estimation.base import build_settings
+from spmctl.rotations import matrix_from_rotvec_scalar, rotvec_from_matrix_scalar
 
 __all__ = ["LostStepSettings", "LostStepEvent", "LostStepDetector"]
 
@@ -72,10 +74,7 @@ class LostStepSettings:
     def __post_init__(self):
         for name in ("window_s", "threshold_microsteps", "settle_s", "max_misfit", "gyro_limit",
                      "map_tau_s", "map_prior"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"LostStepSettings.{name} must be a positive number, "
-                                  f"got {v!r}")
+            check_number("LostStepSettings", name, getattr(self, name), above=0)
         if self.settle_s >= self.window_s:
             raise ConfigError(f"LostStepSettings.settle_s ({self.settle_s}) must be shorter "
                               f"than window_s ({self.window_s})")
@@ -180,14 +179,14 @@ class LostStepDetector:
                 continue
             if float(wk @ wk) > s.gyro_limit ** 2:
                 saturated = True
-            g = g @ expmap((wk - bias) * dt)
+            g = g @ np.reshape(matrix_from_rotvec_scalar(*((wk - bias) * dt)), (3, 3))
             t_prev = tk
         t_now = float(t[-1])
         dt_tick = t_now - self._t_last
         pose = _single(self._pose(theta, self._pose_prev))
         pm = pose.as_matrix()
-        kappa = logmap(self._pm_prev.T @ pm)
-        gamma = logmap(g)
+        kappa = rotvec_from_matrix_scalar(self._pm_prev.T @ pm)
+        gamma = rotvec_from_matrix_scalar(g)
         r = kappa - self.gyro_map @ gamma
         w = pm @ r  # minus the rotation the counts missed, world frame (rad)
         d = -(self._jacobian(pose) @ w) / self.step_rad

@@ -27,20 +27,11 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.kinematics.spm import CoaxialSPM
+from spmctl.rotations import rotation_from_yaw_tilt
 
-__all__ = ["WorkspaceResult", "analyse_workspace", "tilt_rotation"]
+__all__ = ["WorkspaceResult", "analyse_workspace"]
 
 _CRITERIA = ("geometric", "dexterity", "separation")
-
-
-def tilt_rotation(yaw, azimuth, tilt) -> Rotation:
-    """Rotation(s) Rz(yaw) * tilt of the normal by ``tilt`` towards ``azimuth`` (all rad)."""
-    yaw, azimuth, tilt = np.broadcast_arrays(*(np.asarray(x, dtype=float)
-                                               for x in (yaw, azimuth, tilt)))
-    axis = np.stack([-np.sin(azimuth), np.cos(azimuth), np.zeros_like(azimuth)], axis=-1)
-    tilt_part = Rotation.from_rotvec(axis * tilt[..., None])
-    return Rotation.from_rotvec(np.stack([np.zeros_like(yaw), np.zeros_like(yaw), yaw], -1)) \
-        * tilt_part
 
 
 @dataclass(frozen=True)
@@ -105,6 +96,28 @@ class WorkspaceResult:
             "separation_deg": np.degrees(self.separation),
         })
 
+    def plot(self, path=None):
+        """Polar plot of the three tilt limits (degrees) against tilt direction; a matplotlib
+        ``Figure`` (no backend chosen), also written as PNG when ``path`` is given."""
+        from matplotlib.figure import Figure
+
+        az = np.append(self.azimuth, self.azimuth[0])
+        fig = Figure(figsize=(6.5, 6.5))
+        ax = fig.add_subplot(projection="polar")
+        for data, label, style in ((self.geometric, "geometric", "-"),
+                                   (self.dexterity, f"dexterity (cond ≤ {self.max_cond:g})",
+                                    "--"),
+                                   (self.separation,
+                                    f"arm gap ≥ {math.degrees(self.min_gap):g}°", ":")):
+            ax.plot(az, np.degrees(np.append(data, data[0])), style, label=label)
+        ax.plot(az, np.full_like(az, 40.0), color="0.5", lw=0.8, label="40° requirement")
+        ax.set_title(f"Reachable tilt (deg) by tilt direction\n{self.spm!r}", fontsize=10)
+        ax.legend(loc="lower left", bbox_to_anchor=(-0.1, -0.15), fontsize=8)
+        fig.tight_layout()
+        if path is not None:
+            fig.savefig(path, dpi=120)
+        return fig
+
 
 def _failures(spm: CoaxialSPM, rot: Rotation, max_cond: float, min_gap: float) -> np.ndarray:
     """Per pose, which criteria fail: (N, 3) bool in the order of ``_CRITERIA``."""
@@ -158,7 +171,7 @@ def analyse_workspace(spm: CoaxialSPM, directions: int = 360, yaws: int = 8,
     n_rays = len(yy)
     # coarse scan: (rays, tilts)
     tt = np.broadcast_to(coarse, (n_rays, len(coarse)))
-    fails = _failures(spm, tilt_rotation(np.repeat(yy, len(coarse)), np.repeat(aa, len(coarse)),
+    fails = _failures(spm, rotation_from_yaw_tilt(np.repeat(yy, len(coarse)), np.repeat(aa, len(coarse)),
                                          tt.ravel()), max_cond, math.radians(min_gap_deg))
     fails = fails.reshape(n_rays, len(coarse), 3)
     limits = np.empty((n_rays, 3))
@@ -175,7 +188,7 @@ def analyse_workspace(spm: CoaxialSPM, directions: int = 360, yaws: int = 8,
             if not np.any(refine):
                 break
             mid = 0.5 * (lo + hi)
-            fm = _failures(spm, tilt_rotation(yy[refine], aa[refine], mid[refine]), max_cond,
+            fm = _failures(spm, rotation_from_yaw_tilt(yy[refine], aa[refine], mid[refine]), max_cond,
                            math.radians(min_gap_deg))[:, c]
             lo_r, hi_r = lo[refine], hi[refine]
             lo_r[~fm] = mid[refine][~fm]
@@ -188,26 +201,3 @@ def analyse_workspace(spm: CoaxialSPM, directions: int = 360, yaws: int = 8,
     return WorkspaceResult(spm=spm, azimuth=az, geometric=per_dir[:, 0],
                            dexterity=per_dir[:, 1], separation=per_dir[:, 2], max_cond=max_cond,
                            min_gap=math.radians(min_gap_deg), yaws=yaw_values, yaw_spread=spread)
-
-
-def plot_workspace(result: WorkspaceResult, path) -> None:
-    """Polar plot of the three tilt limits (degrees) against tilt direction, written as PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    az = np.append(result.azimuth, result.azimuth[0])
-    fig = plt.figure(figsize=(6.5, 6.5))
-    ax = fig.add_subplot(projection="polar")
-    for data, label, style in ((result.geometric, "geometric", "-"),
-                               (result.dexterity, f"dexterity (cond ≤ {result.max_cond:g})", "--"),
-                               (result.separation,
-                                f"arm gap ≥ {math.degrees(result.min_gap):g}°", ":")):
-        ax.plot(az, np.degrees(np.append(data, data[0])), style, label=label)
-    ax.plot(az, np.full_like(az, 40.0), color="0.5", lw=0.8, label="40° requirement")
-    ax.set_title(f"Reachable tilt (deg) by tilt direction\n{result.spm!r}", fontsize=10)
-    ax.legend(loc="lower left", bbox_to_anchor=(-0.1, -0.15), fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)

@@ -8,6 +8,8 @@ Files (``FILES``: name -> columns):
 * ``telemetry.csv``: ``t_host`` s, ``t_device`` s on the MCU clock, state, quaternion w, x, y, z
   (the device's own estimate), step counts, FIFO bytes, for every ``#S`` line;
 * ``clock.csv``: ``t_host_send,t_host_recv,tag,t_device`` (s) for every ``#Q`` reply;
+* ``events.csv``: ``t_host,t_device`` (s), ``kind``, ``actuator``, ``microsteps``,
+  ``repaired`` (0/1) for every device event (``#W``: kind ``lost_steps``);
 * ``reference.csv``: the trajectory as streamed, ``t,yaw,pitch,roll,yaw_rate,pitch_rate,
   roll_rate`` (s, rad, rad/s, on the trajectory's own time base);
 * ``meta.json``: what the session was (port, trial, mode, start time, outcome, the host's
@@ -16,6 +18,13 @@ Files (``FILES``: name -> columns):
 ``spmctl.host.recorder.Recorder`` writes the CSV files and the meta row by row with these
 headers (``write_reference`` writes the reference); ``read_run_folder`` reads them all back.
 Only ``reference.csv`` is required by the reader.
+
+The twin's sessions (``spmctl.experiments``) add the device's own view under ``device/``
+(``DEVICE_FILES``): ``lost_steps.json``, every loss the lost-step watch concluded
+(``spmctl.estimation.loststeps.LostStepEvent.to_dict``), and, with a calibration,
+``estimation.csv``, the fused filter's innovations per IMU sample (``ESTIMATION``: device
+time s; accelerometer innovation m/s^2 and its status; pose innovation rad, NaN except on a
+tick's last sample, its NIS and status).
 """
 
 from __future__ import annotations
@@ -31,7 +40,7 @@ from scipy.spatial.transform import Rotation
 from spmctl.errors import RunFolderError, TrajectoryError
 from spmctl.trajectory import TRIALS, Trajectory, from_csv, trial
 
-__all__ = ["FILES", "META", "REFERENCE", "RunFolderError", "TelemetryTable", "RunFolder",
+__all__ = ["FILES", "META", "REFERENCE", "ESTIMATION", "LOST_STEPS", "DEVICE_FILES", "RunFolderError", "TelemetryTable", "RunFolder",
            "read_run_folder", "load_reference", "write_reference"]
 
 FILES: dict[str, tuple[str, ...]] = {
@@ -39,12 +48,21 @@ FILES: dict[str, tuple[str, ...]] = {
     "telemetry.csv": ("t_host", "t_device", "state", "qw", "qx", "qy", "qz", "n0", "n1", "n2",
                       "fifo"),
     "clock.csv": ("t_host_send", "t_host_recv", "tag", "t_device"),
+    "events.csv": ("t_host", "t_device", "kind", "actuator", "microsteps", "repaired"),
 }
 """The CSV files the recorder writes row by row, with their columns."""
 REFERENCE = ("reference.csv", ("t", "yaw", "pitch", "roll", "yaw_rate", "pitch_rate",
                                "roll_rate"))
 """The reference trajectory's file and columns."""
 META = "meta.json"
+ESTIMATION = ("device/estimation.csv", ("t_device", "accel_innov_x", "accel_innov_y",
+                                        "accel_innov_z", "accel_status", "pose_innov_x",
+                                        "pose_innov_y", "pose_innov_z", "pose_nis",
+                                        "pose_status"))
+"""The device's fused-filter innovations (twin sessions with a calibration)."""
+LOST_STEPS = "device/lost_steps.json"
+"""The device's own lost-step detections (twin sessions)."""
+DEVICE_FILES = (ESTIMATION[0], LOST_STEPS)
 
 
 @dataclass(frozen=True)

@@ -22,12 +22,15 @@ class FirmwareVariant:
     estimator: "seed-ekf" (H = I on a quaternion built from the accelerometer and the yaw) or
         "mekf" (our error-state filter with gyro bias, gating, scalar wrapped yaw update).
     estimator_settings: overrides of the estimator's settings dataclass.
-    estimator_dt, yaw_source, stop, targets, feedforward, step_generator: policy names (see
-        ``policies``); the resolved objects are the attributes ``feed``, ``yaw``,
-        ``stopping``, ``target_check``, ``reference``, ``steps``.
+    estimator_dt, yaw_source, stop, targets, feedforward, step_generator, step_watch: policy
+        names (see ``policies``); the resolved objects are the attributes ``feed``, ``yaw``,
+        ``stopping``, ``target_check``, ``reference``, ``steps``, ``watch``.
     lever_arm_body_m: IMU position from the centre of rotation, platform frame (m), for the
         accelerometer's centripetal/tangential compensation (ours); the seed used a fixed
         16 mm and multiplied by g where it should divide (inside its estimator settings).
+    step_watch: "none" (the seed trusted its counts) or "gyro" (ours: with a calibration, the
+        counts watched with the gyro, ``spmctl.estimation.loststeps``; a loss is reported with
+        a ``#W`` line and repaired in the count offset where observable).
     """
 
     name: str
@@ -40,19 +43,21 @@ class FirmwareVariant:
     feedforward: str
     estimator_settings: dict = field(default_factory=dict)
     lever_arm_body_m: tuple[float, float, float] | None = None
+    step_watch: str = "none"
     feed: object = field(init=False, repr=False, compare=False)
     yaw: object = field(init=False, repr=False, compare=False)
     stopping: object = field(init=False, repr=False, compare=False)
     target_check: object = field(init=False, repr=False, compare=False)
     reference: object = field(init=False, repr=False, compare=False)
     steps: object = field(init=False, repr=False, compare=False)
+    watch: object = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         if self.estimator not in ("seed-ekf", "mekf"):
             raise ConfigError(f"estimator must be one of seed-ekf, mekf, got {self.estimator!r}")
         for attr, kind in (("feed", "estimator_dt"), ("yaw", "yaw_source"), ("stopping", "stop"),
                            ("target_check", "targets"), ("reference", "feedforward"),
-                           ("steps", "step_generator")):
+                           ("steps", "step_generator"), ("watch", "step_watch")):
             object.__setattr__(self, attr, policy(kind, getattr(self, kind)))
 
 
@@ -60,10 +65,12 @@ VARIANTS: dict[str, FirmwareVariant] = {
     "seed": FirmwareVariant(
         name="seed", estimator="seed-ekf", estimator_dt="nominal", yaw_source="table",
         step_generator="seed-isr", stop="queued", targets="none", feedforward="held-rate",
+        step_watch="none",
     ),
     "spmctl": FirmwareVariant(
         name="spmctl", estimator="mekf", estimator_dt="measured", yaw_source="fpk",
         step_generator="timer", stop="immediate", targets="workspace", feedforward="lookahead",
+        step_watch="gyro",
     ),
 }
 """The two firmware variants, chosen with ``--firmware``."""

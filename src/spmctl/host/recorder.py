@@ -1,6 +1,6 @@
 """The run folder's writer: every line sent and received, with host timestamps, flushed as it
 goes, in the format of ``spmctl.runfolder`` (its ``FILES``: serial.csv, telemetry.csv,
-clock.csv; and meta.json).
+clock.csv, events.csv; and meta.json).
 
 Every row is flushed to the operating system at once, so a crash or a pulled cable loses nothing
 already received.
@@ -57,6 +57,10 @@ class Recorder:
 
     def clock(self, t_send: float, t_recv: float, tag: int, t_device: float) -> None:
         self._row("clock", [f"{t_send:.6f}", f"{t_recv:.6f}", tag, f"{t_device:.6f}"])
+
+    def lost_steps(self, t_host: float, reply) -> None:
+        self._row("events", [f"{t_host:.6f}", f"{reply.t_device_us * 1e-6:.6f}", "lost_steps",
+                             reply.actuator, reply.microsteps, int(reply.repaired)])
 
     def write_meta(self, **updates) -> None:
         self.meta.update(updates)

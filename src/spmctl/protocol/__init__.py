@@ -51,6 +51,7 @@ from spmctl.protocol.messages import (
     BadReply,
     ClockQuery,
     ClockReply,
+    LostSteps,
     Command,
     DisableMotors,
     EnableMotors,
@@ -112,7 +113,7 @@ __all__ = [
     "PrintAccel", "PrintGyro", "PrintEstimate", "PrintTable", "PrintTableAt",
     "TelemetryRequest", "ClockQuery", "COMMAND_TYPES", "VALID_STATES",
     # replies
-    "Reply", "Finished", "ErrorReply", "Telemetry", "ClockReply", "AccelReading",
+    "Reply", "Finished", "ErrorReply", "Telemetry", "ClockReply", "LostSteps", "AccelReading",
     "GyroReading", "EstimateReading", "TableValue", "TextLine", "BadReply", "REPLY_TYPES",
     # functions
     "parse_command", "format_command", "encode_command", "parse_reply", "format_reply",

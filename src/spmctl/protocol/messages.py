@@ -33,7 +33,7 @@ __all__ = [
     "EnterOpenLoop", "EnterTest", "EnterIdle", "MovePosition", "MoveTrajectory", "TestMotor",
     "PrintAccel", "PrintGyro", "PrintEstimate", "PrintTable", "PrintTableAt",
     "TelemetryRequest", "ClockQuery", "COMMAND_TYPES", "VALID_STATES",
-    "Reply", "Finished", "ErrorReply", "Telemetry", "ClockReply", "AccelReading",
+    "Reply", "Finished", "ErrorReply", "Telemetry", "ClockReply", "LostSteps", "AccelReading",
     "GyroReading", "EstimateReading", "TableValue", "TextLine", "BadReply", "REPLY_TYPES",
     "escape_text",
 ]
@@ -427,9 +427,29 @@ class ClockReply(Reply):
     t_device_us: int
 
 
+@declare(_reply("LostSteps", "W", "*extension*: lost steps found (section 8)",
+                units="us, microsteps", extension=True,
+                fields=(Field("t_device_us", lo=0, hi=_U63, names=("t_us",), unit="us"),
+                        Field("actuator", lo=0, hi=2),
+                        Field("microsteps", unit="microsteps"),
+                        Field("repaired", lo=0, hi=1))))
+class LostSteps(Reply):
+    """Extension ``#W<t_us>,<actuator>,<microsteps>,<repaired>``: the device found that an
+    actuator lost steps (``spmctl.estimation.loststeps``). t_device_us: device clock when it
+    concluded (us); actuator: 0, 1, 2; microsteps: the estimated loss, rotor minus count
+    (signed); repaired: 1 when the device corrected its count offset by it, 0 when the loss
+    was not observable (then the pose from the counts is off by it).
+    """
+
+    t_device_us: int
+    actuator: int
+    microsteps: int
+    repaired: int
+
+
 REPLY_TYPES: tuple[type[Reply], ...] = (
     Finished, ErrorReply, AccelReading, GyroReading, EstimateReading, TableValue, Telemetry,
-    ClockReply,
+    ClockReply, LostSteps,
 )
 """Every declared reply, in the order of docs/protocol.md."""
 

@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 from spmctl.rotations.quaternion import quat_xyzw_from_matrix
 
 __all__ = ["check_rotvec", "hat", "matrix_from_rotvec", "matrix_from_rotvec_scalar",
-           "rotvec_from_matrix", "left_jacobian", "left_jacobian_inv", "newton_update_scalar"]
+           "rotvec_from_matrix", "rotvec_from_matrix_scalar", "left_jacobian", "left_jacobian_inv", "newton_update_scalar"]
 
 _SMALL = 1e-12
 
@@ -78,6 +78,15 @@ def matrix_from_rotvec_scalar(x: float, y: float, z: float) -> tuple[float, ...]
 def rotvec_from_matrix(m) -> np.ndarray:
     """log: rotation vectors (N, 3) (rad, |v| <= pi) of rotation matrices (..., 3, 3)."""
     return Rotation.from_quat(quat_xyzw_from_matrix(m)).as_rotvec().reshape(-1, 3)
+
+
+def rotvec_from_matrix_scalar(m) -> np.ndarray:
+    """log of one rotation matrix (3, 3) whose angle is well below pi: its rotation vector (3,)
+    (rad); the per-sample fast path of ``rotvec_from_matrix`` (~5 µs against ~40 µs)."""
+    c = max(-1.0, min(1.0, 0.5 * (m[0, 0] + m[1, 1] + m[2, 2] - 1.0)))
+    a = math.acos(c)
+    v = 0.5 * np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
+    return v if a < 1e-6 else v * (a / math.sin(a))
 
 
 def left_jacobian(v) -> np.ndarray:

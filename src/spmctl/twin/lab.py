@@ -60,3 +60,10 @@ class LabView(HardwareInterface):
     @abstractmethod
     def read_mocap(self) -> MocapFrames:
         """Every motion-capture frame taken since the last call."""
+
+    def inject_fault(self, t_true_s: float, motor: int, microsteps: int, kind: str = "loss",
+                     duration_s: float = 0.0) -> None:
+        """Lab side: from lab time ``t_true_s`` over ``duration_s`` the rotor of ``motor`` moves
+        by ``microsteps`` (rotor minus count) without its count changing (``spmctl.twin.faults``).
+        A device that cannot be faulted on purpose says so."""
+        raise NotImplementedError(f"{type(self).__name__} cannot inject faults")

@@ -10,13 +10,11 @@ from scipy.spatial.transform import Rotation
 
 from spmctl.analysis.align import compare_rotations
 from spmctl.analysis.metrics import error_summary
+from spmctl.analysis.markers import kabsch, orientation_from_markers, read_mocap
 from spmctl.analysis.mocap import (
     MarkerTrajectories,
     MocapFormatError,
     is_vicon_csv,
-    kabsch,
-    orientation_from_markers,
-    read_mocap,
     read_orientation_csv,
     read_vicon_csv,
 )
@@ -101,11 +99,11 @@ def test_orientation_from_markers_is_the_platform_pose_in_any_lab(lab):
     """Platform at home for the first frames; the lab frame rotated about its vertical, or
     tilted too (then the marker plane gives the vertical): the fit returns the base-frame pose."""
     truth = _poses()
-    meas = orientation_from_markers(_markers(truth, lab))
+    meas = orientation_from_markers(_markers(truth, lab), vertical="markers")
     assert len(meas) == len(truth) and meas.dropped.size == 0
     assert np.max((meas.rotation.inv() * truth).magnitude()) < 1e-9
-    # vertical="lab" is right only when the lab is not tilted
-    lab_v = orientation_from_markers(_markers(truth, lab), vertical="lab")
+    # vertical="lab" (the default) is right only when the lab is not tilted
+    lab_v = orientation_from_markers(_markers(truth, lab))
     err = np.max((lab_v.rotation.inv() * truth).magnitude())
     assert (err < 1e-9) == (lab.as_matrix()[2, 2] > 1 - 1e-12)
 

@@ -11,7 +11,8 @@ from scipy.spatial.transform import Slerp
 from typer.testing import CliRunner
 
 from spmctl.analysis.align import AlignmentError, align_seed, align_time, compare
-from spmctl.analysis.mocap import orientation_from_markers, read_vicon_csv
+from spmctl.analysis.markers import orientation_from_markers
+from spmctl.analysis.mocap import read_vicon_csv
 from spmctl.trajectory import trial
 from spmctl.twin import DigitalTwin, preset, run_open_loop, write_vicon_csv
 

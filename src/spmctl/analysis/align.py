@@ -135,6 +135,27 @@ def _frame_step(measured: MeasuredOrientation) -> float:
     return float(np.median(np.diff(measured.t_mocap)))
 
 
+MAX_GRID_SAMPLES = 5_000_000
+"""Most samples of the cross-correlation grids (about 14 h at 100 Hz): a file whose frame
+numbers or times jump far (a corrupt export, times in the wrong unit) is refused before the
+grids are built, not after they have filled the memory."""
+
+
+def _grids(reference: Trajectory, measured: MeasuredOrientation, h: float):
+    """The reference's and the recording's time grids (s) at the frame spacing ``h``."""
+    spans = {"reference": reference.duration,
+             "recording": float(measured.t_mocap[-1] - measured.t_mocap[0])}
+    for what, span in spans.items():
+        if not span / h < MAX_GRID_SAMPLES:
+            raise AlignmentError(
+                f"the {what} spans {span:.6g} s, {span / h:.3g} frames of {h:.3g} s: more than "
+                f"{MAX_GRID_SAMPLES} (frame numbers or times that jump, or times in the "
+                "wrong unit?)")
+    return tuple(t0 + np.arange(int(math.floor(span / h)) + 1) * h
+                 for t0, span in ((reference.t[0], spans["reference"]),
+                                  (measured.t_mocap[0], spans["recording"])))
+
+
 def _measured_ypr(sampler: _Sampler, t: np.ndarray) -> np.ndarray:
     ypr = ypr_from_rotation(sampler(t))
     ypr[:, 0] = np.unwrap(ypr[:, 0])
@@ -170,9 +191,7 @@ def coarse_offset(reference: Trajectory, measured: MeasuredOrientation,
         raise ValueError(f"channels must be 'ypr' or 'yaw', got {channels!r}")
     h = _frame_step(measured)
     sampler = _Sampler(measured)
-    t_r = reference.t[0] + np.arange(int(math.floor(reference.duration / h)) + 1) * h
-    t_m = measured.t_mocap[0] + np.arange(
-        int(math.floor((measured.t_mocap[-1] - measured.t_mocap[0]) / h)) + 1) * h
+    t_r, t_m = _grids(reference, measured, h)
     sel = slice(0, 3) if channels == "ypr" else slice(0, 1)
     r = _reference_ypr(reference, t_r)[:, sel]
     m = _measured_ypr(sampler, t_m)[:, sel]
@@ -203,9 +222,7 @@ def align_seed(reference: Trajectory, measured: MeasuredOrientation) -> TimeAlig
     yaw channels at the mocap's frame spacing (whole frames), rate 1."""
     h = _frame_step(measured)
     sampler = _Sampler(measured)
-    t_r = reference.t[0] + np.arange(int(math.floor(reference.duration / h)) + 1) * h
-    t_m = measured.t_mocap[0] + np.arange(
-        int(math.floor((measured.t_mocap[-1] - measured.t_mocap[0]) / h)) + 1) * h
+    t_r, t_m = _grids(reference, measured, h)
     r = _reference_ypr(reference, t_r)[:, 0]
     m = _measured_ypr(sampler, t_m)[:, 0]
     xc = correlate(m - m.mean(), r - r.mean(), mode="full", method="fft")

@@ -17,7 +17,8 @@ from pathlib import Path
 import pandas as pd
 
 from spmctl.analysis.align import align_time, compare
-from spmctl.analysis.mocap import orientation_from_markers, read_vicon_csv
+from spmctl.analysis.markers import orientation_from_markers
+from spmctl.analysis.mocap import read_vicon_csv
 from spmctl.trajectory import Trajectory
 
 __all__ = ["external_errors"]

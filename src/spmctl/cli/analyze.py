@@ -10,6 +10,14 @@ import typer
 from spmctl.cli.app import app
 
 
+_VERTICAL_NOTE = {
+    "lab": "Base frame's vertical: the lab's +Z (VICON's floor calibration); the markers lie "
+           "{layout_off_plane_mm:.2f} mm RMS from their best plane.",
+    "markers": "Base frame's vertical: the normal of the marker plane (the markers lie "
+               "{layout_off_plane_mm:.2f} mm RMS from it).",
+}
+
+
 @app.command("analyze")
 def analyze(
     reference: str = typer.Option(..., "--reference",
@@ -32,6 +40,13 @@ def analyze(
                                  help="Marker on the platform's +y axis (yaw zero)."),
     layout: str = typer.Option("median", "--layout",
                                help="Reference marker layout: 'median' or 'first' (frame)."),
+    vertical: str = typer.Option("lab", "--vertical",
+                                 help="Base frame's vertical: 'lab' (the lab's +Z, VICON's "
+                                      "floor calibration) or 'markers' (normal of the marker "
+                                      "plane; only for a planar layout)."),
+    planar_tol_mm: float = typer.Option(0.3, "--planar-tol-mm",
+                                        help="With --vertical markers: largest RMS distance "
+                                             "of the markers from their plane (mm)."),
     fit_rate: bool = typer.Option(True, "--fit-rate/--no-fit-rate",
                                   help="Estimate the clock-rate ratio (default) or the offset "
                                        "only."),
@@ -41,18 +56,20 @@ def analyze(
     """Align a motion-capture recording with its reference (offset and clock rate), then write
     the seed's tables (max/mean |error|, percentiles), figures and a markdown report."""
     from spmctl.analysis.align import align_seed, align_time, compare
-    from spmctl.analysis.mocap import (
-        is_vicon_csv,
-        orientation_from_markers,
-        read_orientation_csv,
-        read_vicon_csv,
-    )
+    from spmctl.analysis.markers import VERTICALS, orientation_from_markers
+    from spmctl.analysis.mocap import is_vicon_csv, read_orientation_csv, read_vicon_csv
     from spmctl.analysis.report import write_report
     from spmctl.analysis.runfolder import load_reference
     from spmctl.errors import SpmError
 
     if layout not in ("median", "first"):
         raise typer.BadParameter(f"{layout!r} is not 'median' or 'first'", param_hint="--layout")
+    if vertical not in VERTICALS:
+        raise typer.BadParameter(f"{vertical!r} is not 'lab' or 'markers'",
+                                 param_hint="--vertical")
+    if not planar_tol_mm > 0:
+        raise typer.BadParameter(f"{planar_tol_mm} must be a positive length (mm)",
+                                 param_hint="--planar-tol-mm")
     if not max_gap_s > 0:
         raise typer.BadParameter(f"{max_gap_s} must be a positive time (s)",
                                  param_hint="--max-gap")
@@ -66,8 +83,10 @@ def analyze(
         if is_vicon_csv(mocap):
             markers = read_vicon_csv(mocap, subject)
             measured = orientation_from_markers(markers, center=center_marker, plus_y=y_marker,
-                                                reference=layout)
-            source = {"format": "vicon", "subject": markers.subject,
+                                                reference=layout, vertical=vertical,
+                                                planar_tol_m=planar_tol_mm * 1e-3)
+            source = {"format": "vicon", "subject": markers.subject, "vertical": vertical,
+                      "layout_off_plane_mm": measured.layout_off_plane_m * 1e3,
                       "markers": list(markers.names), "rate_hz": markers.rate_hz,
                       "frames": len(markers), "frames_used": len(measured),
                       "frames_dropped": int(len(measured.dropped)),
@@ -101,6 +120,8 @@ def analyze(
                                          "samples": int(len(comps[1].t_ref))}
         notes = [f"Reference `{reference}` ({ref.name}, {len(ref)} samples, "
                  f"{ref.duration:.2f} s) against `{mocap}` ({source['format']})."]
+        if "vertical" in source:
+            notes.append(_VERTICAL_NOTE[vertical].format(**source))
         report = write_report(out, comps, title=f"{ref.name}: reference vs motion capture",
                               notes=notes, summary=summary)
     except (SpmError, ValueError, OSError) as exc:
@@ -127,4 +148,6 @@ def analyze(
         con.print(table)
         con.print(f"alignment {a.method}: offset {a.offset_s:.6f} s, rate {a.rate:.8f} "
                   f"({a.rate_ppm:+.1f} ppm)")
+    if "vertical" in source:
+        con.print(notes[-1])
     con.print(f"report: {report}")

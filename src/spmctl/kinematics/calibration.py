@@ -98,7 +98,7 @@ class CalibrationSettings:
     sigma_floor_rad: lower bound of the residual sigma (rad) that scales the prior rows.
     bound_deg: box bound on every geometric parameter's distance from nominal (deg).
     mocap_vertical, mocap_layout, center_marker, plus_y_marker: how marker exports become
-        orientations (``analysis.mocap.orientation_from_markers``: ``vertical``,
+        orientations (``analysis.markers.orientation_from_markers``: ``vertical``,
         ``reference``, ``center``, ``plus_y``); they define the frame F maps into, so the
         analysis that judges the calibrated firmware must use the same ones.
     """
@@ -563,12 +563,8 @@ def read_session(run_dir: str | Path, mocap: str | Path,
     """Read a host run folder (telemetry.csv, clock.csv) and a motion-capture file (VICON
     Nexus CSV or a CSV of time and orientation). Raises ``CalibrationError`` (or the readers'
     ``RunFolderError`` / ``MocapFormatError``, all ``ValueError``) naming what is wrong."""
-    from spmctl.analysis.mocap import (
-        is_vicon_csv,
-        orientation_from_markers,
-        read_orientation_csv,
-        read_vicon_csv,
-    )
+    from spmctl.analysis.markers import orientation_from_markers
+    from spmctl.analysis.mocap import is_vicon_csv, read_orientation_csv, read_vicon_csv
     from spmctl.analysis.runfolder import read_run_folder
 
     s = settings or CalibrationSettings()
@@ -671,6 +667,10 @@ def _coarse_offset(t_host: np.ndarray, m_model: np.ndarray, track: _Track) -> fl
     angular speed is the same in any fixed frame and any body frame, so F and G do not
     matter here."""
     h = 0.01
+    for what, span in (("telemetry", t_host[-1] - t_host[0]), ("motion capture",
+                                                               track.t[-1] - track.t[0])):
+        if not span / h < 5e6:  # 14 h: frame numbers or times that jump, not a session
+            raise CalibrationError(f"the {what} spans {span:.6g} s: too long to align")
     tf, sf = _speed(m_model, t_host)
     gf = np.arange(tf[0], tf[-1], h)
     f = np.interp(gf, tf, sf)

@@ -31,6 +31,16 @@ class ConfigError(SpmError, ValueError):
     """Bad settings: an unknown key, a wrong type, a value out of range."""
 
 
+class Interrupted(KeyboardInterrupt):
+    """A stop signal (SIGINT, SIGTERM, SIGHUP) turned into an exception, so that whatever runs
+    can stop the device and keep its recording; ``signal_name`` names it. A KeyboardInterrupt
+    (not an ``SpmError``): no ``except Exception`` swallows it."""
+
+    def __init__(self, signal_name: str = "SIGINT"):
+        super().__init__(signal_name)
+        self.signal_name = signal_name
+
+
 class TrajectoryError(SpmError, ValueError):
     """A trajectory that cannot be executed; ``index`` names the first offending sample."""
 

@@ -26,6 +26,7 @@ from spmctl.analysis.metrics import error_summary
 from spmctl.errors import ConfigError
 from spmctl.rotations import rotation_from_ypr
 from spmctl.trajectory import SEED_TRIALS, TRIALS, trial
+from spmctl.twin.settings import TwinSettings
 
 __all__ = ["MODES", "SuiteSettings", "SessionOutcome", "run_suite", "session_errors"]
 
@@ -41,13 +42,14 @@ TICK_S = 0.02
 @dataclass(frozen=True)
 class SuiteSettings:
     """What ``spmctl run`` runs. trials: names from the catalogue; modes: subset of MODES;
-    preset: hardware preset of the twin; firmwares: "seed" and/or "spmctl"; seed: random seed
+    preset: hardware preset of the twin (a name or ``TwinSettings``); firmwares: "seed"
+    and/or "spmctl"; seed: random seed
     (each session derives its own from it); workers: processes (0 = one per core);
     out: the run folder."""
 
     trials: tuple[str, ...] = SEED_TRIALS
     modes: tuple[str, ...] = MODES
-    preset: str = "thesis"
+    preset: str | TwinSettings = "thesis"
     firmwares: tuple[str, ...] = ("seed", "spmctl", CALIBRATED)
     seed: int = 0
     workers: int = 0
@@ -67,7 +69,7 @@ class SuiteSettings:
         if bad:
             raise ConfigError(f"unknown firmware(s) {bad}; choose from "
                               f"{', '.join([*VARIANTS, CALIBRATED])}")
-        if self.preset not in PRESETS:
+        if isinstance(self.preset, str) and self.preset not in PRESETS:
             raise ConfigError(f"unknown preset {self.preset!r}; choose from "
                               f"{', '.join(PRESETS)}")
         if not self.trials or not self.modes or not self.firmwares:
@@ -192,8 +194,10 @@ def _run_one(args) -> SessionOutcome:
     settings = SessionSettings(mode=loop, clock_correction=ours, telemetry_period_ticks=1)
     traj = calibration_sweep() if name == CALIBRATION_TRIAL else trial(name)
     res = run_session(LoopbackLink(emu), traj, folder, settings,
-                      meta={"firmware": firmware, "preset": preset_name, "seed": seed,
+                      meta={"firmware": firmware, "seed": seed,
+                            "preset": getattr(preset_name, "name", preset_name),
                             "calibration": calibration})
+    folder = Path(res.run_dir)  # a new numbered folder if the planned one held a recording
     emu.finish()
     rec = emu.twin.recording()
     write_recording(rec, folder / "twin", emu.twin.settings, seed)
@@ -242,7 +246,8 @@ def run_calibration(settings: SuiteSettings) -> Path:
     from spmctl.kinematics.calibration import calibrate_session
 
     folder = settings.out / "calibration" / "session"
-    _run_one((settings.preset, "spmctl", "open", CALIBRATION_TRIAL, settings.seed, str(folder)))
+    folder = _run_one((settings.preset, "spmctl", "open", CALIBRATION_TRIAL, settings.seed,
+                       str(folder))).folder
     cal = calibrate_session(folder, folder / "twin" / "mocap.csv")
     return cal.save(calibration_path(settings))
 

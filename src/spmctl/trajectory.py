@@ -7,6 +7,7 @@ A trajectory is sampled yaw-pitch-roll (rad) and its rates (rad/s) on its own ti
 from __future__ import annotations
 
 import csv
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -209,10 +210,19 @@ def from_csv(path: str | Path) -> Trajectory:
     optionally ``yaw_rate, pitch_rate, roll_rate`` (rad/s); rates are derived when absent."""
     path = Path(path)
     try:
-        with path.open(newline="") as fh:
-            rows = list(csv.reader(fh))
+        raw = path.read_bytes()
     except OSError as exc:
-        raise TrajectoryError(f"cannot read trajectory file {path}: {exc.strerror}") from exc
+        raise TrajectoryError(f"cannot read trajectory file {path}: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8-sig")  # a spreadsheet's byte-order mark is not part of "t"
+    except UnicodeDecodeError as exc:
+        raise TrajectoryError(f"{path}: not UTF-8 text (byte {exc.start}): not a trajectory "
+                              "CSV") from None
+    try:
+        rows = list(csv.reader(io.StringIO(text, newline="")))
+    except csv.Error as exc:
+        raise TrajectoryError(f"{path}: not a CSV file: {exc}") from None
+    del raw, text
     if not rows:
         raise TrajectoryError(f"{path}: empty file")
     header = [h.strip().lower() for h in rows[0]]

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from spmctl.analysis.metrics import AXES
+from spmctl.files import save_figure, write_text
 
 __all__ = [
     "AXIS_LABELS",
@@ -130,8 +131,8 @@ def write_table(df, folder: str | Path, stem: str, digits: int = 4) -> tuple[Pat
     flat = df.copy()
     if getattr(flat.columns, "nlevels", 1) > 1:
         flat.columns = [" ".join(str(x) for x in c) for c in flat.columns]
-    flat.to_csv(csv_path, float_format="%.9g")
-    md_path.write_text(markdown_table(df, digits))
+    write_text(csv_path, flat.to_csv(float_format="%.9g"))
+    write_text(md_path, markdown_table(df, digits))
     return csv_path, md_path
 
 
@@ -150,13 +151,12 @@ _COLOURS = {"yaw": "tab:blue", "pitch": "tab:orange", "roll": "tab:green",
 
 
 def _save(fig, path: str | Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
     import matplotlib.pyplot as plt
 
-    plt.close(fig)
-    return path
+    try:
+        return save_figure(fig, path, dpi=120)
+    finally:
+        plt.close(fig)
 
 
 def _check_series(t, arr, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -299,7 +299,8 @@ def write_report(folder: str | Path, comparisons: Sequence, title: str = "Tracki
                                 title=f"{c.label}: reference (dotted) and measured (solid)")
         f_err = plot_error(c.t_ref, c.errors, folder / f"error_{slug}.png",
                            title=f"{c.label}: error (measured - reference)")
-        c.to_pandas().to_csv(folder / f"samples_{slug}.csv", index=False, float_format="%.9g")
+        write_text(folder / f"samples_{slug}.csv",
+                   c.to_pandas().to_csv(index=False, float_format="%.9g"))
         lines += [f"## {c.label}", ""]
         if c.alignment is not None:
             a = c.alignment
@@ -312,7 +313,6 @@ def write_report(folder: str | Path, comparisons: Sequence, title: str = "Tracki
                       f"{len(c.t_ref)} of {c.n_reference} reference samples covered.", ""]
         lines += [f"![tracking]({f_track.name})", "", f"![error]({f_err.name})", ""]
     if summary is not None:
-        (folder / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
-    report = folder / "report.md"
-    report.write_text("\n".join(lines))
+        write_text(folder / "summary.json", json.dumps(summary, indent=2, default=float))
+    report = write_text(folder / "report.md", "\n".join(lines))
     return report

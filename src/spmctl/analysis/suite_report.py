@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from spmctl.files import save_figure, write_text
+
 __all__ = ["MODE_TITLES", "suite_json", "seed_table", "write_suite_report"]
 
 MODE_TITLES = {
@@ -127,7 +129,7 @@ def _plot_session(series: pd.DataFrame, title: str, path: Path) -> None:
     axes[1].legend(loc="upper right", fontsize=8)
     axes[0].set_title(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -163,7 +165,7 @@ def _plot_bars(results, modes, trial: str, path: Path) -> None:
         ax.legend(fontsize=8)
     fig.suptitle(f"{trial}: error by test mode and firmware", fontsize=11)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -239,7 +241,7 @@ def write_suite_report(results, modes, out: Path, settings_text: str = "") -> Pa
         md += [f"## Firmware `{fw}`", ""]
         for mode in modes:
             df = seed_table(results, fw, mode)
-            df.to_csv(out / "tables" / f"{fw}_{mode}.csv")
+            write_text(out / "tables" / f"{fw}_{mode}.csv", df.to_csv())
             md += [f"### {MODE_TITLES[mode]}", ""]
             md += [_md(df, ["max_Y", "max_P", "max_R", "mean_Y", "mean_P", "mean_R",
                             "geodesic_p95", "source", "outcome"])]
@@ -282,7 +284,5 @@ def write_suite_report(results, modes, out: Path, settings_text: str = "") -> Pa
         _plot_bars(results, modes, trial, path)
         if trial == "YPRT":
             md += [f"![error distributions YPRT](figures/{path.name})", ""]
-    (out / "summary.json").write_text(json.dumps(suite_json(results, modes), indent=2))
-    path = out / "summary.md"
-    path.write_text("\n".join(md))
-    return path
+    write_text(out / "summary.json", json.dumps(suite_json(results, modes), indent=2))
+    return write_text(out / "summary.md", "\n".join(md))

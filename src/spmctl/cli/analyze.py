@@ -8,6 +8,7 @@ from pathlib import Path
 import typer
 
 from spmctl.cli.app import app
+from spmctl.cli.common import fail, output_folder
 
 
 _VERTICAL_NOTE = {
@@ -76,59 +77,57 @@ def analyze(
     if not mocap.is_file():
         raise typer.BadParameter(f"{mocap} is not a file", param_hint="--mocap")
     out = out if out is not None else Path.cwd() / f"analysis_{mocap.stem}"
-    if out.exists() and not out.is_dir():
-        raise typer.BadParameter(f"{out} exists and is not a folder", param_hint="--out")
-    try:
-        ref = load_reference(reference)
-        if is_vicon_csv(mocap):
-            markers = read_vicon_csv(mocap, subject)
-            measured = orientation_from_markers(markers, center=center_marker, plus_y=y_marker,
-                                                reference=layout, vertical=vertical,
-                                                planar_tol_m=planar_tol_mm * 1e-3)
-            source = {"format": "vicon", "subject": markers.subject, "vertical": vertical,
-                      "layout_off_plane_mm": measured.layout_off_plane_m * 1e3,
-                      "markers": list(markers.names), "rate_hz": markers.rate_hz,
-                      "frames": len(markers), "frames_used": len(measured),
-                      "frames_dropped": int(len(measured.dropped)),
-                      "reference_frame": measured.reference_frame}
-        else:
-            if subject is not None:
-                raise typer.BadParameter("--subject applies to VICON exports only",
-                                         param_hint="--subject")
-            measured = read_orientation_csv(mocap)
-            source = {"format": "orientation", "samples": len(measured),
-                      "rows_dropped": int(len(measured.dropped))}
-        al = align_time(ref, measured, fit_rate=fit_rate, max_gap_s=max_gap_s)
-        comps = [compare(ref, measured, al, label=ref.name, max_gap_s=max_gap_s)]
-        summary = {
-            "trial": ref.name,
-            "reference": str(reference),
-            "mocap": str(mocap),
-            "source": source,
-            "alignment": al.to_dict(),
-            "error_rad": comps[0].summary,
-            "samples": int(len(comps[0].t_ref)),
-            "reference_samples": int(len(ref)),
-            "out": str(out),
-        }
-        if seed_alignment:
-            sa = align_seed(ref, measured)
-            comps.append(compare(ref, measured, sa, label=f"{ref.name} (seed alignment)",
-                                 max_gap_s=max_gap_s))
-            summary["seed_alignment"] = {"alignment": sa.to_dict(),
-                                         "error_rad": comps[1].summary,
-                                         "samples": int(len(comps[1].t_ref))}
-        notes = [f"Reference `{reference}` ({ref.name}, {len(ref)} samples, "
-                 f"{ref.duration:.2f} s) against `{mocap}` ({source['format']})."]
-        if "vertical" in source:
-            notes.append(_VERTICAL_NOTE[vertical].format(**source))
-        report = write_report(out, comps, title=f"{ref.name}: reference vs motion capture",
-                              notes=notes, summary=summary)
-    except (SpmError, ValueError, OSError) as exc:
-        if isinstance(exc, typer.BadParameter):
-            raise
-        typer.echo(f"Error: {exc}", err=True)
-        raise typer.Exit(code=2) from None
+    with output_folder(out):
+        try:
+            ref = load_reference(reference)
+            if is_vicon_csv(mocap):
+                markers = read_vicon_csv(mocap, subject)
+                measured = orientation_from_markers(
+                    markers, center=center_marker, plus_y=y_marker, reference=layout,
+                    vertical=vertical, planar_tol_m=planar_tol_mm * 1e-3)
+                source = {"format": "vicon", "subject": markers.subject, "vertical": vertical,
+                          "layout_off_plane_mm": measured.layout_off_plane_m * 1e3,
+                          "markers": list(markers.names), "rate_hz": markers.rate_hz,
+                          "frames": len(markers), "frames_used": len(measured),
+                          "frames_dropped": int(len(measured.dropped)),
+                          "reference_frame": measured.reference_frame}
+            else:
+                if subject is not None:
+                    raise typer.BadParameter("--subject applies to VICON exports only",
+                                             param_hint="--subject")
+                measured = read_orientation_csv(mocap)
+                source = {"format": "orientation", "samples": len(measured),
+                          "rows_dropped": int(len(measured.dropped))}
+            al = align_time(ref, measured, fit_rate=fit_rate, max_gap_s=max_gap_s)
+            comps = [compare(ref, measured, al, label=ref.name, max_gap_s=max_gap_s)]
+            summary = {
+                "trial": ref.name,
+                "reference": str(reference),
+                "mocap": str(mocap),
+                "source": source,
+                "alignment": al.to_dict(),
+                "error_rad": comps[0].summary,
+                "samples": int(len(comps[0].t_ref)),
+                "reference_samples": int(len(ref)),
+                "out": str(out),
+            }
+            if seed_alignment:
+                sa = align_seed(ref, measured)
+                comps.append(compare(ref, measured, sa, label=f"{ref.name} (seed alignment)",
+                                     max_gap_s=max_gap_s))
+                summary["seed_alignment"] = {"alignment": sa.to_dict(),
+                                             "error_rad": comps[1].summary,
+                                             "samples": int(len(comps[1].t_ref))}
+            notes = [f"Reference `{reference}` ({ref.name}, {len(ref)} samples, "
+                     f"{ref.duration:.2f} s) against `{mocap}` ({source['format']})."]
+            if "vertical" in source:
+                notes.append(_VERTICAL_NOTE[vertical].format(**source))
+            report = write_report(out, comps, title=f"{ref.name}: reference vs motion capture",
+                                  notes=notes, summary=summary)
+        except (SpmError, ValueError, OSError) as exc:
+            if isinstance(exc, typer.BadParameter):
+                raise
+            fail(str(exc))
     if as_json:
         typer.echo(json.dumps(summary))
         return

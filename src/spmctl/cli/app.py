@@ -1,11 +1,66 @@
-"""The typer application; each command group lives in its own module and registers here."""
+"""The typer application; each command group lives in its own module and registers here.
+
+Errors reach the user as one line on stderr, never as a traceback: a bad option or argument
+(``typer.BadParameter`` and every other usage error) prints ``Error: ...`` and exits with 2;
+an error a command reports itself exits with the code it names (2 for bad input, 1 for a
+session that did not complete); anything unexpected prints ``Error: internal error: ...`` and
+exits with 3 (a bug: please report it with the command line).
+"""
 
 from __future__ import annotations
 
+import sys
+
 import typer
+from typer.core import TyperGroup
+
+# the click exceptions typer raises (its own vendored copy in recent typer, click otherwise)
+_exc = sys.modules[typer.BadParameter.__module__]
+_NoArgsIsHelp = getattr(_exc, "NoArgsIsHelpError", ())
+
+EXIT_BAD_INPUT = 2
+EXIT_INTERNAL = 3
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _echo(text: str) -> None:
+    typer.echo(text, err=True)
+
+
+class OneLineErrors(TyperGroup):
+    """A typer group whose errors are one line (see the module docstring)."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True,
+             **extra):
+        try:
+            rv = super().main(args=args, prog_name=prog_name, complete_var=complete_var,
+                              standalone_mode=False, **extra)
+        except _NoArgsIsHelp as exc:
+            exc.show()
+            rv = exc.exit_code
+        except _exc.ClickException as exc:
+            _echo(f"Error: {_one_line(exc.format_message())}")
+            rv = exc.exit_code
+        except typer.Abort:
+            _echo("Error: aborted")
+            rv = 1
+        except MemoryError:
+            _echo("Error: out of memory (the input is too large)")
+            rv = EXIT_INTERNAL
+        except Exception as exc:  # noqa: BLE001 - the last net: one line, never a traceback
+            _echo(f"Error: internal error: {type(exc).__name__}: {_one_line(exc)}")
+            rv = EXIT_INTERNAL
+        if not standalone_mode:
+            return rv
+        sys.exit(rv if isinstance(rv, int) else 0)
+
 
 app = typer.Typer(
     name="spmctl",
+    cls=OneLineErrors,
     help="Run, simulate and evaluate coaxial 3-RRR spherical parallel manipulators.",
     no_args_is_help=True,
     add_completion=False,
@@ -14,14 +69,8 @@ app = typer.Typer(
 
 
 def _register() -> None:
-    # imported here so that `import spmctl` stays free of CLI work
-    from spmctl.cli import analyze  # noqa: F401
-    from spmctl.cli import calibrate  # noqa: F401
-    from spmctl.cli import design  # noqa: F401
-    from spmctl.cli import device  # noqa: F401
-    from spmctl.cli import estimation  # noqa: F401
-    from spmctl.cli import run  # noqa: F401
-    from spmctl.cli import simulate  # noqa: F401
+    # kept for callers of old: importing spmctl.cli registers every command
+    import spmctl.cli  # noqa: F401
 
 
 def main() -> None:

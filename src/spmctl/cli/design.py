@@ -13,6 +13,7 @@ from rich.table import Table
 
 from spmctl.cli.app import app
 from spmctl.errors import GeometryError
+from spmctl.files import OutputError, check_file_target, write_text
 
 _console = Console()
 _err = Console(stderr=True)
@@ -25,6 +26,18 @@ def _geometry(alpha1_deg: float, alpha2_deg: float, beta_deg: float):
         return CoaxialSPM.from_degrees(alpha1_deg, alpha2_deg, beta_deg)
     except GeometryError as exc:
         raise typer.BadParameter(str(exc)) from None
+
+
+def _check_out(path: Path, *suffixes: str) -> None:
+    """A file the command can write (checked before any work): not a folder, its folder
+    writable, with one of ``suffixes`` when given."""
+    if suffixes and path.suffix.lower() not in suffixes:
+        raise typer.BadParameter(f"{path}: the file name must end in {', '.join(suffixes)}",
+                                 param_hint="--out")
+    try:
+        check_file_target(path)
+    except OutputError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--out") from None
 
 
 Alpha1 = typer.Option(50.0, "--alpha1-deg", help="Proximal link angle alpha1 (deg).")
@@ -45,20 +58,21 @@ def workspace_cmd(
     directions: int = typer.Option(360, "--directions", min=4, max=7200,
                                    help="Number of tilt directions."),
     yaws: int = typer.Option(8, "--yaws", min=1, max=360, help="Number of yaw angles sampled."),
-    out: Path = typer.Option(Path("workspace.png"), "--out", help="Polar plot (PNG) to write."),
+    out: Path = typer.Option(Path("workspace.png"), "--out",
+                             help="Polar plot to write (.png, .pdf or .svg)."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary only."),
 ) -> None:
     """Reachable tilt in every tilt direction: geometric, dexterity and arm-gap limits."""
     from spmctl.kinematics.workspace import analyse_workspace, plot_workspace
 
     spm = _geometry(alpha1_deg, alpha2_deg, beta_deg)
+    _check_out(out, ".png", ".pdf", ".svg")
     result = analyse_workspace(spm, directions=directions, yaws=yaws, max_cond=max_cond,
                                min_gap_deg=min_gap_deg)
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
         plot_workspace(result, out)
-    except OSError as exc:
-        raise typer.BadParameter(f"cannot write {out}: {exc.strerror}", param_hint="--out")
+    except OutputError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--out") from None
     summary = result.to_dict()
     summary["plot"] = str(out)
     if as_json:
@@ -87,8 +101,8 @@ def fpk_table_cmd(
     alpha1_deg: float = Alpha1,
     alpha2_deg: float = Alpha2,
     beta_deg: float = Beta,
-    step_deg: float = typer.Option(2.0, "--step-deg", min=0.1, max=90.0,
-                                   help="Grid spacing (deg); must divide 360."),
+    step_deg: float = typer.Option(2.0, "--step-deg", min=0.25, max=90.0,
+                                   help="Grid spacing (deg); must divide 360 (0.25 to 90)."),
     out: Path = typer.Option(Path("fpk_table"), "--out",
                              help="Output stem: writes STEM.npz and STEM.h."),
     name: str = typer.Option("spm_yaw_table", "--name", help="C identifier of the array."),
@@ -99,23 +113,31 @@ def fpk_table_cmd(
     """The microcontroller's yaw lookup table over actuators 1, 2 (actuator 0 at its origin)."""
     from spmctl.kinematics.lookup import build_yaw_table
 
+    from spmctl.kinematics.lookup import check_c_identifier
+
     spm = _geometry(alpha1_deg, alpha2_deg, beta_deg)
-    if not name.isidentifier():
-        raise typer.BadParameter(f"not a C identifier: {name!r}", param_hint="--name")
+    try:
+        check_c_identifier(name)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--name") from None
+    npz, header = out.with_name(out.name + ".npz"), out.with_name(out.name + ".h")
+    if out.suffix.lower() in (".npz", ".h"):
+        npz, header = out.with_suffix(".npz"), out.with_suffix(".h")
+    for path in (npz, header):
+        _check_out(path)
     t0 = time.perf_counter()
     try:
         table = build_yaw_table(spm, step_deg)
     except ValueError as exc:
         raise typer.BadParameter(str(exc), param_hint="--step-deg") from None
     build_s = time.perf_counter() - t0
-    npz, header = out.with_suffix(".npz"), out.with_suffix(".h")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        table.save_npz(npz)
-        header.write_text(table.c_header(name))
-    except OSError as exc:
-        raise typer.BadParameter(f"cannot write {out}: {exc.strerror}", param_hint="--out")
     err = table.error_against_fpk(spm, samples=samples)
+    text = table.c_header(name)
+    try:  # both files only once everything is known, each whole
+        table.save_npz(npz)
+        write_text(header, text)
+    except OutputError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--out") from None
     summary = {"cells": table.n * table.n, "n": table.n, "step_deg": math.degrees(table.step),
                "origin_deg": math.degrees(table.origin),
                "valid_fraction": table.valid_fraction, "build_seconds": build_s,
@@ -127,6 +149,10 @@ def fpk_table_cmd(
         f"{table.n}×{table.n} cells at {math.degrees(table.step):g}°, "
         f"{100 * table.valid_fraction:.1f}% with a pose, built in {build_s:.2f} s → {npz}, "
         f"{header}")
+    if err["max_rad"] is None:
+        _console.print(f"No pose of {err['samples']} (tilt ≤ 40°) falls in a cell with four "
+                       "poses: the grid is too coarse to interpolate")
+        return
     _console.print(
         f"Interpolation error against exact fpk over {err['samples']} poses (tilt ≤ 40°): "
         f"max {err['max_rad']:.2e} rad, p95 {err['p95_rad']:.2e} rad, "

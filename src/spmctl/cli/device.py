@@ -13,24 +13,11 @@ import typer
 from rich.console import Console
 
 from spmctl.cli.app import app
+from spmctl.cli.common import discard_folder, fail, fresh_run_folder, hardware_settings
 from spmctl.errors import SpmError
+from spmctl.protocol import MAX_TELEMETRY_PERIOD_TICKS
 
 _err = Console(stderr=True)
-
-
-def _preset(preset_name: str, config: Path | None):
-    from spmctl.twin.settings import PRESETS, load_settings, preset
-
-    if preset_name.lower() not in PRESETS:
-        raise typer.BadParameter(f"unknown preset {preset_name!r}; choose one of "
-                                 f"{', '.join(PRESETS)}", param_hint="--preset")
-    settings = preset(preset_name)
-    if config is not None:
-        try:
-            settings = load_settings(config, base=settings)
-        except (SpmError, OSError) as exc:
-            raise typer.BadParameter(str(exc), param_hint="--config") from None
-    return settings
 
 
 def _firmware(name: str):
@@ -44,7 +31,9 @@ def _firmware(name: str):
 
 @app.command("device")
 def device_cmd(
-    preset_name: str = typer.Option("realistic", "--preset", help="Hardware preset of the twin."),
+    preset_name: str = typer.Option("realistic", "--preset",
+                                    help="Hardware preset of the twin (ideal, realistic, "
+                                         "thesis) or a hardware description file (.toml)."),
     firmware: str = typer.Option("spmctl", "--firmware", help="Firmware variant: spmctl or seed."),
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of every random draw of the twin."),
     config: Path | None = typer.Option(None, "--config", help="TOML settings over the preset."),
@@ -55,12 +44,16 @@ def device_cmd(
                                     help="On exit, write the twin's recordings (truth, IMU, "
                                          "VICON-style mocap CSV) into this folder."),
 ) -> None:
-    """Start the emulated device on a pseudo-terminal; the first output line is its path."""
+    """Start the emulated device on a pseudo-terminal; the first output line is its path.
+
+    SIGINT, SIGTERM and SIGHUP stop it; with --out, the twin's recordings are then written
+    (each file whole) into a new folder, checked before the device starts."""
     from spmctl.device.emulator import make_emulator
     from spmctl.device.pty import PtyDevice, serve_pty
 
-    settings = _preset(preset_name, config)
+    settings = hardware_settings(preset_name, config)
     _firmware(firmware)
+    folder = fresh_run_folder(out) if out is not None else None
     emu = make_emulator(settings, firmware, seed=seed, record=out is not None)
     pty = PtyDevice()
     print(pty.path, flush=True)
@@ -71,19 +64,23 @@ def device_cmd(
     def _on_signal(signum, frame):  # noqa: ARG001
         stop.set()
 
-    signal.signal(signal.SIGTERM, _on_signal)
+    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM,
+                                                      signal.SIGHUP)}
     try:
         serve_pty(emu, pty, duration_s=duration, should_stop=stop.is_set)
-    except KeyboardInterrupt:
-        pass
     finally:
         pty.close()
-        if out is not None:
+        if folder is not None:
             from spmctl.twin.recording import write_recording
 
             emu.finish()
-            files = write_recording(emu.twin.recording(), out, emu.twin.settings, seed)
-            _err.print(f"recordings written to {out} ({len(files)} files)")
+            try:
+                files = write_recording(emu.twin.recording(), folder, emu.twin.settings, seed)
+            except (SpmError, OSError) as exc:
+                fail(f"could not write the recordings into {folder}: {exc}")
+            _err.print(f"recordings written to {folder} ({len(files)} files)")
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 @app.command("stream")
@@ -100,17 +97,23 @@ def stream_cmd(
     clock_correction: bool = typer.Option(True, "--clock-correction/--no-clock-correction",
                                           help="Estimate the device clock rate (Q queries) and "
                                                "stretch the trajectory to match."),
-    telemetry: int = typer.Option(1, "--telemetry", min=0,
+    telemetry: int = typer.Option(1, "--telemetry", min=0, max=MAX_TELEMETRY_PERIOD_TICKS,
                                   help="Telemetry every N ticks (0: do not ask; a seed device "
                                        "does not know the command)."),
     home_timeout: float = typer.Option(60.0, "--home-timeout", min=0.1, help="s to wait for #F."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
 ) -> None:
-    """One session: enable, home, go to the start pose, stream at 50 Hz with XON/XOFF, stop."""
+    """One session: enable, home, go to the start pose, stream at 50 Hz with XON/XOFF, stop.
+
+    The run folder is made before the port is opened; one that holds a recording is never
+    written into (the next free RUN-2, RUN-3, ... is used). SIGINT, SIGTERM and SIGHUP stop
+    the device (I, D) and record the outcome. Exit code 0: completed; 1: the session did not
+    complete (interrupted, timeout, device error, lost link, failed); 2: bad input.
+    """
     from rich.progress import Progress
 
     from spmctl.host.link import LinkLost, open_link
-    from spmctl.host.session import SessionSettings, run_session
+    from spmctl.host.session import SessionSettings, run_session, stop_on_signals
     from spmctl.trajectory import TRIALS, check_trajectory, from_csv, trial
     from spmctl.kinematics.spm import CoaxialSPM
     from spmctl.control import DEVICE_LIMITS
@@ -128,12 +131,12 @@ def stream_cmd(
         check_trajectory(traj, CoaxialSPM.device(), max_actuator_rate=DEVICE_LIMITS.max_rate)
     except SpmError as exc:
         raise typer.BadParameter(str(exc), param_hint="--trajectory/--trial") from None
-    run_dir = out or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S")
+    run_dir = fresh_run_folder(out or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S"))
     try:
         link = open_link(port, baud)
     except LinkLost as exc:
-        _err.print(f"[red]{exc}[/]")
-        raise typer.Exit(2) from None
+        discard_folder(run_dir)
+        fail(str(exc))
     settings = SessionSettings(mode=mode, clock_correction=clock_correction,
                                telemetry_period_ticks=telemetry or None,
                                home_timeout_s=home_timeout)
@@ -143,8 +146,9 @@ def stream_cmd(
         def _progress(k, n):
             progress.update(task, completed=k, total=n)
 
-        res = run_session(link, traj, run_dir, settings, meta={"port": port, "baud": baud},
-                          progress=_progress)
+        with stop_on_signals():
+            res = run_session(link, traj, run_dir, settings,
+                              meta={"port": port, "baud": baud}, progress=_progress)
     link.close()
     if as_json:
         print(json.dumps(res.to_dict(), indent=2))
@@ -183,12 +187,19 @@ def console_cmd(
             pass
     except ImportError:  # pragma: no cover - not on every platform
         readline, hist = None, None
+    from spmctl.files import OutputError
+    from spmctl.host.session import stop_on_signals
+
+    try:
+        rec = Recorder(log, meta={"port": port, "console": True}) if log else None
+    except OutputError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--log") from None
     try:
         link = open_link(port, baud)
     except LinkLost as exc:
-        _err.print(f"[red]{exc}[/]")
-        raise typer.Exit(2) from None
-    rec = Recorder(log, meta={"port": port, "console": True}) if log else None
+        if rec:
+            rec.close()
+        fail(str(exc))
     out = Console()
     stop = threading.Event()
     lost = threading.Event()
@@ -231,6 +242,8 @@ def console_cmd(
     thread = threading.Thread(target=_reader, daemon=True)
     thread.start()
     out.print(f"connected to {port}; type commands (E, H, P, MY100P0R0, ...), 'quit' to leave")
+    guard = stop_on_signals()
+    guard.__enter__()
     try:
         while not lost.is_set():
             try:
@@ -254,9 +267,21 @@ def console_cmd(
             except LinkLost as exc:
                 out.print(f"[red]link lost: {exc}[/]")
                 break
-    except KeyboardInterrupt:
-        pass
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP: leave the device stopped
+        name = getattr(exc, "signal_name", "SIGINT")
+        for cmd in (P.EnterIdle(), P.DisableMotors()):
+            try:
+                data = P.encode_command(cmd)
+                link.write(data)
+                if rec:
+                    rec.line(link.now(), "tx", data.rstrip(b"\n"))
+            except (LinkLost, OSError):
+                break
+        if rec:
+            rec.line(link.now(), "note", f"console stopped by {name}: sent I, D")
+            rec.write_meta(outcome="interrupted", message=f"stopped by {name}")
     finally:
+        guard.__exit__(None, None, None)
         stop.set()
         thread.join(timeout=1.0)
         link.close()

@@ -9,6 +9,7 @@ import numpy as np
 import typer
 
 from spmctl.cli.app import app
+from spmctl.cli.common import fail
 
 METHODS = ("mekf", "vqf", "imufusion", "seed-ekf")
 
@@ -21,16 +22,34 @@ def broad(
     out: Path = typer.Option(None, "--out", help="write broad_inclination.png into this folder"),
 ) -> None:
     """Inclination RMSE (deg) over the motion phases of each BROAD trial, 6-D (no yaw)."""
-    from spmctl.estimation.broad import DEFAULT_DIR, check_frames, evaluate_trial, find_trials, \
-        load_trial
+    from spmctl.estimation.broad import (
+        DEFAULT_DIR,
+        BroadFormatError,
+        check_frames,
+        evaluate_trial,
+        find_trials,
+        load_trial,
+    )
+    from spmctl.files import OutputError, check_file_target
 
     folder = data or DEFAULT_DIR
+    if not Path(folder).is_dir():
+        raise typer.BadParameter(f"{folder} is not a folder", param_hint="--data")
     paths = find_trials(folder)
     if not paths:
-        raise typer.BadParameter(f"no BROAD .mat trials in {folder}")
+        raise typer.BadParameter(f"no BROAD .mat trials in {folder}", param_hint="--data")
+    figure = None
+    if out is not None:
+        try:
+            figure = check_file_target(out / "broad_inclination.png")
+        except OutputError as exc:
+            raise typer.BadParameter(str(exc), param_hint="--out") from None
     trials, results, table = [], [], {}
     for p in paths:
-        trial = load_trial(p)
+        try:
+            trial = load_trial(p)
+        except BroadFormatError as exc:
+            fail(str(exc))
         res = evaluate_trial(trial, METHODS)
         frames = check_frames(trial)
         trials.append(trial)
@@ -64,9 +83,8 @@ def broad(
                        f"discrepancy {f['median_discrepancy']:.3f} deg of "
                        f"{f['median_rotation']:.1f} deg, fitted misalignment "
                        f"{f['misalignment']:.3f} deg")
-    if out is not None:
+    if figure is not None:
         from spmctl.estimation.plots import broad_figure
 
-        out.mkdir(parents=True, exist_ok=True)
-        path = broad_figure(trials, results, out / "broad_inclination.png")
+        path = broad_figure(trials, results, figure)
         typer.echo(f"figure: {path}")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -10,6 +11,7 @@ import typer
 from rich.console import Console
 
 from spmctl.cli.app import app
+from spmctl.cli.common import fail, fresh_run_folder, hardware_settings
 from spmctl.errors import SpmError
 
 _err = Console(stderr=True)
@@ -25,13 +27,17 @@ def run_cmd(
                                help="Comma-separated trials from the catalogue."),
     modes: str = typer.Option("standalone,external-open,external-closed", "--modes",
                               help="Comma-separated test modes."),
-    preset_name: str = typer.Option("thesis", "--preset", help="Hardware preset of the twin."),
+    preset_name: str = typer.Option("thesis", "--preset",
+                                    help="Hardware preset of the twin (ideal, realistic, "
+                                         "thesis) or a hardware description file (.toml)."),
     firmwares: str = typer.Option("seed,spmctl,spmctl+cal", "--firmware",
                                   help="Comma-separated firmware variants; spmctl+cal is ours "
                                        "with the calibration a first session identifies "
                                        "against motion capture."),
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of the built device and its noise."),
-    out: Path = typer.Option(Path("runs/suite"), "--out", help="Run folder."),
+    out: Path = typer.Option(Path("runs/suite"), "--out",
+                             help="Run folder (one that holds a run is never written into: "
+                                  "the next free OUT-2, OUT-3, ... is used)."),
     workers: int = typer.Option(0, "--workers", min=0, help="Processes (0: one per core)."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
@@ -42,16 +48,17 @@ def run_cmd(
 
     from spmctl.analysis.suite_report import suite_json, write_suite_report
     from spmctl.experiments import SuiteSettings, plan, run_suite
+    from spmctl.host.session import stop_on_signals
 
+    hw = hardware_settings(preset_name)
     try:
         settings = SuiteSettings(trials=tuple(t.upper() for t in _split(trials)),
-                                 modes=_split(modes), preset=preset_name.lower(),
-                                 firmwares=_split(firmwares), seed=seed, workers=workers,
-                                 out=out)
+                                 modes=_split(modes), preset=hw, firmwares=_split(firmwares),
+                                 seed=seed, workers=workers, out=out)
     except SpmError as exc:
         raise typer.BadParameter(str(exc)) from None
-    if out.exists() and not out.is_dir():
-        raise typer.BadParameter(f"{out} exists and is not a folder", param_hint="--out")
+    settings = dataclasses.replace(settings, out=fresh_run_folder(out))
+    out = settings.out
     n = len(plan(settings))
     t0 = time.perf_counter()
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/"
@@ -62,11 +69,18 @@ def run_cmd(
             bar.update(task, completed=done,
                        description=f"{res.firmware} {res.loop:6s} {res.trial:5s} {res.outcome}")
 
-        results = run_suite(settings, progress=_progress)
+        with stop_on_signals():
+            try:
+                results = run_suite(settings, progress=_progress)
+            except KeyboardInterrupt as exc:
+                fail(f"stopped by {getattr(exc, 'signal_name', 'SIGINT')}; the sessions run so "
+                     f"far are in {out}", code=1)
     wall = time.perf_counter() - t0
-    text = (f"Hardware preset `{settings.preset}`, seed {settings.seed}; {n} sessions in "
-            f"{wall:.0f} s.")
-    report = write_suite_report(results, settings.modes, out, text)
+    text = (f"Hardware `{hw.name}`, seed {settings.seed}; {n} sessions in {wall:.0f} s.")
+    try:
+        report = write_suite_report(results, settings.modes, out, text)
+    except (SpmError, OSError) as exc:
+        fail(f"could not write the report into {out}: {exc}")
     if as_json:
         print(json.dumps(suite_json(results, settings.modes), indent=2))
     else:

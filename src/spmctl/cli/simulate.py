@@ -9,6 +9,7 @@ from pathlib import Path
 import typer
 
 from spmctl.cli.app import app
+from spmctl.cli.common import discard_folder, fail, fresh_run_folder, hardware_settings
 from spmctl.errors import SpmError
 
 
@@ -16,7 +17,8 @@ from spmctl.errors import SpmError
 def simulate(
     trial_name: str = typer.Option("YPRT", "--trial", help="Trial from the seed's catalogue."),
     preset_name: str = typer.Option("realistic", "--preset",
-                                    help="Hardware preset: ideal, realistic or thesis."),
+                                    help="Hardware preset (ideal, realistic, thesis) or a "
+                                         "hardware description file (.toml)."),
     out: Path = typer.Option(..., "--out", help="Folder for the recordings (created)."),
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of every random draw."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
@@ -32,31 +34,22 @@ def simulate(
     """Open-loop velocity feedforward through the nominal Jacobian on the twin; writes
     truth.csv, steps.csv, imu.csv, mocap.csv (VICON-style), events.csv and summary.json."""
     from spmctl.analysis.metrics import error_summary
+    from spmctl.files import write_text
     from spmctl.trajectory import TRIALS, trial
     from spmctl.twin.driver import run_open_loop
     from spmctl.twin.recording import write_recording
-    from spmctl.twin.settings import PRESETS, load_settings, preset
     from spmctl.twin.twin import DigitalTwin
 
     if trial_name.upper() not in TRIALS:
         raise typer.BadParameter(f"unknown trial {trial_name!r}; choose one of "
                                  f"{', '.join(TRIALS)}", param_hint="--trial")
-    if preset_name.lower() not in PRESETS:
-        raise typer.BadParameter(f"unknown preset {preset_name!r}; choose one of "
-                                 f"{', '.join(PRESETS)}", param_hint="--preset")
     if feedforward not in ("midpoint", "sample"):
         raise typer.BadParameter(f"{feedforward!r} is not 'midpoint' or 'sample'",
                                  param_hint="--feedforward")
     if start not in ("home", "power_up"):
         raise typer.BadParameter(f"{start!r} is not 'home' or 'power_up'", param_hint="--start")
-    settings = preset(preset_name)
-    if config is not None:
-        try:
-            settings = load_settings(config, base=settings)
-        except SpmError as exc:
-            raise typer.BadParameter(str(exc), param_hint="--config") from None
-    if out.exists() and not out.is_dir():
-        raise typer.BadParameter(f"{out} exists and is not a folder", param_hint="--out")
+    settings = hardware_settings(preset_name, config)
+    out = fresh_run_folder(out)
     try:
         traj = trial(trial_name)
         wall0 = time.perf_counter()
@@ -68,7 +61,7 @@ def simulate(
         rec = twin.recording()
         summary = {
             "trial": traj.name,
-            "preset": preset_name.lower(),
+            "preset": settings.name,
             "seed": seed,
             "feedforward": feedforward,
             "error_rad": error_summary(run.reference_lab, run.true),
@@ -87,10 +80,13 @@ def simulate(
             "mocap_frames": int(len(rec.mocap.frame)),
         }
         files = write_recording(rec, out, settings, seed)
-        (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    except SpmError as exc:
-        typer.echo(f"Error: {exc}", err=True)
-        raise typer.Exit(code=2) from None
+        write_text(out / "summary.json", json.dumps(summary, indent=2))
+    except (SpmError, OSError) as exc:
+        discard_folder(out)
+        fail(str(exc))
+    except BaseException:
+        discard_folder(out)
+        raise
     if as_json:
         typer.echo(json.dumps(summary))
         return

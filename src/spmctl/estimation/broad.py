@@ -11,6 +11,7 @@ phases (``movement`` = 1, ground truth present).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +19,9 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-__all__ = ["BroadTrial", "load_trial", "find_trials", "inclination_error", "heading_error",
+from spmctl.errors import SpmError
+
+__all__ = ["BroadTrial", "BroadFormatError", "load_trial", "find_trials", "inclination_error", "heading_error",
            "check_frames", "evaluate_trial", "DEFAULT_DIR"]
 
 DEFAULT_DIR = Path(__file__).resolve().parents[4] / "shared" / "data" / "broad"
@@ -46,24 +49,38 @@ def find_trials(folder: str | Path = DEFAULT_DIR) -> list[Path]:
     return sorted(Path(folder).glob("*.mat"))
 
 
+class BroadFormatError(SpmError, ValueError):
+    """A file that is not a BROAD trial (not a MATLAB file, keys or shapes missing)."""
+
+
 def load_trial(path: str | Path) -> BroadTrial:
-    """Read one BROAD ``.mat`` file."""
+    """Read one BROAD ``.mat`` file; raises ``BroadFormatError`` naming it when it is not one."""
     from scipy.io import loadmat
 
     path = Path(path)
-    d = loadmat(path)
-    rate = float(np.asarray(d["sampling_rate"]).ravel()[0])
-    gyro = np.asarray(d["imu_gyr"], dtype=float)
-    accel = np.asarray(d["imu_acc"], dtype=float)
-    q = np.asarray(d["opt_quat"], dtype=float)
+    try:
+        d = loadmat(path)
+        rate = float(np.asarray(d["sampling_rate"]).ravel()[0])
+        gyro = np.asarray(d["imu_gyr"], dtype=float)
+        accel = np.asarray(d["imu_acc"], dtype=float)
+        q = np.asarray(d["opt_quat"], dtype=float)
+        movement = np.asarray(d["movement"]).ravel().astype(bool)
+    except KeyError as exc:
+        raise BroadFormatError(f"{path}: not a BROAD trial: no variable {exc}") from None
+    except (ValueError, TypeError, IndexError, OSError, NotImplementedError) as exc:
+        raise BroadFormatError(f"{path}: not a BROAD trial (MATLAB .mat): "
+                               f"{' '.join(str(exc).split())[:200]}") from None
     n = len(gyro)
-    if accel.shape != (n, 3) or q.shape != (n, 4) or gyro.shape != (n, 3):
-        raise ValueError(f"{path.name}: inconsistent shapes gyro {gyro.shape}, accel "
-                         f"{accel.shape}, opt_quat {q.shape}")
+    if not (math.isfinite(rate) and rate > 0) or n < 2:
+        raise BroadFormatError(f"{path}: not a BROAD trial: sampling rate {rate}, {n} samples")
+    if accel.shape != (n, 3) or q.shape != (n, 4) or gyro.shape != (n, 3) \
+            or movement.shape != (n,):
+        raise BroadFormatError(f"{path.name}: inconsistent shapes gyro {gyro.shape}, accel "
+                               f"{accel.shape}, opt_quat {q.shape}, movement "
+                               f"{movement.shape}")
     valid = np.all(np.isfinite(q), axis=1) & (np.linalg.norm(np.nan_to_num(q), axis=1) > 0.5)
     q_fill = np.where(valid[:, None], q, np.array([1.0, 0.0, 0.0, 0.0]))
     ref = Rotation.from_quat(q_fill[:, [1, 2, 3, 0]])
-    movement = np.asarray(d["movement"]).ravel().astype(bool)
     return BroadTrial(path.stem, np.arange(n) / rate, gyro, accel, ref, valid, movement, rate)
 
 

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from spmctl.files import save_figure
+
 
 def broad_figure(trials: list, results: list[dict], path: str | Path) -> Path:
     """Inclination error (deg) over time for each trial and method; motion phases shaded."""
@@ -33,7 +35,7 @@ def broad_figure(trials: list, results: list[dict], path: str | Path) -> Path:
         ax.set_ylabel("error (deg)")
         ax.legend(fontsize=8, loc="upper left")
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    try:
+        return save_figure(fig, path, dpi=110)
+    finally:
+        plt.close(fig)

@@ -10,7 +10,10 @@ Files in a run folder:
 * ``meta.json``: what the session was (port, trial, mode, start time, outcome).
 
 Every row is flushed to the operating system at once, so a crash or a pulled cable loses nothing
-already received.
+already received. A run folder is never reused: ``Recorder(folder)`` records into ``folder``
+when it does not exist or is empty, otherwise into the next free ``folder-2``, ``folder-3``, ...
+(``files.fresh_folder``; ``Recorder.folder`` says which), and it creates its files exclusively,
+so an earlier recording is never truncated. ``meta.json`` is replaced whole at every update.
 """
 
 from __future__ import annotations
@@ -19,20 +22,23 @@ import csv
 import json
 from pathlib import Path
 
+from spmctl.files import fresh_folder, write_text
 from spmctl.protocol import escape_text
 
 __all__ = ["Recorder"]
 
 
 class Recorder:
-    """Writes a run folder; use as a context manager or call ``close``."""
+    """Writes a run folder; use as a context manager or call ``close``.
+
+    ``folder`` is the folder asked for; ``self.folder`` the one recorded into (a new numbered
+    one when ``folder`` already holds files). Raises ``files.OutputError`` when it cannot be
+    created or written.
+    """
 
     def __init__(self, folder: str | Path, meta: dict | None = None):
-        self.folder = Path(folder)
-        try:
-            self.folder.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise OSError(f"cannot create run folder {self.folder}: {exc.strerror}") from None
+        self.requested = Path(folder)
+        self.folder = fresh_folder(folder)
         self._files = {}
         self._writers = {}
         self._open("serial", ["t_host", "dir", "text"])
@@ -43,7 +49,7 @@ class Recorder:
         self.write_meta()
 
     def _open(self, name: str, header: list[str]) -> None:
-        fh = open(self.folder / f"{name}.csv", "w", newline="", buffering=1)
+        fh = open(self.folder / f"{name}.csv", "x", newline="", buffering=1, encoding="utf-8")
         self._files[name] = fh
         self._writers[name] = csv.writer(fh)
         self._writers[name].writerow(header)
@@ -68,9 +74,7 @@ class Recorder:
 
     def write_meta(self, **updates) -> None:
         self.meta.update(updates)
-        tmp = self.folder / "meta.json.tmp"
-        tmp.write_text(json.dumps(self.meta, indent=2, default=str))
-        tmp.replace(self.folder / "meta.json")
+        write_text(self.folder / "meta.json", json.dumps(self.meta, indent=2, default=str))
 
     def close(self) -> None:
         for fh in self._files.values():

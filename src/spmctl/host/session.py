@@ -5,8 +5,10 @@ pseudo-terminal, or the emulated device in-process on a virtual clock: it only s
 
 Sequence (the seed's, FACTS.md): E -> H -> wait ``#F`` -> P + first pose -> wait ``#F`` ->
 settle 1 s -> C or O -> stream ``M`` lines, pausing on XOFF and resuming on XON -> wait for the
-device to use up its FIFO -> I -> D. Whatever happens (end, Ctrl-C, a timeout, a device error
-line that stops motion, a lost link) the host tries I then D and keeps its recording.
+device to use up its FIFO -> I -> D. Whatever happens (end, Ctrl-C, SIGTERM or SIGHUP under
+``stop_on_signals``, a timeout, a device error line that stops motion, a lost link, a bug: an
+exception is recorded as ``failed`` with its message) the host tries I then D and keeps its
+recording.
 
 Clock-rate correction (ours, opt-in): during homing the host asks the device clock (``Q``) a
 few times a second and fits device seconds per host second. When the device clock runs fast by
@@ -17,20 +19,25 @@ time is the reference.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import signal
+import threading
+import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from spmctl import protocol as P
-from spmctl.errors import SpmError
+from spmctl.errors import Interrupted, SpmError
+from spmctl.files import atomic_write
 from spmctl.host.link import Link, LinkLost
 from spmctl.host.recorder import Recorder
 from spmctl.trajectory import Trajectory
 
 __all__ = ["SessionSettings", "SessionResult", "SessionError", "run_session", "Session",
-           "fit_clock_rate"]
+           "fit_clock_rate", "stop_on_signals", "STOP_SIGNALS"]
 
 CONTROL_PERIOD_S = 0.02
 """The device's nominal control period (s): one trajectory line is used per tick."""
@@ -38,6 +45,40 @@ CONTROL_PERIOD_S = 0.02
 
 class SessionError(SpmError, RuntimeError):
     """The session could not go on (a timeout, a device error); the device was stopped."""
+
+
+STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP")
+                     if hasattr(signal, n))
+"""The signals that stop a session the safe way (I, D, outcome recorded)."""
+
+_ARMED = threading.Event()  # a stop signal interrupts the session (cleared while stopping)
+
+
+@contextlib.contextmanager
+def stop_on_signals():
+    """While the block runs, SIGINT, SIGTERM and SIGHUP raise ``Interrupted`` (once) in the
+    main thread: a session inside stops the device (I, D) and records ``interrupted``; a
+    signal while it is stopping is recorded but does not cut the stop short. The previous
+    handlers come back afterwards. Yields the list of signal names received."""
+    received: list[str] = []
+
+    def _handler(signum, frame):  # noqa: ARG001
+        received.append(signal.Signals(signum).name)
+        if _ARMED.is_set():
+            _ARMED.clear()
+            raise Interrupted(received[-1])
+
+    if threading.current_thread() is not threading.main_thread():
+        yield received
+        return
+    old = {s: signal.signal(s, _handler) for s in STOP_SIGNALS}
+    _ARMED.set()
+    try:
+        yield received
+    finally:
+        _ARMED.clear()
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 @dataclass(frozen=True)
@@ -83,8 +124,8 @@ class SessionSettings:
 
 @dataclass
 class SessionResult:
-    """What happened: ``outcome`` is "completed", "interrupted", "timeout", "device-error" or
-    "link-lost"; counts and flow-control statistics; the fitted clock rate (device s per host
+    """What happened: ``outcome`` is "completed", "interrupted" (Ctrl-C or a stop signal),
+    "timeout", "device-error", "link-lost" or "failed" (an exception; ``message`` holds it); counts and flow-control statistics; the fitted clock rate (device s per host
     s, None when not measured); the run folder."""
 
     outcome: str
@@ -150,8 +191,8 @@ class Session:
     def send(self, command: P.Command) -> None:
         data = P.encode_command(command)
         self.link.write(data)
-        self.rec.line(self.link.now(), "tx", data.rstrip(b"\n"))
         self.result.lines_sent += 1
+        self.rec.line(self.link.now(), "tx", data.rstrip(b"\n"))
 
     def pump(self, timeout: float) -> None:
         """Read for up to ``timeout`` s and handle everything that arrived."""
@@ -299,6 +340,8 @@ class Session:
             # the device uses one line per tick: wait for what is still queued (until the
             # telemetry shows an empty FIFO, when there is telemetry)
             self._drain(CONTROL_PERIOD_S * 60 + s.drain_margin_s)
+        except Interrupted as exc:
+            res.outcome, res.message = "interrupted", f"stopped by {exc.signal_name}"
         except KeyboardInterrupt:
             res.outcome, res.message = "interrupted", "stopped by Ctrl-C"
         except TimeoutError as exc:
@@ -307,26 +350,36 @@ class Session:
             res.outcome, res.message = "device-error", str(exc)
         except LinkLost as exc:
             res.outcome, res.message = "link-lost", str(exc)
+        except Exception as exc:  # noqa: BLE001 - recorded as failed, the device still stopped
+            res.outcome, res.message = "failed", f"{type(exc).__name__}: {exc}"
+            self._note("traceback: " + " | ".join(
+                traceback.format_exception(exc)[-3:]).replace("\n", " "))
         finally:
+            _ARMED.clear()  # a stop signal from now on must not cut the stop short
             self._stop()
         return res
+
+    def _note(self, text: str) -> None:
+        with contextlib.suppress(Exception):  # the recording must survive anything
+            self.rec.line(self.link.now(), "note", text)
 
     def _stop(self) -> None:
         res = self.result
         if res.outcome != "completed":
+            self._note(f"{res.outcome}: {res.message}")
+        for command in (P.EnterIdle(), P.DisableMotors()):
             try:
-                self.rec.line(self.link.now(), "note", f"{res.outcome}: {res.message}")
-            except Exception:  # noqa: BLE001 - the recording must survive anything
-                pass
-        try:
-            self.send(P.EnterIdle())
-            self.send(P.DisableMotors())
+                self.send(command)
+            except LinkLost as exc:
+                if res.outcome == "completed":
+                    res.outcome, res.message = "link-lost", str(exc)
+                else:
+                    res.message += f"; could not stop the device: {exc}"
+                break
+            except Exception as exc:  # noqa: BLE001 - sent, but not recorded: go on to D
+                self._note(f"recording the stop failed: {exc}")
+        with contextlib.suppress(Exception):
             self.pump(0.05)
-        except LinkLost as exc:
-            if res.outcome == "completed":
-                res.outcome, res.message = "link-lost", str(exc)
-            else:
-                res.message += f"; could not stop the device: {exc}"
         self.rec.write_meta(outcome=res.outcome, message=res.message,
                             result=res.to_dict())
 
@@ -338,8 +391,8 @@ def run_session(link: Link, traj: Trajectory, run_dir: str | Path,
     settings = settings or SessionSettings()
     with Recorder(run_dir, meta={**(meta or {}), "trial": traj.name, "mode": settings.mode,
                                  "settings": settings.__dict__}) as rec:
-        traj_path = Path(run_dir) / "reference.csv"
-        np.savetxt(traj_path, np.column_stack([traj.t, traj.ypr, traj.ypr_rate]), delimiter=",",
-                   header="t,yaw,pitch,roll,yaw_rate,pitch_rate,roll_rate", comments="",
-                   fmt="%.9g")
+        with atomic_write(rec.folder / "reference.csv", "w", newline="") as fh:
+            np.savetxt(fh, np.column_stack([traj.t, traj.ypr, traj.ypr_rate]), delimiter=",",
+                       header="t,yaw,pitch,roll,yaw_rate,pitch_rate,roll_rate", comments="",
+                       fmt="%.9g")
         return Session(link, rec, settings, progress).run(traj)

@@ -436,12 +436,12 @@ class Calibration:
 
     def save(self, path: str | Path) -> Path:
         """Write the calibration as JSON (``to_dict``)."""
-        path = Path(path)
+        from spmctl.files import OutputError, write_text
+
         try:
-            path.write_text(json.dumps(self.to_dict(), indent=2) + "\n", encoding="utf-8")
-        except OSError as exc:
-            raise CalibrationError(f"cannot write {path}: {exc.strerror}") from None
-        return path
+            return write_text(path, json.dumps(self.to_dict(), indent=2) + "\n")
+        except OutputError as exc:
+            raise CalibrationError(str(exc)) from None
 
     @classmethod
     def load(cls, path: str | Path) -> "Calibration":

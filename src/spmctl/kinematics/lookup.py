@@ -15,15 +15,17 @@ bilinear on the yaw unwrapped across the four corners; any missing corner gives 
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from spmctl.files import atomic_write
 from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.rotations import wrap_angle, ypr_from_rotation
 
-__all__ = ["YawTable", "build_yaw_table", "NO_POSE"]
+__all__ = ["YawTable", "build_yaw_table", "NO_POSE", "check_c_identifier", "C_KEYWORDS"]
 
 NO_POSE = -999.0
 """Marker of a cell without a pose in the C header (the seed's convention)."""
@@ -84,8 +86,9 @@ class YawTable:
         return float(out[0]) if single else out
 
     def save_npz(self, path: str | Path) -> None:
-        np.savez_compressed(path, yaw=self.yaw, origin=self.origin, start=self.start,
-                            step=self.step, geometry=np.asarray(self.geometry))
+        with atomic_write(path, "wb") as fh:
+            np.savez_compressed(fh, yaw=self.yaw, origin=self.origin, start=self.start,
+                                step=self.step, geometry=np.asarray(self.geometry))
 
     @classmethod
     def load_npz(cls, path: str | Path) -> "YawTable":
@@ -98,8 +101,7 @@ class YawTable:
 
     def c_header(self, name: str = "spm_yaw_table") -> str:
         """C source of the table: a ``float`` array plus its dimensions, origin and spacing."""
-        if not name.isidentifier():
-            raise ValueError(f"not a C identifier: {name!r}")
+        check_c_identifier(name)
         up = name.upper()
         a1, a2, b = (math.degrees(g) for g in self.geometry)
         lines = [
@@ -151,9 +153,39 @@ class YawTable:
         approx = self.interpolate(theta)
         missing = ~np.isfinite(approx)
         err = np.abs(wrap_angle(approx[~missing] - exact[~missing]))
+        if not err.size:  # no pose has a full cell (a very coarse table): no error to report
+            return {"samples": int(len(theta)), "max_rad": None, "p95_rad": None,
+                    "mean_rad": None, "missing_fraction": float(missing.mean()) if
+                    missing.size else 1.0}
         return {"samples": int(len(theta)), "max_rad": float(err.max()),
                 "p95_rad": float(np.percentile(err, 95)), "mean_rad": float(err.mean()),
                 "missing_fraction": float(missing.mean())}
+
+
+C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto if "
+    "inline int long register restrict return short signed sizeof static struct switch "
+    "typedef union unsigned void volatile while _Alignas _Alignof _Atomic _Bool _Complex "
+    "_Generic _Imaginary _Noreturn _Static_assert _Thread_local alignas alignof bool "
+    "constexpr false nullptr static_assert thread_local true typeof typeof_unqual".split())
+"""C (C99 to C23) keywords: not usable as the table's name."""
+
+
+def check_c_identifier(name: str) -> str:
+    """``name`` if it can name a C array (ASCII letters, digits, ``_``; not a keyword, not
+    reserved: a leading ``__`` or ``_`` + capital); raises ``ValueError`` otherwise."""
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,62}", name or ""):
+        raise ValueError(f"not a C identifier (ASCII letters, digits and _, not starting with "
+                         f"a digit, at most 63 characters): {name!r}")
+    if name in C_KEYWORDS or name.upper() in C_KEYWORDS:
+        raise ValueError(f"{name!r} is a C keyword")
+    if re.match(r"_[A-Z_]", name):
+        raise ValueError(f"{name!r} is reserved in C (a leading __ or _ + capital)")
+    return name
+
+
+_FPK_CHUNK = 65536
+"""Cells solved at once (bounds the solver's working memory, ~400 B a cell)."""
 
 
 def build_yaw_table(spm: CoaxialSPM, step_deg: float = 2.0) -> YawTable:
@@ -170,7 +202,10 @@ def build_yaw_table(spm: CoaxialSPM, step_deg: float = 2.0) -> YawTable:
     theta = np.stack([np.full(t1.size, spm.actuator_origin), t1.ravel(), t2.ravel()], axis=-1)
     # quick reject: a set whose arms have crossed has no pose of the device's mode; the solver
     # decides everything else
-    rot, ok = spm.fpk_mask(theta)
-    yaw = np.where(ok, ypr_from_rotation(rot)[:, 0], np.nan).reshape(n, n)
+    yaw = np.full(len(theta), np.nan)
+    for k in range(0, len(theta), _FPK_CHUNK):
+        rot, ok = spm.fpk_mask(theta[k:k + _FPK_CHUNK])
+        yaw[k:k + _FPK_CHUNK] = np.where(ok, ypr_from_rotation(rot)[:, 0], np.nan)
+    yaw = yaw.reshape(n, n)
     return YawTable(yaw=yaw, origin=spm.actuator_origin, start=start, step=step,
                     geometry=spm.link_angles)

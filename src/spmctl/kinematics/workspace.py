@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from spmctl.files import save_figure
 from spmctl.kinematics.spm import CoaxialSPM
 
 __all__ = ["WorkspaceResult", "analyse_workspace", "tilt_rotation"]
@@ -209,5 +210,7 @@ def plot_workspace(result: WorkspaceResult, path) -> None:
     ax.set_title(f"Reachable tilt (deg) by tilt direction\n{result.spm!r}", fontsize=10)
     ax.legend(loc="lower left", bbox_to_anchor=(-0.1, -0.15), fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    try:
+        save_figure(fig, path, dpi=120)
+    finally:
+        plt.close(fig)

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from spmctl.files import atomic_write
 from spmctl.twin.settings import MocapSettings
 
 __all__ = ["MocapFrames", "MocapModel", "write_vicon_csv"]
@@ -83,7 +84,7 @@ def write_vicon_csv(path: str | Path, frames: MocapFrames, subject: str = "SPM")
     rate = 0.0
     if len(frames.t_mocap) > 1:
         rate = 1.0 / float(np.median(np.diff(frames.t_mocap)))
-    with path.open("w", newline="") as fh:
+    with atomic_write(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["Trajectories"])
         w.writerow([f"{rate:.0f}"])

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from spmctl.files import atomic_write, write_text
 from spmctl.rotations import ypr_from_rotation
 from spmctl.twin.mocap import write_vicon_csv
 from spmctl.twin.settings import TwinSettings, settings_to_dict
@@ -32,7 +33,8 @@ __all__ = ["write_recording"]
 
 def _save(path: Path, header: list[str], cols: list[np.ndarray], fmt: list[str]) -> None:
     data = np.column_stack(cols) if cols and len(cols[0]) else np.empty((0, len(header)))
-    np.savetxt(path, data, delimiter=",", header=",".join(header), comments="", fmt=fmt)
+    with atomic_write(path, "w", newline="") as fh:
+        np.savetxt(fh, data, delimiter=",", header=",".join(header), comments="", fmt=fmt)
 
 
 def write_recording(rec: Recording, out_dir: str | Path, settings: TwinSettings,
@@ -68,7 +70,7 @@ def write_recording(rec: Recording, out_dir: str | Path, settings: TwinSettings,
     files.append(p)
     files.append(write_vicon_csv(out / "mocap.csv", rec.mocap, settings.mocap.subject))
     p = out / "events.csv"
-    with p.open("w", newline="") as fh:
+    with atomic_write(p, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["kind", "t_device_s", "motor", "microsteps", "duration_s"])
         for e in rec.events:
@@ -76,6 +78,6 @@ def write_recording(rec: Recording, out_dir: str | Path, settings: TwinSettings,
                         f"{e.duration_s:.6f}"])
     files.append(p)
     p = out / "settings.json"
-    p.write_text(json.dumps({"seed": seed, "settings": settings_to_dict(settings)}, indent=2))
+    write_text(p, json.dumps({"seed": seed, "settings": settings_to_dict(settings)}, indent=2))
     files.append(p)
     return files

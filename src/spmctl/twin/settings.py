@@ -35,6 +35,7 @@ __all__ = [
     "MocapSettings",
     "TwinSettings",
     "PRESETS",
+    "hardware",
     "preset",
     "load_settings",
     "settings_from_dict",
@@ -464,13 +465,37 @@ def load_settings(path: str | Path, base: TwinSettings | None = None) -> TwinSet
         with path.open("rb") as fh:
             data = tomllib.load(fh)
     except OSError as exc:
-        raise ConfigError(f"cannot read settings file {path}: {exc.strerror}") from exc
+        raise ConfigError(f"cannot read settings file {path}: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not UTF-8 text: not a TOML file") from None
     try:
         return settings_from_dict(data, base)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
+
+
+def hardware(spec: str | Path) -> TwinSettings:
+    """A hardware description: a preset name (``ideal``, ``realistic``, ``thesis``) or the path
+    of a TOML file (``*.toml``, see ``settings_from_dict``: an optional ``preset`` key to start
+    from, default ``realistic``, then any sections). The file's ``name`` key names the device;
+    without it the file's stem does. Raises ``ConfigError`` naming the file or the preset."""
+    text = str(spec)
+    path = Path(text)
+    if path.suffix.lower() != ".toml" and not path.is_file():
+        return preset(text)
+    try:
+        with path.open("rb") as fh:
+            named = "name" in tomllib.load(fh)
+    except OSError as exc:
+        raise ConfigError(f"cannot read hardware file {path}: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not UTF-8 text: not a TOML file") from None
+    settings = load_settings(path)
+    return settings if named else replace(settings, name=path.stem)
 
 
 def settings_to_dict(s: TwinSettings) -> dict:

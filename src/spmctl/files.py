@@ -1,0 +1,143 @@
+"""Files that appear whole or not at all, and run folders that are never reused.
+
+The one place where spmctl writes a finished file: ``atomic_write`` writes into a temporary
+file beside the target, flushes it to the disk and renames it over the target, so a reader (or
+a crash, a full disk, Ctrl-C) sees either the old file or the whole new one, never a part.
+Every command that writes a file goes through it (``write_text``, ``write_bytes``,
+``save_figure`` are shorthands).
+
+``fresh_folder`` gives a recording its folder: the folder asked for when it does not exist or
+is empty, otherwise the next free ``NAME-2``, ``NAME-3``, ...: an earlier recording is never
+overwritten, truncated or mixed with a new one. Both raise ``OutputError`` (one line, naming
+the path) for a path that cannot be written (under /proc, /dev/null, a file where a folder
+should be, no permission).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+
+from spmctl.errors import SpmError
+
+__all__ = ["OutputError", "atomic_write", "write_text", "write_bytes", "save_figure",
+           "fresh_folder", "check_file_target"]
+
+
+class OutputError(SpmError, OSError):
+    """An output path that cannot be written."""
+
+
+def _why(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
+def check_file_target(path: str | Path) -> Path:
+    """Raise ``OutputError`` unless ``path`` can become a regular file: its folder exists or can
+    be made and is writable, and ``path`` is not a folder or a device. Returns it as a Path."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{path} is a folder, not a file name")
+    if path.exists() and not path.is_file():
+        raise OutputError(f"{path} exists and is not a regular file")
+    parent = path.parent
+    if parent.exists() and not parent.is_dir():
+        raise OutputError(f"cannot write {path}: {parent} is not a folder")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=parent)
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {_why(exc)}") from None
+    os.close(fd)
+    os.unlink(probe)
+    return path
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | Path, mode: str = "w", **open_kwargs):
+    """Open a temporary file beside ``path`` (``mode`` "w" or "wb"); when the block ends without
+    an exception, flush it to the disk and rename it to ``path``; otherwise remove it (the old
+    ``path``, if any, is left as it was)."""
+    if mode not in ("w", "wb"):
+        raise ValueError(f"mode must be 'w' or 'wb', got {mode!r}")
+    path = check_file_target(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {_why(exc)}") from None
+    if mode == "w":
+        open_kwargs.setdefault("encoding", "utf-8")
+    try:
+        with os.fdopen(fd, mode, **open_kwargs) as fh:
+            yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        if isinstance(exc, OSError) and not isinstance(exc, SpmError):
+            raise OutputError(f"cannot write {path}: {_why(exc)}") from None
+        raise
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path``, whole or not at all."""
+    with atomic_write(path, "w", newline="") as fh:
+        fh.write(text)
+    return Path(path)
+
+
+def write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path``, whole or not at all."""
+    with atomic_write(path, "wb") as fh:
+        fh.write(data)
+    return Path(path)
+
+
+def save_figure(fig, path: str | Path, **savefig_kwargs) -> Path:
+    """``fig.savefig`` into ``path``, whole or not at all; the format is the file's suffix."""
+    path = Path(path)
+    fmt = path.suffix.lstrip(".").lower()
+    if fmt not in ("png", "pdf", "svg"):
+        raise OutputError(f"{path}: a figure is written as .png, .pdf or .svg, not "
+                          f"{path.suffix or 'a name without a suffix'!r}")
+    with atomic_write(path, "wb") as fh:
+        fig.savefig(fh, format=fmt, **savefig_kwargs)
+    return path
+
+
+def fresh_folder(path: str | Path) -> Path:
+    """Create and return an empty folder for a recording: ``path`` itself when it does not exist
+    or is an empty folder, otherwise the first free ``path-2``, ``path-3``, ... (an existing
+    recording is never written into). Raises ``OutputError`` when it cannot be created or
+    written."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"{path} exists and is not a folder")
+    candidates = [path] + [path.with_name(f"{path.name}-{k}") for k in range(2, 10000)]
+    for cand in candidates:
+        if cand.is_dir() and not any(cand.iterdir()):
+            folder = cand
+            break
+        if cand.exists() or cand.is_symlink():
+            continue
+        try:
+            cand.mkdir(parents=True)
+        except FileExistsError:  # made by someone else just now
+            continue
+        except OSError as exc:
+            raise OutputError(f"cannot create folder {cand}: {_why(exc)}") from None
+        folder = cand
+        break
+    else:
+        raise OutputError(f"no free folder name after {path}-9999")
+    try:  # a folder one may not write into (or on a read-only disk) fails here, not later
+        fd, probe = tempfile.mkstemp(prefix=".probe.", dir=folder)
+    except OSError as exc:
+        raise OutputError(f"cannot write into folder {folder}: {_why(exc)}") from None
+    os.close(fd)
+    os.unlink(probe)
+    return folder

@@ -6,8 +6,11 @@ when they arrive, the firmware ticks every 20 ms of its own (MCU) clock, and wha
 written back. Any serial client can talk to it: ``spmctl stream``/``console``, pyserial's
 miniterm, screen, or the seed's own host script.
 
-Output the client does not read is kept up to ``max_backlog`` bytes, then the oldest is dropped
-(a USB CDC device does the same when no one has the port open).
+Nothing the device prints is ever dropped or cut: output waits until the client reads it.
+While more than ``max_backlog`` bytes wait, the device stops taking input (back-pressure: the
+client's writes block once the terminal's buffer is full, as on a USB CDC port whose host does
+not read), so a client that floods the device gets every reply, whole and in order, at the pace
+it reads them. Only the periodic telemetry a device sends on its own keeps queueing meanwhile.
 """
 
 from __future__ import annotations
@@ -39,15 +42,13 @@ class PtyDevice:
         except OSError:  # EIO: no client has the port open right now
             return b""
 
-    def write(self, data: bytes) -> bytes:
-        """Write what the pty takes now; return the rest."""
+    def write(self, data) -> int:
+        """Write what the pty takes now; return the number of bytes written (0 when its buffer
+        is full)."""
         try:
-            n = os.write(self.master, data)
-        except (BlockingIOError, InterruptedError):
-            return data
-        except OSError:
-            return b""  # nobody listening: the bytes are gone, as on a real port
-        return data[n:]
+            return os.write(self.master, data)
+        except OSError:  # full (EAGAIN), interrupted, or no client right now: try again later
+            return 0
 
     def close(self) -> None:
         for fd in (self.master, self.slave):
@@ -59,16 +60,21 @@ class PtyDevice:
 
 def serve_pty(emulator: Emulator, pty: PtyDevice, duration_s: float | None = None,
               max_backlog: int = 65536, should_stop=lambda: False) -> None:
-    """Run ``emulator`` in real time behind ``pty`` until ``duration_s`` or ``should_stop()``."""
+    """Run ``emulator`` in real time behind ``pty`` until ``duration_s`` or ``should_stop()``.
+
+    Output is kept until the client reads it; while more than ``max_backlog`` bytes wait, no
+    input is taken (back-pressure, see the module docstring)."""
     t0 = time.monotonic()
     base = emulator.true_time
-    backlog = b""
+    backlog = bytearray()
     tick = 0.005
     while not should_stop():
         now = time.monotonic() - t0
         if duration_s is not None and now >= duration_s:
             break
-        r, _, _ = select.select([pty.master], [], [], tick)
+        taking = len(backlog) <= max_backlog
+        r, w, _ = select.select([pty.master] if taking else [],
+                                [pty.master] if backlog else [], [], tick)
         # bring the device up to now first, so that what just arrived meets the right clock
         now = time.monotonic() - t0
         lag = base + now - emulator.true_time
@@ -79,7 +85,5 @@ def serve_pty(emulator: Emulator, pty: PtyDevice, duration_s: float | None = Non
             if data:
                 emulator.receive(data)
         backlog += emulator.take_output()
-        if backlog:
-            backlog = pty.write(backlog)
-            if len(backlog) > max_backlog:
-                backlog = backlog[-max_backlog:]
+        if backlog and (w or r):
+            del backlog[:pty.write(backlog)]

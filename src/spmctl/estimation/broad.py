@@ -21,7 +21,8 @@ from scipy.spatial.transform import Rotation
 
 from spmctl.errors import SpmError
 
-__all__ = ["BroadTrial", "BroadFormatError", "load_trial", "find_trials", "inclination_error", "heading_error",
+__all__ = ["BroadTrial", "BroadFormatError", "load_trial", "find_trials", "inclination_error",
+           "heading_error",
            "check_frames", "evaluate_trial", "DEFAULT_DIR"]
 
 DEFAULT_DIR = Path(__file__).resolve().parents[4] / "shared" / "data" / "broad"

@@ -125,8 +125,9 @@ class SessionSettings:
 @dataclass
 class SessionResult:
     """What happened: ``outcome`` is "completed", "interrupted" (Ctrl-C or a stop signal),
-    "timeout", "device-error", "link-lost" or "failed" (an exception; ``message`` holds it); counts and flow-control statistics; the fitted clock rate (device s per host
-    s, None when not measured); the run folder."""
+    "timeout", "device-error", "link-lost" or "failed" (an exception; ``message`` holds it);
+    counts and flow-control statistics; the fitted clock rate (device s per host s, None when
+    not measured); the run folder (a new numbered one when the folder asked for held files)."""
 
     outcome: str
     run_dir: Path

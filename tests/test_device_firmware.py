@@ -30,6 +30,8 @@ from spmctl.rotations import (
 STEP_RAD = 2.0 * math.pi / (200 * 4 * 5.2)
 """One actuator step (rad), from the device's facts (200 steps, 4x microstepping, ratio 5.2)."""
 SEED_MESSAGE = b"#E8 position commands must have less than a 40 degree slope\n"
+SEED_TEXT = (b"Platform Out of Bounds! Ensure that position commands have less than a 40 degree "
+             b"slope.\n")  # the seed firmware's own line, exactly (issue 12)
 IDLE, HOME, POSITION, OPEN_LOOP, CLOSED_LOOP, TEST = range(6)
 
 # the spec's command table, re-stated: the states where each command is valid
@@ -292,8 +294,8 @@ def test_seed_firmware_notices_out_of_bounds_on_the_way(homed_seed):
     when the table has no solution or the arms get within 25°."""
     emu = copy.deepcopy(homed_seed)
     emu.receive(b"P\nMY0P873R0\n")
-    t, out = run_until(emu, b"#E8", 10.0)
-    assert t is not None and out.endswith(SEED_MESSAGE) and lines(out) == [SEED_MESSAGE[:-1]]
+    t, out = run_until(emu, b"Platform Out of Bounds", 10.0)
+    assert t is not None and out.endswith(SEED_TEXT) and lines(out) == [SEED_TEXT[:-1]]
     assert emu.firmware.state == IDLE and not emu.twin.motors_enabled
     tilt = math.degrees(float(tilt_angle(emu.twin.true_pose())))
     assert 30 < tilt < 50

@@ -141,7 +141,7 @@ def test_device_after_a_pulled_link(tmp_path, firmware):
     else:
         # it ran on at the last rate until the platform left the workspace
         assert np.max(np.abs(emu.twin.true_actuator_angles() - at_cut)) > 0.3
-        assert out == b"#E8 " + P.OUT_OF_BOUNDS_MESSAGE.encode() + b"\n"
+        assert out == P.SEED_OUT_OF_BOUNDS_TEXT.encode() + b"\n"  # the seed's words
         assert emu.firmware.state == IDLE and not emu.twin.motors_enabled
 
 

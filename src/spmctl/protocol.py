@@ -33,7 +33,8 @@ __all__ = [
     "XON", "XOFF", "BAUD", "MAX_COMMAND_BYTES", "MAX_LINE_BYTES", "MAX_REPLY_BYTES",
     "FIFO_HIGH_WATER_BYTES", "FIFO_LOW_WATER_BYTES", "FIFO_CAPACITY_BYTES",
     "WIRE_INT_MIN", "WIRE_INT_MAX", "MRAD_PER_RAD", "QUAT_SCALE", "ACCEL_SCALE", "GYRO_SCALE",
-    "MAX_TELEMETRY_PERIOD_TICKS", "OUT_OF_BOUNDS_MESSAGE",
+    "MAX_TELEMETRY_PERIOD_TICKS", "OUT_OF_BOUNDS_MESSAGE", "SEED_OUT_OF_BOUNDS_TEXT",
+    "is_out_of_bounds",
     # enums
     "DeviceState", "ErrorCode", "ERROR_DESCRIPTIONS",
     # commands
@@ -96,7 +97,11 @@ MAX_TELEMETRY_PERIOD_TICKS = 65535
 """Largest telemetry period ``S<n>`` (control ticks)."""
 
 OUT_OF_BOUNDS_MESSAGE = "position commands must have less than a 40 degree slope"
-"""The seed's message when a pose is outside the workspace (sent as an ``#E8`` line)."""
+"""Our firmware's message when a pose is outside the workspace (sent as an ``#E8`` line)."""
+SEED_OUT_OF_BOUNDS_TEXT = ("Platform Out of Bounds! Ensure that position commands have less "
+                           "than a 40 degree slope.")
+"""The seed firmware's line, exactly, when a pose is outside the workspace (plain text, no
+error code); a host reads it as the out-of-bounds stop (``is_out_of_bounds``)."""
 
 _TAB, _LF, _CR, _SPACE, _DEL = 0x09, 0x0A, 0x0D, 0x20, 0x7F
 _WS = " \t"
@@ -691,6 +696,14 @@ class BadReply(Reply):
 def out_of_bounds_error() -> ErrorReply:
     """The ``#E8`` line the device prints when it stops at the workspace boundary."""
     return ErrorReply(ErrorCode.OUT_OF_BOUNDS, OUT_OF_BOUNDS_MESSAGE)
+
+
+def is_out_of_bounds(reply: Reply) -> bool:
+    """True for the out-of-bounds stop in either firmware's words: our ``#E8`` line or the
+    seed's plain text."""
+    if isinstance(reply, ErrorReply):
+        return reply.code == ErrorCode.OUT_OF_BOUNDS
+    return isinstance(reply, TextLine) and reply.text == SEED_OUT_OF_BOUNDS_TEXT
 
 
 def fifo_overflow_error(line: bytes, held: int, capacity: int) -> ErrorReply:

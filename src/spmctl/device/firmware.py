@@ -8,7 +8,9 @@ returns the bytes it wrote to the host. Everything it prints goes through ``spmc
 States (the seed's numbers): IDLE 0, HOME 1, POSITION 2, OPEN_LOOP 3, CLOSED_LOOP 4, TEST 5.
 Safety: a malformed or invalid command never moves the platform; a pose outside the workspace
 (no forward solution, or two neighbouring arms closer than 25°) disables the motors, goes IDLE
-and prints ``#E8 position commands must have less than a 40 degree slope``.
+and prints ``#E8 position commands must have less than a 40 degree slope`` (the seed variant:
+its own line, "Platform Out of Bounds! Ensure that position commands have less than a 40 degree
+slope.").
 """
 
 from __future__ import annotations
@@ -263,7 +265,10 @@ class Firmware:
         self.hw.disable_motors()
         self.state = P.DeviceState.IDLE
         self.homing = None
-        self.print(P.out_of_bounds_error())
+        if self.variant.seed_text:  # the seed's own words, no error code
+            self.print(P.TextLine(P.SEED_OUT_OF_BOUNDS_TEXT))
+        else:
+            self.print(P.out_of_bounds_error())
 
     # ------------------------------------------------------------------ commands
     def execute(self, cmd: P.Command) -> None:

@@ -40,6 +40,9 @@ class FirmwareVariant:
     lever_arm_body_m: IMU position from the centre of rotation, platform frame (m), for the
         accelerometer's centripetal/tangential compensation (ours); the seed used a fixed
         16 mm and multiplied by g where it should divide (inside its estimator settings).
+    seed_text: print the seed's own line at the workspace boundary, "Platform Out of Bounds!
+        Ensure that position commands have less than a 40 degree slope." (the seed), or the
+        ``#E8`` error line with its code (ours).
     """
 
     name: str
@@ -53,6 +56,7 @@ class FirmwareVariant:
     lookahead_feedforward: bool = False
     estimator_settings: dict = field(default_factory=dict)
     lever_arm_body_m: tuple[float, float, float] | None = None
+    seed_text: bool = False
 
     def __post_init__(self):
         if self.estimator not in ("seed-ekf", "mekf"):
@@ -68,7 +72,7 @@ VARIANTS: dict[str, FirmwareVariant] = {
     "seed": FirmwareVariant(
         name="seed", estimator="seed-ekf", estimator_dt="nominal", yaw_source="table",
         faulty_step_generator=True, immediate_stop=False, check_targets=False,
-        hold_on_underflow=True,
+        hold_on_underflow=True, seed_text=True,
     ),
     "spmctl": FirmwareVariant(
         name="spmctl", estimator="mekf", estimator_dt="measured", yaw_source="fpk",

@@ -232,11 +232,11 @@ class Session:
             if sent is not None:
                 self.rec.clock(sent, now, reply.tag, reply.t_device_us * 1e-6)
                 self._clock_rows.append((sent, now, reply.t_device_us * 1e-6))
-        elif isinstance(reply, P.ErrorReply):
+        elif isinstance(reply, P.ErrorReply) or P.is_out_of_bounds(reply):
             text = P.format_reply(reply)
             self.result.errors.append(text)
-            if reply.code in (P.ErrorCode.OUT_OF_BOUNDS, P.ErrorCode.FIFO_OVERFLOW,
-                              P.ErrorCode.INVALID_STATE):
+            if P.is_out_of_bounds(reply) or reply.code in (P.ErrorCode.FIFO_OVERFLOW,
+                                                           P.ErrorCode.INVALID_STATE):
                 self.stop_error = text
 
     def query_clock(self) -> None:

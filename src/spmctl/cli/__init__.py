@@ -4,6 +4,7 @@ Importing the package registers every command on ``app`` (the command modules im
 layers inside the commands, so this stays cheap)."""
 
 from spmctl.cli.app import app, main
-from spmctl.cli import analyze, calibrate, design, device, estimation, run, simulate  # noqa: F401
+from spmctl.cli import (  # noqa: F401
+    analyze, calibrate, cue, design, device, estimation, run, simulate)
 
 __all__ = ["app", "main"]

@@ -16,6 +16,11 @@ from spmctl.errors import SpmError
 @app.command("simulate")
 def simulate(
     trial_name: str = typer.Option("YPRT", "--trial", help="Trial from the seed's catalogue."),
+    trajectory: Path | None = typer.Option(None, "--trajectory",
+                                           help="Custom trajectory CSV (t, yaw, pitch, roll in "
+                                                "s, rad; rates optional; one sample per 20 ms "
+                                                "tick, e.g. from spmctl cue) instead of "
+                                                "--trial."),
     preset_name: str = typer.Option("realistic", "--preset",
                                     help="Hardware preset (ideal, realistic, thesis) or a "
                                          "hardware description file (.toml)."),
@@ -35,12 +40,12 @@ def simulate(
     truth.csv, steps.csv, imu.csv, mocap.csv (VICON-style), events.csv and summary.json."""
     from spmctl.analysis.metrics import error_summary
     from spmctl.files import write_text
-    from spmctl.trajectory import TRIALS, trial
+    from spmctl.trajectory import TRIALS, from_csv, trial
     from spmctl.twin.driver import run_open_loop
     from spmctl.twin.recording import write_recording
     from spmctl.twin.twin import DigitalTwin
 
-    if trial_name.upper() not in TRIALS:
+    if trajectory is None and trial_name.upper() not in TRIALS:
         raise typer.BadParameter(f"unknown trial {trial_name!r}; choose one of "
                                  f"{', '.join(TRIALS)}", param_hint="--trial")
     if feedforward not in ("midpoint", "sample"):
@@ -49,9 +54,12 @@ def simulate(
     if start not in ("home", "power_up"):
         raise typer.BadParameter(f"{start!r} is not 'home' or 'power_up'", param_hint="--start")
     settings = hardware_settings(preset_name, config)
+    try:
+        traj = from_csv(trajectory) if trajectory is not None else trial(trial_name)
+    except SpmError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--trajectory") from None
     out = fresh_run_folder(out)
     try:
-        traj = trial(trial_name)
         wall0 = time.perf_counter()
         cpu0 = time.process_time()
         twin = DigitalTwin(settings, seed=seed, start=start)

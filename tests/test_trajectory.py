@@ -127,3 +127,24 @@ def test_calibration_sweep_is_feasible_and_not_a_trial():
     # its rates are the analytic derivative of its positions
     np.testing.assert_allclose(np.gradient(tr.ypr, tr.t, axis=0)[5:-5], tr.ypr_rate[5:-5],
                                atol=2e-3)
+
+
+def test_csv_with_a_byte_order_mark_and_crlf_reads(tmp_path):
+    """A spreadsheet's UTF-8 export: the BOM is not part of the first column's name (issue 12:
+    it was refused as "missing column t")."""
+    from spmctl.trajectory import from_csv
+
+    p = tmp_path / "bom.csv"
+    p.write_bytes(b"\xef\xbb\xbft,yaw,pitch,roll\r\n0,0,0,0\r\n0.02,0.001,0,0\r\n0.04,0.002,0,0\r\n")
+    traj = from_csv(p)
+    assert len(traj) == 3 and traj.ypr[2, 0] == 0.002
+
+
+def test_csv_that_is_not_text_is_one_clear_error(tmp_path):
+    from spmctl.errors import TrajectoryError
+    from spmctl.trajectory import from_csv
+
+    p = tmp_path / "latin1.csv"
+    p.write_bytes(b"t,yaw,pitch,roll\n0,\xe9,0,0\n")
+    with pytest.raises(TrajectoryError, match="UTF-8"):
+        from_csv(p)

@@ -34,24 +34,31 @@ def _why(exc: OSError) -> str:
     return exc.strerror or str(exc)
 
 
+def _probe(folder: Path, what: Path) -> None:
+    """Raise ``OutputError`` unless a file can be created in ``folder`` (an existing folder)."""
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".probe.", dir=folder)
+    except OSError as exc:
+        raise OutputError(f"cannot write {what}: {_why(exc)}") from None
+    os.close(fd)
+    os.unlink(probe)
+
+
 def check_file_target(path: str | Path) -> Path:
-    """Raise ``OutputError`` unless ``path`` can become a regular file: its folder exists or can
-    be made and is writable, and ``path`` is not a folder or a device. Returns it as a Path."""
+    """Raise ``OutputError`` unless ``path`` can become a regular file: not a folder or a
+    device, and its folder (or the nearest existing folder above, where the missing ones would
+    be made) is a folder one can write into. Creates nothing. Returns ``path`` as a Path."""
     path = Path(path)
     if path.is_dir():
         raise OutputError(f"{path} is a folder, not a file name")
     if path.exists() and not path.is_file():
         raise OutputError(f"{path} exists and is not a regular file")
-    parent = path.parent
-    if parent.exists() and not parent.is_dir():
-        raise OutputError(f"cannot write {path}: {parent} is not a folder")
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=parent)
-    except OSError as exc:
-        raise OutputError(f"cannot write {path}: {_why(exc)}") from None
-    os.close(fd)
-    os.unlink(probe)
+    above = path.parent
+    while not above.exists() and above != above.parent:
+        above = above.parent
+    if not above.is_dir():
+        raise OutputError(f"cannot write {path}: {above} is not a folder")
+    _probe(above, path)
     return path
 
 
@@ -64,6 +71,7 @@ def atomic_write(path: str | Path, mode: str = "w", **open_kwargs):
         raise ValueError(f"mode must be 'w' or 'wb', got {mode!r}")
     path = check_file_target(path)
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
     except OSError as exc:
         raise OutputError(f"cannot write {path}: {_why(exc)}") from None
@@ -134,10 +142,5 @@ def fresh_folder(path: str | Path) -> Path:
         break
     else:
         raise OutputError(f"no free folder name after {path}-9999")
-    try:  # a folder one may not write into (or on a read-only disk) fails here, not later
-        fd, probe = tempfile.mkstemp(prefix=".probe.", dir=folder)
-    except OSError as exc:
-        raise OutputError(f"cannot write into folder {folder}: {_why(exc)}") from None
-    os.close(fd)
-    os.unlink(probe)
+    _probe(folder, folder)  # a folder one may not write into fails here, not later
     return folder

@@ -10,6 +10,7 @@ from pathlib import Path
 import typer
 
 from spmctl.cli.app import app
+from spmctl.cli.common import fail, output_file
 
 
 @app.command("calibrate")
@@ -63,6 +64,8 @@ def calibrate(
     out = out if out is not None else run / "calibration.json"
     if out.exists() and out.is_dir():
         raise typer.BadParameter(f"{out} is a folder", param_hint="--out")
+    if out is not None and run.is_dir():
+        output_file(out)  # before the fit, not after it
     try:
         settings = CalibrationSettings(max_pairs=max_pairs, time_degree=time_degree,
                                        link_prior_deg=link_prior_deg,
@@ -79,8 +82,7 @@ def calibrate(
         if check_run is not None:
             check = evaluate(cal, read_session(check_run, check_mocap, settings), settings)
     except (SpmError, ValueError, OSError) as exc:
-        typer.echo(f"Error: {exc}", err=True)
-        raise typer.Exit(code=2) from None
+        fail(str(exc))
     summary = {
         "run": str(run), "mocap": str(mocap), "out": str(out),
         "pairs": cal.fit["pairs"], "residual_rad": cal.fit["residual_rad"],

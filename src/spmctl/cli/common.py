@@ -63,27 +63,29 @@ def hardware_settings(spec: str, config: Path | None = None):
 
 @contextlib.contextmanager
 def output_folder(path: Path, hint: str = "--out"):
-    """A folder for a command's results (tables, figures): made (and checked writable) before
-    the work; when the work fails, a folder this made is removed again, so a failed command
-    leaves nothing behind. The files in it are written whole (``files``)."""
+    """A folder for a command's results (tables, figures), checked writable before the work
+    (nothing is made yet); when the work fails, the folders it made are removed again, so a
+    failed command leaves nothing behind. The files in it are written whole (``files``)."""
     from spmctl.files import OutputError, check_file_target
 
     path = Path(path)
-    made = not path.exists()
     if path.exists() and not path.is_dir():
         raise typer.BadParameter(f"{path} exists and is not a folder", param_hint=hint)
     try:
-        check_file_target(path / "probe")
+        check_file_target(path / "report")
     except OutputError as exc:
-        if made:
-            discard_folder(path)
-        raise typer.BadParameter(str(exc).replace(str(path / "probe"), str(path)),
+        raise typer.BadParameter(str(exc).replace(str(path / "report"), str(path)),
                                  param_hint=hint) from None
+    top = None  # the highest folder the work will make
+    if not path.exists():
+        top = path
+        while not top.parent.exists():
+            top = top.parent
     try:
         yield path
     except BaseException:
-        if made:
-            discard_folder(path)
+        if top is not None:
+            discard_folder(top)
         raise
 
 

@@ -13,7 +13,7 @@ import typer
 from rich.console import Console
 
 from spmctl.cli.app import app
-from spmctl.cli.common import discard_folder, fail, fresh_run_folder, hardware_settings
+from spmctl.cli.common import fail, fresh_run_folder, hardware_settings
 from spmctl.errors import SpmError
 from spmctl.protocol import MAX_TELEMETRY_PERIOD_TICKS
 
@@ -131,12 +131,15 @@ def stream_cmd(
         check_trajectory(traj, CoaxialSPM.device(), max_actuator_rate=DEVICE_LIMITS.max_rate)
     except SpmError as exc:
         raise typer.BadParameter(str(exc), param_hint="--trajectory/--trial") from None
-    run_dir = fresh_run_folder(out or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S"))
     try:
         link = open_link(port, baud)
     except LinkLost as exc:
-        discard_folder(run_dir)
         fail(str(exc))
+    try:  # the run folder before anything is sent (nothing moves without a recording)
+        run_dir = fresh_run_folder(out or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S"))
+    except typer.BadParameter:
+        link.close()
+        raise
     settings = SessionSettings(mode=mode, clock_correction=clock_correction,
                                telemetry_period_ticks=telemetry or None,
                                home_timeout_s=home_timeout)
@@ -191,15 +194,14 @@ def console_cmd(
     from spmctl.host.session import stop_on_signals
 
     try:
-        rec = Recorder(log, meta={"port": port, "console": True}) if log else None
-    except OutputError as exc:
-        raise typer.BadParameter(str(exc), param_hint="--log") from None
-    try:
         link = open_link(port, baud)
     except LinkLost as exc:
-        if rec:
-            rec.close()
         fail(str(exc))
+    try:
+        rec = Recorder(log, meta={"port": port, "console": True}) if log else None
+    except OutputError as exc:
+        link.close()
+        raise typer.BadParameter(str(exc), param_hint="--log") from None
     out = Console()
     stop = threading.Event()
     lost = threading.Event()

@@ -73,7 +73,7 @@ def serve_pty(emulator: Emulator, pty: PtyDevice, duration_s: float | None = Non
         if duration_s is not None and now >= duration_s:
             break
         taking = len(backlog) <= max_backlog
-        r, w, _ = select.select([pty.master] if taking else [],
+        r, _, _ = select.select([pty.master] if taking else [],
                                 [pty.master] if backlog else [], [], tick)
         # bring the device up to now first, so that what just arrived meets the right clock
         now = time.monotonic() - t0
@@ -85,5 +85,5 @@ def serve_pty(emulator: Emulator, pty: PtyDevice, duration_s: float | None = Non
             if data:
                 emulator.receive(data)
         backlog += emulator.take_output()
-        if backlog and (w or r):
+        if backlog:  # at once (an XOFF must not wait for the next turn); 0 bytes when full
             del backlog[:pty.write(backlog)]

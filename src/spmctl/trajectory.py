@@ -6,6 +6,7 @@ A trajectory is sampled yaw-pitch-roll (rad) and its rates (rad/s) on its own ti
 
 from __future__ import annotations
 
+import array
 import csv
 import io
 from dataclasses import dataclass
@@ -218,31 +219,33 @@ def from_csv(path: str | Path) -> Trajectory:
     except UnicodeDecodeError as exc:
         raise TrajectoryError(f"{path}: not UTF-8 text (byte {exc.start}): not a trajectory "
                               "CSV") from None
+    del raw
+    reader = csv.reader(io.StringIO(text, newline=""))
     try:
-        rows = list(csv.reader(io.StringIO(text, newline="")))
+        header = [h.strip().lower() for h in next(reader, [])]
+        if not header:
+            raise TrajectoryError(f"{path}: empty file")
+        need = ["t", "yaw", "pitch", "roll"]
+        missing = [h for h in need if h not in header]
+        if missing:
+            raise TrajectoryError(f"{path}: missing column(s) {', '.join(missing)}; the header "
+                                  "must name t, yaw, pitch, roll (s, rad) and optionally "
+                                  "yaw_rate, pitch_rate, roll_rate (rad/s)")
+        rate_cols = ["yaw_rate", "pitch_rate", "roll_rate"]
+        has_rates = all(c in header for c in rate_cols)
+        cols = need + (rate_cols if has_rates else [])
+        idx = [header.index(c) for c in cols]
+        values = array.array("d")  # row by row: a large file is not held as lists of cells
+        for r, row in enumerate(reader):
+            try:
+                values.extend([float(row[i]) for i in idx])
+            except (ValueError, IndexError):
+                raise TrajectoryError(f"{path}: line {r + 2} is not a row of numbers: "
+                                      f"{row[:8]!r}", index=r) from None
     except csv.Error as exc:
         raise TrajectoryError(f"{path}: not a CSV file: {exc}") from None
-    del raw, text
-    if not rows:
-        raise TrajectoryError(f"{path}: empty file")
-    header = [h.strip().lower() for h in rows[0]]
-    need = ["t", "yaw", "pitch", "roll"]
-    missing = [h for h in need if h not in header]
-    if missing:
-        raise TrajectoryError(f"{path}: missing column(s) {', '.join(missing)}; the header must "
-                              "name t, yaw, pitch, roll (s, rad) and optionally "
-                              "yaw_rate, pitch_rate, roll_rate (rad/s)")
-    rate_cols = ["yaw_rate", "pitch_rate", "roll_rate"]
-    has_rates = all(c in header for c in rate_cols)
-    cols = need + (rate_cols if has_rates else [])
-    idx = [header.index(c) for c in cols]
-    data = np.empty((len(rows) - 1, len(cols)))
-    for r, row in enumerate(rows[1:]):
-        try:
-            data[r] = [float(row[i]) for i in idx]
-        except (ValueError, IndexError):
-            raise TrajectoryError(f"{path}: line {r + 2} is not a row of numbers: {row!r}",
-                                  index=r) from None
+    del text
+    data = np.frombuffer(values, dtype=float).reshape(-1, len(cols)).copy()
     if len(data) < 2:
         raise TrajectoryError(f"{path}: needs at least 2 samples, found {len(data)}")
     t = data[:, 0]

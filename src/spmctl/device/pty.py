@@ -73,8 +73,9 @@ def serve_pty(emulator: Emulator, pty: PtyDevice, duration_s: float | None = Non
         if duration_s is not None and now >= duration_s:
             break
         taking = len(backlog) <= max_backlog
-        r, _, _ = select.select([pty.master] if taking else [],
-                                [pty.master] if backlog else [], [], tick)
+        # not waiting on "writable": a pty reports room it then refuses, and a loop spinning on
+        # that would starve the client; unread output is simply retried every turn
+        r, _, _ = select.select([pty.master] if taking else [], [], [], tick)
         # bring the device up to now first, so that what just arrived meets the right clock
         now = time.monotonic() - t0
         lag = base + now - emulator.true_time

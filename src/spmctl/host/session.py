@@ -52,14 +52,16 @@ STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP")
 """The signals that stop a session the safe way (I, D, outcome recorded)."""
 
 _ARMED = threading.Event()  # a stop signal interrupts the session (cleared while stopping)
+_ACTIVE = []  # one entry per stop_on_signals block in force
 
 
 @contextlib.contextmanager
 def stop_on_signals():
     """While the block runs, SIGINT, SIGTERM and SIGHUP raise ``Interrupted`` (once) in the
     main thread: a session inside stops the device (I, D) and records ``interrupted``; a
-    signal while it is stopping is recorded but does not cut the stop short. The previous
-    handlers come back afterwards. Yields the list of signal names received."""
+    signal while it is stopping is recorded but does not cut the stop short (the next one
+    after the stop interrupts again, e.g. the rest of a suite). The previous handlers come
+    back afterwards. Yields the list of signal names received."""
     received: list[str] = []
 
     def _handler(signum, frame):  # noqa: ARG001
@@ -72,11 +74,14 @@ def stop_on_signals():
         yield received
         return
     old = {s: signal.signal(s, _handler) for s in STOP_SIGNALS}
+    _ACTIVE.append(received)
     _ARMED.set()
     try:
         yield received
     finally:
-        _ARMED.clear()
+        _ACTIVE.pop()
+        if not _ACTIVE:
+            _ARMED.clear()
         for s, h in old.items():
             signal.signal(s, h)
 
@@ -357,7 +362,11 @@ class Session:
                 traceback.format_exception(exc)[-3:]).replace("\n", " "))
         finally:
             _ARMED.clear()  # a stop signal from now on must not cut the stop short
-            self._stop()
+            try:
+                self._stop()
+            finally:
+                if _ACTIVE:
+                    _ARMED.set()
         return res
 
     def _note(self, text: str) -> None:

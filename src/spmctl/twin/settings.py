@@ -254,8 +254,15 @@ def _nonneg(path: str, value: float):
         raise ConfigError(f"{path} must be a non-negative number, got {value!r}")
 
 
+def _at_most(path: str, value: float, limit: float, why: str):
+    if value > limit:
+        raise ConfigError(f"{path} must be at most {limit:g} ({why}), got {value!r}")
+
+
 def _validate(s: TwinSettings) -> None:
     _positive("physics_rate_hz", s.physics_rate_hz)
+    # upper bounds: a rate or a count far past any real device would fill the memory
+    _at_most("physics_rate_hz", s.physics_rate_hz, 100_000.0, "Hz")
     _positive("gravity", s.gravity)
     st = s.stepper
     for k in ("steps_per_rev", "microsteps", "pulley_ratio", "max_speed_steps_s",
@@ -279,6 +286,7 @@ def _validate(s: TwinSettings) -> None:
         _nonneg(f"mechanism.{k}", getattr(m, k))
     i = s.imu
     _positive("imu.odr_hz", i.odr_hz)
+    _at_most("imu.odr_hz", i.odr_hz, 10_000.0, "Hz; the LSM6DSO's top rate is 6.66 kHz")
     if not -0.5 < i.odr_error < 0.5:
         raise ConfigError(f"imu.odr_error must lie in (-0.5, 0.5), got {i.odr_error!r}")
     for k in ("gyro_noise_density", "gyro_bias_sigma", "gyro_bias_walk", "gyro_scale_sigma",
@@ -298,6 +306,8 @@ def _validate(s: TwinSettings) -> None:
     _positive("clock.warmup_tau_s", c.warmup_tau_s)
     mo = s.mocap
     _positive("mocap.rate_hz", mo.rate_hz)
+    _at_most("mocap.rate_hz", mo.rate_hz, 10_000.0, "Hz")
+    _at_most("mocap.markers (count)", len(mo.markers), 64, "markers on one platform")
     _nonneg("mocap.marker_noise_m", mo.marker_noise_m)
     if not 0.0 <= mo.dropout_prob < 1.0:
         raise ConfigError(f"mocap.dropout_prob must lie in [0, 1), got {mo.dropout_prob!r}")

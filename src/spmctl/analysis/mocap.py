@@ -21,6 +21,7 @@ Marker positions become orientations in ``analysis.markers`` (``orientation_from
 
 from __future__ import annotations
 
+import array
 import csv
 import math
 import re
@@ -169,9 +170,52 @@ def _read_text(path: Path) -> str:
         return raw.decode("latin-1")  # Nexus on Windows may write the ANSI code page
 
 
-def _rows(text: str) -> list[list[str]]:
-    # one csv row per physical line: a Nexus export never quotes a newline
-    return [next(csv.reader([ln]), []) for ln in re.split(r"\r\n|\r|\n", text)]
+_TITLE_RE = re.compile(r"^[ \t]*(" + "|".join(re.escape(n) for n in SECTION_NAMES)
+                       + r")[ \t]*(?:,[ \t]*)*$", re.IGNORECASE | re.MULTILINE)
+
+
+class _Rows:
+    """The lines of a text as csv rows (one row per physical line: a Nexus export never quotes
+    a newline), parsed only when asked for, so a large file is never held as lists of cells.
+    Indexing is fast going forward (the readers' pattern) and restarts from the top going
+    back."""
+
+    def __init__(self, text: str, path: Path):
+        self.text = text.replace("\r\n", "\n").replace("\r", "\n")
+        self.path = path
+        self.n = self.text.count("\n") + 1
+        self._i = self._pos = 0
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, i: int) -> list[str]:
+        if not 0 <= i < self.n:
+            raise IndexError(i)
+        if i < self._i:
+            self._i = self._pos = 0
+        while self._i < i:
+            self._pos = self.text.index("\n", self._pos) + 1
+            self._i += 1
+        end = self.text.find("\n", self._pos)
+        line = self.text[self._pos:end if end >= 0 else len(self.text)]
+        try:
+            return next(csv.reader([line]), [])
+        except csv.Error as exc:  # e.g. a field over the csv module's limit (128 KiB)
+            raise MocapFormatError(f"not a CSV line: {exc}", self.path, i + 1) from None
+
+    def titles(self) -> list[tuple[int, str]]:
+        """(0-based line, section name) of every section title line, found without parsing."""
+        names = {n.lower(): n for n in SECTION_NAMES}
+        return [(self.text.count("\n", 0, m.start()), names[m.group(1).lower()])
+                for m in _TITLE_RE.finditer(self.text)]
+
+    def blank(self) -> bool:
+        return not self.text.strip(" \t\n,")
+
+
+def _rows(path: Path) -> _Rows:
+    return _Rows(_read_text(path), path)
 
 
 def _blank(row: list[str]) -> bool:
@@ -205,17 +249,12 @@ def read_vicon_csv(path: str | Path, subject: str | None = None) -> MarkerTrajec
     ``MocapFormatError`` naming the file and line of the first problem.
     """
     path = Path(path)
-    rows = _rows(_read_text(path))
-    start = None
-    found = []
-    for i, row in enumerate(rows):
-        title = _section_title(row)
-        if title is not None:
-            found.append(title)
-            if title == "Trajectories" and start is None:
-                start = i
+    rows = _rows(path)
+    titles = rows.titles()
+    found = [t for _, t in titles]
+    start = next((i for i, t in titles if t == "Trajectories"), None)
     if start is None:
-        if not rows or all(_blank(r) for r in rows):
+        if rows.blank():
             raise MocapFormatError("empty file", path)
         extra = f" (sections found: {', '.join(found)})" if found else ""
         raise MocapFormatError("no 'Trajectories' section: not a VICON Nexus CSV export" + extra,
@@ -283,7 +322,7 @@ def read_vicon_csv(path: str | Path, subject: str | None = None) -> MarkerTrajec
         i += 1
     # data until a blank line, the next section or the end
     frames: list[int] = []
-    values: list[list[float]] = []
+    values = array.array("d")  # compact: a large export is not held as lists of floats
     nan = float("nan")
     while i < len(rows):
         row = rows[i]
@@ -312,7 +351,7 @@ def read_vicon_csv(path: str | Path, subject: str | None = None) -> MarkerTrajec
             raise MocapFormatError(f"frame {int(frame)} does not follow frame {frames[-1]}",
                                    path, line)
         frames.append(int(frame))
-        values.append(vals)
+        values.extend(vals)
         i += 1
     if not frames:
         raise MocapFormatError("the Trajectories section holds no data rows", path, i + 1)
@@ -330,7 +369,7 @@ def read_vicon_csv(path: str | Path, subject: str | None = None) -> MarkerTrajec
     if len(set(names)) != len(names):
         raise MocapFormatError(f"duplicate marker names in subject {subject!r}: {names}", path,
                                names_line)
-    pos = np.asarray(values, dtype=float).reshape(len(frames), len(columns), 3)[:, keep]
+    pos = np.frombuffer(values, dtype=float).reshape(len(frames), len(columns), 3)[:, keep]
     pos = pos * scale[keep][None, :, None]
     frame_arr = np.asarray(frames, dtype=np.int64)
     return MarkerTrajectories(frame_arr, (frame_arr - 1) / rate, float(rate), subject, names,
@@ -355,7 +394,7 @@ def read_orientation_csv(path: str | Path, zero: str = "none") -> MeasuredOrient
     if zero not in ("none", "first"):
         raise ValueError(f"zero must be 'none' or 'first', got {zero!r}")
     path = Path(path)
-    rows = _rows(_read_text(path))
+    rows = _rows(path)
     idx = 0
     while idx < len(rows) and (_blank(rows[idx]) or rows[idx][0].lstrip().startswith("#")):
         idx += 1
@@ -392,7 +431,7 @@ def read_orientation_csv(path: str | Path, zero: str = "none") -> MeasuredOrient
         raise MocapFormatError("the header names neither a quaternion (w, x, y, z) nor "
                                f"yaw, pitch, roll: {rows[idx]}", path, head_line)
     need = [t_col] + cols
-    data, lines, dropped = [], [], []
+    data, lines, dropped = array.array("d"), [], []
     for r in range(idx + 1, len(rows)):
         row = rows[r]
         if _blank(row) or row[0].lstrip().startswith("#"):
@@ -401,12 +440,12 @@ def read_orientation_csv(path: str | Path, zero: str = "none") -> MeasuredOrient
         if not all(cells):
             dropped.append(r + 1)
             continue
-        data.append([_number(v, path, r + 1, header[c] or f"column {c + 1}")
+        data.extend([_number(v, path, r + 1, header[c] or f"column {c + 1}")
                      for v, c in zip(cells, need)])
         lines.append(r + 1)
-    if len(data) < 2:
-        raise MocapFormatError(f"needs at least 2 complete rows, found {len(data)}", path)
-    arr = np.asarray(data)
+    if len(lines) < 2:
+        raise MocapFormatError(f"needs at least 2 complete rows, found {len(lines)}", path)
+    arr = np.frombuffer(data, dtype=float).reshape(len(lines), len(need))
     t = arr[:, 0] * t_scale
     bad = np.flatnonzero(np.diff(t) <= 0)
     if bad.size:
@@ -430,4 +469,4 @@ def read_orientation_csv(path: str | Path, zero: str = "none") -> MeasuredOrient
 def is_vicon_csv(path: str | Path) -> bool:
     """True when the file holds a Nexus "Trajectories" section (a line with only that word)."""
     path = Path(path)
-    return any(_section_title(r) == "Trajectories" for r in _rows(_read_text(path)))
+    return any(t == "Trajectories" for _, t in _rows(path).titles())

@@ -11,6 +11,7 @@ column's name carries its unit, so a file never needs a flag to be read right.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -185,7 +186,9 @@ def _columns(path: Path):
     import pandas as pd
 
     try:
-        df = pd.read_csv(path, comment="#", skipinitialspace=True)
+        with warnings.catch_warnings():  # mixed types are reported below, column by column
+            warnings.simplefilter("ignore", pd.errors.DtypeWarning)
+            df = pd.read_csv(path, comment="#", skipinitialspace=True)
     except FileNotFoundError:
         raise CueingError(f"cannot read vehicle recording {path}: no such file") from None
     except (OSError, UnicodeDecodeError) as exc:

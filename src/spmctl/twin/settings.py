@@ -468,22 +468,30 @@ def settings_from_dict(data: dict, base: TwinSettings | None = None) -> TwinSett
     return replace(base, **top)
 
 
-def load_settings(path: str | Path, base: TwinSettings | None = None) -> TwinSettings:
-    """Settings from a TOML file (see ``settings_from_dict``)."""
-    path = Path(path)
+def _read_toml(path: Path, what: str = "settings") -> dict:
     try:
         with path.open("rb") as fh:
-            data = tomllib.load(fh)
+            return tomllib.load(fh)
     except OSError as exc:
-        raise ConfigError(f"cannot read settings file {path}: {exc.strerror}") from None
+        raise ConfigError(f"cannot read {what} file {path}: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
     except UnicodeDecodeError:
         raise ConfigError(f"{path}: not UTF-8 text: not a TOML file") from None
+
+
+def load_settings(path: str | Path, base: TwinSettings | None = None,
+                  what: str = "settings") -> TwinSettings:
+    """Settings from a TOML file (see ``settings_from_dict``). ``what="hardware"`` reads a
+    device description (``hardware``): named by its ``name`` key, else by the file's stem."""
+    path = Path(path)
+    data = _read_toml(path, what)
     try:
-        return settings_from_dict(data, base)
+        settings = settings_from_dict(data, base)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
+    return settings if what == "settings" or "name" in data else replace(settings,
+                                                                             name=path.stem)
 
 
 def hardware(spec: str | Path) -> TwinSettings:
@@ -495,17 +503,7 @@ def hardware(spec: str | Path) -> TwinSettings:
     path = Path(text)
     if path.suffix.lower() != ".toml" and not path.is_file():
         return preset(text)
-    try:
-        with path.open("rb") as fh:
-            named = "name" in tomllib.load(fh)
-    except OSError as exc:
-        raise ConfigError(f"cannot read hardware file {path}: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"{path}: not UTF-8 text: not a TOML file") from None
-    settings = load_settings(path)
-    return settings if named else replace(settings, name=path.stem)
+    return load_settings(path, what="hardware")
 
 
 def settings_to_dict(s: TwinSettings) -> dict:

@@ -51,3 +51,7 @@ class TrajectoryError(SpmError, ValueError):
 
 class CueingError(SpmError, ValueError):
     """A vehicle recording that cannot be read, or a cue the device cannot make."""
+
+
+class LinkLost(SpmError, ConnectionError):
+    """The serial link went away (cable pulled, device reset, port closed)."""

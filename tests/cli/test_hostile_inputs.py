@@ -11,6 +11,7 @@ under the test's folder are compared before and after, byte for byte.
 from __future__ import annotations
 
 import hashlib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -69,6 +70,7 @@ def files(tmp_path_factory):
     f["run_dir"].mkdir()
     f["a_folder"] = d / "a_folder"
     f["a_folder"].mkdir()
+    f["sweep_spec"] = Path(__file__).resolve().parents[2] / "examples" / "geometry.toml"
     f["vehicle_text"] = d / "vehicle.csv"
     f["vehicle_text"].write_text("time,speed\nabc,def\n")
     return f
@@ -156,6 +158,13 @@ CASES = [
     ("simulate --out sim --config {not_utf8}", "UTF-8"),
     ("simulate --out sim --trajectory {not_utf8}", "UTF-8"),
     ("simulate --out sim --trial NOPE", "NOPE"),
+    # sweep
+    ("sweep {not_utf8_toml}", "UTF-8"),
+    ("sweep {bad_toml}", "TOML"),
+    ("sweep {a_folder}/nope.toml", "nope.toml"),
+    ("sweep {sweep_spec} --out /proc/sweep", "/proc"),
+    ("sweep {sweep_spec} --out /dev/null", "/dev/null"),
+    ("sweep {sweep_spec} --scheduler nowhere", "--scheduler"),
     ("nope", "nope"),
 ]
 

@@ -68,11 +68,18 @@ app = typer.Typer(
 )
 
 
-def _register() -> None:
-    # kept for callers of old: importing spmctl.cli registers every command
-    import spmctl.cli  # noqa: F401
-
-
 def main() -> None:
-    _register()
     app()
+
+
+# Command registration: each command module adds its commands to ``app`` on import. This is the
+# one place a layer imports upward-looking modules of its own package (see spmctl.layers).
+from spmctl.cli import analyze  # noqa: E402,F401
+from spmctl.cli import calibrate  # noqa: E402,F401
+from spmctl.cli import cue  # noqa: E402,F401
+from spmctl.cli import design  # noqa: E402,F401
+from spmctl.cli import device  # noqa: E402,F401
+from spmctl.cli import estimation  # noqa: E402,F401
+from spmctl.cli import run  # noqa: E402,F401
+from spmctl.cli import simulate  # noqa: E402,F401
+from spmctl.cli import sweep  # noqa: E402,F401

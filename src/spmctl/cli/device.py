@@ -14,7 +14,7 @@ from rich.console import Console
 
 from spmctl.cli.app import app
 from spmctl.cli.common import fail, fresh_run_folder, hardware_settings
-from spmctl.errors import SpmError
+from spmctl.errors import LinkLost, SpmError
 from spmctl.protocol import MAX_TELEMETRY_PERIOD_TICKS
 
 _err = Console(stderr=True)
@@ -112,7 +112,7 @@ def stream_cmd(
     """
     from rich.progress import Progress
 
-    from spmctl.host.link import LinkLost, open_link
+    from spmctl.host.link import open_link
     from spmctl.host.session import SessionSettings, run_session, stop_on_signals
     from spmctl.trajectory import TRIALS, check_trajectory, from_csv, trial
     from spmctl.kinematics.spm import CoaxialSPM
@@ -176,8 +176,8 @@ def console_cmd(
     reported at once and never reaches the device; ``#F``, error lines and XON/XOFF are shown.
     Ctrl-D or ``quit`` leaves.
     """
-    from spmctl import protocol as P
-    from spmctl.host.link import LinkLost, open_link
+    from spmctl.host.console import run_console
+    from spmctl.host.link import open_link
     from spmctl.host.recorder import Recorder
 
     try:
@@ -202,90 +202,12 @@ def console_cmd(
     except OutputError as exc:
         link.close()
         raise typer.BadParameter(str(exc), param_hint="--log") from None
-    out = Console()
-    stop = threading.Event()
-    lost = threading.Event()
-
-    def _show(raw: bytes) -> None:
-        reply = P.parse_reply(raw)
-        text = raw.decode("latin-1")
-        if isinstance(reply, P.Finished):
-            out.print(f"[green]{text}[/]  movement finished")
-        elif isinstance(reply, P.ErrorReply):
-            desc = P.ERROR_DESCRIPTIONS.get(reply.code, "")
-            out.print(f"[red]{text}[/]  ({desc})")
-        elif isinstance(reply, P.BadReply):
-            out.print(f"[yellow]{text}[/]  (unreadable: {reply.reason})")
-        else:
-            out.print(text)
-
-    def _reader() -> None:
-        splitter = P.LineSplitter(strip_flow_control=True, max_line_bytes=P.MAX_REPLY_BYTES)
-        while not stop.is_set():
-            try:
-                data = link.read(0.05)
-            except LinkLost as exc:
-                out.print(f"[red]link lost: {exc}[/]")
-                lost.set()
-                return
-            for ev in splitter.feed(data):
-                now = link.now()
-                if isinstance(ev, P.FlowByte):
-                    out.print("[cyan][XOFF][/]" if ev.xoff else "[cyan][XON][/]")
-                    if rec:
-                        rec.line(now, "xoff" if ev.xoff else "xon", "")
-                elif isinstance(ev, P.OverlongLine):
-                    out.print(f"[yellow]overlong line ({ev.n_bytes} bytes) discarded[/]")
-                else:
-                    if rec:
-                        rec.line(now, "rx", ev.data)
-                    _show(ev.data)
-
-    thread = threading.Thread(target=_reader, daemon=True)
-    thread.start()
-    out.print(f"connected to {port}; type commands (E, H, P, MY100P0R0, ...), 'quit' to leave")
-    guard = stop_on_signals()
-    guard.__enter__()
     try:
-        while not lost.is_set():
-            try:
-                line = input()
-            except EOFError:
-                break
-            line = line.strip()
-            if line in ("quit", "exit"):
-                break
-            if not line:
-                continue
-            cmd = P.parse_command(line)
-            if isinstance(cmd, P.ErrorReply):
-                out.print(f"[red]not sent:[/] {P.format_reply(cmd)}")
-                continue
-            try:
-                data = P.encode_command(cmd)
-                link.write(data)
-                if rec:
-                    rec.line(link.now(), "tx", data.rstrip(b"\n"))
-            except LinkLost as exc:
-                out.print(f"[red]link lost: {exc}[/]")
-                break
-    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP: leave the device stopped
-        name = getattr(exc, "signal_name", "SIGINT")
-        for cmd in (P.EnterIdle(), P.DisableMotors()):
-            try:
-                data = P.encode_command(cmd)
-                link.write(data)
-                if rec:
-                    rec.line(link.now(), "tx", data.rstrip(b"\n"))
-            except (LinkLost, OSError):
-                break
-        if rec:
-            rec.line(link.now(), "note", f"console stopped by {name}: sent I, D")
-            rec.write_meta(outcome="interrupted", message=f"stopped by {name}")
+        with stop_on_signals():
+            run_console(link, input, Console(), rec,
+                        banner=f"connected to {port}; type commands (E, H, P, MY100P0R0, ...), "
+                               f"'quit' to leave")
     finally:
-        guard.__exit__(None, None, None)
-        stop.set()
-        thread.join(timeout=1.0)
         link.close()
         if rec:
             rec.close()

@@ -207,3 +207,21 @@ def test_a_coarse_yaw_table_writes_both_files_whole_and_says_why_no_error(tmp_pa
     assert summary["interpolation_error"]["max_rad"] is None and summary["n"] == 4
     assert (tmp_path / "t.h").read_text().rstrip().endswith("#endif /* SPM_YAW_TABLE_H */")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["t.h", "t.npz"]
+
+
+def test_calibrate_on_a_real_run_refuses_frame_numbers_that_jump(files, tmp_path):
+    """The issue's 24 GB case took calibrate's path too: a real run folder, the jumping file."""
+    from spmctl.device.emulator import LoopbackLink, make_emulator
+    from spmctl.host.session import SessionSettings, run_session
+
+    emu = make_emulator("ideal", "spmctl", seed=0, record=False)
+    res = run_session(LoopbackLink(emu), trial("YPRT", duration_s=1.5), tmp_path / "run",
+                      SessionSettings(clock_correction=False, settle_s=0.1))
+    assert res.outcome == "completed"
+    before = _snapshot(tmp_path)
+    out = CliRunner().invoke(app, ["calibrate", "--run", str(tmp_path / "run"), "--mocap",
+                                   str(files["vicon_jump"])])
+    assert out.exit_code == 2, out.output
+    lines = [ln for ln in out.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("Error: ") and "Traceback" not in out.output
+    assert _snapshot(tmp_path) == before

@@ -24,6 +24,7 @@ from scipy.spatial.transform import Rotation
 
 from spmctl.analysis.metrics import error_summary
 from spmctl.errors import ConfigError
+from spmctl.files import fresh_folder
 from spmctl.rotations import rotation_from_ypr
 from spmctl.trajectory import SEED_TRIALS, TRIALS, trial
 from spmctl.twin.recording import write_recording
@@ -196,7 +197,7 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
     from spmctl.host.session import SessionSettings, run_session
     from spmctl.trajectory import calibration_sweep
 
-    folder = Path(folder)
+    folder = fresh_folder(folder)  # reserved before the hosted device records into it
     variant = firmware.split("+")[0]
     emu = make_emulator(hardware, variant, seed=seed, calibration=calibration)
     ours = variant == "spmctl"
@@ -204,10 +205,22 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
     extra = {} if duration_s is None else {"duration_s": duration_s}
     traj = calibration_sweep(**extra) if name == CALIBRATION_TRIAL else trial(name, **extra)
     preset_name = hardware if isinstance(hardware, str) else hardware.name
-    res = run_session(LoopbackLink(emu), traj, folder, settings,
+    link = LoopbackLink(emu)
+    if ours:
+        # our firmware: the board's source on the emulated MCU, estimation and control here
+        from spmctl.calibration import Calibration
+        from spmctl.host.hosted import HostedDevice
+
+        cal = calibration
+        if cal is not None and not isinstance(cal, Calibration):
+            cal = Calibration.load(cal)
+        link = HostedDevice(link, "spmctl", spm=emu.twin.nominal, calibration=cal,
+                            lever_arm_m=emu.twin.settings.imu.lever_arm_m, record_dir=folder)
+    res = run_session(link, traj, folder, settings,
                       meta={"firmware": firmware, "preset": preset_name, "seed": seed,
                             "calibration": None if calibration is None else str(calibration)})
-    folder = Path(res.run_dir)  # a new numbered folder if the planned one held a recording
+    if ours:
+        link.close()
     emu.finish()
     rec = emu.twin.recording()
     write_recording(rec, folder / "twin", emu.twin.settings, seed)

@@ -23,7 +23,7 @@ from pathlib import Path
 from spmctl.errors import SpmError
 
 __all__ = ["OutputError", "atomic_write", "write_text", "write_bytes", "save_figure",
-           "fresh_folder", "check_file_target"]
+           "fresh_folder", "check_folder", "check_file_target"]
 
 
 class OutputError(SpmError, OSError):
@@ -115,6 +115,15 @@ def save_figure(fig, path: str | Path, **savefig_kwargs) -> Path:
     with atomic_write(path, "wb") as fh:
         fig.savefig(fh, format=fmt, **savefig_kwargs)
     return path
+
+
+def check_folder(folder: str | Path) -> Path:
+    """``folder`` if it is an existing folder one can create files in; else ``OutputError``."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise OutputError(f"{folder} is not a folder")
+    _probe(folder, folder)
+    return folder
 
 
 def fresh_folder(path: str | Path) -> Path:

@@ -101,14 +101,19 @@ def stream_cmd(
                                   help="Telemetry every N ticks (0: do not ask; a seed device "
                                        "does not know the command)."),
     home_timeout: float = typer.Option(60.0, "--home-timeout", min=0.1, help="s to wait for #F."),
+    calibration: Path | None = typer.Option(None, "--calibration",
+                                            help="Calibration JSON (spmctl calibrate) for our "
+                                                 "firmware's host-side control."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
 ) -> None:
     """One session: enable, home, go to the start pose, stream at 50 Hz with XON/XOFF, stop.
 
-    The run folder is made before the port is opened; one that holds a recording is never
-    written into (the next free RUN-2, RUN-3, ... is used). SIGINT, SIGTERM and SIGHUP stop
-    the device (I, D) and record the outcome. Exit code 0: completed; 1: the session did not
-    complete (interrupted, timeout, device error, lost link, failed); 2: bad input.
+    The firmware is identified first: the seed's (text protocol, control on the device) or
+    ours (frames; estimation and control run here and send step slots ahead). The run folder
+    is made before anything is sent; one that holds a recording is never written into (the
+    next free RUN-2, RUN-3, ... is used). SIGINT, SIGTERM and SIGHUP stop the device (I, D)
+    and record the outcome. Exit code 0: completed; 1: the session did not complete
+    (interrupted, timeout, device error, lost link, failed); 2: bad input.
     """
     from rich.progress import Progress
 
@@ -140,6 +145,15 @@ def stream_cmd(
     except typer.BadParameter:
         link.close()
         raise
+    from spmctl.host.hosted import REALTIME_LEAD_SLOTS, HostedDevice, probe_board
+
+    ident = probe_board(link)
+    if ident is not None:  # our firmware: estimation and control run here, on the host
+        from spmctl.cli.board import hosted_options
+
+        link = HostedDevice(link, record_dir=run_dir, lead_slots=REALTIME_LEAD_SLOTS,
+                            **hosted_options(calibration))
+        _err.print(f"spmfw {ident.get('version')} on {port}: control runs on this computer")
     settings = SessionSettings(mode=mode, clock_correction=clock_correction,
                                telemetry_period_ticks=telemetry or None,
                                home_timeout_s=home_timeout)
@@ -197,6 +211,25 @@ def console_cmd(
         link = open_link(port, baud)
     except LinkLost as exc:
         fail(str(exc))
+    from spmctl.host.hosted import probe_board
+
+    if probe_board(link) is not None:
+        from spmctl.cli.board import framed_console
+
+        raw = None
+        if log:
+            try:
+                raw = open(fresh_run_folder(log, "--log") / "link.bin", "xb")
+            except typer.BadParameter:
+                link.close()
+                raise
+        try:
+            framed_console(link, Console(), raw)
+        finally:
+            link.close()
+            if raw:
+                raw.close()
+        return
     try:
         rec = Recorder(log, meta={"port": port, "console": True}) if log else None
     except OutputError as exc:

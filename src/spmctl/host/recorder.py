@@ -11,7 +11,8 @@ Files in a run folder:
 
 Every row is flushed to the operating system at once, so a crash or a pulled cable loses nothing
 already received. A run folder is never reused: ``Recorder(folder)`` records into ``folder``
-when it does not exist or is empty, otherwise into the next free ``folder-2``, ``folder-3``, ...
+when it does not exist or holds no session recording (``RECORDING_FILES``; e.g. only a hosted
+device's link log), otherwise into the next free ``folder-2``, ``folder-3``, ...
 (``files.fresh_folder``; ``Recorder.folder`` says which), and it creates its files exclusively,
 so an earlier recording is never truncated. ``meta.json`` is replaced whole at every update.
 """
@@ -22,10 +23,23 @@ import csv
 import json
 from pathlib import Path
 
-from spmctl.files import fresh_folder, write_text
+from spmctl.files import check_folder, fresh_folder, write_text
 from spmctl.protocol import escape_text
 
 __all__ = ["Recorder"]
+
+
+RECORDING_FILES = ("serial.csv", "telemetry.csv", "clock.csv", "meta.json", "reference.csv")
+"""A folder holding any of these holds a session's recording: it is never written into."""
+
+
+def _folder_for(folder: Path) -> Path:
+    """``folder`` when it is a folder without a session's recording (e.g. one reserved with
+    ``fresh_folder`` that a hosted device already writes its link log into), otherwise a
+    fresh one (``fresh_folder``)."""
+    if folder.is_dir() and not any((folder / n).exists() for n in RECORDING_FILES):
+        return fresh_folder(folder) if not any(folder.iterdir()) else check_folder(folder)
+    return fresh_folder(folder)
 
 
 class Recorder:
@@ -38,7 +52,7 @@ class Recorder:
 
     def __init__(self, folder: str | Path, meta: dict | None = None):
         self.requested = Path(folder)
-        self.folder = fresh_folder(folder)
+        self.folder = _folder_for(self.requested)
         self._files = {}
         self._writers = {}
         self._open("serial", ["t_host", "dir", "text"])

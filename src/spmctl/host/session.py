@@ -240,8 +240,9 @@ class Session:
         elif isinstance(reply, P.ErrorReply) or P.is_out_of_bounds(reply):
             text = P.format_reply(reply)
             self.result.errors.append(text)
-            if P.is_out_of_bounds(reply) or reply.code in (P.ErrorCode.FIFO_OVERFLOW,
-                                                           P.ErrorCode.INVALID_STATE):
+            if P.is_out_of_bounds(reply) or reply.code in (
+                    P.ErrorCode.FIFO_OVERFLOW, P.ErrorCode.INVALID_STATE,
+                    P.ErrorCode.DRIVE_FAULT):
                 self.stop_error = text
 
     def query_clock(self) -> None:

@@ -158,6 +158,9 @@ CASES = [
     ("simulate --out sim --config {not_utf8}", "UTF-8"),
     ("simulate --out sim --trajectory {not_utf8}", "UTF-8"),
     ("simulate --out sim --trial NOPE", "NOPE"),
+    # flash
+    ("flash", "--port"),
+    ("flash --baud 0", "--baud"),
     # sweep
     ("sweep {not_utf8_toml}", "UTF-8"),
     ("sweep {bad_toml}", "TOML"),
@@ -214,7 +217,7 @@ def test_calibrate_on_a_real_run_refuses_frame_numbers_that_jump(files, tmp_path
     from spmctl.device.emulator import LoopbackLink, make_emulator
     from spmctl.host.session import SessionSettings, run_session
 
-    emu = make_emulator("ideal", "spmctl", seed=0, record=False)
+    emu = make_emulator("ideal", "spmctl", seed=0, record=False, board=False)
     res = run_session(LoopbackLink(emu), trial("YPRT", duration_s=1.5), tmp_path / "run",
                       SessionSettings(clock_correction=False, settle_s=0.1))
     assert res.outcome == "completed"

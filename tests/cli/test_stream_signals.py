@@ -31,7 +31,7 @@ def _digest(folder):
 
 
 def test_sigterm_to_stream_stops_the_device_and_keeps_every_recording(tmp_path):
-    emu = make_emulator("realistic", "spmctl", seed=5, record=False)
+    emu = make_emulator("realistic", "spmctl", seed=5, record=False, board=False)
     pty = PtyDevice()
     stop = threading.Event()
     server = threading.Thread(target=serve_pty, args=(emu, pty),

@@ -16,7 +16,7 @@ _REPLY = re.compile(rb"#Q(\d+),(\d+)")
 
 
 def _serve(max_backlog=65536):
-    emu = make_emulator("ideal", "spmctl", seed=0, record=False)
+    emu = make_emulator("ideal", "spmctl", seed=0, record=False, board=False)
     pty = PtyDevice()
     stop = threading.Event()
     thread = threading.Thread(target=serve_pty, args=(emu, pty),

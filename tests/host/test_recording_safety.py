@@ -45,7 +45,7 @@ def _digest(folder) -> dict:
 
 
 def _session(folder, progress=None, firmware="spmctl", traj=SHORT, settings=SETTINGS):
-    emu = make_emulator("realistic", firmware, seed=2, record=False)
+    emu = make_emulator("realistic", firmware, seed=2, record=False, board=False)
     res = run_session(LoopbackLink(emu), traj, folder, settings, progress=progress)
     return emu, res
 
@@ -113,7 +113,7 @@ def test_a_stop_signal_sends_I_and_D_and_records_the_outcome(tmp_path, signame):
 
 def test_a_signal_while_stopping_does_not_cut_the_stop_short(tmp_path):
     """A second SIGTERM (say, a supervisor that insists) arrives while I and D go out."""
-    emu = make_emulator("realistic", "spmctl", seed=2, record=False)
+    emu = make_emulator("realistic", "spmctl", seed=2, record=False, board=False)
     link = LoopbackLink(emu)
     original = link.write
 

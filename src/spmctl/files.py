@@ -63,10 +63,12 @@ def check_file_target(path: str | Path) -> Path:
 
 
 @contextlib.contextmanager
-def atomic_write(path: str | Path, mode: str = "w", **open_kwargs):
+def atomic_write(path: str | Path, mode: str = "w", fsync: bool = True, **open_kwargs):
     """Open a temporary file beside ``path`` (``mode`` "w" or "wb"); when the block ends without
-    an exception, flush it to the disk and rename it to ``path``; otherwise remove it (the old
-    ``path``, if any, is left as it was)."""
+    an exception, flush it to the disk (``fsync``: also through the disk's cache, for a power
+    cut; off where a real-time loop must not wait on the disk) and rename it to ``path``;
+    otherwise remove it (the old ``path``, if any, is left as it was). A reader sees the old
+    file or the whole new one either way."""
     if mode not in ("w", "wb"):
         raise ValueError(f"mode must be 'w' or 'wb', got {mode!r}")
     path = check_file_target(path)
@@ -81,7 +83,8 @@ def atomic_write(path: str | Path, mode: str = "w", **open_kwargs):
         with os.fdopen(fd, mode, **open_kwargs) as fh:
             yield fh
             fh.flush()
-            os.fsync(fh.fileno())
+            if fsync:
+                os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException as exc:
         with contextlib.suppress(OSError):
@@ -91,9 +94,9 @@ def atomic_write(path: str | Path, mode: str = "w", **open_kwargs):
         raise
 
 
-def write_text(path: str | Path, text: str) -> Path:
+def write_text(path: str | Path, text: str, fsync: bool = True) -> Path:
     """Write ``text`` (UTF-8) to ``path``, whole or not at all."""
-    with atomic_write(path, "w", newline="") as fh:
+    with atomic_write(path, "w", fsync=fsync, newline="") as fh:
         fh.write(text)
     return Path(path)
 

@@ -88,7 +88,9 @@ class Recorder:
 
     def write_meta(self, **updates) -> None:
         self.meta.update(updates)
-        write_text(self.folder / "meta.json", json.dumps(self.meta, indent=2, default=str))
+        # no fsync: this runs inside a live session, which must not wait on the disk
+        write_text(self.folder / "meta.json", json.dumps(self.meta, indent=2, default=str),
+                   fsync=False)
 
     def close(self) -> None:
         for fh in self._files.values():

@@ -20,14 +20,10 @@ import os
 import tempfile
 from pathlib import Path
 
-from spmctl.errors import SpmError
+from spmctl.errors import OutputError, SpmError
 
 __all__ = ["OutputError", "atomic_write", "write_text", "write_bytes", "save_figure",
            "fresh_folder", "check_folder", "check_file_target"]
-
-
-class OutputError(SpmError, OSError):
-    """An output path that cannot be written."""
 
 
 def _why(exc: OSError) -> str:

@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from spmctl.files import save_figure, write_text
+from spmctl.rotations import wrap_angle
 
 __all__ = ["MODE_TITLES", "suite_json", "seed_table", "write_suite_report"]
 
@@ -109,17 +110,15 @@ def _md(df: pd.DataFrame, cols, digits: int = 3) -> str:
 
 
 def _plot_session(series: pd.DataFrame, title: str, path: Path) -> None:
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    fig = Figure(figsize=(9, 6))
+    axes = fig.subplots(2, 1, sharex=True)
     colours = {"yaw": "C0", "pitch": "C1", "roll": "C2"}
     for a in AXES:
         axes[0].plot(series.t, series[f"ref_{a}"], ":", color=colours[a], lw=1.2)
         axes[0].plot(series.t, series[a], "-", color=colours[a], lw=1.0, label=a)
-        err = (series[a] - series[f"ref_{a}"] + np.pi) % (2 * np.pi) - np.pi
+        err = wrap_angle(series[a] - series[f"ref_{a}"])
         axes[1].plot(series.t, err, color=colours[a], lw=0.8, label=a)
     axes[1].plot(series.t, series.geodesic, color="k", lw=0.8, label="geodesic")
     axes[0].set_ylabel("angle (rad)\nreference dotted")
@@ -130,17 +129,14 @@ def _plot_session(series: pd.DataFrame, title: str, path: Path) -> None:
     axes[0].set_title(title, fontsize=10)
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
-    plt.close(fig)
 
 
 def _plot_bars(results, modes, trial: str, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     firmwares = sorted({r.firmware for r in results})
-    fig, axes = plt.subplots(1, len(modes), figsize=(4 * len(modes), 4), squeeze=False)
+    fig = Figure(figsize=(4 * len(modes), 4))
+    axes = fig.subplots(1, len(modes), squeeze=False)
     for ax, mode in zip(axes[0], modes):
         x = np.arange(4)
         width = 0.8 / max(1, len(firmwares))
@@ -166,7 +162,6 @@ def _plot_bars(results, modes, trial: str, path: Path) -> None:
     fig.suptitle(f"{trial}: error by test mode and firmware", fontsize=11)
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
-    plt.close(fig)
 
 
 _EXPLAIN = {

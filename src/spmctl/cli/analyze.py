@@ -60,7 +60,7 @@ def analyze(
     from spmctl.analysis.markers import VERTICALS, orientation_from_markers
     from spmctl.analysis.mocap import is_vicon_csv, read_orientation_csv, read_vicon_csv
     from spmctl.analysis.report import write_report
-    from spmctl.analysis.runfolder import load_reference
+    from spmctl.runfolder import load_reference
     from spmctl.errors import SpmError
 
     if layout not in ("median", "first"):

@@ -63,14 +63,14 @@ def workspace_cmd(
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary only."),
 ) -> None:
     """Reachable tilt in every tilt direction: geometric, dexterity and arm-gap limits."""
-    from spmctl.kinematics.workspace import analyse_workspace, plot_workspace
+    from spmctl.kinematics.workspace import analyse_workspace
 
     spm = _geometry(alpha1_deg, alpha2_deg, beta_deg)
     _check_out(out, ".png", ".pdf", ".svg")
     result = analyse_workspace(spm, directions=directions, yaws=yaws, max_cond=max_cond,
                                min_gap_deg=min_gap_deg)
     try:
-        plot_workspace(result, out)
+        result.plot(out)
     except OutputError as exc:
         raise typer.BadParameter(str(exc), param_hint="--out") from None
     summary = result.to_dict()

@@ -11,7 +11,7 @@ from rich.console import Console
 
 from spmctl.cli.app import app
 from spmctl.cli.common import fail, output_file
-from spmctl.errors import SpmError
+from spmctl.errors import ConfigError, SpmError
 
 _err = Console(stderr=True)
 
@@ -45,8 +45,7 @@ def sweep_cmd(
         out = out or Path("runs/sweep") / spec.name
         output_file(out / "results.csv")  # a folder one can write, before any session
         if scheduler is not None and "://" not in scheduler:
-            raise typer.BadParameter(f"expected tcp://HOST:PORT, got {scheduler!r}",
-                                     param_hint="--scheduler")
+            raise ConfigError(f"--scheduler: expected tcp://HOST:PORT, got {scheduler!r}")
         store = ResultStore(out, plan, spec_path.read_text(encoding="utf-8"), resume=resume)
     except SpmError as exc:
         fail(str(exc))

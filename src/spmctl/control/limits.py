@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from spmctl.errors import ConfigError
+from spmctl.config import check_number
+from spmctl.units import MAX_STEP_RATE, MICROSTEPS, PULLEY_RATIO, STEPS_PER_REV, step_angle
 
 __all__ = ["ActuatorLimits", "saturate_rates", "DEVICE_LIMITS"]
 
@@ -22,26 +22,22 @@ class ActuatorLimits:
     max_step_rate: the fastest step rate the firmware sets (microsteps/s). Default 5000.
     """
 
-    steps_per_rev: int = 200
-    microsteps: int = 4
-    pulley_ratio: float = 5.2
-    max_step_rate: float = 5000.0
+    steps_per_rev: int = STEPS_PER_REV
+    microsteps: int = MICROSTEPS
+    pulley_ratio: float = PULLEY_RATIO
+    max_step_rate: float = MAX_STEP_RATE
 
     def __post_init__(self):
         for name in ("steps_per_rev", "microsteps"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ConfigError(f"{name} must be an integer >= 1, got {v!r}")
-        for name in ("pulley_ratio", "max_step_rate"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) \
-                    or v <= 0.0:
-                raise ConfigError(f"{name} must be a finite number > 0, got {v!r}")
+            check_number("ActuatorLimits", name, getattr(self, name), integer=True, minval=1)
+        check_number("ActuatorLimits", "pulley_ratio", self.pulley_ratio, above=0)
+        check_number("ActuatorLimits", "max_step_rate", self.max_step_rate,
+                     unit="microsteps/s", above=0)
 
     @property
     def step_angle(self) -> float:
         """Actuator angle of one microstep (rad): 2π / (steps_per_rev·microsteps·pulley_ratio)."""
-        return 2.0 * math.pi / (self.steps_per_rev * self.microsteps * self.pulley_ratio)
+        return step_angle(self.steps_per_rev, self.microsteps, self.pulley_ratio)
 
     @property
     def max_rate(self) -> float:

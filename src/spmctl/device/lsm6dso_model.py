@@ -20,7 +20,7 @@ import math
 import numpy as np
 
 from spmctl.errors import PeripheralError
-from spmctl.estimation.base import STANDARD_GRAVITY as STANDARD_G
+from spmctl.units import STANDARD_GRAVITY as STANDARD_G
 
 __all__ = ["Lsm6dsoModel", "I2cBus", "ODR_CODES", "decode_fifo_words"]
 

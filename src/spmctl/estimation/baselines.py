@@ -10,16 +10,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from spmctl.errors import ConfigError
+from spmctl.config import check_number
+from spmctl.errors import BaselineMissingError, ConfigError
 from spmctl.estimation.base import STANDARD_GRAVITY, Estimator
+from spmctl.rotations import matrix_from_accel_yaw, matrix_from_quat_wxyz_scalar
 
 __all__ = ["ImuFusionSettings", "ImuFusion", "VqfSettings", "Vqf", "BaselineMissingError"]
-
-
-class BaselineMissingError(ImportError):
-    """A baseline estimator whose package is not installed."""
 
 
 def _import(name: str):
@@ -29,11 +26,6 @@ def _import(name: str):
         raise BaselineMissingError(
             f"the '{name}' estimator needs the package '{name}': install the baselines extra, "
             f"e.g. pip install 'spmctl[baselines]'") from exc
-
-
-def _matrix_from_wxyz(q) -> np.ndarray:
-    q = np.asarray(q, dtype=float)
-    return Rotation.from_quat([q[1], q[2], q[3], q[0]]).as_matrix()
 
 
 @dataclass(frozen=True)
@@ -53,9 +45,7 @@ class ImuFusionSettings:
 
     def __post_init__(self):
         for name in ("gain", "acceleration_rejection", "rejection_timeout", "gyroscope_range"):
-            v = getattr(self, name)
-            if not (v >= 0 and math.isfinite(v)):
-                raise ConfigError(f"ImuFusionSettings.{name} must be finite and >= 0, got {v!r}")
+            check_number("ImuFusionSettings", name, getattr(self, name), minval=0)
 
 
 class ImuFusion(Estimator):
@@ -84,7 +74,7 @@ class ImuFusion(Estimator):
             self._ahrs.update_no_magnetometer(g, a)
         else:
             self._ahrs.update_external_heading(g, a, math.degrees(yaw))
-        return _matrix_from_wxyz(self._ahrs.get_quaternion())
+        return matrix_from_quat_wxyz_scalar(self._ahrs.get_quaternion())
 
     def _first(self, t, gyro, accel, yaw):
         if self._init is not None:
@@ -109,9 +99,7 @@ class VqfSettings:
     rest_bias: bool = True
 
     def __post_init__(self):
-        if not (self.tau_acc > 0 and math.isfinite(self.tau_acc)):
-            raise ConfigError(f"VqfSettings.tau_acc must be a positive time (s), got "
-                              f"{self.tau_acc!r}")
+        check_number("VqfSettings", "tau_acc", self.tau_acc, unit="s", above=0)
 
 
 class Vqf(Estimator):
@@ -137,8 +125,7 @@ class Vqf(Estimator):
         self._pending = (gyro, accel)
         r = np.eye(3)
         # tilt-only initial guess for the first sample
-        from spmctl.estimation.base import tilt_rotation
-        return tilt_rotation(accel) if np.linalg.norm(accel) > 0 else r
+        return matrix_from_accel_yaw(accel) if np.linalg.norm(accel) > 0 else r
 
     def _step(self, t, dt, gyro, accel, yaw):
         if self._vqf is None:
@@ -151,4 +138,4 @@ class Vqf(Estimator):
             self._vqf.update(np.ascontiguousarray(g0 * 0.0), np.ascontiguousarray(a0))
         scale = dt / self._ts
         self._vqf.update(np.ascontiguousarray(gyro * scale), np.ascontiguousarray(accel))
-        return _matrix_from_wxyz(self._vqf.getQuat6D())
+        return matrix_from_quat_wxyz_scalar(self._vqf.getQuat6D())

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from spmctl.errors import SpmError
+from spmctl.errors import BroadFormatError
 
 __all__ = ["BroadTrial", "BroadFormatError", "load_trial", "find_trials", "inclination_error",
            "heading_error",
@@ -48,10 +48,6 @@ class BroadTrial:
 def find_trials(folder: str | Path = DEFAULT_DIR) -> list[Path]:
     """The ``.mat`` trials in a folder, sorted by name."""
     return sorted(Path(folder).glob("*.mat"))
-
-
-class BroadFormatError(SpmError, ValueError):
-    """A file that is not a BROAD trial (not a MATLAB file, keys or shapes missing)."""
 
 
 def load_trial(path: str | Path) -> BroadTrial:

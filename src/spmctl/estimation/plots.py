@@ -11,14 +11,12 @@ from spmctl.files import save_figure
 
 def broad_figure(trials: list, results: list[dict], path: str | Path) -> Path:
     """Inclination error (deg) over time for each trial and method; motion phases shaded."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     from spmctl.estimation.broad import inclination_error
 
-    fig, axes = plt.subplots(len(trials), 1, figsize=(9, 3.2 * len(trials)), squeeze=False)
+    fig = Figure(figsize=(9, 3.2 * len(trials)))
+    axes = fig.subplots(len(trials), 1, squeeze=False)
     for ax, trial, res in zip(axes[:, 0], trials, results):
         valid = trial.valid
         for m, est in res["_estimates"].items():
@@ -35,7 +33,4 @@ def broad_figure(trials: list, results: list[dict], path: str | Path) -> Path:
         ax.set_ylabel("error (deg)")
         ax.legend(fontsize=8, loc="upper left")
     fig.tight_layout()
-    try:
-        return save_figure(fig, path, dpi=110)
-    finally:
-        plt.close(fig)
+    return save_figure(fig, path, dpi=110)

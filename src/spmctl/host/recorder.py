@@ -1,13 +1,6 @@
-"""The run folder: every line sent and received, with host timestamps, flushed as it goes.
-
-Files in a run folder:
-
-* ``serial.csv``: ``t_host,dir,text``, one row per line or flow-control byte, ``dir`` is
-  ``tx`` (host to device), ``rx`` (device to host), ``xon``/``xoff`` (flow bytes) or ``note``
-  (a host event: a timeout, a lost link). Text is escaped to printable ASCII.
-* ``telemetry.csv``: ``t_host,t_device,state,qw,qx,qy,qz,n0,n1,n2,fifo`` for every ``#S`` line.
-* ``clock.csv``: ``t_host_send,t_host_recv,tag,t_device`` for every ``#Q`` reply.
-* ``meta.json``: what the session was (port, trial, mode, start time, outcome).
+"""The run folder's writer: every line sent and received, with host timestamps, flushed as it
+goes, in the format of ``spmctl.runfolder`` (its ``FILES``: serial.csv, telemetry.csv,
+clock.csv; and meta.json).
 
 Every row is flushed to the operating system at once, so a crash or a pulled cable loses nothing
 already received. A run folder is never reused: ``Recorder(folder)`` records into ``folder``
@@ -25,11 +18,12 @@ from pathlib import Path
 
 from spmctl.files import check_folder, fresh_folder, write_text
 from spmctl.protocol import escape_text
+from spmctl.runfolder import FILES, META, REFERENCE
 
 __all__ = ["Recorder"]
 
 
-RECORDING_FILES = ("serial.csv", "telemetry.csv", "clock.csv", "meta.json", "reference.csv")
+RECORDING_FILES = (*FILES, META, REFERENCE[0])
 """A folder holding any of these holds a session's recording: it is never written into."""
 
 
@@ -55,10 +49,8 @@ class Recorder:
         self.folder = _folder_for(self.requested)
         self._files = {}
         self._writers = {}
-        self._open("serial", ["t_host", "dir", "text"])
-        self._open("telemetry", ["t_host", "t_device", "state", "qw", "qx", "qy", "qz", "n0",
-                                 "n1", "n2", "fifo"])
-        self._open("clock", ["t_host_send", "t_host_recv", "tag", "t_device"])
+        for name, columns in FILES.items():
+            self._open(name.removesuffix(".csv"), list(columns))
         self.meta = dict(meta or {})
         self.write_meta()
 
@@ -89,7 +81,7 @@ class Recorder:
     def write_meta(self, **updates) -> None:
         self.meta.update(updates)
         # no fsync: this runs inside a live session, which must not wait on the disk
-        write_text(self.folder / "meta.json", json.dumps(self.meta, indent=2, default=str),
+        write_text(self.folder / META, json.dumps(self.meta, indent=2, default=str),
                    fsync=False)
 
     def close(self) -> None:

@@ -30,21 +30,16 @@ from pathlib import Path
 import numpy as np
 
 from spmctl import protocol as P
-from spmctl.errors import Interrupted, SpmError
-from spmctl.files import atomic_write
+from spmctl.config import check_choice, check_number
+from spmctl.errors import Interrupted, SessionError
 from spmctl.host.link import Link, LinkLost
 from spmctl.host.recorder import Recorder
+from spmctl.runfolder import write_reference
 from spmctl.trajectory import Trajectory
+from spmctl.units import TICK_S
 
 __all__ = ["SessionSettings", "SessionResult", "SessionError", "run_session", "Session",
            "fit_clock_rate", "stop_on_signals", "STOP_SIGNALS"]
-
-CONTROL_PERIOD_S = 0.02
-"""The device's nominal control period (s): one trajectory line is used per tick."""
-
-
-class SessionError(SpmError, RuntimeError):
-    """The session could not go on (a timeout, a device error); the device was stopped."""
 
 
 STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP")
@@ -115,16 +110,13 @@ class SessionSettings:
     drain_margin_s: float = 0.3
 
     def __post_init__(self):
-        if self.mode not in ("closed", "open"):
-            raise ValueError(f"mode must be 'closed' or 'open', got {self.mode!r}")
-        for name in ("home_timeout_s", "move_timeout_s", "send_rate_hz", "clock_query_period_s"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number, got {value!r}")
-        for name in ("settle_s", "drain_margin_s"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be >= 0, got {value!r}")
+        check_choice("SessionSettings", "mode", self.mode, ("closed", "open"))
+        for name in ("home_timeout_s", "move_timeout_s", "clock_query_period_s", "settle_s",
+                     "drain_margin_s"):
+            check_number("SessionSettings", name, getattr(self, name), unit="s",
+                         **({"minval": 0} if name in ("settle_s", "drain_margin_s")
+                            else {"above": 0}))
+        check_number("SessionSettings", "send_rate_hz", self.send_rate_hz, unit="Hz", above=0)
 
 
 @dataclass
@@ -292,8 +284,8 @@ class Session:
     def stream_lines(self, traj: Trajectory, rate: float) -> list[P.MoveTrajectory]:
         """The trajectory as device-tick lines; with clock rate r (device s per host s) the
         host-time sample of tick k is at k·dt/r and its rates are divided by r."""
-        n = int(math.floor(traj.duration * rate / CONTROL_PERIOD_S + 1e-9)) + 1
-        t_host = traj.t[0] + np.arange(n) * CONTROL_PERIOD_S / rate
+        n = int(math.floor(traj.duration * rate / TICK_S + 1e-9)) + 1
+        t_host = traj.t[0] + np.arange(n) * TICK_S / rate
         ypr, ypr_rate = traj.at(t_host)
         ypr_rate = ypr_rate / rate
         return [P.MoveTrajectory(tuple(p), tuple(r)) for p, r in zip(ypr, ypr_rate)]
@@ -346,7 +338,7 @@ class Session:
                     raise SessionError(f"device error while streaming: {self.stop_error}")
             # the device uses one line per tick: wait for what is still queued (until the
             # telemetry shows an empty FIFO, when there is telemetry)
-            self._drain(CONTROL_PERIOD_S * 60 + s.drain_margin_s)
+            self._drain(TICK_S * 60 + s.drain_margin_s)
         except Interrupted as exc:
             res.outcome, res.message = "interrupted", f"stopped by {exc.signal_name}"
         except KeyboardInterrupt:
@@ -402,8 +394,5 @@ def run_session(link: Link, traj: Trajectory, run_dir: str | Path,
     settings = settings or SessionSettings()
     with Recorder(run_dir, meta={**(meta or {}), "trial": traj.name, "mode": settings.mode,
                                  "settings": settings.__dict__}) as rec:
-        with atomic_write(rec.folder / "reference.csv", "w", newline="") as fh:
-            np.savetxt(fh, np.column_stack([traj.t, traj.ypr, traj.ypr_rate]), delimiter=",",
-                       header="t,yaw,pitch,roll,yaw_rate,pitch_rate,roll_rate", comments="",
-                       fmt="%.9g")
+        write_reference(rec.folder, traj)  # the folder recorded into (a fresh one if needed)
         return Session(link, rec, settings, progress).run(traj)

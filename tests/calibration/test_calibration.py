@@ -15,18 +15,17 @@ import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
 from spmctl.analysis.mocap import MeasuredOrientation
-from spmctl.calibration.fit import (
+from spmctl.calibration import (
     STEP_RAD,
     Calibration,
     CalibrationError,
     CalibrationSettings,
     SessionData,
-    _initial_frames,
-    _Problem,
     calibrate,
     evaluate,
     read_session,
 )
+from spmctl.calibration.fit import initial_frames, FitProblem
 from spmctl.kinematics.general import GeneralSPM
 from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.trajectory import trial
@@ -129,15 +128,15 @@ def test_fit_jacobian_matches_finite_differences():
     mech = _built()
     truth = _truth_cal(mech)
     sess = _synthetic_session(truth, mech)
-    from spmctl.calibration.fit import _Track
+    from spmctl.calibration.fit import MocapTrack
 
-    track = _Track(sess.measured.t_mocap, sess.measured.rotation)
+    track = MocapTrack(sess.measured.t_mocap, sess.measured.rotation)
     idx = np.arange(100, 400, 7)
     theta = truth.theta_from_counts(sess.counts[idx])
     base = (np.full(3, NOM.alpha1), np.full(3, NOM.alpha2), np.full(3, NOM.beta),
             2 * np.pi * np.arange(3) / 3)
     free = np.ones(14 + 6 + 3, dtype=bool)
-    prob = _Problem(theta, sess.t_host[idx], track, base, np.eye(3), np.eye(3), 3.0, 10.0, 2,
+    prob = FitProblem(theta, sess.t_host[idx], track, base, np.eye(3), np.eye(3), 3.0, 10.0, 2,
                     np.full(14, 0.03), free)
     rng = np.random.default_rng(4)
     x = rng.standard_normal(prob.n) * 0.01
@@ -302,13 +301,13 @@ def test_settings_are_checked():
 @pytest.fixture(scope="module")
 def twin_sessions(tmp_path_factory):
     """Two open-loop sessions of our firmware on the thesis hardware (one build: seed 0)."""
-    from spmctl.experiments import _run_one
+    from spmctl.experiments import SessionJob
 
     root = tmp_path_factory.mktemp("calibration")
     out = {}
     for name in ("YPRS", "YPRT"):
         folder = root / name
-        res = _run_one(("thesis", "spmctl", "open", name, 0, str(folder)))
+        res = SessionJob("thesis", "spmctl", "open", name, 0, folder).run()
         assert res.outcome == "completed", res.message
         out[name] = folder
     return out
@@ -333,14 +332,14 @@ def _analysis_frames(folder):
     tr, rot = _truth(folder)
     ok = (t_true > tr.t_true_s.iloc[0]) & (t_true < tr.t_true_s.iloc[-1])
     true = Slerp(tr.t_true_s.to_numpy(), rot)(t_true[ok])
-    f, g = _initial_frames(meas.rotation[ok].as_matrix(), true.as_matrix())
+    f, g = initial_frames(meas.rotation[ok].as_matrix(), true.as_matrix())
     return Rotation.from_matrix(f), Rotation.from_matrix(g)
 
 
 def _pose_errors(cal, folder, f, g):
     """Geodesic error (rad) of ``cal``'s pose from the session's telemetry counts against the
     true pose at each tick (device time), both in the mocap's analysis frame."""
-    from spmctl.analysis.runfolder import read_run_folder
+    from spmctl.runfolder import read_run_folder
 
     tel = read_run_folder(folder).telemetry
     first = int(np.flatnonzero(tel.state == 1)[-1]) + 2

@@ -24,9 +24,9 @@ from scipy.spatial.transform import Rotation
 
 from spmctl.analysis.metrics import error_summary
 from spmctl.errors import ConfigError
-from spmctl.files import fresh_folder
+from spmctl.files import atomic_write, fresh_folder, write_text
 from spmctl.rotations import rotation_from_ypr
-from spmctl.runfolder import read_run_folder
+from spmctl.runfolder import ESTIMATION, LOST_STEPS, read_run_folder
 from spmctl.trajectory import SEED_TRIALS, TRIALS, trial
 from spmctl.twin.recording import write_recording
 from spmctl.twin.settings import TwinSettings
@@ -72,7 +72,9 @@ class SuiteSettings:
     preset: hardware preset of the twin (a name or ``TwinSettings``); firmwares: "seed"
     and/or "spmctl"; seed: random seed
     (each session derives its own from it); workers: processes (0 = one per core);
-    out: the run folder."""
+    out: the run folder; faults: a ``spmctl.twin.faults.FaultSpec`` injected into every
+    trajectory session (not the calibration session), or None; calibration_file: an
+    identified calibration (JSON) for ``spmctl+cal`` instead of a calibration session."""
 
     trials: tuple[str, ...] = SEED_TRIALS
     modes: tuple[str, ...] = MODES
@@ -81,6 +83,8 @@ class SuiteSettings:
     seed: int = 0
     workers: int = 0
     out: Path = Path("runs/suite")
+    faults: object = None
+    calibration_file: Path | None = None
 
     def __post_init__(self):
         bad = [t for t in self.trials if t.upper() not in TRIALS]
@@ -118,6 +122,7 @@ class SessionOutcome:
     errors: dict = field(default_factory=dict)  # mode -> error schema
     series: dict = field(default_factory=dict)  # mode -> DataFrame (t, ref ypr, meas ypr)
     notes: dict = field(default_factory=dict)
+    faults: dict = field(default_factory=dict)  # {"injected": [...], "detected": [...], ...}
 
 
 def _session_seed(seed: int, firmware: str, loop: str, name: str) -> int:
@@ -210,7 +215,8 @@ class SessionJob:
     ``hardware`` (a preset name or ``TwinSettings``) built from ``seed``, in ``loop`` ("open" or
     "closed"), on trial ``trial`` (or ``CAL``), recorded into ``folder``; ``calibration``: the
     calibration's JSON path for a calibrated firmware; ``duration_s`` shortens the
-    trajectory."""
+    trajectory; ``faults``: a ``spmctl.twin.faults.FaultSpec`` drawn for the session, or
+    None."""
 
     hardware: object
     firmware: str
@@ -220,6 +226,7 @@ class SessionJob:
     folder: Path
     calibration: str | None = None
     duration_s: float | None = None
+    faults: object = None
 
     @property
     def key(self) -> tuple[str, str, str]:
@@ -227,7 +234,8 @@ class SessionJob:
 
     def run(self) -> SessionOutcome:
         return run_twin_session(self.hardware, self.firmware, self.loop, self.trial, self.seed,
-                                self.folder, self.calibration, self.duration_s)
+                                self.folder, self.calibration, self.duration_s,
+                                faults=self.faults)
 
 
 def _run_job(job: SessionJob) -> SessionOutcome:
@@ -235,12 +243,15 @@ def _run_job(job: SessionJob) -> SessionOutcome:
 
 
 def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, folder,
-                     calibration=None, duration_s: float | None = None) -> SessionOutcome:
+                     calibration=None, duration_s: float | None = None, *,
+                     faults=None) -> SessionOutcome:
     """One session of the suite, exactly as ``spmctl run`` runs it: ``firmware`` (a variant,
     or ``spmctl+cal`` with ``calibration``, a ``Calibration`` or its JSON path) on the twin of
     ``hardware`` (a preset name or ``TwinSettings``) built from ``seed``, in ``loop`` ("open"
     or "closed"), on trial ``name`` (or ``CAL``, the calibration sweep), recorded into
-    ``folder``. ``duration_s`` shortens the trajectory (default: the catalogue's)."""
+    ``folder``. ``faults``: a ``spmctl.twin.faults.FaultSpec`` whose draw for this session is
+    injected (not into the calibration sweep). ``duration_s`` shortens the trajectory (default:
+    the catalogue's)."""
     from spmctl.device.emulator import LoopbackLink, make_emulator
     from spmctl.host.session import SessionSettings, run_session
     from spmctl.trajectory import calibration_sweep
@@ -251,11 +262,14 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
     except KeyError:
         raise ConfigError(f"unknown firmware {firmware!r}; choose from "
                           f"{', '.join(FIRMWARES)}") from None
-    emu = make_emulator(hardware, choice.variant, seed=seed, calibration=calibration)
-    settings = SessionSettings(mode=loop, clock_correction=choice.clock_correction,
-                               telemetry_period_ticks=1)
     extra = {} if duration_s is None else {"duration_s": duration_s}
     traj = calibration_sweep(**extra) if name == CALIBRATION_TRIAL else trial(name, **extra)
+    drawn = [] if faults is None or name == CALIBRATION_TRIAL else \
+        faults.draw(float(traj.t[-1]), f"{firmware}/{loop}/{name}", seed)
+    emu = make_emulator(hardware, choice.variant, seed=seed, calibration=calibration,
+                        faults=drawn)
+    settings = SessionSettings(mode=loop, clock_correction=choice.clock_correction,
+                               telemetry_period_ticks=1)
     preset_name = hardware if isinstance(hardware, str) else hardware.name
     link = LoopbackLink(emu)
     if choice.hosted:
@@ -268,6 +282,8 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
             cal = Calibration.load(cal)
         link = HostedDevice(link, "spmctl", spm=emu.twin.nominal, calibration=cal,
                             lever_arm_m=emu.twin.settings.imu.lever_arm_m, record_dir=folder)
+        hosted = link
+        emu.arm_when = lambda: hosted.fw.state in (3, 4)
     res = run_session(link, traj, folder, settings,
                       meta={"firmware": firmware, "preset": preset_name, "seed": seed,
                             "calibration": None if calibration is None else str(calibration)})
@@ -288,9 +304,37 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
         e.microsteps for e in stalls)), "slips": len(slips),
         "slipped_microsteps": float(sum(abs(e.microsteps) for e in slips)),
         "longest_stall_s": max((e.duration_s for e in stalls), default=0.0)}
+    fault_report = _fault_report(emu, link.fw if choice.hosted else emu.firmware, res, drawn,
+                                 folder)
     return SessionOutcome(firmware, loop, name, folder, res.outcome, res.message,
                           res.clock_rate, res.xoff_count, res.max_fifo_bytes, errors, series,
-                          notes)
+                          notes, fault_report)
+
+
+def _fault_report(emu, fw, res, faults, folder: Path) -> dict:
+    """Injected faults and the host's lost-step reports, both in s after the trajectory
+    started (lab time); the device's own view of each detection goes to
+    ``device/lost_steps.json`` and, with a calibration, its fused filter's per-sample
+    innovations to ``device/estimation.csv``."""
+    import json
+
+    t0 = emu.trajectory_start
+    true_of = emu.twin.clock.true_from_device
+    detected, repaired = [], []
+    for ev in res.lost_steps:
+        t = float(true_of(ev["t_device_s"])) - t0 if t0 is not None else float("nan")
+        detected.append({"t_s": round(t, 4), "actuator": int(ev["actuator"]),
+                         "microsteps": int(ev["microsteps"])})
+        repaired.append(bool(ev["repaired"]))
+    write_text(folder / LOST_STEPS, json.dumps(
+        [e.to_dict() for e in fw.lost_step_events], indent=2))
+    if fw.estimation_log:
+        with atomic_write(folder / ESTIMATION[0], "w", newline="") as fh:
+            pd.DataFrame(fw.estimation_log, columns=list(ESTIMATION[1])).to_csv(fh, index=False)
+    return {"injected": [{"t_s": f.t_s, "actuator": f.actuator, "microsteps": f.microsteps}
+                         for f in faults],
+            "detected": detected, "repaired": repaired,
+            "kinds": [f.kind for f in faults]}
 
 
 def calibrate_twin(hardware, seed: int, folder, duration_s: float | None = None):
@@ -319,11 +363,13 @@ def plan(settings: SuiteSettings) -> list[SessionJob]:
                 cal = str(calibration_path(settings)) if FIRMWARES[fw].calibrated else None
                 jobs.append(SessionJob(settings.preset, fw, loop, name,
                                        _session_seed(settings.seed, fw, loop, name), folder,
-                                       cal))
+                                       cal, faults=settings.faults))
     return jobs
 
 
 def calibration_path(settings: SuiteSettings) -> Path:
+    if settings.calibration_file is not None:
+        return Path(settings.calibration_file)
     return settings.out / "calibration" / "calibration.json"
 
 
@@ -342,8 +388,11 @@ def run_suite(settings: SuiteSettings, progress=None) -> list[SessionOutcome]:
     builds the seed firmware's yaw table the first time it needs it.
     """
     jobs = plan(settings)
-    later = [j for j in jobs if FIRMWARES[j.firmware].calibrated]
-    now = [j for j in jobs if not FIRMWARES[j.firmware].calibrated]
+    # a calibration session first unless a calibration file is given
+    needs_session = settings.calibration_file is None
+    waits = [needs_session and FIRMWARES[j.firmware].calibrated for j in jobs]
+    later = [j for j, w in zip(jobs, waits) if w]
+    now = [j for j, w in zip(jobs, waits) if not w]
     workers = settings.workers or min(len(jobs), os.cpu_count() or 1)
     results: list[SessionOutcome] = []
 

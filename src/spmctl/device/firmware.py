@@ -33,6 +33,8 @@ from spmctl.device.fifo import CommandFifo
 from spmctl.device.variants import FirmwareVariant
 from spmctl.errors import KinematicsError
 from spmctl.estimation import make_estimator
+from spmctl.estimation.loststeps import LostStepDetector
+from spmctl.estimation.mekf import Mekf
 from spmctl.kinematics.lookup import YawTable, build_yaw_table
 from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.rotations import omega_from_ypr_rate, rotation_from_ypr, ypr_from_rotation
@@ -119,6 +121,13 @@ class Firmware:
         estimate is the calibrated model of the actuator angles (the build's true geometry and
         the homing offsets, identified against motion capture), not the IMU's."""
         self.homed = False
+        self.detector: LostStepDetector | None = None
+        """Watches the counts with the gyro once homed (the variant's ``step_watch``)."""
+        self.lost_step_events: list = []
+        self._makeup = np.zeros(3)  # microsteps still to step after a repaired loss
+        self.estimation_log: list[tuple] = []
+        """With a calibration: per IMU sample (t_device, accel innovation (3), accel status,
+        pose innovation (3) (NaN except on a tick's last sample), pose NIS, pose status)."""
         self._reset_estimator(Rotation.identity())
 
     # ------------------------------------------------------------------ host I/O
@@ -207,6 +216,14 @@ class Firmware:
     def set_rates(self, rates: np.ndarray) -> None:
         """Actuator rates (rad/s) -> step rates, whole vector scaled to the limit."""
         steps = np.asarray(rates, dtype=float) / self.step_angle
+        if self._makeup.any():
+            # a repaired loss: step the rotor back to where the counts say, at up to a fifth of
+            # the speed limit on top of the loop's own rates (the loop alone takes ~1 s; half
+            # the limit made the rotor pull out of synchronism on top of a fast trajectory)
+            cap = 0.2 * self.limits.max_step_rate * TICK_S
+            extra = np.clip(self._makeup, -cap, cap)
+            self._makeup = self._makeup - extra
+            steps = steps + extra / TICK_S
         peak = np.max(np.abs(steps))
         if peak > self.limits.max_step_rate:
             steps *= self.limits.max_step_rate / peak
@@ -250,6 +267,7 @@ class Firmware:
             self.hw.enable_motors()
         elif isinstance(cmd, P.DisableMotors):
             self.halt()
+            self._makeup[:] = 0.0
             self.motors_on = False
             self.hw.disable_motors()
             if self.state == s.HOME:  # homing cannot finish unpowered: give it up
@@ -257,6 +275,8 @@ class Firmware:
                 self.homing = None
         elif isinstance(cmd, P.Home):
             self.halt()
+            self.detector = None
+            self._makeup[:] = 0.0
             self.state = s.HOME
             self.homing = _Homing(phase="settle", until=self.hw.mcu_time_s() + HOME_SETTLE_S,
                                   gyro_sum=np.zeros(3))
@@ -364,10 +384,7 @@ class Firmware:
                     self.state != P.DeviceState.HOME:
                 # the calibrated model of the actuator angles is the pose; the filter rests
                 # (homing restarts it) and its samples are only taken off the sensor
-                imu = self.hw.read_imu()
-                if len(imu):
-                    self._last_imu = (imu.gyro[-1], imu.accel[-1])
-                ok = self._calibrated_estimate()
+                ok = self._calibrated_estimate(t_now)
             else:
                 ok = self._estimate(t_now)
             if not ok and moving and self.motors_on:
@@ -430,6 +447,7 @@ class Firmware:
             self.state = P.DeviceState.IDLE
             self.homing = None
             self.homed = True
+            self._start_watch()
             return
         self.set_rates(rates)
 
@@ -439,14 +457,92 @@ class Firmware:
         self.estimator.reset(rot)
         self.estimate = rot
 
-    def _calibrated_estimate(self) -> bool:
-        """The pose from the calibrated model of the actuator angles; False when none."""
+    def _start_watch(self) -> None:
+        """Once homed, with a calibration: the fused filter restarted at the calibrated pose
+        and the variant's step watch (``policies``: ``gyro``, the lost-step watch on the
+        calibrated model)."""
+        cal = self.calibration
+        if cal is None:
+            return
         try:
-            self.estimate = self.calibration.model(self.actuator_angles(),
-                                                   guess=self.estimate)
+            rot = cal.model(self.actuator_angles())
+        except (KinematicsError, ValueError):
+            rot = self.estimate
+        self._reset_estimator_keep(rot)
+        self._last_t = None
+        self.detector = self.variant.watch.detector(self, cal)
+
+    def _angles_at(self, t: float, t_now: float) -> np.ndarray:
+        """Actuator angles (rad) at device time ``t``: from the step schedule where the
+        hardware knows it (a host planning slots), else carried back from now at the rates
+        in force."""
+        counts_at = getattr(self.hw, "step_counts_at", None)
+        if counts_at is not None:
+            return self.spm.actuator_origin + (counts_at(t) - self.count_offset) * \
+                self.step_angle
+        return self.actuator_angles() - self.speeds * self.step_angle * (t_now - t)
+
+    def _watch_steps(self, imu, t_now: float) -> None:
+        """Feed the detector; a concluded loss is reported (#W) and, where observable,
+        repaired in the count offset."""
+        if self.detector is None or not len(imu):
+            return
+        theta = self._angles_at(float(imu.t_device[-1]), t_now)
+        try:
+            ev = self.detector.update(imu.t_device, imu.gyro, theta, self.gyro_bias)
+        except (KinematicsError, ValueError):
+            self.detector.reset()
+            return
+        if ev is None:
+            return
+        if not ev.repaired and ev.misfit > self.detector.settings.max_misfit:
+            return  # no single actuator's loss explains it: not lost steps (kept in .events)
+        self.lost_step_events.append(ev)
+        if ev.repaired:
+            self.count_offset[ev.actuator] -= ev.microsteps
+            self._makeup[ev.actuator] -= ev.microsteps
+        self.print(P.LostSteps(max(0, int(round(ev.t * 1e6))), ev.actuator, ev.microsteps,
+                               int(ev.repaired)))
+
+    def _calibrated_estimate(self, t_now: float) -> bool:
+        """The pose from the calibrated model of the actuator angles (after the lost-step
+        watch); beside it the filter fuses gyro, accelerometer and that pose at every IMU
+        sample, its innovations logged. False when the model has no pose."""
+        imu = self.hw.read_imu()
+        repaired = len(self.lost_step_events)
+        self._watch_steps(imu, t_now)
+        theta = self.actuator_angles()
+        try:
+            if len(imu):
+                self._last_imu = (imu.gyro[-1], imu.accel[-1])
+                det = self.detector
+                pose = det.last_pose if det is not None and det.last_pose is not None and \
+                    repaired == len(self.lost_step_events) else None
+                self._fuse(imu, self._angles_at(float(imu.t_device[-1]), t_now), pose)
+            self.estimate = self.calibration.model(theta, guess=self.estimate)
         except (KinematicsError, ValueError):
             return False
         return True
+
+    def _fuse(self, imu, theta_last: np.ndarray, pose: Rotation | None) -> None:
+        est = self.estimator
+        if not isinstance(est, Mekf):  # only our filter fuses a whole pose
+            return
+        n = len(imu)
+        nan3 = (math.nan, math.nan, math.nan)
+        for k in range(n):
+            t = float(imu.t_device[k])
+            if self._last_t is not None and t <= self._last_t:
+                continue
+            est.update(t, imu.gyro[k], imu.accel[k])
+            self._last_t = t
+            if k == n - 1:
+                est.fuse_pose(pose if pose is not None else
+                              self.calibration.model(theta_last, guess=self.estimate))
+            st = est.last
+            innov = tuple(st.pose_innovation) if st.pose_status != "absent" else nan3
+            self.estimation_log.append((t, *st.accel_innovation, st.accel_status, *innov,
+                                        st.pose_nis, st.pose_status))
 
     def _position_step(self) -> None:
         rates = self.setpoint.update(self.target, self.estimate)

@@ -18,6 +18,9 @@ kind               the seed                      ours
 ``step_generator`` ``seed-isr``: drops steps      ``timer``: a timer-compare generator that
                    when a speed is set at the     never drops one
                    wrong moment
+``step_watch``     ``none``: the step counts      ``gyro``: with a calibration, the counts
+                   are trusted                    watched with the gyro (``#W`` on a loss,
+                                                  repaired where observable)
 =================  ============================  ============================================
 
 Each method takes the firmware (``device.firmware.Firmware``) it acts for.
@@ -33,6 +36,7 @@ from scipy.spatial.transform import Rotation
 
 from spmctl import protocol as P
 from spmctl.errors import ConfigError, KinematicsError
+from spmctl.estimation.loststeps import LostStepDetector
 from spmctl.rotations import ypr_from_rotation
 from spmctl.units import TICK_S
 
@@ -104,12 +108,7 @@ class EverySampleFeed:
         for k in range(len(t)):
             yaw = None
             if k == len(t) - 1:
-                if counts_at is not None:  # the host knows the step schedule exactly
-                    theta_k = fw.spm.actuator_origin + (counts_at(float(t[k])) -
-                                                        fw.count_offset) * fw.step_angle
-                else:
-                    theta_k = theta - fw.speeds * fw.step_angle * (t_now - t[k])
-                yaw = fw._yaw_from_actuators(theta_k)
+                yaw = fw._yaw_from_actuators(fw._angles_at(float(t[k]), t_now))
                 if yaw is None:
                     return False
             if fw._last_t is not None and t[k] <= fw._last_t:
@@ -223,6 +222,31 @@ class SeedIsrSteps:
     faulty = True
 
 
+# ------------------------------------------------------------------ step watch
+@dataclass(frozen=True)
+class TrustedCounts:
+    """The seed: the step counts are the actuator angles; a lost step goes unnoticed."""
+
+    name = "none"
+
+    def detector(self, fw, cal) -> LostStepDetector | None:
+        return None
+
+
+@dataclass(frozen=True)
+class GyroWatch:
+    """Ours: with a calibration, the counts' kinematic increments are compared with the gyro
+    (``spmctl.estimation.loststeps``) on the calibrated model (the nominal model of a
+    0.5°-tolerance build disagrees with the gyro by up to ~19 microsteps around trajectory
+    corners, which the watch cannot tell from a loss)."""
+
+    name = "gyro"
+
+    def detector(self, fw, cal) -> LostStepDetector | None:
+        return LostStepDetector(lambda th, g: cal.model(th, guess=g), cal.jacobian,
+                                fw.step_angle)
+
+
 POLICIES: dict[str, dict[str, object]] = {
     kind: {p.name: p for p in impls}
     for kind, impls in {
@@ -232,6 +256,7 @@ POLICIES: dict[str, dict[str, object]] = {
         "targets": (NoTargetCheck(), WorkspaceCheck()),
         "feedforward": (HeldRate(), Lookahead()),
         "step_generator": (SeedIsrSteps(), TimerSteps()),
+        "step_watch": (TrustedCounts(), GyroWatch()),
     }.items()
 }
 """Every policy by kind and name."""

@@ -29,7 +29,7 @@ Each update leaves an ``MekfStep`` record (innovations, NIS, accept/reject reaso
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -40,6 +40,8 @@ from spmctl.rotations import (
     hat,
     matrix_from_accel_yaw,
     matrix_from_rotvec_scalar,
+    quat_xyzw_from_matrix_scalar,
+    rotvec_from_matrix_scalar,
     wrap_angle_scalar,
 )
 
@@ -67,7 +69,11 @@ class MekfSettings:
     accel_adaptive: weight (unitless) of the dynamic-acceleration power in the measurement
         variance: var = accel_noise^2 + accel_adaptive * D, with D the innovation power
         |f_c - g R^T e_z|^2 / 3 (m^2/s^4) low-passed over accel_adaptive_tau_s; 0 = fixed noise.
-    accel_adaptive_tau_s: time constant (s) of that low-pass.
+    accel_adaptive_tau_s: time constant (s) of that low-pass (and of the next one).
+    accel_norm_weight: weight (unitless) of the raw specific force's magnitude error in the
+        variance: var += accel_norm_weight * M, M = (|f_c| - g)^2 (m^2/s^4) low-passed over
+        accel_adaptive_tau_s, taken *before* the pre-filter: linear acceleration shows in it
+        even where the pre-filtered innovation is small; 0 = off.
     accel_prefilter_hz: cut-off (Hz) of a second-order Butterworth low-pass applied to the
         specific force in a gyro-integrated (strapdown) frame before the update; gravity is
         constant in that frame, dynamic acceleration is attenuated at 40 dB per decade (the
@@ -79,6 +85,9 @@ class MekfSettings:
         chi-square gate is bypassed for the next sample that passes the norm gate.
     yaw_noise: yaw measurement noise (rad).
     yaw_chi2_gate: reject a yaw sample whose NIS (1 dof) exceeds this; math.inf = off.
+    pose_noise: noise (rad per axis) of a full kinematic orientation (``fuse_pose``).
+    pose_chi2_gate: reject a pose whose NIS (3 dof) exceeds this (math.inf = off); bypassed
+        after gate_recovery_s without an accepted pose, as for the accelerometer.
     lever_arm_m: position (m) of the IMU relative to the centre of rotation, body frame;
         (0, 0, 0) turns the centripetal/tangential compensation off.
     gravity: magnitude of gravity (m/s^2).
@@ -98,18 +107,21 @@ class MekfSettings:
         samples is their mean (trapezoid) and the accelerometer belongs to the timestamp.
     """
 
-    gyro_noise: float = 1e-3
-    gyro_rate_noise: float = 0.0
+    gyro_noise: float = 2e-3
+    gyro_rate_noise: float = 1e-3
     gyro_bias_walk: float = 5e-5
     accel_noise: float = 0.3
     accel_adaptive: float = 1.0
     accel_adaptive_tau_s: float = 0.5
+    accel_norm_weight: float = 0.0
     accel_prefilter_hz: float = 0.1
     accel_norm_gate: float = math.inf
     accel_chi2_gate: float = math.inf
     gate_recovery_s: float = 2.0
     yaw_noise: float = 0.01
     yaw_chi2_gate: float = math.inf
+    pose_noise: float = 0.005
+    pose_chi2_gate: float = math.inf
     lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gravity: float = STANDARD_GRAVITY
     initial_attitude_std: float = 0.1
@@ -123,13 +135,14 @@ class MekfSettings:
     def __post_init__(self):
         check_choice("MekfSettings", "imu_samples", self.imu_samples, ("interval", "instant"))
         positive = ("gyro_noise", "accel_noise", "accel_adaptive_tau_s", "yaw_noise", "gravity", "initial_attitude_std",
-                    "initial_bias_std", "accel_norm_gate", "accel_chi2_gate", "yaw_chi2_gate")
+                    "initial_bias_std", "accel_norm_gate", "accel_chi2_gate", "yaw_chi2_gate",
+                    "pose_noise", "pose_chi2_gate")
         for name in positive:
             check_number("MekfSettings", name, getattr(self, name), above=0, finite=False)
         for name in ("rest_gyro_threshold", "rest_accel_threshold", "rest_min_s"):
             check_number("MekfSettings", name, getattr(self, name), minval=0, finite=False)
         for name in ("accel_prefilter_hz", "gyro_rate_noise", "gyro_bias_walk", "accel_adaptive",
-                     "gate_recovery_s"):
+                     "gate_recovery_s", "accel_norm_weight"):
             check_number("MekfSettings", name, getattr(self, name), minval=0)
 
 
@@ -144,6 +157,8 @@ class MekfStep:
     yaw_innovation: wrapped innovation (rad, NaN without a measurement); yaw_nis;
     yaw_status: "accepted", "absent", "chi2-gate", "singular" or "initial".
     at_rest: whether the rest detector fired (and a zero-rate update was made).
+    pose_innovation: log(R^T R_pose) (3,) rad, body frame, of a ``fuse_pose`` at this sample
+        (NaN without); pose_nis; pose_status: "accepted", "chi2-gate" or "absent".
     covariance: error-state covariance after the update (6, 6): rad^2 and (rad/s)^2 blocks.
     bias: gyro-bias estimate after the update (rad/s, body frame).
     """
@@ -160,6 +175,9 @@ class MekfStep:
     at_rest: bool
     covariance: np.ndarray = field(repr=False)
     bias: np.ndarray = field(repr=False)
+    pose_innovation: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))
+    pose_nis: float = math.nan
+    pose_status: str = "absent"
 
     @property
     def accel_rejected(self) -> bool:
@@ -211,9 +229,55 @@ class Mekf(Estimator):
             "yaw_innovation": np.array([s.yaw_innovation for s in h]),
             "yaw_rejected": np.array([s.yaw_rejected for s in h]),
             "at_rest": np.array([s.at_rest for s in h]),
+            "pose_innovation": np.array([s.pose_innovation for s in h]),
+            "pose_nis": np.array([s.pose_nis for s in h]),
+            "pose_rejected": np.array([s.pose_status == "chi2-gate" for s in h]),
             "covariance": np.array([s.covariance for s in h]),
             "bias": np.array([s.bias for s in h]),
         }
+
+    def fuse_pose(self, rotation: Rotation) -> Rotation:
+        """Fuse a full orientation measurement (body -> base, e.g. the kinematic pose from the
+        step counts) at the time of the latest sample; returns the new estimate.
+
+        Innovation log(R^T R_pose) (body frame, rad), H = [I 0], noise ``pose_noise``; gated
+        by ``pose_chi2_gate`` (with the recovery bypass). The outcome is added to ``last``
+        (and to the latest ``history`` entry).
+        """
+        if self._r is None:
+            raise ValueError("fuse_pose needs a sample first (call update)")
+        if isinstance(rotation, Rotation) and not rotation.single and len(rotation) == 1:
+            rotation = rotation[0]
+        if not isinstance(rotation, Rotation) or not rotation.single:
+            raise ValueError("fuse_pose needs a single Rotation")
+        s = self.settings
+        nu = rotvec_from_matrix_scalar(self._r.T @ rotation.as_matrix())
+        p = self._p
+        sm = p[:3, :3].copy()
+        sm[np.diag_indices(3)] += s.pose_noise ** 2
+        s_inv = np.linalg.inv(sm)
+        nis = float(nu @ s_inv @ nu)
+        t = self._t_prev
+        if self._t_pose is None:
+            self._t_pose = t
+        if nis > s.pose_chi2_gate and t - self._t_pose <= s.gate_recovery_s:
+            status = "chi2-gate"
+        else:
+            status = "accepted"
+            k = p[:, :3] @ s_inv
+            self._p = p - k @ p[:3, :]
+            self._p = 0.5 * (self._p + self._p.T)
+            self._inject(k @ nu)
+            self._t_pose = t
+            self._matrix = self._r
+        if self.last is not None:
+            step = replace(self.last, pose_innovation=nu, pose_nis=nis,
+                                       pose_status=status, covariance=self._p.copy(),
+                                       bias=self._b.copy())
+            self.last = step
+            if self.record and self.history:
+                self.history[-1] = step
+        return Rotation.from_quat(quat_xyzw_from_matrix_scalar(self._r.ravel().tolist()))
 
     # ------------------------------------------------------------------ internals
     def _reset(self, rotation: Rotation | None) -> None:
@@ -230,7 +294,9 @@ class Mekf(Estimator):
         self._omega_prev = None
         self._t_accepted = None
         self._t_still = None
+        self._t_pose = None
         self._dyn = 0.0
+        self._mag = 0.0
         self._rs = np.eye(3)  # strapdown frame of the pre-filter
         self._z1 = None
         self._z2 = None
@@ -374,6 +440,11 @@ class Mekf(Estimator):
                           az - (hx * ay - hy * ax))
         self._gyro_prev = gyro
         self._omega_prev = omega
+        lam = min(1.0, dt / s.accel_adaptive_tau_s)
+        if s.accel_norm_weight:
+            # linear acceleration shows in the raw magnitude before the pre-filter hides it
+            dm = math.sqrt(ax * ax + ay * ay + az * az) - g
+            self._mag += lam * (dm * dm - self._mag)
         fc = np.array([ax, ay, az])
         if s.accel_prefilter_hz > 0.0:
             fc = self._prefilter(fc, phi, dt)
@@ -382,9 +453,8 @@ class Mekf(Estimator):
         a_innov = fc - g * r[2, :]
         i0, i1, i2 = float(a_innov[0]), float(a_innov[1]), float(a_innov[2])
         # dynamic-acceleration power (m^2/s^4 per axis), low-passed over accel_adaptive_tau_s
-        lam = min(1.0, dt / s.accel_adaptive_tau_s)
         self._dyn += lam * ((i0 * i0 + i1 * i1 + i2 * i2) / 3.0 - self._dyn)
-        var = s.accel_noise ** 2 + s.accel_adaptive * self._dyn
+        var = s.accel_noise ** 2 + s.accel_adaptive * self._dyn + s.accel_norm_weight * self._mag
         sigma = math.sqrt(var)
         a_nis = math.nan
         fn = float(np.sqrt(fc @ fc))

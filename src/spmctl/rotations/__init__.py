@@ -36,6 +36,7 @@ from spmctl.rotations.so3 import (
     matrix_from_rotvec_scalar,
     newton_update_scalar,
     rotvec_from_matrix,
+    rotvec_from_matrix_scalar,
 )
 from spmctl.rotations.tilt import rotation_from_yaw_tilt, tilt_angle
 from spmctl.rotations.ypr import (
@@ -55,6 +56,6 @@ __all__ = [
     "matrix_from_quat_wxyz_scalar", "matrix_from_quat_xyzw", "matrix_from_rotvec", "matrix_from_rotvec_scalar",
     "matrix_nearest", "newton_update_scalar", "omega_from_ypr_rate", "quat_xyzw_from_matrix",
     "quat_xyzw_from_matrix_scalar", "rotation_from_matrix", "rotation_from_yaw_tilt",
-    "rotation_from_ypr", "rotvec_from_matrix", "tilt_angle", "wrap_angle", "wrap_angle_scalar", "yaw_from_matrix",
+    "rotation_from_ypr", "rotvec_from_matrix", "rotvec_from_matrix_scalar", "tilt_angle", "wrap_angle", "wrap_angle_scalar", "yaw_from_matrix",
     "ypr_error", "ypr_from_rotation", "ypr_rate_from_omega",
 ]

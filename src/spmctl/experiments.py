@@ -24,10 +24,12 @@ from scipy.spatial.transform import Rotation
 
 from spmctl.analysis.metrics import error_summary
 from spmctl.errors import ConfigError
+from spmctl.files import atomic_write, fresh_folder, write_text
 from spmctl.rotations import rotation_from_ypr
 from spmctl.runfolder import ESTIMATION, LOST_STEPS, read_run_folder
 from spmctl.trajectory import SEED_TRIALS, TRIALS, trial
 from spmctl.twin.recording import write_recording
+from spmctl.twin.settings import TwinSettings
 from spmctl.units import TICK_S
 
 __all__ = ["MODES", "CALIBRATED", "CALIBRATION_TRIAL", "FIRMWARES", "FirmwareChoice",
@@ -67,7 +69,8 @@ FIRMWARES: dict[str, FirmwareChoice] = {c.name: c for c in (
 @dataclass(frozen=True)
 class SuiteSettings:
     """What ``spmctl run`` runs. trials: names from the catalogue; modes: subset of MODES;
-    preset: hardware preset of the twin; firmwares: "seed" and/or "spmctl"; seed: random seed
+    preset: hardware preset of the twin (a name or ``TwinSettings``); firmwares: "seed"
+    and/or "spmctl"; seed: random seed
     (each session derives its own from it); workers: processes (0 = one per core);
     out: the run folder; faults: a ``spmctl.twin.faults.FaultSpec`` injected into every
     trajectory session (not the calibration session), or None; calibration_file: an
@@ -75,7 +78,7 @@ class SuiteSettings:
 
     trials: tuple[str, ...] = SEED_TRIALS
     modes: tuple[str, ...] = MODES
-    preset: str = "thesis"
+    preset: str | TwinSettings = "thesis"
     firmwares: tuple[str, ...] = ("seed", "spmctl", CALIBRATED)
     seed: int = 0
     workers: int = 0
@@ -95,7 +98,7 @@ class SuiteSettings:
         bad = [f for f in self.firmwares if f not in FIRMWARES]
         if bad:
             raise ConfigError(f"unknown firmware(s) {bad}; choose from {', '.join(FIRMWARES)}")
-        if self.preset not in PRESETS:
+        if isinstance(self.preset, str) and self.preset not in PRESETS:
             raise ConfigError(f"unknown preset {self.preset!r}; choose from "
                               f"{', '.join(PRESETS)}")
         if not self.trials or not self.modes or not self.firmwares:
@@ -253,7 +256,7 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
     from spmctl.host.session import SessionSettings, run_session
     from spmctl.trajectory import calibration_sweep
 
-    folder = Path(folder)
+    folder = fresh_folder(folder)  # reserved before the hosted device records into it
     try:
         choice = FIRMWARES[firmware]
     except KeyError:
@@ -323,12 +326,11 @@ def _fault_report(emu, fw, res, faults, folder: Path) -> dict:
         detected.append({"t_s": round(t, 4), "actuator": int(ev["actuator"]),
                          "microsteps": int(ev["microsteps"])})
         repaired.append(bool(ev["repaired"]))
-    (folder / LOST_STEPS).parent.mkdir(parents=True, exist_ok=True)
-    (folder / LOST_STEPS).write_text(json.dumps(
+    write_text(folder / LOST_STEPS, json.dumps(
         [e.to_dict() for e in fw.lost_step_events], indent=2))
     if fw.estimation_log:
-        pd.DataFrame(fw.estimation_log, columns=list(ESTIMATION[1])).to_csv(
-            folder / ESTIMATION[0], index=False)
+        with atomic_write(folder / ESTIMATION[0], "w", newline="") as fh:
+            pd.DataFrame(fw.estimation_log, columns=list(ESTIMATION[1])).to_csv(fh, index=False)
     return {"injected": [{"t_s": f.t_s, "actuator": f.actuator, "microsteps": f.microsteps}
                          for f in faults],
             "detected": detected, "repaired": repaired,
@@ -341,9 +343,8 @@ def calibrate_twin(hardware, seed: int, folder, duration_s: float | None = None)
     its host recording and motion capture only. Returns the ``Calibration``."""
     from spmctl.calibration import calibrate_session
 
-    folder = Path(folder)
-    run_twin_session(hardware, "spmctl", "open", CALIBRATION_TRIAL, seed, folder,
-                     duration_s=duration_s)
+    folder = run_twin_session(hardware, "spmctl", "open", CALIBRATION_TRIAL, seed, folder,
+                              duration_s=duration_s).folder  # a new one if that held files
     return calibrate_session(folder, folder / "twin" / "mocap.csv")
 
 

@@ -38,6 +38,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.errors import RunFolderError, TrajectoryError
+from spmctl.files import atomic_write
 from spmctl.trajectory import TRIALS, Trajectory, from_csv, trial
 
 __all__ = ["FILES", "META", "REFERENCE", "ESTIMATION", "LOST_STEPS", "DEVICE_FILES", "RunFolderError", "TelemetryTable", "RunFolder",
@@ -191,10 +192,12 @@ def _read_serial(path: Path) -> dict:
 
 
 def write_reference(folder: str | Path, traj: Trajectory) -> Path:
-    """Write the trajectory as streamed into the run folder's ``reference.csv``."""
+    """Write the trajectory as streamed into the run folder's ``reference.csv``, whole or not
+    at all (``files.atomic_write``)."""
     path = Path(folder) / REFERENCE[0]
-    np.savetxt(path, np.column_stack([traj.t, traj.ypr, traj.ypr_rate]), delimiter=",",
-               header=",".join(REFERENCE[1]), comments="", fmt="%.9g")
+    with atomic_write(path, "w", newline="") as fh:
+        np.savetxt(fh, np.column_stack([traj.t, traj.ypr, traj.ypr_rate]), delimiter=",",
+                   header=",".join(REFERENCE[1]), comments="", fmt="%.9g")
     return path
 
 

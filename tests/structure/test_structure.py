@@ -23,16 +23,9 @@ def _sources():
     return sorted(SRC.rglob("*.py"))
 
 
-SPLIT_ELSEWHERE = {"src/spmctl/analysis/mocap.py"}
-"""Over the limit on main and being split by another branch (issue 12 moves the rigid fit into
-analysis/markers.py); remove the entry when that lands."""
-
-
 def test_no_file_in_src_is_over_600_lines():
     long = {str(p.relative_to(ROOT)): n for p in _sources()
             if (n := len(p.read_text().splitlines())) > MAX_LINES}
-    for name in SPLIT_ELSEWHERE & set(long):
-        assert long.pop(name) < 650, name
     assert not long, f"files over {MAX_LINES} lines: {long}"
 
 
@@ -140,7 +133,9 @@ def test_every_exception_lives_in_errors_py_under_spm_error():
         obj = getattr(errors, name)
         if isinstance(obj, type) and issubclass(obj, BaseException) \
                 and obj.__module__ == errors.__name__:
-            assert issubclass(obj, errors.SpmError), name
+            # the one exception: errors.Interrupted, a stop signal, is a KeyboardInterrupt so
+            # that no ``except Exception``/``except SpmError`` swallows it (the device stops)
+            assert issubclass(obj, errors.SpmError) or obj is errors.Interrupted, name
 
 
 def test_the_library_never_picks_a_plotting_backend():

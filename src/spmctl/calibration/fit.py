@@ -76,6 +76,10 @@ def _coarse_offset(t_host: np.ndarray, m_model: np.ndarray, track: MocapTrack) -
     angular speed is the same in any fixed frame and any body frame, so F and G do not
     matter here."""
     h = 0.01
+    for what, span in (("telemetry", t_host[-1] - t_host[0]), ("motion capture",
+                                                               track.t[-1] - track.t[0])):
+        if not span / h < 5e6:  # 14 h: frame numbers or times that jump, not a session
+            raise CalibrationError(f"the {what} spans {span:.6g} s: too long to align")
     tf, sf = _speed(m_model, t_host)
     gf = np.arange(tf[0], tf[-1], h)
     f = np.interp(gf, tf, sf)

@@ -33,6 +33,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.errors import CalibrationError
+from spmctl.files import OutputError, write_text
 from spmctl.kinematics.general import GeneralSPM
 from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.rotations import newton_update_scalar, quat_xyzw_from_matrix, wrap_angle
@@ -293,12 +294,10 @@ class Calibration:
 
     def save(self, path: str | Path) -> Path:
         """Write the calibration as JSON (``to_dict``)."""
-        path = Path(path)
         try:
-            path.write_text(json.dumps(self.to_dict(), indent=2) + "\n", encoding="utf-8")
-        except OSError as exc:
-            raise CalibrationError(f"cannot write {path}: {exc.strerror}") from None
-        return path
+            return write_text(path, json.dumps(self.to_dict(), indent=2) + "\n")
+        except OutputError as exc:
+            raise CalibrationError(str(exc)) from None
 
     @classmethod
     def load(cls, path: str | Path) -> "Calibration":

@@ -9,12 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from spmctl.analysis.mocap import (
-    is_vicon_csv,
-    orientation_from_markers,
-    read_orientation_csv,
-    read_vicon_csv,
-)
+from spmctl.analysis.markers import orientation_from_markers
+from spmctl.analysis.mocap import is_vicon_csv, read_orientation_csv, read_vicon_csv
 from spmctl.runfolder import read_run_folder
 from spmctl.calibration.settings import CalibrationSettings
 from spmctl.errors import CalibrationError

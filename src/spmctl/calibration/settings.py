@@ -31,7 +31,7 @@ class CalibrationSettings:
     sigma_floor_rad: lower bound of the residual sigma (rad) that scales the prior rows.
     bound_deg: box bound on every geometric parameter's distance from nominal (deg).
     mocap_vertical, mocap_layout, center_marker, plus_y_marker: how marker exports become
-        orientations (``analysis.mocap.orientation_from_markers``: ``vertical``,
+        orientations (``analysis.markers.orientation_from_markers``: ``vertical``,
         ``reference``, ``center``, ``plus_y``); they define the frame F maps into, so the
         analysis that judges the calibrated firmware must use the same ones.
     """

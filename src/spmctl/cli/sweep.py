@@ -10,6 +10,7 @@ import typer
 from rich.console import Console
 
 from spmctl.cli.app import app
+from spmctl.cli.common import fail, output_file
 from spmctl.errors import ConfigError, SpmError
 
 _err = Console(stderr=True)
@@ -42,12 +43,12 @@ def sweep_cmd(
         spec = load_spec(spec_path)
         plan = plan_sweep(spec)
         out = out or Path("runs/sweep") / spec.name
+        output_file(out / "results.csv")  # a folder one can write, before any session
         if scheduler is not None and "://" not in scheduler:
             raise ConfigError(f"--scheduler: expected tcp://HOST:PORT, got {scheduler!r}")
-        store = ResultStore(out, plan, spec_path.read_text(), resume=resume)
+        store = ResultStore(out, plan, spec_path.read_text(encoding="utf-8"), resume=resume)
     except SpmError as exc:
-        _err.print(f"error: {exc}", markup=False, highlight=False, soft_wrap=True)
-        raise typer.Exit(2) from None
+        fail(str(exc))
     total = len(plan.row_keys)
     t0 = time.perf_counter()
     with store, Progress(TextColumn("{task.description}"), BarColumn(),
@@ -71,8 +72,7 @@ def sweep_cmd(
             result = run_sweep(store, scheduler=scheduler, workers=workers, progress=progress,
                                on_start=started)
         except SpmError as exc:
-            _err.print(f"error: {exc}", markup=False, highlight=False, soft_wrap=True)
-            raise typer.Exit(2) from None
+            fail(str(exc))
         table = store.table()
     wall = time.perf_counter() - t0
     header = (f"{result.written} rows written in {wall:.0f} s on {result.scheduler} "

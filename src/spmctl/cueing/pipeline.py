@@ -10,8 +10,6 @@ the format ``trajectory.from_csv`` reads (``spmctl stream --trajectory``,
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +24,7 @@ from spmctl.cueing.mpc import optimal
 from spmctl.cueing.profiles import CueingProfile, profile as named_profile
 from spmctl.cueing.vehicle import VehicleMotion
 from spmctl.errors import CueingError, SpmError
+from spmctl.files import OutputError, atomic_write, save_figure, write_text
 from spmctl.trajectory import Trajectory
 from spmctl.units import TICK_S
 
@@ -88,18 +87,16 @@ class CueResult:
         import matplotlib.pyplot as plt
 
         out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
         fig = self.plot(others)
-        png = out / "fidelity.png"
-        fig.savefig(png, dpi=110)
-        plt.close(fig)
-        csv = out / "fidelity.csv"
-        self.to_pandas().to_csv(csv, index=False)
-        js = out / "cue.json"
+        try:
+            png = save_figure(fig, out / "fidelity.png", dpi=110)
+        finally:
+            plt.close(fig)
+        csv = write_text(out / "fidelity.csv", self.to_pandas().to_csv(index=False))
         doc = self.to_dict()
         if others:
             doc["compared"] = [o.metrics() for o in others]
-        js.write_text(json.dumps(doc, indent=2))
+        js = write_text(out / "cue.json", json.dumps(doc, indent=2))
         return [png, csv, js]
 
 
@@ -156,18 +153,10 @@ def write_trajectory_csv(traj: Trajectory, path: str | Path) -> Path:
     if not folder.is_dir():
         raise CueingError(f"cannot write {path}: folder {folder} does not exist")
     data = np.column_stack([traj.t, traj.ypr, traj.ypr_rate])
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
     try:
-        with os.fdopen(fd, "w", newline="") as fh:
+        with atomic_write(path, "w", newline="") as fh:
             fh.write("t,yaw,pitch,roll,yaw_rate,pitch_rate,roll_rate\n")
             np.savetxt(fh, data, delimiter=",", fmt="%.9f")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except OSError as exc:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise CueingError(f"cannot write {path}: {exc.strerror}") from None
+    except OutputError as exc:
+        raise CueingError(str(exc)) from None
     return path

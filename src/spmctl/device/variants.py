@@ -28,6 +28,9 @@ class FirmwareVariant:
     lever_arm_body_m: IMU position from the centre of rotation, platform frame (m), for the
         accelerometer's centripetal/tangential compensation (ours); the seed used a fixed
         16 mm and multiplied by g where it should divide (inside its estimator settings).
+    seed_text: print the seed's own line at the workspace boundary, "Platform Out of Bounds!
+        Ensure that position commands have less than a 40 degree slope." (the seed), or the
+        ``#E8`` error line with its code (ours).
     step_watch: "none" (the seed trusted its counts) or "gyro" (ours: with a calibration, the
         counts watched with the gyro, ``spmctl.estimation.loststeps``; a loss is reported with
         a ``#W`` line and repaired in the count offset where observable).
@@ -43,6 +46,7 @@ class FirmwareVariant:
     feedforward: str
     estimator_settings: dict = field(default_factory=dict)
     lever_arm_body_m: tuple[float, float, float] | None = None
+    seed_text: bool = False
     step_watch: str = "none"
     feed: object = field(init=False, repr=False, compare=False)
     yaw: object = field(init=False, repr=False, compare=False)
@@ -65,6 +69,7 @@ VARIANTS: dict[str, FirmwareVariant] = {
     "seed": FirmwareVariant(
         name="seed", estimator="seed-ekf", estimator_dt="nominal", yaw_source="table",
         step_generator="seed-isr", stop="queued", targets="none", feedforward="held-rate",
+        seed_text=True,
         step_watch="none",
     ),
     "spmctl": FirmwareVariant(

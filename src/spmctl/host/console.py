@@ -62,7 +62,9 @@ def _reader(link: Link, out: Console, rec: Recorder | None, stop: threading.Even
 def run_console(link: Link, read_line: Callable[[], str], out: Console | None = None,
                 rec: Recorder | None = None, banner: str = "") -> None:
     """Run the console on ``link`` until ``read_line`` raises EOFError, returns ``quit``/``exit``,
-    the user presses Ctrl-C, or the link is lost. Closes neither the link nor the recorder."""
+    the user presses Ctrl-C (or a stop signal arrives, ``session.stop_on_signals``: then I and D
+    are sent and the outcome recorded), or the link is lost. Closes neither the link nor the
+    recorder."""
     out = out or Console()
     stop = threading.Event()
     lost = threading.Event()
@@ -93,8 +95,23 @@ def run_console(link: Link, read_line: Callable[[], str], out: Console | None = 
             except LinkLost as exc:
                 out.print(f"[red]link lost: {exc}[/]")
                 break
-    except KeyboardInterrupt:
-        pass
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM/SIGHUP under stop_on_signals
+        _leave_stopped(link, rec, getattr(exc, "signal_name", "SIGINT"))
     finally:
         stop.set()
         thread.join(timeout=1.0)
+
+
+def _leave_stopped(link: Link, rec: Recorder | None, name: str) -> None:
+    """Stopped by a signal: send I and D (the device may be moving) and record why."""
+    for cmd in (P.EnterIdle(), P.DisableMotors()):
+        try:
+            data = P.encode_command(cmd)
+            link.write(data)
+            if rec:
+                rec.line(link.now(), "tx", data.rstrip(b"\n"))
+        except (LinkLost, OSError):
+            break
+    if rec:
+        rec.line(link.now(), "note", f"console stopped by {name}: sent I, D")
+        rec.write_meta(outcome="interrupted", message=f"stopped by {name}")

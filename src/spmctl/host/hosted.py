@@ -137,9 +137,10 @@ class HostedDevice:
     # ------------------------------------------------------------------ records
     def _open_records(self, folder: Path) -> None:
         folder.mkdir(parents=True, exist_ok=True)
-        raw = open(folder / "link.bin", "wb")
-        fm = open(folder / "mcu.csv", "w", newline="")
-        fi = open(folder / "imu.csv", "w", newline="")
+        # created exclusively: an earlier recording is never truncated
+        raw = open(folder / "link.bin", "xb")
+        fm = open(folder / "mcu.csv", "x", newline="")
+        fi = open(folder / "imu.csv", "x", newline="")
         self._files = [raw, fm, fi]
         self.mcu.raw_log = raw
         self._mcu_csv = csv.writer(fm)

@@ -3,7 +3,11 @@ goes, in the format of ``spmctl.runfolder`` (its ``FILES``: serial.csv, telemetr
 clock.csv, events.csv; and meta.json).
 
 Every row is flushed to the operating system at once, so a crash or a pulled cable loses nothing
-already received.
+already received. A run folder is never reused: ``Recorder(folder)`` records into ``folder``
+when it does not exist or holds no session recording (``RECORDING_FILES``; e.g. only a hosted
+device's link log), otherwise into the next free ``folder-2``, ``folder-3``, ...
+(``files.fresh_folder``; ``Recorder.folder`` says which), and it creates its files exclusively,
+so an earlier recording is never truncated. ``meta.json`` is replaced whole at every update.
 """
 
 from __future__ import annotations
@@ -12,21 +16,37 @@ import csv
 import json
 from pathlib import Path
 
+from spmctl.files import check_folder, fresh_folder, write_text
 from spmctl.protocol import escape_text
-from spmctl.runfolder import FILES, META
+from spmctl.runfolder import FILES, META, REFERENCE
 
 __all__ = ["Recorder"]
 
 
+RECORDING_FILES = (*FILES, META, REFERENCE[0])
+"""A folder holding any of these holds a session's recording: it is never written into."""
+
+
+def _folder_for(folder: Path) -> Path:
+    """``folder`` when it is a folder without a session's recording (e.g. one reserved with
+    ``fresh_folder`` that a hosted device already writes its link log into), otherwise a
+    fresh one (``fresh_folder``)."""
+    if folder.is_dir() and not any((folder / n).exists() for n in RECORDING_FILES):
+        return fresh_folder(folder) if not any(folder.iterdir()) else check_folder(folder)
+    return fresh_folder(folder)
+
+
 class Recorder:
-    """Writes a run folder; use as a context manager or call ``close``."""
+    """Writes a run folder; use as a context manager or call ``close``.
+
+    ``folder`` is the folder asked for; ``self.folder`` the one recorded into (a new numbered
+    one when ``folder`` already holds files). Raises ``files.OutputError`` when it cannot be
+    created or written.
+    """
 
     def __init__(self, folder: str | Path, meta: dict | None = None):
-        self.folder = Path(folder)
-        try:
-            self.folder.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise OSError(f"cannot create run folder {self.folder}: {exc.strerror}") from None
+        self.requested = Path(folder)
+        self.folder = _folder_for(self.requested)
         self._files = {}
         self._writers = {}
         for name, columns in FILES.items():
@@ -35,7 +55,7 @@ class Recorder:
         self.write_meta()
 
     def _open(self, name: str, header: list[str]) -> None:
-        fh = open(self.folder / f"{name}.csv", "w", newline="", buffering=1)
+        fh = open(self.folder / f"{name}.csv", "x", newline="", buffering=1, encoding="utf-8")
         self._files[name] = fh
         self._writers[name] = csv.writer(fh)
         self._writers[name].writerow(header)
@@ -64,9 +84,9 @@ class Recorder:
 
     def write_meta(self, **updates) -> None:
         self.meta.update(updates)
-        tmp = self.folder / f"{META}.tmp"
-        tmp.write_text(json.dumps(self.meta, indent=2, default=str))
-        tmp.replace(self.folder / META)
+        # no fsync: this runs inside a live session, which must not wait on the disk
+        write_text(self.folder / META, json.dumps(self.meta, indent=2, default=str),
+                   fsync=False)
 
     def close(self) -> None:
         for fh in self._files.values():

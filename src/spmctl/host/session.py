@@ -5,8 +5,10 @@ pseudo-terminal, or the emulated device in-process on a virtual clock: it only s
 
 Sequence (the seed's, FACTS.md): E -> H -> wait ``#F`` -> P + first pose -> wait ``#F`` ->
 settle 1 s -> C or O -> stream ``M`` lines, pausing on XOFF and resuming on XON -> wait for the
-device to use up its FIFO -> I -> D. Whatever happens (end, Ctrl-C, a timeout, a device error
-line that stops motion, a lost link) the host tries I then D and keeps its recording.
+device to use up its FIFO -> I -> D. Whatever happens (end, Ctrl-C, SIGTERM or SIGHUP under
+``stop_on_signals``, a timeout, a device error line that stops motion, a lost link, a bug: an
+exception is recorded as ``failed`` with its message) the host tries I then D and keeps its
+recording.
 
 Clock-rate correction (ours, opt-in): during homing the host asks the device clock (``Q``) a
 few times a second and fits device seconds per host second. When the device clock runs fast by
@@ -17,8 +19,12 @@ time is the reference.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
+import signal
+import threading
+import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,7 +32,7 @@ import numpy as np
 
 from spmctl import protocol as P
 from spmctl.config import check_choice, check_number
-from spmctl.errors import SessionError
+from spmctl.errors import Interrupted, SessionError
 from spmctl.host.link import Link, LinkLost
 from spmctl.host.recorder import Recorder
 from spmctl.runfolder import write_reference
@@ -36,9 +42,46 @@ from spmctl.units import TICK_S
 _log = logging.getLogger("spmctl.host")
 
 __all__ = ["SessionSettings", "SessionResult", "SessionError", "run_session", "Session",
-           "fit_clock_rate"]
+           "fit_clock_rate", "stop_on_signals", "STOP_SIGNALS"]
 
-"""The device's nominal control period (s): one trajectory line is used per tick."""
+
+STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP")
+                     if hasattr(signal, n))
+"""The signals that stop a session the safe way (I, D, outcome recorded)."""
+
+_ARMED = threading.Event()  # a stop signal interrupts the session (cleared while stopping)
+_ACTIVE = []  # one entry per stop_on_signals block in force
+
+
+@contextlib.contextmanager
+def stop_on_signals():
+    """While the block runs, SIGINT, SIGTERM and SIGHUP raise ``Interrupted`` (once) in the
+    main thread: a session inside stops the device (I, D) and records ``interrupted``; a
+    signal while it is stopping is recorded but does not cut the stop short (the next one
+    after the stop interrupts again, e.g. the rest of a suite). The previous handlers come
+    back afterwards. Yields the list of signal names received."""
+    received: list[str] = []
+
+    def _handler(signum, frame):  # noqa: ARG001
+        received.append(signal.Signals(signum).name)
+        if _ARMED.is_set():
+            _ARMED.clear()
+            raise Interrupted(received[-1])
+
+    if threading.current_thread() is not threading.main_thread():
+        yield received
+        return
+    old = {s: signal.signal(s, _handler) for s in STOP_SIGNALS}
+    _ACTIVE.append(received)
+    _ARMED.set()
+    try:
+        yield received
+    finally:
+        _ACTIVE.pop()
+        if not _ACTIVE:
+            _ARMED.clear()
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 @dataclass(frozen=True)
@@ -81,9 +124,10 @@ class SessionSettings:
 
 @dataclass
 class SessionResult:
-    """What happened: ``outcome`` is "completed", "interrupted", "timeout", "device-error" or
-    "link-lost"; counts and flow-control statistics; the fitted clock rate (device s per host
-    s, None when not measured); the run folder."""
+    """What happened: ``outcome`` is "completed", "interrupted" (Ctrl-C or a stop signal),
+    "timeout", "device-error", "link-lost" or "failed" (an exception; ``message`` holds it);
+    counts and flow-control statistics; the fitted clock rate (device s per host s, None when
+    not measured); the run folder (a new numbered one when the folder asked for held files)."""
 
     outcome: str
     run_dir: Path
@@ -149,8 +193,8 @@ class Session:
     def send(self, command: P.Command) -> None:
         data = P.encode_command(command)
         self.link.write(data)
-        self.rec.line(self.link.now(), "tx", data.rstrip(b"\n"))
         self.result.lines_sent += 1
+        self.rec.line(self.link.now(), "tx", data.rstrip(b"\n"))
 
     def pump(self, timeout: float) -> None:
         """Read for up to ``timeout`` s and handle everything that arrived."""
@@ -200,11 +244,12 @@ class Session:
                          reply.t_device_us * 1e-6,
                          "count offset corrected" if reply.repaired else
                          "NOT repaired (not observable); the pose from the counts is off")
-        elif isinstance(reply, P.ErrorReply):
+        elif isinstance(reply, P.ErrorReply) or P.is_out_of_bounds(reply):
             text = P.format_reply(reply)
             self.result.errors.append(text)
-            if reply.code in (P.ErrorCode.OUT_OF_BOUNDS, P.ErrorCode.FIFO_OVERFLOW,
-                              P.ErrorCode.INVALID_STATE, P.ErrorCode.DRIVE_FAULT):
+            if P.is_out_of_bounds(reply) or reply.code in (
+                    P.ErrorCode.FIFO_OVERFLOW, P.ErrorCode.INVALID_STATE,
+                    P.ErrorCode.DRIVE_FAULT):
                 self.stop_error = text
 
     def query_clock(self) -> None:
@@ -309,6 +354,8 @@ class Session:
             # the device uses one line per tick: wait for what is still queued (until the
             # telemetry shows an empty FIFO, when there is telemetry)
             self._drain(TICK_S * 60 + s.drain_margin_s)
+        except Interrupted as exc:
+            res.outcome, res.message = "interrupted", f"stopped by {exc.signal_name}"
         except KeyboardInterrupt:
             res.outcome, res.message = "interrupted", "stopped by Ctrl-C"
         except TimeoutError as exc:
@@ -317,26 +364,40 @@ class Session:
             res.outcome, res.message = "device-error", str(exc)
         except LinkLost as exc:
             res.outcome, res.message = "link-lost", str(exc)
+        except Exception as exc:  # noqa: BLE001 - recorded as failed, the device still stopped
+            res.outcome, res.message = "failed", f"{type(exc).__name__}: {exc}"
+            self._note("traceback: " + " | ".join(
+                traceback.format_exception(exc)[-3:]).replace("\n", " "))
         finally:
-            self._stop()
+            _ARMED.clear()  # a stop signal from now on must not cut the stop short
+            try:
+                self._stop()
+            finally:
+                if _ACTIVE:
+                    _ARMED.set()
         return res
+
+    def _note(self, text: str) -> None:
+        with contextlib.suppress(Exception):  # the recording must survive anything
+            self.rec.line(self.link.now(), "note", text)
 
     def _stop(self) -> None:
         res = self.result
         if res.outcome != "completed":
+            self._note(f"{res.outcome}: {res.message}")
+        for command in (P.EnterIdle(), P.DisableMotors()):
             try:
-                self.rec.line(self.link.now(), "note", f"{res.outcome}: {res.message}")
-            except Exception:  # noqa: BLE001 - the recording must survive anything
-                pass
-        try:
-            self.send(P.EnterIdle())
-            self.send(P.DisableMotors())
+                self.send(command)
+            except LinkLost as exc:
+                if res.outcome == "completed":
+                    res.outcome, res.message = "link-lost", str(exc)
+                else:
+                    res.message += f"; could not stop the device: {exc}"
+                break
+            except Exception as exc:  # noqa: BLE001 - sent, but not recorded: go on to D
+                self._note(f"recording the stop failed: {exc}")
+        with contextlib.suppress(Exception):
             self.pump(0.05)
-        except LinkLost as exc:
-            if res.outcome == "completed":
-                res.outcome, res.message = "link-lost", str(exc)
-            else:
-                res.message += f"; could not stop the device: {exc}"
         self.rec.write_meta(outcome=res.outcome, message=res.message,
                             result=res.to_dict())
 
@@ -348,5 +409,5 @@ def run_session(link: Link, traj: Trajectory, run_dir: str | Path,
     settings = settings or SessionSettings()
     with Recorder(run_dir, meta={**(meta or {}), "trial": traj.name, "mode": settings.mode,
                                  "settings": settings.__dict__}) as rec:
-        write_reference(run_dir, traj)
+        write_reference(rec.folder, traj)  # the folder recorded into (a fresh one if needed)
         return Session(link, rec, settings, progress).run(traj)

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from spmctl.files import save_figure
 from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.rotations import rotation_from_yaw_tilt
 
@@ -115,7 +116,7 @@ class WorkspaceResult:
         ax.legend(loc="lower left", bbox_to_anchor=(-0.1, -0.15), fontsize=8)
         fig.tight_layout()
         if path is not None:
-            fig.savefig(path, dpi=120)
+            save_figure(fig, path, dpi=120)
         return fig
 
 

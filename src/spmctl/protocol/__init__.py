@@ -28,6 +28,7 @@ from spmctl.protocol.constants import (
     MRAD_PER_RAD,
     OUT_OF_BOUNDS_MESSAGE,
     QUAT_SCALE,
+    SEED_OUT_OF_BOUNDS_TEXT,
     WIRE_INT_MAX,
     WIRE_INT_MIN,
     XOFF,
@@ -92,6 +93,7 @@ from spmctl.protocol.text import (
     is_immediate,
     is_motion,
     is_valid_in,
+    is_out_of_bounds,
     out_of_bounds_error,
     parse_command,
     parse_reply,
@@ -102,7 +104,7 @@ __all__ = [
     "XON", "XOFF", "BAUD", "MAX_COMMAND_BYTES", "MAX_LINE_BYTES", "MAX_REPLY_BYTES",
     "FIFO_HIGH_WATER_BYTES", "FIFO_LOW_WATER_BYTES", "FIFO_CAPACITY_BYTES",
     "WIRE_INT_MIN", "WIRE_INT_MAX", "MRAD_PER_RAD", "QUAT_SCALE", "ACCEL_SCALE", "GYRO_SCALE",
-    "MAX_TELEMETRY_PERIOD_TICKS", "OUT_OF_BOUNDS_MESSAGE",
+    "MAX_TELEMETRY_PERIOD_TICKS", "OUT_OF_BOUNDS_MESSAGE", "SEED_OUT_OF_BOUNDS_TEXT",
     # enums
     "DeviceState", "ErrorCode", "ERROR_DESCRIPTIONS",
     # declarations
@@ -118,7 +120,7 @@ __all__ = [
     # functions
     "parse_command", "format_command", "encode_command", "parse_reply", "format_reply",
     "encode_reply", "is_valid_in", "check_state", "is_motion", "is_immediate",
-    "out_of_bounds_error", "fifo_overflow_error", "command_from_event",
+    "out_of_bounds_error", "is_out_of_bounds", "fifo_overflow_error", "command_from_event",
     # line splitting
     "LineSplitter", "RawLine", "OverlongLine", "FlowByte", "SplitEvent", "split_lines",
     "escape_text",

@@ -10,7 +10,8 @@ __all__ = [
     "XON", "XOFF", "BAUD", "MAX_COMMAND_BYTES", "MAX_LINE_BYTES", "MAX_REPLY_BYTES",
     "FIFO_HIGH_WATER_BYTES", "FIFO_LOW_WATER_BYTES", "FIFO_CAPACITY_BYTES",
     "WIRE_INT_MIN", "WIRE_INT_MAX", "MRAD_PER_RAD", "QUAT_SCALE", "ACCEL_SCALE", "GYRO_SCALE",
-    "MAX_TELEMETRY_PERIOD_TICKS", "OUT_OF_BOUNDS_MESSAGE", "DeviceState", "ErrorCode",
+    "MAX_TELEMETRY_PERIOD_TICKS", "OUT_OF_BOUNDS_MESSAGE", "SEED_OUT_OF_BOUNDS_TEXT",
+    "DeviceState", "ErrorCode",
     "ERROR_DESCRIPTIONS",
 ]
 
@@ -48,7 +49,11 @@ MAX_TELEMETRY_PERIOD_TICKS = 65535
 """Largest telemetry period ``S<n>`` (control ticks)."""
 
 OUT_OF_BOUNDS_MESSAGE = "position commands must have less than a 40 degree slope"
-"""The seed's message when a pose is outside the workspace (sent as an ``#E8`` line)."""
+"""Our firmware's message when a pose is outside the workspace (sent as an ``#E8`` line)."""
+SEED_OUT_OF_BOUNDS_TEXT = ("Platform Out of Bounds! Ensure that position commands have less "
+                           "than a 40 degree slope.")
+"""The seed firmware's line, exactly, when a pose is outside the workspace (plain text, no
+error code); a host reads it as the out-of-bounds stop (``is_out_of_bounds``)."""
 
 
 class DeviceState(IntEnum):

@@ -15,6 +15,7 @@ import re
 from spmctl.protocol.constants import (
     MAX_LINE_BYTES,
     OUT_OF_BOUNDS_MESSAGE,
+    SEED_OUT_OF_BOUNDS_TEXT,
     DeviceState,
     ErrorCode,
 )
@@ -81,6 +82,14 @@ def is_immediate(command: Command) -> bool:
 def out_of_bounds_error() -> ErrorReply:
     """The ``#E8`` line the device prints when it stops at the workspace boundary."""
     return ErrorReply(ErrorCode.OUT_OF_BOUNDS, OUT_OF_BOUNDS_MESSAGE)
+
+
+def is_out_of_bounds(reply) -> bool:
+    """True for the out-of-bounds stop in either firmware's words: our ``#E8`` line or the
+    seed's plain text."""
+    if isinstance(reply, ErrorReply):
+        return reply.code == ErrorCode.OUT_OF_BOUNDS
+    return isinstance(reply, TextLine) and reply.text == SEED_OUT_OF_BOUNDS_TEXT
 
 
 def fifo_overflow_error(line: bytes, held: int, capacity: int) -> ErrorReply:

@@ -44,6 +44,7 @@ __all__ = [
     "MocapSettings",
     "TwinSettings",
     "PRESETS",
+    "hardware",
     "preset",
     "load_settings",
     "settings_from_dict",
@@ -258,8 +259,15 @@ def _nonneg(path: str, value: float):
     check_number("TwinSettings" + ("." + owner if owner else ""), name, value, minval=0)
 
 
+def _at_most(path: str, value: float, limit: float, why: str):
+    if value > limit:
+        raise ConfigError(f"{path} must be at most {limit:g} ({why}), got {value!r}")
+
+
 def _validate(s: TwinSettings) -> None:
     _positive("physics_rate_hz", s.physics_rate_hz)
+    # upper bounds: a rate or a count far past any real device would fill the memory
+    _at_most("physics_rate_hz", s.physics_rate_hz, 100_000.0, "Hz")
     _positive("gravity", s.gravity)
     st = s.stepper
     for k in ("steps_per_rev", "microsteps", "pulley_ratio", "max_speed_steps_s",
@@ -283,6 +291,7 @@ def _validate(s: TwinSettings) -> None:
         _nonneg(f"mechanism.{k}", getattr(m, k))
     i = s.imu
     _positive("imu.odr_hz", i.odr_hz)
+    _at_most("imu.odr_hz", i.odr_hz, 10_000.0, "Hz; the LSM6DSO's top rate is 6.66 kHz")
     if not -0.5 < i.odr_error < 0.5:
         raise ConfigError(f"imu.odr_error must lie in (-0.5, 0.5), got {i.odr_error!r}")
     for k in ("gyro_noise_density", "gyro_bias_sigma", "gyro_bias_walk", "gyro_scale_sigma",
@@ -302,6 +311,8 @@ def _validate(s: TwinSettings) -> None:
     _positive("clock.warmup_tau_s", c.warmup_tau_s)
     mo = s.mocap
     _positive("mocap.rate_hz", mo.rate_hz)
+    _at_most("mocap.rate_hz", mo.rate_hz, 10_000.0, "Hz")
+    _at_most("mocap.markers (count)", len(mo.markers), 64, "markers on one platform")
     _nonneg("mocap.marker_noise_m", mo.marker_noise_m)
     if not 0.0 <= mo.dropout_prob < 1.0:
         raise ConfigError(f"mocap.dropout_prob must lie in [0, 1), got {mo.dropout_prob!r}")
@@ -462,20 +473,42 @@ def settings_from_dict(data: dict, base: TwinSettings | None = None) -> TwinSett
     return replace(base, **top)
 
 
-def load_settings(path: str | Path, base: TwinSettings | None = None) -> TwinSettings:
-    """Settings from a TOML file (see ``settings_from_dict``)."""
-    path = Path(path)
+def _read_toml(path: Path, what: str = "settings") -> dict:
     try:
         with path.open("rb") as fh:
-            data = tomllib.load(fh)
+            return tomllib.load(fh)
     except OSError as exc:
-        raise ConfigError(f"cannot read settings file {path}: {exc.strerror}") from exc
+        raise ConfigError(f"cannot read {what} file {path}: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not UTF-8 text: not a TOML file") from None
+
+
+def load_settings(path: str | Path, base: TwinSettings | None = None,
+                  what: str = "settings") -> TwinSettings:
+    """Settings from a TOML file (see ``settings_from_dict``). ``what="hardware"`` reads a
+    device description (``hardware``): named by its ``name`` key, else by the file's stem."""
+    path = Path(path)
+    data = _read_toml(path, what)
     try:
-        return settings_from_dict(data, base)
+        settings = settings_from_dict(data, base)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
+    return settings if what == "settings" or "name" in data else replace(settings,
+                                                                             name=path.stem)
+
+
+def hardware(spec: str | Path) -> TwinSettings:
+    """A hardware description: a preset name (``ideal``, ``realistic``, ``thesis``) or the path
+    of a TOML file (``*.toml``, see ``settings_from_dict``: an optional ``preset`` key to start
+    from, default ``realistic``, then any sections). The file's ``name`` key names the device;
+    without it the file's stem does. Raises ``ConfigError`` naming the file or the preset."""
+    text = str(spec)
+    path = Path(text)
+    if path.suffix.lower() != ".toml" and not path.is_file():
+        return preset(text)
+    return load_settings(path, what="hardware")
 
 
 def settings_to_dict(s: TwinSettings) -> dict:

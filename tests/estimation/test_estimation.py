@@ -382,3 +382,21 @@ def test_instant_samples_use_the_trapezoid_rate():
     assert abs(geodesic_error(rot, intv)[-1] - 0.5 * c * t[-1] * 0.01) < 1e-6
     with pytest.raises(ConfigError, match="imu_samples"):
         make_estimator("mekf", imu_samples="midpoint")
+
+
+@pytest.mark.parametrize("method", ["mekf", "seed-ekf"])
+def test_advance_then_rotation_of_is_update_bit_for_bit(method):
+    # the firmware feeds a tick's samples with advance() and builds one Rotation at the end
+    t = np.cumsum(np.full(120, 0.0048))
+    rot = constant_rate([0.4, -0.3, 0.2], Rotation.from_euler("ZYX", [0.3, 0.1, -0.2]), t)
+    gyro, accel = imu_from_rotations(t, rot)
+    yaw = rot.as_euler("ZYX")[:, 0]
+    a, b = make_estimator(method), make_estimator(method)
+    for k in range(len(t)):
+        y = yaw[k] if k % 5 == 4 else None
+        want = a.update(t[k], gyro[k], accel[k], y).as_quat()
+        m = b.advance(t[k], gyro[k], accel[k], y)
+        assert m.shape == (3, 3)
+        assert np.array_equal(b.rotation_of(m).as_quat(), want)
+    with pytest.raises(ValueError, match="gyro"):
+        b.advance(t[-1] + 1.0, [0.0, np.nan, 0.0], accel[0])

@@ -534,7 +534,7 @@ class Firmware:
             t = float(imu.t_device[k])
             if self._last_t is not None and t <= self._last_t:
                 continue
-            est.update(t, imu.gyro[k], imu.accel[k])
+            est.advance(t, imu.gyro[k], imu.accel[k])
             self._last_t = t
             if k == n - 1:
                 est.fuse_pose(pose if pose is not None else

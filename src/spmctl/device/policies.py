@@ -105,16 +105,21 @@ class EverySampleFeed:
         if not len(t):
             return fw._yaw_from_actuators(theta) is not None
         counts_at = getattr(fw.hw, "step_counts_at", None)
+        est, m = fw.estimator, None
         for k in range(len(t)):
             yaw = None
             if k == len(t) - 1:
                 yaw = fw._yaw_from_actuators(fw._angles_at(float(t[k]), t_now))
                 if yaw is None:
-                    return False
+                    break
             if fw._last_t is not None and t[k] <= fw._last_t:
                 continue
-            fw.estimate = fw.estimator.update(float(t[k]), gyro[k], accel[k], yaw)
+            m = est.advance(float(t[k]), gyro[k], accel[k], yaw)
             fw._last_t = float(t[k])
+        if m is not None:  # the estimate of the last sample taken (a Rotation built once)
+            fw.estimate = est.rotation_of(m)
+        if yaw is None and len(t):
+            return False
         fw._last_imu = (gyro[-1], accel[-1])
         # the filter's estimate is at the last sample: carry it to the tick
         bias = getattr(fw.estimator, "bias", fw.gyro_bias)

@@ -109,6 +109,17 @@ class Estimator(ABC):
 
     def update(self, t: float, gyro, accel, yaw: float | None = None) -> Rotation:
         """Process one sample and return the attitude estimate (body -> base)."""
+        return self.rotation_of(self.advance(t, gyro, accel, yaw))
+
+    @staticmethod
+    def rotation_of(matrix: np.ndarray) -> Rotation:
+        """The ``Rotation`` that ``update`` returns for an estimate's matrix (3, 3)."""
+        return Rotation.from_quat(quat_xyzw_from_matrix_scalar(matrix.ravel().tolist()))
+
+    def advance(self, t: float, gyro, accel, yaw: float | None = None) -> np.ndarray:
+        """``update`` without building a ``Rotation`` (a caller feeding several samples per
+        control tick wants only the last): returns the estimate's matrix (3, 3), body ->
+        base, which ``rotation_of`` turns into what ``update`` returns."""
         t = float(t)
         if not math.isfinite(t):
             raise ValueError(f"t must be finite, got {t!r}")
@@ -119,8 +130,7 @@ class Estimator(ABC):
         yaw = float(yaw)
         if math.isinf(yaw):
             raise ValueError("yaw is infinite (use None or NaN for 'no measurement')")
-        m = self._update_checked(t, gyro, accel, yaw)
-        return Rotation.from_quat(quat_xyzw_from_matrix_scalar(m.ravel().tolist()))
+        return self._update_checked(t, gyro, accel, yaw).copy()
 
     def run(self, t, gyro, accel, yaw=None, initial: Rotation | None = None) -> Rotation:
         """Reset (to ``initial`` if given), then update with every sample of a recording.

@@ -380,6 +380,21 @@ def run_calibration(settings: SuiteSettings) -> Path:
     return cal.save(calibration_path(settings))
 
 
+_RELATIVE_COST = {True: 1.0, False: 0.65}
+"""CPU time of a session per second of trajectory, hosted firmware (estimation and control on
+the host, the board's firmware under emulation) against the seed's firmware inside the device
+model: measured on YPRS (``thesis``), ~6 CPU s against ~4 (the seed's yaw table aside). Only the
+order of the jobs depends on it."""
+
+
+def _expected_cost(job: SessionJob) -> float:
+    traj = trial(job.trial) if job.trial != CALIBRATION_TRIAL else None
+    duration = traj.duration if traj is not None else 30.0
+    if job.duration_s is not None:
+        duration = min(duration, job.duration_s)
+    return duration * _RELATIVE_COST[FIRMWARES[job.firmware].hosted]
+
+
 def run_suite(settings: SuiteSettings, progress=None) -> list[SessionOutcome]:
     """Run every session of the suite (in parallel processes) and return their outcomes.
 
@@ -411,17 +426,22 @@ def run_suite(settings: SuiteSettings, progress=None) -> list[SessionOutcome]:
         from concurrent.futures import FIRST_COMPLETED, wait
 
         ctx = mp.get_context("fork") if hasattr(os, "fork") else mp.get_context()
+        # longest first (the calibration session heads the critical path), and never more
+        # jobs handed out than there are workers, so that the calibrated sessions, ready once
+        # the calibration is, go before the cheaper ones still waiting and no worker is left
+        # with a long job at the end while the other idles
+        ready = sorted(now, key=_expected_cost, reverse=True)
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
             cal_future = pool.submit(run_calibration, settings) if later else None
-            pending = {pool.submit(_run_job, job) for job in now}
-            if cal_future is not None:
-                pending.add(cal_future)
-            while pending:
+            pending = {cal_future} if cal_future is not None else set()
+            while pending or ready:
+                while ready and len(pending) < workers:
+                    pending.add(pool.submit(_run_job, ready.pop(0)))
                 finished, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in finished:
                     if fut is cal_future:
                         fut.result()  # raises if the calibration failed
-                        pending |= {pool.submit(_run_job, job) for job in later}
+                        ready = sorted(ready + later, key=_expected_cost, reverse=True)
                     else:
                         _done(fut.result())
     order = {j.key: i for i, j in enumerate(jobs)}

@@ -394,3 +394,20 @@ def test_cli_calibrate(twin_sessions, tmp_path):
     res = runner.invoke(app, ["calibrate", "--run", str(run), "--mocap",
                               str(run / "twin" / "mocap.csv"), "--time-degree", "7"])
     assert res.exit_code == 2
+
+
+def test_single_pose_paths_agree_with_the_stacked_rotation_path():
+    # model/jacobian of one pose compose F, G on plain floats; the stacked path uses Rotation
+    cal = _truth_cal(_built())
+    rng = np.random.default_rng(7)
+    rot = Rotation.from_euler("ZYX", np.column_stack([rng.uniform(-3, 3, 40),
+                                                      rng.uniform(-0.4, 0.4, 40),
+                                                      rng.uniform(-0.4, 0.4, 40)]))
+    th = cal.ipk(rot)
+    jac = cal.jacobian(rot)
+    for k in range(len(rot)):
+        assert np.allclose(cal.jacobian(rot[k]), jac[k], rtol=0, atol=1e-12)
+        near = rot[k] * Rotation.from_rotvec(rng.standard_normal(3) * 0.01)
+        one = cal.model(th[k], guess=near)
+        assert one.single and (one.inv() * rot[k]).magnitude() < 1e-10
+        assert np.allclose(cal.ipk(one), th[k], atol=1e-10)

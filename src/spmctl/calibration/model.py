@@ -36,7 +36,15 @@ from spmctl.errors import CalibrationError
 from spmctl.files import OutputError, write_text
 from spmctl.kinematics.general import GeneralSPM
 from spmctl.kinematics.spm import CoaxialSPM
-from spmctl.rotations import newton_update_scalar, quat_xyzw_from_matrix, wrap_angle
+from spmctl.rotations import (
+    compose_quat_scalar,
+    matrix_from_quat_scalar,
+    newton_update_scalar,
+    normalize_quat_scalar,
+    quat_of,
+    quat_xyzw_from_matrix,
+    wrap_angle,
+)
 from spmctl.units import STEP_RAD
 
 __all__ = ["STEP_RAD", "FORMAT", "VERSION", "Calibration", "theta_from_counts"]
@@ -156,6 +164,37 @@ class Calibration:
     def _inverse_frames(self) -> tuple[Rotation, Rotation]:
         return self.mocap_from_base.inv(), self.platform_from_markers.inv()
 
+    @cached_property
+    def _frame_quats(self) -> tuple[list, list, list, list]:
+        """F, G, F^-1, G^-1 as the quaternions their ``Rotation`` objects hold."""
+        f_inv, g_inv = self._inverse_frames
+        return (quat_of(self.mocap_from_base), quat_of(self.platform_from_markers),
+                quat_of(f_inv), quat_of(g_inv))
+
+    def _base_quat(self, rot: Rotation) -> tuple:
+        """``_base_of(rot)``'s quaternion for a single rotation, on plain floats (the same
+        bits as the two ``Rotation`` compositions)."""
+        _, _, f_inv, g_inv = self._frame_quats
+        return compose_quat_scalar(compose_quat_scalar(f_inv, quat_of(rot)), g_inv)
+
+    def _model_single(self, theta_fw, guess: Rotation) -> Rotation | None:
+        """``model`` for one set of angles warm-started from a single ``guess``, composed on
+        plain floats with one ``Rotation`` built at the end: the same bits as the general
+        path (tests/calibration), a fraction of its cost. None where the warm start fails
+        (the general path then solves it)."""
+        t = np.asarray(theta_fw, dtype=float)
+        if t.shape != (3,):
+            return None
+        phys = t + self.zero_offset
+        m = _newton_scalar(self._scalar, phys.tolist(),
+                           matrix_from_quat_scalar(self._base_quat(guess)))
+        if m is None:
+            return None
+        qb = normalize_quat_scalar(quat_xyzw_from_matrix(np.reshape(m, (3, 3))).tolist())
+        f, g, _, _ = self._frame_quats
+        return Rotation.from_quat(compose_quat_scalar(compose_quat_scalar(f, qb), g,
+                                                      normalize=False))
+
     def _base_of(self, rot: Rotation) -> Rotation:
         """``F^-1 . rot . G^-1``: a motion-capture pose as the mechanism's own."""
         f_inv, g_inv = self._inverse_frames
@@ -198,7 +237,11 @@ class Calibration:
         """
         g = None
         if guess is not None:
-            g = self._base_of(_check_rotation(guess, "guess"))
+            if _check_rotation(guess, "guess").single:
+                out = self._model_single(theta_fw, guess)
+                if out is not None:
+                    return out
+            g = self._base_of(guess)
         base = self.base_pose(theta_fw, g)
         return self.mocap_from_base * base * self.platform_from_markers
 
@@ -213,7 +256,10 @@ class Calibration:
         return self._ipk_base(self._base_of(_check_rotation(rot, "rot")), reference)
 
     def _ipk_base(self, base: Rotation, reference=None) -> np.ndarray:
-        theta = self.mechanism.ipk(base) - self.zero_offset
+        return self._fw_angles(self.mechanism.ipk(base), reference)
+
+    def _fw_angles(self, theta_mech: np.ndarray, reference=None) -> np.ndarray:
+        theta = theta_mech - self.zero_offset
         ref = np.broadcast_to(np.full(3, self.actuator_origin) if reference is None
                               else np.asarray(reference, dtype=float), theta.shape)
         return ref + wrap_angle(theta - ref)
@@ -223,10 +269,14 @@ class Calibration:
         velocity in the motion-capture frame; (3, 3) or (N, 3, 3). Per limb the closure
         gives ``((u x w_i) . v_i) theta_i_dot = (w_i x v_i) . omega_base``, and
         ``omega_base = F^T omega``. Raises ``UnreachableError`` outside the workspace."""
-        base = self._base_of(_check_rotation(rot, "rot"))
-        theta = np.asarray(self._ipk_base(base), dtype=float).reshape(-1, 3)
-        m = base.as_matrix().reshape(-1, 3, 3)
         mech = self.mechanism
+        if _check_rotation(rot, "rot").single:  # the frames composed on plain floats
+            m = np.reshape(matrix_from_quat_scalar(self._base_quat(rot)), (1, 3, 3))
+            theta = np.reshape(self._fw_angles(mech.ipk_matrix(m[0])), (-1, 3))
+        else:
+            base = self._base_of(rot)
+            theta = np.asarray(self._ipk_base(base), dtype=float).reshape(-1, 3)
+            m = base.as_matrix().reshape(-1, 3, 3)
         v = np.einsum("nij,kj->nki", m, mech.v_home)
         w = mech.intermediate_axes(theta + self.zero_offset)
         a = np.cross(w, v)

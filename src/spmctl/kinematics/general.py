@@ -91,7 +91,10 @@ class GeneralSPM:
     def ipk(self, rot: Rotation, reference=None) -> np.ndarray:
         """Actuator angles (rad) of the working mode (the root ``CoaxialSPM.ipk`` uses) for one
         or several orientations; with ``reference`` the representative nearest to it."""
-        m = rot.as_matrix()
+        return self.ipk_matrix(rot.as_matrix(), reference)
+
+    def ipk_matrix(self, m: np.ndarray, reference=None) -> np.ndarray:
+        """``ipk`` of rotation matrices (3, 3) or (N, 3, 3) (platform -> base)."""
         single = m.ndim == 2
         m = m[None] if single else m
         v = np.einsum("nij,kj->nki", m, self.v_home)

@@ -2,7 +2,8 @@
 
 * ``matrix``: rotation matrices (``check_matrix``, ``matrix_from_quat_xyzw``, ``matrix_nearest``);
 * ``quaternion``: unit quaternions in scipy's (x, y, z, w) order (``quat_xyzw_from_matrix`` and
-  its scalar fast path, ``rotation_from_matrix``);
+  its scalar fast path, ``rotation_from_matrix``; scipy's composition and ``as_matrix`` on
+  plain floats, bit for bit: ``compose_quat_scalar``, ``matrix_from_quat_scalar``);
 * ``so3``: rotation vectors, exp/log and the left Jacobian (``hat``, ``matrix_from_rotvec`` and
   its scalar fast path, ``rotvec_from_matrix``, ``left_jacobian``, ``left_jacobian_inv``), one
   Newton step on SO(3) in plain floats (``newton_update_scalar``);
@@ -23,6 +24,10 @@ from spmctl.rotations.matrix import (
 )
 from spmctl.rotations.quaternion import (
     check_quat_xyzw,
+    compose_quat_scalar,
+    matrix_from_quat_scalar,
+    normalize_quat_scalar,
+    quat_of,
     quat_xyzw_from_matrix,
     quat_xyzw_from_matrix_scalar,
     rotation_from_matrix,
@@ -51,7 +56,8 @@ from spmctl.rotations.ypr import (
 )
 
 __all__ = [
-    "check_matrix", "check_quat_xyzw", "check_rotvec", "check_ypr",
+    "check_matrix", "check_quat_xyzw", "check_rotvec", "check_ypr", "compose_quat_scalar",
+    "matrix_from_quat_scalar", "normalize_quat_scalar", "quat_of",
     "geodesic_error", "hat", "left_jacobian", "left_jacobian_inv", "matrix_from_accel_yaw",
     "matrix_from_quat_wxyz_scalar", "matrix_from_quat_xyzw", "matrix_from_rotvec", "matrix_from_rotvec_scalar",
     "matrix_nearest", "newton_update_scalar", "omega_from_ypr_rate", "quat_xyzw_from_matrix",

@@ -3,6 +3,12 @@
 scipy's ``Rotation.from_matrix`` re-orthonormalises and costs ~50 µs for one matrix; the
 matrices of the kinematic solvers and filters are orthonormal to rounding already, so
 Shepperd's method is the cheap, exact path. Which of q, -q comes out does not matter anywhere.
+
+The ``*_scalar`` composition and matrix helpers repeat, on plain floats, the arithmetic of
+scipy's own ``Rotation.__mul__`` and ``as_matrix`` operation for operation (each ``Rotation``
+object costs 10-30 µs): a per-tick chain of compositions gives the same bits as the
+``Rotation`` chain it replaces, with one ``Rotation`` built at its end
+(tests/rotations check the equality bit for bit).
 """
 
 from __future__ import annotations
@@ -13,7 +19,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 __all__ = ["check_quat_xyzw", "quat_xyzw_from_matrix", "quat_xyzw_from_matrix_scalar",
-           "rotation_from_matrix"]
+           "rotation_from_matrix", "compose_quat_scalar", "normalize_quat_scalar",
+           "matrix_from_quat_scalar", "quat_of"]
 
 
 def check_quat_xyzw(q, tol: float = 1e-6) -> np.ndarray:
@@ -74,3 +81,44 @@ def quat_xyzw_from_matrix_scalar(m) -> list[float]:
 def rotation_from_matrix(m) -> Rotation:
     """A scipy ``Rotation`` of orthonormal matrices (..., 3, 3), without re-orthonormalising."""
     return Rotation.from_quat(quat_xyzw_from_matrix(m))
+
+
+def quat_of(rot: Rotation) -> list[float]:
+    """The quaternion (x, y, z, w) a single ``Rotation`` holds, as it holds it (no sign
+    convention applied)."""
+    return rot.as_quat(canonical=False).tolist()
+
+
+def normalize_quat_scalar(q) -> tuple[float, float, float, float]:
+    """``q / |q|`` as ``Rotation.from_quat`` normalises a quaternion (4 floats)."""
+    x, y, z, w = q
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    return (x / n, y / n, z / n, w / n)
+
+
+def compose_quat_scalar(p, q, normalize: bool = True) -> tuple[float, float, float, float]:
+    """The quaternion of ``Rotation.from_quat(p) * Rotation.from_quat(q)`` for two unit
+    quaternions (x, y, z, w) as a ``Rotation`` holds them, bit for bit; ``normalize=False``
+    gives the product before scipy's normalisation (hand that to ``Rotation.from_quat`` to
+    get the composition itself)."""
+    p0, p1, p2, p3 = p
+    q0, q1, q2, q3 = q
+    x = p3 * q0 + q3 * p0 + (p1 * q2 - p2 * q1)
+    y = p3 * q1 + q3 * p1 + (p2 * q0 - p0 * q2)
+    z = p3 * q2 + q3 * p2 + (p0 * q1 - p1 * q0)
+    w = p3 * q3 - p0 * q0 - p1 * q1 - p2 * q2
+    if not normalize:
+        return (x, y, z, w)
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    return (x / n, y / n, z / n, w / n)
+
+
+def matrix_from_quat_scalar(q) -> list[float]:
+    """``Rotation.as_matrix`` of a unit quaternion (x, y, z, w), 9 floats row-major, bit for
+    bit."""
+    x, y, z, w = q
+    x2, y2, z2, w2 = x * x, y * y, z * z, w * w
+    xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
+    return [x2 - y2 - z2 + w2, 2 * (xy - zw), 2 * (xz + yw),
+            2 * (xy + zw), -x2 + y2 - z2 + w2, 2 * (yz - xw),
+            2 * (xz - yw), 2 * (yz + xw), -x2 - y2 + z2 + w2]

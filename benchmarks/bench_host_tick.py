@@ -1,19 +1,31 @@
 """Host work per 20 ms tick for our firmware: estimation, kinematics, control and framing.
 
-With our firmware the PC does, for every slot, what the seed's firmware did on the MCU:
-``HostedDevice._on_report`` (decode the slot report and its FIFO words, time the samples) and
-``HostedDevice._plan`` for one slot (the firmware logic's tick: one command from the FIFO, the
-estimator over that tick's samples, forward kinematics or the calibrated model, the controller,
-then the step slot framed and written). Both are timed with ``time.perf_counter`` in a YPRT
-closed-loop session on the ``thesis`` twin (the emulated board behind a loopback link; the
-twin's own physics is not counted), without and with a calibration (the nominal model standing
-in: the same code path). Target: p99 <= 2 ms, so the loop keeps its slots ahead. Baseline in
-the same run: the same logic ticked inside the emulated device (the retired CPython model of
-our firmware, ``make_emulator(..., board=False)``), per tick.
+With our firmware the PC does, for every slot, what the seed's firmware did on the MCU. This
+benchmark times *everything the hosted driver does* (``HostedDevice.service``: decoding the
+board's frames and their FIFO words, timing the samples, recording ``mcu.csv``/``imu.csv``/
+``link.bin``, the firmware logic's tick (one command from the FIFO, the estimator over that
+tick's samples, forward kinematics or the calibrated model, the lost-step watch, the
+controller), the step slot framed and written, clock queries) and takes out only what the
+board does: the time inside the link's ``read`` and ``write`` (on the loopback link those run
+the emulated board and the twin's physics). The host work between two planned slots, divided
+by the slots planned, is one tick's figure; the ticks counted are those of the closed loop
+(state 4). Session: YPRT closed loop on the ``thesis`` twin with a run folder recorded,
+without and with a calibration (the nominal model standing in: the same code path).
+
+Each tick is timed twice: by the wall clock (``time.perf_counter``, the real-time figure the
+target is about) and by the thread's CPU clock (``time.thread_time``: what the code costs,
+without the time the thread waited for a core; on a shared machine the two differ). Target:
+wall p99 <= 2 ms, so the loop keeps its slots ahead. Baseline in the same run: the same logic
+ticked inside the emulated device (the retired CPython model of our firmware,
+``make_emulator(..., board=False)``), per tick (its ``Firmware.tick`` only).
+
+Run alone: ``.venv/bin/python benchmarks/bench_host_tick.py [--quick]``.
 """
 
 from __future__ import annotations
 
+import os
+import sys
 import time
 
 import numpy as np
@@ -21,37 +33,77 @@ import numpy as np
 TITLE = "Host: work per 20 ms tick for our firmware (estimation, control, framing)"
 
 
-def _hosted(calibrated: bool, duration: float) -> np.ndarray:
+class _Clocks:
+    def __init__(self):
+        self.wall = 0.0
+        self.cpu = 0.0
+
+    def add(self, w0: float, c0: float) -> None:
+        self.wall += time.perf_counter() - w0
+        self.cpu += time.thread_time() - c0
+
+
+def _hosted(calibrated: bool, duration: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per closed-loop tick: (wall s, CPU s) of the hosted driver's own work."""
+    from spmctl.calibration import Calibration
     from spmctl.device.emulator import LoopbackLink, make_emulator
     from spmctl.host.hosted import HostedDevice
     from spmctl.host.session import SessionSettings, run_session
-    from spmctl.calibration import Calibration
     from spmctl.trajectory import trial
 
     emu = make_emulator("thesis", "spmctl", seed=0)
-    times: list[float] = []
+    device = _Clocks()  # time inside the link: the emulated board and the twin
+    inside = _Clocks()  # time inside HostedDevice.service
+    mark = [0.0, 0.0]   # host time (wall, CPU) at the last tick recorded
+    wall: list[float] = []
+    cpu: list[float] = []
+
+    class TimedLink(LoopbackLink):
+        def read(self, timeout):
+            w0, c0 = time.perf_counter(), time.thread_time()
+            try:
+                return super().read(timeout)
+            finally:
+                device.add(w0, c0)
+
+        def write(self, data):
+            w0, c0 = time.perf_counter(), time.thread_time()
+            try:
+                return super().write(data)
+            finally:
+                device.add(w0, c0)
+
+    entry = [0.0, 0.0]  # clocks when the running service call began
 
     class Timed(HostedDevice):
-        def _on_report(self, r):
-            t0 = time.perf_counter()
-            super()._on_report(r)
-            self._pending_t = time.perf_counter() - t0
+        def service(self, timeout):
+            entry[:] = [time.perf_counter(), time.thread_time()]
+            try:
+                return super().service(timeout)
+            finally:
+                inside.add(*entry)
 
         def _plan(self):
             before = self.planned_slot
-            t0 = time.perf_counter()
             super()._plan()
-            dt = time.perf_counter() - t0 + getattr(self, "_pending_t", 0.0)
-            self._pending_t = 0.0
             n = (self.planned_slot or 0) - (before or 0)
-            if n >= 1 and self.fw.state == 4:
-                times.append(dt / n)
+            if n < 1:
+                return
+            # host work so far: every service call, this one up to now, less the device's
+            host_w = inside.wall + time.perf_counter() - entry[0] - device.wall
+            host_c = inside.cpu + time.thread_time() - entry[1] - device.cpu
+            if self.fw.state == 4:
+                wall.append((host_w - mark[0]) / n)
+                cpu.append((host_c - mark[1]) / n)
+            mark[:] = [host_w, host_c]
 
-    dev = Timed(LoopbackLink(emu), spm=emu.twin.nominal,
+    folder = _tmp()
+    dev = Timed(TimedLink(emu), spm=emu.twin.nominal,
                 lever_arm_m=emu.twin.settings.imu.lever_arm_m,
-                calibration=Calibration.from_nominal() if calibrated else None)
-    run_session(dev, trial("YPRT", duration_s=duration), _tmp(), SessionSettings())
-    return np.array(times)
+                calibration=Calibration.from_nominal() if calibrated else None,
+                record_dir=os.path.join(folder, "device"))
+    run_session(dev, trial("YPRT", duration_s=duration), folder, SessionSettings())
+    return np.array(wall), np.array(cpu)
 
 
 def _device_model(duration: float) -> np.ndarray:
@@ -83,20 +135,27 @@ def _tmp():
 
 def run(quick: bool) -> list[dict]:
     duration = 6.0 if quick else 20.0
+    load0 = os.getloadavg()[0]
     base = _device_model(duration)
+    got = {cal: _hosted(cal, duration) for cal in (False, True)}
+    load = f"load average {load0:.2f} -> {os.getloadavg()[0]:.2f}"
     rows = []
-    for cal in (False, True):
-        t = _hosted(cal, duration) * 1e3
-        p99, med = float(np.percentile(t, 99)), float(np.median(t))
-        b99 = float(np.percentile(base, 99)) * 1e3
-        rows.append({"name": f"p99 per tick, {'calibrated' if cal else 'IMU estimate'}",
-                     "value": round(p99, 3), "unit": "ms", "target": "<= 2 ms",
-                     "met": p99 <= 2.0, "baseline": f"same logic in the device model, p99 "
-                     f"{b99:.3f} ms", "ratio": round(b99 / p99, 2),
-                     "note": f"median {med:.3f} ms over {len(t)} closed-loop ticks"})
+    b99 = float(np.percentile(base, 99)) * 1e3
+    for cal, (w, c) in got.items():
+        w, c = w * 1e3, c * 1e3
+        p99, med = float(np.percentile(w, 99)), float(np.median(w))
+        c99, cmed = float(np.percentile(c, 99)), float(np.median(c))
+        what = "calibrated" if cal else "IMU estimate"
+        rows.append({"name": f"p99 per tick, {what} (wall clock)", "value": round(p99, 3),
+                     "unit": "ms", "target": "<= 2 ms", "met": p99 <= 2.0,
+                     "baseline": f"same logic in the device model, p99 {b99:.3f} ms",
+                     "ratio": round(b99 / p99, 2),
+                     "note": f"median {med:.3f} ms over {len(w)} closed-loop ticks; {load}"})
+        rows.append({"name": f"p99 per tick, {what} (CPU time)", "value": round(c99, 3),
+                     "unit": "ms", "note": f"median {cmed:.3f} ms, max {c.max():.3f} ms"})
     return rows
 
 
 if __name__ == "__main__":
-    for row in run(quick=True):
+    for row in run(quick="--quick" in sys.argv):
         print(row)

@@ -50,3 +50,15 @@ def test_composition_is_the_matrix_product():
         m = np.reshape(matrix_from_quat_scalar(compose_quat_scalar(quat_of(a), quat_of(b))),
                        (3, 3))
         assert np.allclose(m, a.as_matrix() @ b.as_matrix(), atol=1e-14)
+
+
+def test_scalar_quaternion_of_a_matrix_is_the_array_version_bit_for_bit():
+    from spmctl.rotations import quat_xyzw_from_matrix, quat_xyzw_from_matrix_scalar
+    rng = np.random.default_rng(9)
+    mats = np.concatenate([Rotation.random(3000, random_state=rng).as_matrix(),
+                           Rotation.from_rotvec(np.pi * np.eye(3)).as_matrix(),
+                           np.eye(3)[None], np.diag([1.0, -1.0, -1.0])[None],
+                           Rotation.from_rotvec([[0.0, 0.0, np.pi / 2]]).as_matrix()])
+    vec = quat_xyzw_from_matrix(mats)
+    for m, q in zip(mats, vec):
+        assert np.array_equal(np.array(quat_xyzw_from_matrix_scalar(m.ravel().tolist())), q)

@@ -43,6 +43,7 @@ from spmctl.rotations import (
     normalize_quat_scalar,
     quat_of,
     quat_xyzw_from_matrix,
+    quat_xyzw_from_matrix_scalar,
     wrap_angle,
 )
 from spmctl.units import STEP_RAD
@@ -190,7 +191,7 @@ class Calibration:
                            matrix_from_quat_scalar(self._base_quat(guess)))
         if m is None:
             return None
-        qb = normalize_quat_scalar(quat_xyzw_from_matrix(np.reshape(m, (3, 3))).tolist())
+        qb = normalize_quat_scalar(quat_xyzw_from_matrix_scalar(m))
         f, g, _, _ = self._frame_quats
         return Rotation.from_quat(compose_quat_scalar(compose_quat_scalar(f, qb), g,
                                                       normalize=False))

@@ -62,18 +62,19 @@ def quat_xyzw_from_matrix(m) -> np.ndarray:
 
 def quat_xyzw_from_matrix_scalar(m) -> list[float]:
     """The scalar fast path of ``quat_xyzw_from_matrix`` for one matrix given as 9 floats
-    (row-major; a flat list or tuple): ~1 µs, for per-sample loops."""
+    (row-major; a flat list or tuple): ~1 µs, for per-sample loops. The same bits as the
+    array version (the same candidate on ties, the same arithmetic)."""
     m00, m01, m02, m10, m11, m12, m20, m21, m22 = m
     tr = m00 + m11 + m22
     big = max(m00, m11, m22, tr)
-    if big == tr:
-        q = [m21 - m12, m02 - m20, m10 - m01, 1.0 + tr]
-    elif big == m00:
+    if big == m00:  # on ties the first largest, as numpy's argmax
         q = [1.0 + 2 * m00 - tr, m01 + m10, m02 + m20, m21 - m12]
     elif big == m11:
         q = [m01 + m10, 1.0 + 2 * m11 - tr, m12 + m21, m02 - m20]
-    else:
+    elif big == m22:
         q = [m02 + m20, m12 + m21, 1.0 + 2 * m22 - tr, m10 - m01]
+    else:
+        q = [m21 - m12, m02 - m20, m10 - m01, 1.0 + tr]
     n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     return [x / n for x in q]
 

@@ -163,3 +163,29 @@ def test_profiles_configurable():
         profile("rider").with_overrides(scale=-1.0)
     with pytest.raises(ConfigError):
         profile("nobody")
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"scale": -1.0}, r"^CueingProfile\[rider\]\.scale must be a finite number <= 2 and > 0, "
+                      r"got -1\.0$"),
+    ({"tilt_rate_limit_deg_s": float("inf")},
+     r"^CueingProfile\[rider\]\.tilt_rate_limit_deg_s must be a finite number .* \(deg/s\), "
+     r"got inf$"),
+    ({"lever_arm_m": (0.0, 0.0, 1.5)},
+     r"^CueingProfile\[rider\]\.lever_arm_m\[2\] must be a finite number > -1 and < 1 \(m\), "
+     r"got 1\.5$"),
+])
+def test_profile_settings_have_one_message_shape(changes, message):
+    """Profile values are checked by config.check_number like every other setting."""
+    from spmctl.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=message):
+        profile("rider").with_overrides(**changes)
+
+
+def test_envelope_settings_have_one_message_shape():
+    from spmctl.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"^DeviceEnvelope\.max_cond must be a finite number "
+                                          r"> 1, got 0\.5$"):
+        DeviceEnvelope(max_cond=0.5)

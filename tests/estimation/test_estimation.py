@@ -64,6 +64,13 @@ def test_unknown_method_and_setting_are_rejected():
         make_estimator("mekf", accel_noise=-1.0)
     with pytest.raises(ConfigError, match="dt_nominal"):
         make_estimator("seed-ekf", dt_nominal=0.0)
+    with pytest.raises(ConfigError, match=r"^MekfSettings\.lever_arm_m must hold 3 numbers "
+                                          r"\(m\), got \(0\.0, 0\.01\)$"):
+        make_estimator("mekf", lever_arm_m=(0.0, 0.01))
+    with pytest.raises(ConfigError, match=r"^MekfSettings\.initial_bias\[2\] must be a finite "
+                                          r"number \(rad/s\), got nan$"):
+        make_estimator("mekf", initial_bias=(0.0, 0.0, float("nan")))
+    make_estimator("mekf", lever_arm_m=np.array([0.0, 0.0, -0.01], dtype=np.float32))
 
 
 def test_bad_inputs_are_named():

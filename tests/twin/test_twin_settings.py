@@ -69,3 +69,25 @@ def test_bad_toml_syntax(tmp_path):
     p.write_text("[imu\n")
     with pytest.raises(ConfigError, match="not valid TOML"):
         load_settings(p)
+
+
+@pytest.mark.parametrize("data, message", [
+    ({"mechanism": {"beta_deg": 180.0}},
+     r"^TwinSettings\.mechanism\.beta_deg must be a finite number > 0 and < 180 \(deg\), "
+     r"got 180\.0$"),
+    ({"imu": {"odr_hz": 20000.0}},
+     r"^TwinSettings\.imu\.odr_hz must be a finite number <= 10000 and > 0 \(Hz\), got 20000\.0$"),
+    ({"imu": {"bits": 10}}, r"^TwinSettings\.imu\.bits must be one of 0, 8, 12, 16, 24, got 10$"),
+    ({"clock": {"period_error_ppm": 2e5}},
+     r"^TwinSettings\.clock\.period_error_ppm must be a finite number > -100000 and < 100000 "
+     r"\(ppm\), got 200000\.0$"),
+    ({"mocap": {"dropout_prob": 1.0}},
+     r"^TwinSettings\.mocap\.dropout_prob must be a finite number >= 0 and < 1, got 1\.0$"),
+    ({"imu": {"lever_arm_m": [0.0, float("nan"), 0.0]}},
+     r"^TwinSettings\.imu\.lever_arm_m\[1\] must be a finite number \(m\), got nan$"),
+])
+def test_bad_values_have_one_message_shape(data, message):
+    """Every numeric setting is checked by config.check_number: `Owner.field must be ..., got
+    ...`, with its unit (issue 9: one uniform message)."""
+    with pytest.raises(ConfigError, match=message):
+        settings_from_dict(data)

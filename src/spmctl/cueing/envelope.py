@@ -25,7 +25,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.control.limits import DEVICE_LIMITS
-from spmctl.errors import ConfigError, CueingError
+from spmctl.config import check_number
+from spmctl.errors import CueingError
 from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.kinematics.workspace import analyse_workspace
 from spmctl.rotations import rotation_from_yaw_tilt
@@ -125,13 +126,13 @@ class DeviceEnvelope:
     directions: int = 360
 
     def __post_init__(self):
-        for name, lo, hi in (("min_gap_deg", 0.0, 120.0), ("tilt_margin_deg", 0.0, 20.0),
-                             ("rate_share", 1e-6, 1.0), ("accel_share", 1e-6, 1.0)):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and lo <= v <= hi):
-                raise ConfigError(f"{name} must lie in [{lo:g}, {hi:g}], got {v!r}")
-        if not (isinstance(self.max_cond, (int, float)) and self.max_cond > 1.0):
-            raise ConfigError(f"max_cond must be > 1, got {self.max_cond!r}")
+        for name, unit, lo, hi in (("min_gap_deg", "deg", 0.0, 120.0),
+                                   ("tilt_margin_deg", "deg", 0.0, 20.0),
+                                   ("rate_share", "", 1e-6, 1.0), ("accel_share", "", 1e-6, 1.0)):
+            check_number("DeviceEnvelope", name, getattr(self, name), unit=unit, minval=lo,
+                         maxval=hi)
+        check_number("DeviceEnvelope", "max_cond", self.max_cond, above=1.0)
+        check_number("DeviceEnvelope", "directions", self.directions, integer=True, minval=8)
 
     # ------------------------------------------------------------------ limits
     @property

@@ -18,6 +18,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from spmctl.config import check_number
 from spmctl.errors import ConfigError
 
 __all__ = ["CueingProfile", "PROFILES", "profile", "load_profile"]
@@ -61,33 +62,28 @@ class CueingProfile:
     smooth_weight: float = 6.0
 
     def __post_init__(self):
-        def num(name, lo=-math.inf, hi=math.inf, lo_open=False):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ConfigError(f"profile {self.name!r}: {name} must be a finite number, "
-                                  f"got {v!r}")
-            if v < lo or v > hi or (lo_open and v == lo):
-                raise ConfigError(f"profile {self.name!r}: {name} = {v!r} is outside "
-                                  f"{'(' if lo_open else '['}{lo:g}, {hi:g}]")
+        owner = "CueingProfile" if self.name in ("", "custom") else f"CueingProfile[{self.name}]"
 
-        num("scale", 0.0, 2.0, lo_open=True)
+        def num(name, unit="", **bounds):
+            check_number(owner, name, getattr(self, name), unit=unit, **bounds)
+
+        num("scale", above=0.0, maxval=2.0)
         if self.tilt_rate_limit_deg_s is not None:
-            num("tilt_rate_limit_deg_s", 0.0, 1000.0, lo_open=True)
-        num("lp_omega_rad_s", 0.0, 200.0, lo_open=True)
-        num("lp_zeta", 0.0, 10.0, lo_open=True)
-        num("rotation_gain", 0.0, 2.0)
-        num("yaw_gain", 0.0, 2.0)
-        num("hp_omega_rad_s", 0.0, 50.0, lo_open=True)
-        num("yaw_limit_deg", 0.0, 170.0)
-        num("mount_yaw_deg", -360.0, 360.0)
-        num("input_cutoff_hz", 0.0, 20.0, lo_open=True)
-        num("smooth_weight", 0.0, 1e6)
+            num("tilt_rate_limit_deg_s", "deg/s", above=0.0, maxval=1000.0)
+        num("lp_omega_rad_s", "rad/s", above=0.0, maxval=200.0)
+        num("lp_zeta", above=0.0, maxval=10.0)
+        num("rotation_gain", minval=0.0, maxval=2.0)
+        num("yaw_gain", minval=0.0, maxval=2.0)
+        num("hp_omega_rad_s", "rad/s", above=0.0, maxval=50.0)
+        num("yaw_limit_deg", "deg", minval=0.0, maxval=170.0)
+        num("mount_yaw_deg", "deg", minval=-360.0, maxval=360.0)
+        num("input_cutoff_hz", "Hz", above=0.0, maxval=20.0)
+        num("smooth_weight", minval=0.0, maxval=1e6)
         arm = self.lever_arm_m
-        if (not isinstance(arm, (tuple, list)) or len(arm) != 3
-                or not all(isinstance(x, (int, float)) and math.isfinite(x) and abs(x) < 1.0
-                           for x in arm)):
-            raise ConfigError(f"profile {self.name!r}: lever_arm_m must be 3 numbers (m) "
-                              f"within 1 m, got {arm!r}")
+        if not isinstance(arm, (tuple, list)) or len(arm) != 3:
+            raise ConfigError(f"{owner}.lever_arm_m must be 3 numbers (m), got {arm!r}")
+        for i, x in enumerate(arm):
+            check_number(owner, f"lever_arm_m[{i}]", x, unit="m", above=-1.0, below=1.0)
         object.__setattr__(self, "lever_arm_m", tuple(float(x) for x in arm))
 
     @property

@@ -35,6 +35,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.config import check_choice, check_number
+from spmctl.errors import ConfigError
 from spmctl.estimation.base import STANDARD_GRAVITY, Estimator
 from spmctl.rotations import (
     hat,
@@ -144,6 +145,14 @@ class MekfSettings:
         for name in ("accel_prefilter_hz", "gyro_rate_noise", "gyro_bias_walk", "accel_adaptive",
                      "gate_recovery_s", "accel_norm_weight"):
             check_number("MekfSettings", name, getattr(self, name), minval=0)
+        for name, unit in (("lever_arm_m", "m"), ("initial_bias", "rad/s")):
+            vec = getattr(self, name)
+            if isinstance(vec, (str, bytes)) or not hasattr(vec, "__len__") or len(vec) != 3:
+                raise ConfigError(f"MekfSettings.{name} must hold 3 numbers ({unit}), "
+                                  f"got {vec!r}")
+            for i, x in enumerate(vec):
+                check_number("MekfSettings", f"{name}[{i}]", float(x) if isinstance(
+                    x, np.floating) else x, unit=unit)
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from spmctl.config import check_number
+from spmctl.config import check_choice, check_number
 from spmctl.units import (
     MAX_STEP_RATE,
     MICROSTEPS,
@@ -249,85 +249,77 @@ class TwinSettings:
         _validate(self)
 
 
-def _positive(path: str, value: float):
+def _num(path: str, value, unit: str = "", **bounds):
+    """``check_number`` with the owner taken from a dotted path (``imu.odr_hz`` ->
+    ``TwinSettings.imu.odr_hz``)."""
     owner, _, name = path.rpartition(".")
-    check_number("TwinSettings" + ("." + owner if owner else ""), name, value, above=0)
+    return check_number("TwinSettings" + ("." + owner if owner else ""), name, value,
+                        unit=unit, **bounds)
 
 
-def _nonneg(path: str, value: float):
+def _choice(path: str, value, choices):
     owner, _, name = path.rpartition(".")
-    check_number("TwinSettings" + ("." + owner if owner else ""), name, value, minval=0)
+    return check_choice("TwinSettings" + ("." + owner if owner else ""), name, value, choices)
 
 
-def _at_most(path: str, value: float, limit: float, why: str):
-    if value > limit:
-        raise ConfigError(f"{path} must be at most {limit:g} ({why}), got {value!r}")
+def _vector3(path: str, value, unit: str) -> None:
+    if not isinstance(value, (tuple, list)) or len(value) != 3:
+        raise ConfigError(f"TwinSettings.{path} must hold 3 numbers ({unit}), got {value!r}")
+    for j, x in enumerate(value):
+        _num(f"{path}[{j}]", x, unit)
 
 
 def _validate(s: TwinSettings) -> None:
-    _positive("physics_rate_hz", s.physics_rate_hz)
     # upper bounds: a rate or a count far past any real device would fill the memory
-    _at_most("physics_rate_hz", s.physics_rate_hz, 100_000.0, "Hz")
-    _positive("gravity", s.gravity)
+    _num("physics_rate_hz", s.physics_rate_hz, "Hz", above=0, maxval=100_000.0)
+    _num("gravity", s.gravity, "m/s^2", above=0)
     st = s.stepper
     for k in ("steps_per_rev", "microsteps", "pulley_ratio", "max_speed_steps_s",
               "max_accel_steps_s2", "pullout_lag_microsteps", "slip_microsteps"):
-        _positive(f"stepper.{k}", getattr(st, k))
+        _num(f"stepper.{k}", getattr(st, k), above=0)
     g = s.generator
-    _nonneg("generator.timer_hz", g.timer_hz)
-    _positive("generator.toggles_per_step", g.toggles_per_step)
-    _nonneg("generator.race_window_s", g.race_window_s)
-    if g.timer_hz and g.race_window_s * g.timer_hz > 1.0:
-        raise ConfigError(f"generator.race_window_s = {g.race_window_s} s is longer than one "
-                          f"timer tick (1/{g.timer_hz} s)")
-    if g.timer_bits not in (16, 24, 32):
-        raise ConfigError(f"generator.timer_bits must be 16, 24 or 32, got {g.timer_bits!r}")
+    _num("generator.timer_hz", g.timer_hz, "Hz", minval=0)
+    _num("generator.toggles_per_step", g.toggles_per_step, above=0)
+    _num("generator.race_window_s", g.race_window_s, "s", minval=0,
+         maxval=1.0 / g.timer_hz if g.timer_hz else None)
+    _choice("generator.timer_bits", g.timer_bits, (16, 24, 32))
     m = s.mechanism
     for k in ("alpha1_deg", "alpha2_deg", "beta_deg"):
-        v = getattr(m, k)
-        if not 0.0 < v < 180.0:
-            raise ConfigError(f"mechanism.{k} must lie in (0, 180) degrees, got {v!r}")
+        _num(f"mechanism.{k}", getattr(m, k), "deg", above=0.0, below=180.0)
     for k in ("link_angle_sigma_deg", "joint_azimuth_sigma_deg", "zero_offset_sigma_deg"):
-        _nonneg(f"mechanism.{k}", getattr(m, k))
+        _num(f"mechanism.{k}", getattr(m, k), "deg", minval=0)
     i = s.imu
-    _positive("imu.odr_hz", i.odr_hz)
-    _at_most("imu.odr_hz", i.odr_hz, 10_000.0, "Hz; the LSM6DSO's top rate is 6.66 kHz")
-    if not -0.5 < i.odr_error < 0.5:
-        raise ConfigError(f"imu.odr_error must lie in (-0.5, 0.5), got {i.odr_error!r}")
+    # the LSM6DSO's top rate is 6.66 kHz
+    _num("imu.odr_hz", i.odr_hz, "Hz", above=0, maxval=10_000.0)
+    _num("imu.odr_error", i.odr_error, above=-0.5, below=0.5)
     for k in ("gyro_noise_density", "gyro_bias_sigma", "gyro_bias_walk", "gyro_scale_sigma",
               "gyro_misalignment_sigma", "accel_noise_density", "accel_bias_sigma",
               "accel_bias_walk", "accel_scale_sigma", "accel_misalignment_sigma",
               "mount_error_sigma"):
-        _nonneg(f"imu.{k}", getattr(i, k))
-    _positive("imu.gyro_full_scale", i.gyro_full_scale)
-    _positive("imu.accel_full_scale", i.accel_full_scale)
-    if i.bits not in (0, 8, 12, 16, 24):
-        raise ConfigError(f"imu.bits must be 0 (off), 8, 12, 16 or 24, got {i.bits!r}")
-    if len(i.lever_arm_m) != 3:
-        raise ConfigError(f"imu.lever_arm_m must hold 3 numbers (m), got {i.lever_arm_m!r}")
+        _num(f"imu.{k}", getattr(i, k), minval=0)
+    _num("imu.gyro_full_scale", i.gyro_full_scale, "rad/s", above=0)
+    _num("imu.accel_full_scale", i.accel_full_scale, "m/s^2", above=0)
+    _choice("imu.bits", i.bits, (0, 8, 12, 16, 24))
+    _vector3("imu.lever_arm_m", i.lever_arm_m, "m")
     c = s.clock
-    if abs(c.period_error_ppm) >= 1e5:
-        raise ConfigError(f"clock.period_error_ppm must be within ±1e5, got {c.period_error_ppm}")
-    _positive("clock.warmup_tau_s", c.warmup_tau_s)
+    _num("clock.period_error_ppm", c.period_error_ppm, "ppm", above=-1e5, below=1e5)
+    _num("clock.warmup_tau_s", c.warmup_tau_s, "s", above=0)
     mo = s.mocap
-    _positive("mocap.rate_hz", mo.rate_hz)
-    _at_most("mocap.rate_hz", mo.rate_hz, 10_000.0, "Hz")
-    _at_most("mocap.markers (count)", len(mo.markers), 64, "markers on one platform")
-    _nonneg("mocap.marker_noise_m", mo.marker_noise_m)
-    if not 0.0 <= mo.dropout_prob < 1.0:
-        raise ConfigError(f"mocap.dropout_prob must lie in [0, 1), got {mo.dropout_prob!r}")
-    if not mo.dropout_mean_frames >= 1.0:
-        raise ConfigError(f"mocap.dropout_mean_frames must be >= 1, got {mo.dropout_mean_frames}")
-    if len(mo.markers) < 3:
-        raise ConfigError("mocap.markers needs at least 3 markers")
+    _num("mocap.rate_hz", mo.rate_hz, "Hz", above=0, maxval=10_000.0)
+    _num("mocap.marker_noise_m", mo.marker_noise_m, "m", minval=0)
+    _num("mocap.dropout_prob", mo.dropout_prob, minval=0.0, below=1.0)
+    _num("mocap.dropout_mean_frames", mo.dropout_mean_frames, "frames", minval=1.0)
+    if not 3 <= len(mo.markers) <= 64:
+        raise ConfigError(f"TwinSettings.mocap.markers must hold 3 to 64 markers, got "
+                          f"{len(mo.markers)}")
     names = [mk[0] for mk in mo.markers]
     for need in ("Center", "+Y"):
         if need not in names:
-            raise ConfigError(f"mocap.markers must include a marker named {need!r}")
+            raise ConfigError(f"TwinSettings.mocap.markers must include a marker named "
+                              f"{need!r}")
     if len(set(names)) != len(names):
-        raise ConfigError(f"mocap.markers has duplicate names: {names}")
-    if len(mo.lab_offset_m) != 3:
-        raise ConfigError(f"mocap.lab_offset_m must hold 3 numbers (m), got {mo.lab_offset_m!r}")
+        raise ConfigError(f"TwinSettings.mocap.markers has duplicate names: {names}")
+    _vector3("mocap.lab_offset_m", mo.lab_offset_m, "m")
 
 
 # ---------------------------------------------------------------------- presets

@@ -26,9 +26,10 @@ import tempfile
 import time
 from pathlib import Path
 
-TITLE = "One twin session: CPU seconds against the commit before the emulation speed-ups"
-BASELINE = "8f8f6bf"
-"""main just before the speed-ups of the hosted session (perf branch) landed."""
+TITLE = "One twin session: CPU seconds against the commit before the session speed-ups"
+BASELINE = "88d2643"
+"""main before the second round of session speed-ups (perf2 branch): bit-identity is checked
+against it."""
 _ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -16,6 +16,7 @@ should be, no permission).
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
 import tempfile
 from pathlib import Path
@@ -23,7 +24,7 @@ from pathlib import Path
 from spmctl.errors import OutputError, SpmError
 
 __all__ = ["OutputError", "atomic_write", "write_text", "write_bytes", "save_figure",
-           "fresh_folder", "check_folder", "check_file_target"]
+           "fresh_folder", "check_folder", "check_file_target", "format_csv_rows"]
 
 
 def _why(exc: OSError) -> str:
@@ -133,7 +134,8 @@ def fresh_folder(path: str | Path) -> Path:
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise OutputError(f"{path} exists and is not a folder")
-    candidates = [path] + [path.with_name(f"{path.name}-{k}") for k in range(2, 10000)]
+    candidates = itertools.chain([path], (path.with_name(f"{path.name}-{k}")
+                                          for k in range(2, 10000)))
     for cand in candidates:
         if cand.is_dir() and not any(cand.iterdir()):
             folder = cand
@@ -152,3 +154,15 @@ def fresh_folder(path: str | Path) -> Path:
         raise OutputError(f"no free folder name after {path}-9999")
     _probe(folder, folder)  # a folder one may not write into fails here, not later
     return folder
+
+
+def format_csv_rows(data, fmt: list[str]) -> str:
+    """The rows of ``data`` (N, len(fmt)) as ``np.savetxt(fh, data, delimiter=",", fmt=fmt)``
+    writes them, character for character, formatted in one ``%`` operation instead of one
+    per row (savetxt's loop costs ~10 µs a row: a tenth of a second per recording file)."""
+    import numpy as np
+
+    data = np.asarray(data)
+    if data.ndim != 2 or data.shape[1] != len(fmt):
+        raise ValueError(f"data of shape {data.shape} for {len(fmt)} formats")
+    return ((",".join(fmt) + "\n") * len(data)) % tuple(data.ravel().tolist())

@@ -71,3 +71,23 @@ def test_figures_need_a_figure_suffix(tmp_path):
         save_figure(fig, tmp_path / "plot.txt")
     assert save_figure(fig, tmp_path / "plot.png").read_bytes()[:4] == b"\x89PNG"
     assert sorted(os.listdir(tmp_path)) == ["plot.png"]
+
+
+def test_format_csv_rows_is_what_savetxt_writes():
+    import io
+
+    import numpy as np
+
+    from spmctl.files import format_csv_rows
+    rng = np.random.default_rng(2)
+    data = np.column_stack([rng.normal(size=500) * 10.0 ** rng.integers(-8, 8, 500),
+                            rng.integers(-10**6, 10**6, 500).astype(float),
+                            rng.normal(size=500)])
+    data[:4, 0] = [np.nan, np.inf, -np.inf, -0.0]
+    fmt = ["%.9f", "%d", "%.4e"]
+    buf = io.StringIO()
+    np.savetxt(buf, data, delimiter=",", fmt=fmt)
+    assert format_csv_rows(data, fmt) == buf.getvalue()
+    assert format_csv_rows(np.empty((0, 3)), fmt) == ""
+    with pytest.raises(ValueError, match="shape"):
+        format_csv_rows(data, fmt[:2])

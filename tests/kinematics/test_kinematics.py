@@ -254,3 +254,22 @@ def test_fpk_beyond_40_degrees():
     rots = rots[DEVICE.is_reachable(rots)]
     got = DEVICE.fpk(DEVICE.ipk(rots))
     assert np.max((got.inv() * rots).magnitude()) < 1e-9
+
+
+def test_ipk_if_reachable_is_is_reachable_and_ipk_in_one():
+    rng = np.random.default_rng(12)
+    rots = Rotation.from_euler("ZYX", np.column_stack([rng.uniform(-3, 3, 300),
+                                                       rng.uniform(-1.2, 1.2, 300),
+                                                       rng.uniform(-1.2, 1.2, 300)]))
+    ref = np.array([0.3, -2.0, 2.5])
+    n_out = 0
+    for r in rots:
+        got = DEVICE.ipk_if_reachable(r, reference=ref)
+        if DEVICE.is_reachable(r):
+            assert np.array_equal(got, DEVICE.ipk(r, reference=ref))
+        else:
+            assert got is None
+            n_out += 1
+    assert 0 < n_out < len(rots)  # both cases exercised
+    inside = rots[DEVICE.is_reachable(rots)][:5]
+    assert np.array_equal(DEVICE.ipk_if_reachable(inside), DEVICE.ipk(inside))

@@ -186,10 +186,8 @@ class Firmware:
         return self.variant.yaw.yaw(self, theta)
 
     def _target_ok(self, rot: Rotation) -> bool:
-        if not self.spm.is_reachable(rot):
-            return False
-        theta = self.spm.ipk(rot, reference=self.actuator_angles())
-        return self.arms_clear(theta)
+        theta = self.spm.ipk_if_reachable(rot, reference=self.actuator_angles())
+        return theta is not None and self.arms_clear(theta)
 
     # ------------------------------------------------------------------ estimation
     def _reset_estimator(self, rot: Rotation) -> None:

@@ -37,7 +37,7 @@ from scipy.spatial.transform import Rotation
 from spmctl import protocol as P
 from spmctl.errors import ConfigError, KinematicsError
 from spmctl.estimation.loststeps import LostStepDetector
-from spmctl.rotations import ypr_from_rotation
+from spmctl.rotations import compose_quat_scalar, quat_of, ypr_from_rotation
 from spmctl.units import TICK_S
 
 __all__ = ["POLICIES", "policy"]
@@ -130,7 +130,10 @@ class EverySampleFeed:
             then = fw._pose_guess
             if fw._yaw_from_actuators(theta) is None:
                 return False
-            fw.estimate = fw._pose_guess * then.inv() * fw.estimate
+            x, y, z, w = quat_of(then)  # pose_guess * then^-1 * estimate, on plain floats
+            carry = compose_quat_scalar(quat_of(fw._pose_guess), (-x, -y, -z, w))
+            fw.estimate = Rotation.from_quat(compose_quat_scalar(carry, quat_of(fw.estimate),
+                                                                 normalize=False))
         elif lag > 0.0:
             fw.estimate = fw.estimate * Rotation.from_rotvec((gyro[-1] - bias) * lag)
         return True
@@ -204,8 +207,14 @@ class Lookahead:
         rot_ff, omega_ff = fw.ref_rot, fw.ref_omega
         nxt = fw._next_reference()
         if nxt is not None:
-            omega_ff = (nxt * fw.ref_rot.inv()).as_rotvec() / TICK_S
-            rot_ff = Rotation.from_rotvec(0.5 * TICK_S * omega_ff) * fw.ref_rot
+            # (nxt * ref^-1) and (half-chord * ref) composed on plain floats: the same bits
+            # as the Rotation products, two Rotation objects fewer per tick
+            q_ref = quat_of(fw.ref_rot)
+            q_inv = (-q_ref[0], -q_ref[1], -q_ref[2], q_ref[3])
+            chord = Rotation.from_quat(compose_quat_scalar(quat_of(nxt), q_inv, normalize=False))
+            omega_ff = chord.as_rotvec() / TICK_S
+            half = quat_of(Rotation.from_rotvec(0.5 * TICK_S * omega_ff))
+            rot_ff = Rotation.from_quat(compose_quat_scalar(half, q_ref, normalize=False))
         return rot_ff, omega_ff
 
 

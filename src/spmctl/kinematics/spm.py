@@ -220,6 +220,15 @@ class CoaxialSPM:
             theta = ref + wrap_angle(theta - ref)
         return theta[0] if single else theta
 
+    def ipk_if_reachable(self, rot: Rotation, reference=None) -> np.ndarray | None:
+        """``is_reachable`` and ``ipk`` in one solve: None where a limb cannot close."""
+        m, single = self._matrices(rot)
+        theta, disc = self._ipk_matrices(m, raise_unreachable=False)
+        if not single or not np.all(disc >= 0.0):
+            return None if single else self.ipk(rot, reference)
+        ref = None if reference is None else np.asarray(reference, dtype=float)
+        return theta[0] if ref is None else (ref + wrap_angle(theta - ref))[0]
+
     def is_reachable(self, rot: Rotation) -> np.ndarray | bool:
         """Whether every limb closes for each orientation (bool or (N,) bool)."""
         m, single = self._matrices(rot)

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spmctl.files import atomic_write, write_text
+from spmctl.files import atomic_write, format_csv_rows, write_text
 from spmctl.rotations import ypr_from_rotation
 from spmctl.twin.mocap import write_vicon_csv
 from spmctl.twin.settings import TwinSettings, settings_to_dict
@@ -33,8 +33,8 @@ __all__ = ["write_recording"]
 
 def _save(path: Path, header: list[str], cols: list[np.ndarray], fmt: list[str]) -> None:
     data = np.column_stack(cols) if cols and len(cols[0]) else np.empty((0, len(header)))
-    with atomic_write(path, "w", newline="") as fh:
-        np.savetxt(fh, data, delimiter=",", header=",".join(header), comments="", fmt=fmt)
+    with atomic_write(path, "w", newline="") as fh:  # what np.savetxt writes, faster
+        fh.write(",".join(header) + "\n" + format_csv_rows(data, fmt))
 
 
 def write_recording(rec: Recording, out_dir: str | Path, settings: TwinSettings,

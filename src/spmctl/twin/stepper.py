@@ -99,8 +99,12 @@ class Motion:
         """Rotor position (microsteps from count 0) at device times (N,) -> (N, 3): the step
         train's phase while it runs, the detent of the current microstep while it is silent,
         plus the slips."""
+        return self.phase_and_rotor(t_device)[1]
+
+    def phase_and_rotor(self, t_device) -> tuple[np.ndarray, np.ndarray]:
+        """``phase`` and ``rotor`` at the same device times, evaluated once."""
         ph, silent = self._phase_silent(t_device)
-        return np.where(silent, np.floor(ph + 0.5), ph) + self.slip(t_device)
+        return ph, np.where(silent, np.floor(ph + 0.5), ph) + self.slip(t_device)
 
 
 class StepperBank:

@@ -149,10 +149,12 @@ class DigitalTwin(LabView):
         self._rec: dict[str, list] = {k: [] for k in (
             "t", "td", "rot", "theta", "counts", "rotor", "u_td", "u_t", "u_cmd", "u_eff",
             "u_rot", "u_counts", "imu", "mocap")}
+        # poses are kept as matrices and turned into quaternions in one batch when the
+        # recording is read (the same bits as per chunk: the conversion is row by row)
+        self._mats: dict[str, list] = {"rot": [], "u_rot": []}
         if record:
-            self._append_truth(np.array([0.0]), np.array([0.0]),
-                               quat_xyzw_from_matrix(self._pose_m[None]), self._theta0[None],
-                               np.zeros((1, 3), np.int64), np.zeros((1, 3)))
+            self._append_truth(np.array([0.0]), np.array([0.0]), self._pose_m[None],
+                               self._theta0[None], np.zeros((1, 3), np.int64), np.zeros((1, 3)))
 
     # ------------------------------------------------------------------ firmware side
     def enable_motors(self) -> None:
@@ -295,7 +297,7 @@ class DigitalTwin(LabView):
         all_t = np.concatenate([phys_t, imu_t, mo_t, upd_t, [t_end]])
         uniq, inv = np.unique(all_t, return_inverse=True)
         td = self.clock.device_from_true(uniq)
-        rotor = motion.rotor(td)
+        phase, rotor = motion.phase_and_rotor(td)
         theta = self._theta0 + self._rad_per_step * rotor
         guess = self._pose_m
         if len(uniq) <= 32 and np.any(self._omega_base):
@@ -345,9 +347,8 @@ class DigitalTwin(LabView):
         if self._record:
             ip = sl["phys"]
             if len(ip):
-                self._append_truth(phys_t, td[ip], quat_xyzw_from_matrix(mats[ip]), theta[ip],
-                                   np.floor(motion.phase(td[ip]) + 0.5).astype(np.int64),
-                                   rotor[ip])
+                self._append_truth(phys_t, td[ip], mats[ip], theta[ip],
+                                   np.floor(phase[ip] + 0.5).astype(np.int64), rotor[ip])
             iu = sl["upd"]
             if len(iu):
                 r = self._rec
@@ -356,14 +357,14 @@ class DigitalTwin(LabView):
                 r["u_cmd"].append(np.asarray(speeds, dtype=float))
                 r["u_eff"].append(self.steppers.effective_rate(speeds)
                                   if self.steppers.enabled else np.zeros_like(speeds))
-                r["u_rot"].append(quat_xyzw_from_matrix(mats[iu]))
-                r["u_counts"].append(np.floor(motion.phase(td[iu]) + 0.5).astype(np.int64))
+                self._mats["u_rot"].append(mats[iu])
+                r["u_counts"].append(np.floor(phase[iu] + 0.5).astype(np.int64))
 
-    def _append_truth(self, t, td, rot, theta, counts, rotor) -> None:
+    def _append_truth(self, t, td, mats, theta, counts, rotor) -> None:
         r = self._rec
         r["t"].append(np.asarray(t, dtype=float))
         r["td"].append(np.asarray(td, dtype=float))
-        r["rot"].append(rot)
+        self._mats["rot"].append(mats)
         r["theta"].append(theta)
         r["counts"].append(counts)
         r["rotor"].append(rotor)
@@ -384,6 +385,10 @@ class DigitalTwin(LabView):
         if not self._record:
             raise RuntimeError("this twin was built with record=False")
         r = self._rec
+        for key, mats in self._mats.items():
+            if mats:
+                r[key].append(quat_xyzw_from_matrix(np.concatenate(mats)))
+                mats.clear()
         cat = lambda key, shape: (np.concatenate(r[key]) if r[key]  # noqa: E731
                                   else np.empty(shape))
         truth = TruthRecord(cat("t", (0,)), cat("td", (0,)), _rot(cat("rot", (0, 4))),

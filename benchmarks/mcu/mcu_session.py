@@ -1,5 +1,5 @@
 # A session against fake peripherals on the emulated Cortex-M4F: identify, enable, N slots with
-# steps queued ahead, clock queries; prints one JSON line with the per-slot cost and heap use.
+# steps queued ahead, clock queries, a report asked again every 10th slot; prints one JSON line with the per-slot cost and heap use.
 # Run: ../shared/tools/micropython-m4f/run --mount DIR mcu_session.py (DIR: board + fakes).
 import gc
 import json
@@ -30,6 +30,7 @@ def main():
         seq += 1
     slot_f = bytearray(16)   # LEN SEQ id slot:u32 n0 n1 n2 CRC CRC SYNC
     clock_f = bytearray(10)  # LEN SEQ id tag:u32 CRC CRC SYNC
+    resend_f = bytearray(10)  # LEN SEQ id slot:u32 CRC CRC SYNC
     costs = array.array('I', bytes(4 * N_SLOTS))
 
     def build_slot(seq, s, n):
@@ -39,12 +40,12 @@ def main():
         slot_f[14] = c & 0xFF
         slot_f[15] = 0x7E
 
-    def build_clock(seq, tag):
-        struct.pack_into('<BBBI', clock_f, 0, 10, 0x10 | (seq & 15), 2, tag)
-        c = spm_link.crc16(table, clock_f, 0, 7)
-        clock_f[7] = c >> 8
-        clock_f[8] = c & 0xFF
-        clock_f[9] = 0x7E
+    def build_u32(f, seq, mid, value):  # CLOCK(tag) or RESEND(slot)
+        struct.pack_into('<BBBI', f, 0, 10, 0x10 | (seq & 15), mid, value)
+        c = spm_link.crc16(table, f, 0, 7)
+        f[7] = c >> 8
+        f[8] = c & 0xFF
+        f[9] = 0x7E
 
     for k in range(3):  # three slots queued ahead before the clock runs
         build_slot(seq, k + 1, 0)
@@ -61,12 +62,17 @@ def main():
             build_slot(seq, k + 4, (k * 7) % 201 - 100)
             seq += 1
             if k % 12 == 0:
-                build_clock(seq, k)
+                build_u32(clock_f, seq, 2, k)
+                seq += 1
+            if k % 10 == 5:  # the host asks for a report again (kept for 16 slots)
+                build_u32(resend_f, seq, 8, fw.slot_no - 3)
                 seq += 1
             t0 = time.ticks_us()
             fw.feed(slot_f, 16)
             if k % 12 == 0:
                 fw.feed(clock_f, 10)
+            if k % 10 == 5:
+                fw.feed(resend_f, 10)
             i2c.advance(20000)
             fw.slot()
             costs[k] = time.ticks_diff(time.ticks_us(), t0)

@@ -101,7 +101,7 @@ def hosted_options(calibration: Path | None) -> dict:
 
 # ------------------------------------------------------------------------ framed console
 _HELP = ("commands: identify | clock | enable | disable | estop | ping | "
-         "slot <slot> <n0> <n1> <n2> | quit")
+         "slot <slot> <n0> <n1> <n2> | resend <slot> | quit")
 
 
 def framed_payload(line: str) -> bytes:
@@ -119,6 +119,11 @@ def framed_payload(line: str) -> bytes:
             return F.msg_identify(int(args[0]) if args else 0)
         if name == "clock" and len(args) <= 1:
             return F.msg_clock(int(args[0]) if args else 1)
+        if name == "resend" and len(args) == 1:
+            s = int(args[0])
+            if s < 0 or s >= 1 << 32:
+                raise ValueError("slot in 0 ... 2^32")
+            return F.msg_resend(s)
         if name == "slot" and len(args) == 4:
             s, *n = (int(a) for a in args)
             limit = F.fw_constants()["MAX_STEPS_PER_SLOT"]

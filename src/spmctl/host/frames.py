@@ -16,9 +16,9 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 __all__ = ["SYNC", "crc16", "encode_frame", "FrameDecoder", "fw_constants", "Identity",
-           "ClockTime", "Report", "Refused", "FwError", "Ack", "decode_payload", "describe",
+           "ClockTime", "Report", "Refused", "FwError", "Gone", "Ack", "decode_payload", "describe",
            "msg_identify", "msg_clock", "msg_enable", "msg_disable", "msg_estop", "msg_slot",
-           "msg_ping", "fault_name", "refuse_name", "parse_identity"]
+           "msg_ping", "msg_resend", "fault_name", "refuse_name", "parse_identity"]
 
 SYNC = 0x7E
 MIN_FRAME = 5
@@ -55,10 +55,6 @@ def fw_constants() -> dict:
 def _names(prefix: str) -> dict[int, str]:
     c = fw_constants()
     return {v: k[len(prefix):].lower() for k, v in c.items() if k.startswith(prefix)}
-
-
-
-
 
 
 def fault_name(code: int) -> str:
@@ -137,6 +133,11 @@ def msg_ping() -> bytes:
     return bytes([fw_constants()["M_PING"]])
 
 
+def msg_resend(slot: int) -> bytes:
+    """Ask the board for its report of ``slot`` again (kept for ``report_keep`` slots)."""
+    return struct.pack("<BI", fw_constants()["M_RESEND"], slot & 0xFFFFFFFF)
+
+
 def msg_slot(slot: int, steps) -> bytes:
     n0, n1, n2 = (int(s) for s in steps)
     return struct.pack("<BIhhh", fw_constants()["M_SLOT"], slot, n0, n1, n2)
@@ -188,6 +189,15 @@ class Refused:
 
 
 @dataclass(frozen=True)
+class Gone:
+    """The board no longer keeps (or never made) the report of ``slot``; ``newest`` is the
+    slot of its latest report."""
+
+    slot: int
+    newest: int
+
+
+@dataclass(frozen=True)
 class FwError:
     code: int
     msg_id: int
@@ -217,6 +227,9 @@ def decode_payload(payload: bytes):
         if mid == c["R_REFUSED"]:
             _, reason, s = struct.unpack("<BBI", payload)
             return Refused(reason, s)
+        if mid == c["R_GONE"]:
+            _, s, newest = struct.unpack("<BII", payload)
+            return Gone(s, newest)
         if mid == c["R_ERROR"]:
             _, code, m = struct.unpack("<BBB", payload)
             return FwError(code, m)
@@ -232,6 +245,7 @@ _DESCRIBE = {
     ClockTime: lambda m: f"clock tag {m.tag}: {m.ticks_us} us",
     Identity: lambda m: f"identity bytes {m.offset}+{len(m.chunk)} of {m.total}",
     Refused: lambda m: f"REFUSED slot {m.slot}: {refuse_name(m.reason)} (motors stopped)",
+    Gone: lambda m: f"GONE report of slot {m.slot} (the newest is {m.newest})",
     FwError: lambda m: "ERROR {} (message id {:#04x})".format(
         {1: "unknown message", 2: "bad length"}.get(m.code, f"code {m.code}"), m.msg_id),
 }

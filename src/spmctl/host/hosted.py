@@ -31,7 +31,7 @@ from spmctl.device.firmware import Firmware
 from spmctl.device.variants import FirmwareVariant, variant as get_variant
 from spmctl.host import frames as F
 from spmctl.errors import LinkLost
-from spmctl.host.mcu import ClockFit, ImuTimeline, McuLink, Unwrapper
+from spmctl.host.mcu import ClockFit, ImuTimeline, LostReports, McuLink, ReportWindow, Unwrapper
 from spmctl.hardware import HardwareInterface, ImuSamples
 
 __all__ = ["BoardHardware", "HostedDevice", "probe_board", "REALTIME_LEAD_SLOTS"]
@@ -129,7 +129,12 @@ class HostedDevice:
         self.refused: list[F.Refused] = []
         self.slots_sent = 0
         self.reports = 0
-        self.missed_reports = 0
+        self.missed_reports = 0    # reports that never arrived, not even when asked again
+        self.lost: list[tuple[int, int]] = []  # their slot ranges
+        self.lost_imu_words = 0    # FIFO words the board read that never reached the host
+        self._words_end: int | None = None  # the board's word counter after the last report
+        self.window = ReportWindow(int(i["report_keep"]))
+        self._caught_up = False
         self.fw = Firmware(BoardHardware(self), v, spm=spm, limits=limits,
                            calibration=calibration)
         self.fw.clock = self.mcu_now
@@ -173,33 +178,62 @@ class HostedDevice:
         return out
 
     def _on_report(self, r: F.Report) -> None:
+        """A report as it arrives (any order): the clock anchor and the board's latest state
+        at once (faults act at once); the recording and the IMU in slot order."""
+        if self._anchor is None:
+            self._anchor = (r.slot, self.unwrap(r.t_us) * 1e-6)
+            self.planned_slot = r.slot + self.lead
+        if self.last_report is None or r.slot > self.last_report.slot:
+            self.last_report = r
+            if r.fault and r.fault != self.fault:
+                name = F.fault_name(r.fault)
+                self.faults.append(name)
+                self.enabled = False
+                self.fw.drive_fault(f"step firmware stopped the motors: {name}")
+            self.fault = r.fault
+        self._take_ordered(self.window.add(r))
+
+    def _on_gone(self, msg: F.Gone) -> None:
+        if self.window.next is not None and msg.slot == self.window.newest + 1 and \
+                msg.newest <= self.window.newest:
+            self._caught_up = True  # the board has no report newer than ours
+        self._take_ordered(self.window.mark_gone(msg.slot, msg.newest))
+
+    def _take_ordered(self, items: list) -> None:
+        for item in items:
+            if isinstance(item, LostReports):
+                n = item.last - item.first + 1
+                self.missed_reports += n
+                self.lost.append((item.first, item.last))
+                self.fw.print(P.TextLine(
+                    f"spmfw: {n} report(s) lost, slots {item.first}-{item.last} (not kept on "
+                    f"the board any more); their IMU samples are counted in link.json"))
+            else:
+                self._record(item)
+
+    def _record(self, r: F.Report) -> None:
         now = self.link.now()
         t_dev = self.unwrap(r.t_us) * 1e-6
-        if self._anchor is None:
-            self._anchor = (r.slot, t_dev)
-            self.planned_slot = r.slot + self.lead
-        elif self.last_report is not None and r.slot != self.last_report.slot + 1:
-            self.missed_reports += r.slot - self.last_report.slot - 1
-        self.last_report = r
         self.reports += 1
+        n_words = len(r.raw) // 7
+        if self._words_end is not None:  # words the board read that no report brought
+            gap = (r.words - n_words - self._words_end) & 0xFFFF
+            if gap:
+                self.lost_imu_words += gap
+                self.timeline.skip(gap)
+        self._words_end = r.words
         samples = self.timeline.add(t_dev, r.raw)
         if len(samples):
             self._imu.append(samples)
         if self._mcu_csv is not None:
             self._mcu_csv.writerow([f"{now:.6f}", r.slot, f"{t_dev:.6f}", *r.counts, r.flags,
-                                    r.fault, r.queued, len(r.raw) // 7])
+                                    r.fault, r.queued, n_words])
             self._imu_csv.writerows([f"{t:.6f}", *(f"{x:.6g}" for x in g),
                                      *(f"{x:.6g}" for x in a)]
                                     for t, g, a in zip(samples.t_device, samples.gyro,
                                                        samples.accel))
             for f in self._files:
                 f.flush()
-        if r.fault and r.fault != self.fault:
-            name = F.fault_name(r.fault)
-            self.faults.append(name)
-            self.enabled = False
-            self.fw.drive_fault(f"step firmware stopped the motors: {name}")
-        self.fault = r.fault
 
     def _plan(self) -> None:
         """Run the control logic for every slot up to ``lead`` slots past the last report."""
@@ -250,6 +284,10 @@ class HostedDevice:
                                            self.unwrap_clock(msg.ticks_us) * 1e-6)
                 elif isinstance(msg, F.Refused):
                     self.refused.append(msg)
+                elif isinstance(msg, F.Gone):
+                    self._on_gone(msg)
+            for s in self.window.due(self.link.now()):
+                self.mcu.send(F.msg_resend(s))
             self._plan()
             if self.fw.out or self.link.now() >= end - 1e-9:
                 return
@@ -293,6 +331,9 @@ class HostedDevice:
         m = self.mcu
         return {"firmware": self.ident.get("firmware"), "version": self.ident.get("version"),
                 "reports": self.reports, "missed_reports": self.missed_reports,
+                "recovered_reports": self.window.recovered, "lost_reports": self.lost,
+                "lost_imu_words": self.lost_imu_words,
+                "duplicate_reports": self.window.duplicates,
                 "slots_sent": self.slots_sent, "retransmissions": m.retransmissions,
                 "dup_acks": m.dup_acks, "bad_frames": m.decoder.bad_frames,
                 "bad_payloads": m.bad_payloads, "faults": self.faults,
@@ -303,13 +344,36 @@ class HostedDevice:
         try:
             self.mcu.send(F.msg_disable())
             # listen until the board has passed the last slot planned (telemetry runs ``lead``
-            # slots ahead of it), so that its reports, and a twin's record, cover them all
+            # slots ahead of it), so that its reports, and a twin's record, cover them all; then
+            # while reports lost on the way are asked for again, and (asking for the report
+            # after our newest) until the board has none newer than ours
             end = self.link.now() + (self.lead + 1) * self.slot_s
-            while self.link.now() < end:
+            give_up = end + 0.5
+            self._caught_up = self.window.next is None
+            probe = -math.inf
+            while self.link.now() < end or ((self.window.asked or not self._caught_up) and
+                                            self.link.now() < give_up):
+                if self.link.now() >= end and self.link.now() - probe > 0.05 and \
+                        self.window.next is not None:
+                    probe = self.link.now()
+                    self._caught_up = False
+                    self.mcu.send(F.msg_resend(self.window.newest + 1))
+                bad = self.mcu.decoder.bad_frames
                 for msg in self.mcu.poll(0.01):
                     if isinstance(msg, F.Report):
                         self._on_report(msg)
+                        self._caught_up = False  # newer than the probe's answer: ask again
+                    elif isinstance(msg, F.Gone):
+                        self._on_gone(msg)
+                if self.mcu.decoder.bad_frames != bad:
+                    self._caught_up = False  # that may have been a report
+                for s in self.window.due(self.link.now()):
+                    self.mcu.send(F.msg_resend(s))
         except Exception:  # noqa: BLE001 - closing must not raise
+            pass
+        try:
+            self._take_ordered(self.window.flush())
+        except Exception:  # noqa: BLE001
             pass
         for f in self._files:
             f.close()

@@ -10,12 +10,17 @@ reordering cost only a retransmission.
 the sensor's stream is taken at a + b·i, b fitted (least squares) from the read times and the
 sample counts, a the tightest value that puts no sample after the read that fetched it.
 ``ClockFit`` regresses MCU time on host time from the clock queries.
+
+``ReportWindow`` puts the board's reports back in slot order: a report lost on the way is asked
+for again (the board keeps its last ``report_keep``), the ones after it wait for it, and one that
+can no longer come (the board says GONE, or has overwritten it) is returned as ``LostReports``.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -23,7 +28,7 @@ from spmctl.host import frames as F
 from spmctl.host.link import LinkLost
 from spmctl.hardware import ImuSamples
 
-__all__ = ["McuLink", "ImuTimeline", "ClockFit", "Unwrapper"]
+__all__ = ["McuLink", "ImuTimeline", "ClockFit", "Unwrapper", "ReportWindow", "LostReports"]
 
 
 class Unwrapper:
@@ -118,11 +123,17 @@ class ImuTimeline:
         return ImuSamples(t, np.asarray(gyro, float) * self.g_scale,
                           np.asarray(accel, float) * self.a_scale, np.full(n, np.nan))
 
+    def skip(self, words: int) -> None:
+        """``words`` FIFO words the host never got (reports lost for good): the samples after
+        them keep their true indices, so their times stay right."""
+        self.count += max(0, int(words)) // 2
+        self._gyro = None
+
 
 class McuLink:
     """Reliable frames to the board over ``link``; ``poll`` returns the messages received."""
 
-    def __init__(self, link, rto_s: float = 0.06, window: int = 12, silence_s: float = 2.0):
+    def __init__(self, link, rto_s: float = 0.04, window: int = 12, silence_s: float = 2.0):
         self.link = link
         self.rto_s = rto_s
         self.window = window
@@ -232,3 +243,92 @@ class McuLink:
         return ident
 
 
+@dataclass(frozen=True)
+class LostReports:
+    """The board's reports of slots ``first`` ... ``last`` never arrived and cannot any more."""
+
+    first: int
+    last: int
+
+
+class ReportWindow:
+    """The board's reports in slot order, the missing ones asked for again.
+
+    ``add(report)`` takes each report as it arrives (in any order, duplicates too) and returns
+    what is now ready, in slot order: reports, and ``LostReports`` for a run that can no longer
+    come. A missing slot holds the reports after it back until it arrives, the board answers
+    GONE (``gone``), or ``keep`` newer reports have been seen (the board keeps only its last
+    ``keep``). ``due(now)`` lists the missing slots to ask for: at once, then every
+    ``retry_s``. ``flush()`` gives up on whatever is still missing (the session's end).
+    """
+
+    def __init__(self, keep: int, retry_s: float = 0.025):
+        self.keep = int(keep)
+        self.retry_s = retry_s
+        self.next: int | None = None     # the slot to release next
+        self.newest: int | None = None   # the newest slot seen
+        self.held: dict = {}             # slot -> report waiting behind a gap
+        self.asked: dict = {}            # missing slot -> host time last asked for
+        self.gone: set = set()
+        self.recovered = 0
+        self.lost = 0
+        self.duplicates = 0
+
+    def add(self, report) -> list:
+        s = report.slot
+        if self.next is None:
+            self.next = self.newest = s
+        if s < self.next or s in self.held:
+            self.duplicates += 1
+            return []
+        if self.asked.pop(s, None) is not None:
+            self.recovered += 1
+        for m in range(max(self.newest + 1, s - self.keep + 1), s):
+            self.asked[m] = -math.inf
+        self.newest = max(self.newest, s)
+        self.held[s] = report
+        return self._release()
+
+    def mark_gone(self, slot: int, newest: int) -> list:
+        """The board answered GONE for ``slot``; its newest report is ``newest`` (reports after
+        ours that never arrived are then missing too)."""
+        if self.next is None:
+            return []
+        if slot in self.asked:
+            self.gone.add(slot)
+        if newest > self.newest:
+            for m in range(max(self.newest + 1, newest - self.keep + 1), newest + 1):
+                self.asked[m] = -math.inf
+            self.newest = newest
+        return self._release()
+
+    def due(self, now: float) -> list[int]:
+        out = [m for m, t in self.asked.items()
+               if now - t >= self.retry_s and m not in self.gone]
+        for m in out:
+            self.asked[m] = now
+        return out
+
+    def flush(self) -> list:
+        self.gone.update(self.asked)
+        return self._release()
+
+    def _release(self) -> list:
+        out: list = []
+        while self.next is not None and self.next <= self.newest:
+            s = self.next
+            r = self.held.pop(s, None)
+            if r is None:
+                if s not in self.gone and self.newest - s < self.keep:
+                    break  # still on the board: wait for it
+                self.asked.pop(s, None)
+                self.gone.discard(s)
+                self.lost += 1
+                if out and isinstance(out[-1], LostReports) and out[-1].last == s - 1:
+                    out[-1] = LostReports(out[-1].first, s)
+                else:
+                    out.append(LostReports(s, s))
+            else:
+                out.append(r)
+            self.next = s + 1
+        return out

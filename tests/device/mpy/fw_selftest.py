@@ -115,6 +115,24 @@ def main():
     send(fw, 14, struct.pack('<BI', 2, 77))
     check('clock reply', out[-1][2] == 0x82 and struct.unpack('<II', out[-1][3:11]) ==
           (77, clock.now))
+    # every report is kept for RESEND: the same bytes again, or GONE once overwritten
+    first = reports(out)[0]
+    newest = reports(out)[-1]
+    s_new = struct.unpack_from('<I', newest, 3)[0]
+    send(fw, 15, struct.pack('<BI', 8, s_new))
+    check('resend the newest report', out[-1][2:-3] == newest[2:-3] and out[-1][1] == 0x10 | 0,
+          repr(out[-1][:8]))
+    send(fw, 0, struct.pack('<BI', 8, s_new - 15))
+    check('resend a report 15 slots old', out[-1][2] == 0x83 and
+          struct.unpack_from('<I', out[-1], 3)[0] == s_new - 15)
+    send(fw, 1, struct.pack('<BI', 8, s_new - 16))
+    check('a report 16 slots old is gone', out[-1][2] == 0x86 and
+          struct.unpack_from('<II', out[-1], 3) == (s_new - 16, s_new), repr(out[-1]))
+    send(fw, 2, struct.pack('<BI', 8, s_new + 1))
+    check('a report not made yet is gone', out[-1][2] == 0x86)
+    send(fw, 3, struct.pack('<BIB', 8, s_new, 0))
+    check('resend of the wrong length refused', out[-1][2] == 0x85 and out[-1][3] == 2)
+    check('first report was a report', first[2] == 0x83)
     print('done')
 
 

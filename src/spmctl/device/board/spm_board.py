@@ -16,5 +16,6 @@ MAX_STEP_RATE = const(5000)  # microsteps per second
 SLOT_US = const(20000)
 MAX_STEPS_PER_SLOT = const(100)  # MAX_STEP_RATE * SLOT_US / 1e6
 QUEUE_SLOTS = const(16)          # slots the firmware can hold ahead
+KEEP_REPORTS = const(16)         # reports kept for RESEND (320 ms; a power of two)
 SILENCE_SLOTS = const(10)        # host silence (no valid frame) that stops the motors
 PULSE_US = const(2)              # STEP high time (drivers need >= 1 us)

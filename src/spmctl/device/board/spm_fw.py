@@ -10,9 +10,13 @@
 #   0x04 DISABLE                             0x84 REFUSED   reason:u8 slot:u32
 #   0x05 ESTOP     (disable, fault latched)  0x85 ERROR     code:u8 msg_id:u8
 #   0x06 SLOT      slot:u32 n0 n1 n2:i16
-#   0x07 PING
+#   0x07 PING                                0x86 GONE      slot:u32 newest:u32
+#   0x08 RESEND    slot:u32
 # REPORT: id:u8 slot:u32 t_us:u32 count0..2:i32 flags:u8 fault:u8 queued:u8 words:u16
 #         nwords:u8, then nwords raw LSM6DSO FIFO words (tag byte + X, Y, Z int16 LE).
+# Board frames are not retransmitted on their own; instead the last KEEP_REPORTS reports are
+# kept (pre-allocated copies) and RESEND(slot) sends that slot's report again, byte for byte,
+# or GONE(slot, newest report's slot) when it is no longer kept (or was never made).
 # ENABLE, DISABLE and ESTOP act on reception. A slot is refused (the motors stop and are
 # disabled) when its number is not the next one, it asks more than MAX_STEPS_PER_SLOT, or the
 # queue is full. A dry queue once slots have come (ENABLE holds until the first), host silence
@@ -26,7 +30,7 @@ import spm_link
 import spm_imu
 import spm_steps
 
-VERSION = '0.1.0'
+VERSION = '0.2.0'
 M_IDENTIFY = const(0x01)
 M_CLOCK = const(0x02)
 M_ENABLE = const(0x03)
@@ -34,11 +38,13 @@ M_DISABLE = const(0x04)
 M_ESTOP = const(0x05)
 M_SLOT = const(0x06)
 M_PING = const(0x07)
+M_RESEND = const(0x08)
 R_IDENTITY = const(0x81)
 R_CLOCK = const(0x82)
 R_REPORT = const(0x83)
 R_REFUSED = const(0x84)
 R_ERROR = const(0x85)
+R_GONE = const(0x86)
 F_NONE = const(0)
 F_DRY = const(1)
 F_SILENCE = const(2)
@@ -60,6 +66,7 @@ FLAG_LINK_ERRORS = const(16)
 REPORT_HEAD = const(27)
 REPORT_FMT = '<BIIiiiBBBHB'
 _Q = const(16)  # = spm_board.QUEUE_SLOTS
+_KEEP = const(16)  # = spm_board.KEEP_REPORTS (a power of two)
 _IDENT_CHUNK = const(160)
 
 
@@ -68,11 +75,11 @@ def identity_text(ticks_period):
             '"microsteps":%d,"pulley_ratio":%s,"max_step_rate":%d,"max_steps_per_slot":%d,'
             '"queue_slots":%d,"silence_slots":%d,"imu":"LSM6DSO","imu_odr_hz":%d,'
             '"accel_ug_per_lsb":%d,"gyro_udps_per_lsb":%d,"tag_gyro":%d,"tag_accel":%d,'
-            '"max_words":%d,"ticks_period":%d}') % (
+            '"max_words":%d,"report_keep":%d,"ticks_period":%d}') % (
         VERSION, B.SLOT_US, B.STEPS_PER_REV, B.MICROSTEPS, B.PULLEY_RATIO, B.MAX_STEP_RATE,
         B.MAX_STEPS_PER_SLOT, B.QUEUE_SLOTS, B.SILENCE_SLOTS, spm_imu.R.IMU_ODR_HZ,
         spm_imu.R.ACCEL_UG_PER_LSB, spm_imu.R.GYRO_UDPS_PER_LSB, spm_imu.R.TAG_GYRO,
-        spm_imu.R.TAG_ACCEL, spm_imu.MAX_WORDS, ticks_period)
+        spm_imu.R.TAG_ACCEL, spm_imu.MAX_WORDS, B.KEEP_REPORTS, ticks_period)
 
 
 def _i16(buf, j):
@@ -108,6 +115,10 @@ class Firmware:
         tx = memoryview(self.link.tx)
         at = 2 + REPORT_HEAD
         self.word_views = [tx[at:at + 7 * n] for n in range(spm_imu.MAX_WORDS + 1)]
+        # the last _KEEP reports' payloads, by slot number modulo _KEEP, for RESEND
+        self.kept = [bytearray(REPORT_HEAD + 7 * spm_imu.MAX_WORDS) for _ in range(_KEEP)]
+        self.kept_slot = [-1] * _KEEP
+        self.kept_n = [0] * _KEEP
 
     def start(self):
         """Set the peripherals up (motors disabled)."""
@@ -130,6 +141,9 @@ class Firmware:
             self._clock_reply(buf, i)
         elif mid == M_PING and n == 1:
             pass
+        elif mid == M_RESEND and n == 5:
+            self._resend(buf[i + 1] | (buf[i + 2] << 8) | (buf[i + 3] << 16) |
+                         (buf[i + 4] << 24))
         elif mid == M_ENABLE and n == 1:
             self.fault = F_NONE
             self.enabled = True
@@ -141,7 +155,7 @@ class Firmware:
             self.stop(F_ESTOP)
         elif mid == M_IDENTIFY and n == 3:
             self._identify(buf[i + 1] | (buf[i + 2] << 8))
-        elif mid in (M_SLOT, M_CLOCK, M_PING, M_ENABLE, M_DISABLE, M_ESTOP, M_IDENTIFY):
+        elif mid in (M_SLOT, M_CLOCK, M_PING, M_ENABLE, M_DISABLE, M_ESTOP, M_IDENTIFY, M_RESEND):
             self._error(ERR_LENGTH, mid)
         else:
             self._error(ERR_UNKNOWN, mid)
@@ -163,6 +177,16 @@ class Firmware:
         for k in range(n):
             t[7 + k] = text[offset + k]
         self.link.send(5 + n)
+
+    def _resend(self, s):
+        k = s & (_KEEP - 1)
+        if self.kept_slot[k] == s:
+            n = self.kept_n[k]
+            spm_link.copy(self.link.tx, 2, self.kept[k], 0, n)
+            self.link.send(n)
+        else:
+            struct.pack_into('<BII', self.link.tx, 2, R_GONE, s, self.slot_no)
+            self.link.send(9)
 
     def _error(self, code, mid):
         struct.pack_into('<BBB', self.link.tx, 2, R_ERROR, code, mid)
@@ -262,4 +286,9 @@ class Firmware:
         cnt = self.counts
         struct.pack_into(REPORT_FMT, self.link.tx, 2, R_REPORT, s, t_us, cnt[0], cnt[1], cnt[2],
                          flags, self.fault, self.queued, self.words, n)
-        self.link.send(REPORT_HEAD + 7 * n)
+        n = REPORT_HEAD + 7 * n
+        k = s & (_KEEP - 1)
+        spm_link.copy(self.kept[k], 0, self.link.tx, 2, n)
+        self.kept_slot[k] = s
+        self.kept_n[k] = n
+        self.link.send(n)

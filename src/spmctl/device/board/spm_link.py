@@ -41,18 +41,11 @@ def crc16(table: ptr16, buf: ptr8, start: int, n: int) -> int:
 
 
 @micropython.viper
-def move_down(buf: ptr8, src: int, n: int):
+def copy(dst: ptr8, d: int, src: ptr8, s: int, n: int):
+    """dst[d:d + n] = src[s:s + n], front to back (safe for a move down inside one buffer)."""
     i = 0
     while i < n:
-        buf[i] = buf[src + i]
-        i += 1
-
-
-@micropython.viper
-def copy_in(dst: ptr8, at: int, src: ptr8, n: int):
-    i = 0
-    while i < n:
-        dst[at + i] = src[i]
+        dst[d + i] = src[s + i]
         i += 1
 
 
@@ -81,7 +74,7 @@ class Link:
         room = RX_BYTES - self.rxn
         if n > room:  # the host overran us: keep what fits, the CRC check drops the rest
             n = room
-        copy_in(self.rx, self.rxn, data, n)
+        copy(self.rx, self.rxn, data, 0, n)
         self.rxn += n
         self.parse()
 
@@ -121,7 +114,7 @@ class Link:
                     self.handler(rx, i + 2, ln - MIN_FRAME)
             i = end
         if i:
-            move_down(rx, i, n - i)
+            copy(rx, 0, rx, i, n - i)
             self.rxn = n - i
 
     def reject(self):

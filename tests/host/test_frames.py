@@ -94,3 +94,55 @@ def test_imu_timeline_times_each_sample_from_the_reads():
     assert tl.unpaired == 0
     np.testing.assert_allclose(s.gyro[0], [np.radians(17.5e-3), 0, 0])
     np.testing.assert_allclose(s.accel[0], [0, 0, 0x1F20 * 0.122e-3 * 9.80665])
+
+
+def test_the_firmware_states_the_declared_frame_messages():
+    """The board's MicroPython source restates every declared framed message (its id, and for
+    the report its whole layout); the host's codec packs and reads them by the declaration."""
+    import struct
+
+    from spmctl.protocol.framed import FRAME_MESSAGES, wire_format
+
+    c = F.fw_constants()
+    ids = {k: v for k, v in c.items() if k[:2] in ("M_", "R_")}
+    declared = {("M_" if m.direction == "command" else "R_") + m.name: int(m.prefix, 16)
+                for m in FRAME_MESSAGES}
+    assert ids == declared
+    report = next(m for m in FRAME_MESSAGES if m.name == "REPORT")
+    assert wire_format(report) == c["REPORT_FMT"]
+    assert struct.calcsize(c["REPORT_FMT"]) == c["REPORT_HEAD"]
+    # each host message the codec builds is the declared size, and the firmware takes it
+    # (a wrong length is answered ERROR 2: that it does not answer so is the check)
+    from spmctl.device.emulator import make_emulator
+
+    emu = make_emulator("ideal", "spmctl", seed=0)
+    built = {"IDENTIFY": F.msg_identify(0), "CLOCK": F.msg_clock(1), "ENABLE": F.msg_enable(),
+             "DISABLE": F.msg_disable(), "ESTOP": F.msg_estop(), "PING": F.msg_ping(),
+             "SLOT": F.msg_slot(10**6, (0, 0, 0)), "RESEND": F.msg_resend(1)}
+    for k, m in enumerate(m for m in FRAME_MESSAGES if m.direction == "command"):
+        payload = built[m.name]
+        assert len(payload) == struct.calcsize(wire_format(m)) and payload[0] == declared[
+            "M_" + m.name]
+        emu.receive(F.encode_frame(k, payload))
+        emu.run_ticks(1)
+        got = [F.decode_payload(p) for _, p in F.FrameDecoder().feed(emu.take_output())]
+        assert not [g for g in got if isinstance(g, F.FwError)], (m.name, got)
+        assert got, m.name
+
+
+def test_resend_returns_the_same_report_and_gone_past_the_window():
+    from spmctl.device.emulator import make_emulator
+
+    emu = make_emulator("ideal", "spmctl", seed=0)
+    emu.run_ticks(20)
+    reports = [F.decode_payload(p) for _, p in F.FrameDecoder().feed(emu.take_output())]
+    reports = [r for r in reports if isinstance(r, F.Report)]
+    keep = emu.firmware.fw.kept_slot.__len__()
+    newest = reports[-1].slot
+    for k, s in enumerate((newest, newest - keep + 1, newest - keep, newest + 1)):
+        emu.receive(F.encode_frame(k, F.msg_resend(s)))
+        got = [F.decode_payload(p) for _, p in F.FrameDecoder().feed(emu.take_output())]
+        if newest - keep < s <= newest:
+            assert got == [next(r for r in reports if r.slot == s)]
+        else:
+            assert got == [F.Gone(s, newest)]

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from spmctl import protocol as P
-from spmctl.protocol.docs import command_table, reply_table
+from spmctl.protocol.docs import command_table, frame_table, reply_table
 from spmctl.protocol.schema import Field, Message, declare
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "protocol.md"
@@ -21,6 +21,7 @@ def test_the_documents_tables_are_the_declarations():
     assert command_table() in text, "docs/protocol.md section 4 differs from the declarations: " \
                                     "paste `python -m spmctl.protocol.docs`"
     assert reply_table() in text, "docs/protocol.md section 5 differs from the declarations"
+    assert frame_table() in text, "docs/protocol.md section 11 differs from the declarations"
 
 
 def test_every_message_is_declared_once_with_a_unique_wire_form():

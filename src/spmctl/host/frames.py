@@ -15,6 +15,8 @@ import struct
 from dataclasses import dataclass
 from functools import lru_cache
 
+from spmctl.protocol.framed import frame_message, wire_format
+
 __all__ = ["SYNC", "crc16", "encode_frame", "FrameDecoder", "fw_constants", "Identity",
            "ClockTime", "Report", "Refused", "FwError", "Gone", "Ack", "decode_payload", "describe",
            "msg_identify", "msg_clock", "msg_enable", "msg_disable", "msg_estop", "msg_slot",
@@ -109,38 +111,56 @@ class FrameDecoder:
 
 
 # ---------------------------------------------------------------------------- host -> MCU
+@lru_cache(maxsize=None)
+def _layout(name: str, direction: str) -> tuple[struct.Struct, int]:
+    """The fixed part's packing and the id of a declared message (``spmctl.protocol.framed``)."""
+    spec = frame_message(name, direction)
+    return struct.Struct(wire_format(spec)), int(spec.prefix, 16)
+
+
+def _pack(name: str, *values) -> bytes:
+    """A host -> board message from its declaration."""
+    packing, mid = _layout(name, "command")
+    return packing.pack(mid, *values)
+
+
+def _unpack(name: str, payload: bytes) -> tuple:
+    """The fixed fields of a board -> host message (without the id), from its declaration."""
+    return _layout(name, "reply")[0].unpack_from(payload)[1:]
+
+
 def msg_identify(offset: int) -> bytes:
-    return struct.pack("<BH", fw_constants()["M_IDENTIFY"], offset)
+    return _pack("IDENTIFY", offset)
 
 
 def msg_clock(tag: int) -> bytes:
-    return struct.pack("<BI", fw_constants()["M_CLOCK"], tag & 0x3FFFFFFF)
+    return _pack("CLOCK", tag & 0x3FFFFFFF)
 
 
 def msg_enable() -> bytes:
-    return bytes([fw_constants()["M_ENABLE"]])
+    return _pack("ENABLE")
 
 
 def msg_disable() -> bytes:
-    return bytes([fw_constants()["M_DISABLE"]])
+    return _pack("DISABLE")
 
 
 def msg_estop() -> bytes:
-    return bytes([fw_constants()["M_ESTOP"]])
+    return _pack("ESTOP")
 
 
 def msg_ping() -> bytes:
-    return bytes([fw_constants()["M_PING"]])
+    return _pack("PING")
 
 
 def msg_resend(slot: int) -> bytes:
     """Ask the board for its report of ``slot`` again (kept for ``report_keep`` slots)."""
-    return struct.pack("<BI", fw_constants()["M_RESEND"], slot & 0xFFFFFFFF)
+    return _pack("RESEND", slot & 0xFFFFFFFF)
 
 
 def msg_slot(slot: int, steps) -> bytes:
     n0, n1, n2 = (int(s) for s in steps)
-    return struct.pack("<BIhhh", fw_constants()["M_SLOT"], slot, n0, n1, n2)
+    return _pack("SLOT", slot, n0, n1, n2)
 
 
 # ---------------------------------------------------------------------------- MCU -> host
@@ -203,36 +223,36 @@ class FwError:
     msg_id: int
 
 
+_FIXED = {"CLOCK": ClockTime, "REFUSED": Refused, "GONE": Gone, "ERROR": FwError}
+
+
+@lru_cache(maxsize=1)
+def _reply_ids() -> dict[int, str]:
+    from spmctl.protocol.framed import FRAME_MESSAGES
+
+    return {int(m.prefix, 16): m.name for m in FRAME_MESSAGES if m.direction == "reply"}
+
+
 def decode_payload(payload: bytes):
     """The message in a frame's payload; ValueError for one that does not parse."""
-    c = fw_constants()
     if not payload:
         return Ack()
     mid = payload[0]
+    name = _reply_ids().get(mid)
     try:
-        if mid == c["R_REPORT"]:
-            head = c["REPORT_HEAD"]
-            _, s, t, c0, c1, c2, flags, fault, queued, words, n = struct.unpack_from(
-                c["REPORT_FMT"], payload)
-            raw = bytes(payload[head:])
+        if name == "REPORT":
+            s, t, c0, c1, c2, flags, fault, queued, words, n = _unpack(name, payload)
+            raw = bytes(payload[_layout(name, "reply")[0].size:])
             if len(raw) != 7 * n:
                 raise ValueError(f"report says {n} FIFO words, carries {len(raw)} bytes")
             return Report(s, t, (c0, c1, c2), flags, fault, queued, words, raw)
-        if mid == c["R_CLOCK"]:
-            _, tag, t = struct.unpack("<BII", payload)
-            return ClockTime(tag, t)
-        if mid == c["R_IDENTITY"]:
-            _, off, total = struct.unpack_from("<BHH", payload)
+        if name == "IDENTITY":
+            off, total = _unpack(name, payload)
             return Identity(off, total, bytes(payload[5:]))
-        if mid == c["R_REFUSED"]:
-            _, reason, s = struct.unpack("<BBI", payload)
-            return Refused(reason, s)
-        if mid == c["R_GONE"]:
-            _, s, newest = struct.unpack("<BII", payload)
-            return Gone(s, newest)
-        if mid == c["R_ERROR"]:
-            _, code, m = struct.unpack("<BBB", payload)
-            return FwError(code, m)
+        if name in _FIXED:
+            if len(payload) != _layout(name, "reply")[0].size:
+                raise struct.error("wrong length")
+            return _FIXED[name](*_unpack(name, payload))
     except struct.error as exc:
         raise ValueError(f"message {mid:#04x} of {len(payload)} bytes: {exc}") from None
     raise ValueError(f"unknown message id {mid:#04x}")

@@ -6,10 +6,11 @@ these tables, so the specification cannot drift from the codec.
 
 from __future__ import annotations
 
+from spmctl.protocol.framed import FRAME_MESSAGES
 from spmctl.protocol.messages import COMMAND_TYPES, REPLY_TYPES
 from spmctl.protocol.schema import WIRE_INT_MAX, Message
 
-__all__ = ["command_table", "reply_table"]
+__all__ = ["command_table", "reply_table", "frame_table"]
 
 
 def _num(k: int) -> str:
@@ -82,6 +83,32 @@ def reply_table() -> str:
     return "\n".join(rows) + "\n"
 
 
+_WIRE = {"B": "u8", "H": "u16", "I": "u32", "h": "i16", "i": "i32"}
+
+
+def _frame_fields(spec: Message) -> str:
+    out = []
+    for f in spec.fields:
+        if f.text:
+            out.append(f"{f.attr} ({f.unit})")
+        else:
+            kind = _WIRE[f.wire]
+            out.append(f"{f.attr} {f'{f.count}×' if f.count > 1 else ''}{kind}")
+    return ", ".join(out)
+
+
+def frame_table() -> str:
+    """Section 11's table: one row per message of the board firmware's framed link."""
+    rows = ["| id | direction | fields | meaning |", "|---|---|---|---|"]
+    for s in FRAME_MESSAGES:
+        way = "host -> board" if s.direction == "command" else "board -> host"
+        rows.append(_row(f"{s.prefix} {s.name}", way, _frame_fields(s), s.meaning))
+    rows.append(_row("(empty)", "board -> host", "",
+                     "an acknowledgement: SEQ holds the next host number expected"))
+    return "\n".join(rows) + "\n"
+
+
 if __name__ == "__main__":  # pragma: no cover
     print(command_table())
     print(reply_table())
+    print(frame_table())

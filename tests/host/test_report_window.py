@@ -1,0 +1,62 @@
+"""ReportWindow: the board's reports back in slot order whatever the link did to them, each slot
+once, as its report or as counted lost; against a simulated board that keeps its last reports."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from hypothesis import given, settings, strategies as st
+
+from spmctl.host.mcu import LostReports, ReportWindow
+
+
+@dataclass(frozen=True)
+class R:
+    slot: int
+
+
+def _expand(items):
+    out = []
+    for x in items:
+        if isinstance(x, LostReports):
+            out += [("lost", s) for s in range(x.first, x.last + 1)]
+        else:
+            out.append(("report", x.slot))
+    return out
+
+
+@given(n=st.integers(1, 120), keep=st.sampled_from([4, 8, 16]),
+       dropped=st.sets(st.integers(2, 120)), gone=st.sets(st.integers(2, 120)),
+       swaps=st.lists(st.integers(0, 119), max_size=30), dups=st.sets(st.integers(1, 120)))
+@settings(max_examples=300, deadline=None)
+def test_every_slot_comes_out_once_in_order(n, keep, dropped, gone, swaps, dups):
+    order = list(range(1, n + 1))
+    for i in swaps:  # neighbours swapped: writes reordered
+        if i + 1 < n:
+            order[i], order[i + 1] = order[i + 1], order[i]
+    arrivals = [s for s in order if s not in dropped] + [s for s in order if s in dups]
+    w = ReportWindow(keep, retry_s=0.0)
+    out = []
+    newest = 0  # the board's newest report so far
+    lost_for_good = set()
+    for k, s in enumerate(arrivals):
+        newest = max(newest, s)
+        out += w.add(R(s))
+        for m in w.due(float(k)):  # the board answers from its last ``keep`` reports
+            if m in gone or newest - m >= keep:
+                lost_for_good.add(m)
+                out += w.mark_gone(m, newest)
+            else:
+                out += w.add(R(m))
+    out += w.flush()
+    got = _expand(out)
+    first = arrivals[0] if arrivals else None
+    if first is None:
+        assert got == []
+        return
+    start = min(w.next, first)
+    expect = [("lost" if s in lost_for_good or (s in dropped and s > max(arrivals)) else
+               "report", s) for s in range(start, w.next)]
+    assert [s for _, s in got] == list(range(start, w.next))  # each slot once, in order
+    assert got == expect
+    assert w.lost == sum(1 for kind, _ in got if kind == "lost")

@@ -35,28 +35,29 @@ def test_every_slot_comes_out_once_in_order(n, keep, dropped, gone, swaps, dups)
         if i + 1 < n:
             order[i], order[i + 1] = order[i + 1], order[i]
     arrivals = [s for s in order if s not in dropped] + [s for s in order if s in dups]
+    gone &= dropped  # the board answers GONE only for what it does not have
     w = ReportWindow(keep, retry_s=0.0)
     out = []
     newest = 0  # the board's newest report so far
-    lost_for_good = set()
     for k, s in enumerate(arrivals):
         newest = max(newest, s)
         out += w.add(R(s))
         for m in w.due(float(k)):  # the board answers from its last ``keep`` reports
             if m in gone or newest - m >= keep:
-                lost_for_good.add(m)
                 out += w.mark_gone(m, newest)
             else:
                 out += w.add(R(m))
     out += w.flush()
     got = _expand(out)
-    first = arrivals[0] if arrivals else None
-    if first is None:
+    if not arrivals:
         assert got == []
         return
-    start = min(w.next, first)
-    expect = [("lost" if s in lost_for_good or (s in dropped and s > max(arrivals)) else
-               "report", s) for s in range(start, w.next)]
-    assert [s for _, s in got] == list(range(start, w.next))  # each slot once, in order
+    # truth: a dropped report is lost when the board said GONE, or when the first report to
+    # arrive after it was ``keep`` or more slots on (the board had overwritten it by then)
+    expect = []
+    for s in range(arrivals[0], max(arrivals) + 1):
+        later = next(v for v in arrivals if v > s) if s < max(arrivals) else s
+        lost = s in dropped and (s in gone or later - s >= keep)
+        expect.append(("lost" if lost else "report", s))
     assert got == expect
     assert w.lost == sum(1 for kind, _ in got if kind == "lost")

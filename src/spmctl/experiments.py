@@ -244,15 +244,18 @@ def _run_job(job: SessionJob) -> SessionOutcome:
 
 def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, folder,
                      calibration=None, duration_s: float | None = None, *,
-                     faults=None) -> SessionOutcome:
+                     faults=None, control: dict | None = None) -> SessionOutcome:
     """One session of the suite, exactly as ``spmctl run`` runs it: ``firmware`` (a variant,
     or ``spmctl+cal`` with ``calibration``, a ``Calibration`` or its JSON path) on the twin of
     ``hardware`` (a preset name or ``TwinSettings``) built from ``seed``, in ``loop`` ("open"
     or "closed"), on trial ``name`` (or ``CAL``, the calibration sweep), recorded into
     ``folder``. ``faults``: a ``spmctl.twin.faults.FaultSpec`` whose draw for this session is
     injected (not into the calibration sweep). ``duration_s`` shortens the trajectory (default:
-    the catalogue's)."""
+    the catalogue's). ``control``: the controller's settings by name
+    (``device.variants.with_control``: PID gains, feedforward), for the device's firmware or
+    the host's control alike."""
     from spmctl.device.emulator import LoopbackLink, make_emulator
+    from spmctl.device.variants import variant, with_control
     from spmctl.host.session import SessionSettings, run_session
     from spmctl.trajectory import calibration_sweep
 
@@ -266,7 +269,8 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
     traj = calibration_sweep(**extra) if name == CALIBRATION_TRIAL else trial(name, **extra)
     drawn = [] if faults is None or name == CALIBRATION_TRIAL else \
         faults.draw(float(traj.t[-1]), f"{firmware}/{loop}/{name}", seed)
-    emu = make_emulator(hardware, choice.variant, seed=seed, calibration=calibration,
+    fw_variant = with_control(variant(choice.variant), control)
+    emu = make_emulator(hardware, fw_variant, seed=seed, calibration=calibration,
                         faults=drawn)
     settings = SessionSettings(mode=loop, clock_correction=choice.clock_correction,
                                telemetry_period_ticks=1)
@@ -280,13 +284,14 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
         cal = calibration
         if cal is not None and not isinstance(cal, Calibration):
             cal = Calibration.load(cal)
-        link = HostedDevice(link, "spmctl", spm=emu.twin.nominal, calibration=cal,
+        link = HostedDevice(link, fw_variant, spm=emu.twin.nominal, calibration=cal,
                             lever_arm_m=emu.twin.settings.imu.lever_arm_m, record_dir=folder)
         hosted = link
         emu.arm_when = lambda: hosted.fw.state in (3, 4)
     res = run_session(link, traj, folder, settings,
                       meta={"firmware": firmware, "preset": preset_name, "seed": seed,
-                            "calibration": None if calibration is None else str(calibration)})
+                            "calibration": None if calibration is None else str(calibration),
+                            **({"control": dict(control)} if control else {})})
     if choice.hosted:
         link.close()
     emu.finish()

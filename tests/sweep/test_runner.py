@@ -21,8 +21,9 @@ SPEC = {
     "name": "tiny", "seed": 7, "builds": 2, "preset": "thesis", "trials": ["YPRT"],
     "modes": ["external-closed"], "firmwares": ["spmctl", "spmctl+cal"],
     "duration_s": 0.5, "calibration_duration_s": 3.0,
-    # beta = 170 deg cannot be built: its tasks raise, and must be recorded, not fatal
-    "vary": {"mechanism.beta_deg": [100.0, 170.0]},
+    # beta = 170 deg cannot be built: its tasks raise, and must be recorded, not fatal; a
+    # controller gain travels with every task to whichever worker runs it
+    "vary": {"mechanism.beta_deg": [100.0, 170.0], "control.kd": [0.2]},
 }
 
 
@@ -69,6 +70,7 @@ def baseline(plan, tmp_path_factory):
 
 def _check_complete(table, plan):
     assert list(table.key) == plan.row_keys          # every planned row, once, in order
+    assert (table["control.kd"] == 0.2).all()
     ok = table[table["mechanism.beta_deg"] == 100.0]
     bad = table[table["mechanism.beta_deg"] == 170.0]
     assert (ok.status == "ok").all() and ok.geodesic_p95.notna().all()

@@ -96,7 +96,7 @@ class Firmware:
         self.ticks = 0
         self.setpoint = SetpointController(self.spm, limits=limits)
         self.open_loop = OpenLoopController(self.spm, limits=limits)
-        self.closed_loop = ClosedLoopController(self.spm, limits=limits)
+        self.closed_loop = ClosedLoopController(self.spm, variant.pid, limits=limits)
         self.target: Rotation = Rotation.identity()
         self.position_reported = True
         self.ref_rot: Rotation | None = None
@@ -116,7 +116,7 @@ class Firmware:
             # the calibrated model also gives the Jacobian the controllers feed forward through
             self.setpoint = SetpointController(calibration, limits=limits)
             self.open_loop = OpenLoopController(calibration, limits=limits)
-            self.closed_loop = ClosedLoopController(calibration, limits=limits)
+            self.closed_loop = ClosedLoopController(calibration, variant.pid, limits=limits)
         """A ``spmctl.calibration.Calibration`` (or None): once homed, the pose
         estimate is the calibrated model of the actuator angles (the build's true geometry and
         the homing offsets, identified against motion capture), not the IMU's."""

@@ -23,6 +23,9 @@ kind               the seed                      ours
                                                   repaired where observable)
 =================  ============================  ============================================
 
+A third ``feedforward``, ``none`` (no rate fed forward: the PID alone), is neither firmware's:
+it is there for a sweep of the controller (``variants.with_control``).
+
 Each method takes the firmware (``device.firmware.Firmware``) it acts for.
 """
 
@@ -204,6 +207,17 @@ class Lookahead:
         return rot_ff, omega_ff
 
 
+@dataclass(frozen=True)
+class NoFeedforward:
+    """Neither firmware's default, for a sweep of the controller: no rate fed forward, the
+    closed loop is the PID on the pose error alone (the open loop then holds still)."""
+
+    name = "none"
+
+    def reference(self, fw, got_line: bool) -> tuple[Rotation, object]:
+        return fw.ref_rot, np.zeros(3)
+
+
 # ------------------------------------------------------------------ step generator
 @dataclass(frozen=True)
 class TimerSteps:
@@ -254,7 +268,7 @@ POLICIES: dict[str, dict[str, object]] = {
         "estimator_dt": (LatestSampleFeed(), EverySampleFeed()),
         "stop": (QueuedStop(), ImmediateStop()),
         "targets": (NoTargetCheck(), WorkspaceCheck()),
-        "feedforward": (HeldRate(), Lookahead()),
+        "feedforward": (HeldRate(), Lookahead(), NoFeedforward()),
         "step_generator": (SeedIsrSteps(), TimerSteps()),
         "step_watch": (TrustedCounts(), GyroWatch()),
     }.items()

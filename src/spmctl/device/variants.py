@@ -6,12 +6,14 @@ twin preset. Each behaviour is a named policy object (``spmctl.device.policies``
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
-from spmctl.device.policies import policy
+from spmctl.control import TRAJECTORY_PID, PIDSettings
+from spmctl.device.policies import POLICIES, policy
 from spmctl.errors import ConfigError
 
-__all__ = ["FirmwareVariant", "VARIANTS", "variant"]
+__all__ = ["FirmwareVariant", "VARIANTS", "variant", "CONTROL_SETTINGS", "with_control"]
 
 
 @dataclass(frozen=True)
@@ -48,6 +50,7 @@ class FirmwareVariant:
     lever_arm_body_m: tuple[float, float, float] | None = None
     seed_text: bool = False
     step_watch: str = "none"
+    pid: PIDSettings = TRAJECTORY_PID
     feed: object = field(init=False, repr=False, compare=False)
     yaw: object = field(init=False, repr=False, compare=False)
     stopping: object = field(init=False, repr=False, compare=False)
@@ -59,6 +62,8 @@ class FirmwareVariant:
     def __post_init__(self):
         if self.estimator not in ("seed-ekf", "mekf"):
             raise ConfigError(f"estimator must be one of seed-ekf, mekf, got {self.estimator!r}")
+        if not isinstance(self.pid, PIDSettings):
+            raise ConfigError(f"pid must be a PIDSettings, got {self.pid!r}")
         for attr, kind in (("feed", "estimator_dt"), ("yaw", "yaw_source"), ("stopping", "stop"),
                            ("target_check", "targets"), ("reference", "feedforward"),
                            ("steps", "step_generator"), ("watch", "step_watch")):
@@ -87,3 +92,29 @@ def variant(name: str) -> FirmwareVariant:
     except KeyError:
         raise ConfigError(f"unknown firmware {name!r}; choose one of {', '.join(VARIANTS)}") \
             from None
+
+
+CONTROL_SETTINGS = ("kp", "ki", "kd", "output_limit", "integrator_limit", "feedforward")
+"""What ``with_control`` changes: the closed loop's PID (``kp`` 1/s, ``ki`` 1/s², ``kd``,
+``output_limit`` and ``integrator_limit`` rad/s; checked by ``PIDSettings``) and the
+``feedforward`` policy (``held-rate``, ``lookahead``, or ``none``: the PID alone)."""
+
+
+def with_control(v: FirmwareVariant, control: dict | None) -> FirmwareVariant:
+    """``v`` with its controller's settings overridden by name (``CONTROL_SETTINGS``); every
+    value is checked where it is read, and a bad name or value is one ``ConfigError`` line."""
+    if not control:
+        return v
+    if not isinstance(control, dict):
+        raise ConfigError(f"control settings must be a table, got {control!r}")
+    unknown = sorted(set(control) - set(CONTROL_SETTINGS))
+    if unknown:
+        raise ConfigError(f"unknown control setting(s) {unknown}; choose from "
+                          f"{', '.join(CONTROL_SETTINGS)}")
+    gains = {k: x for k, x in control.items() if k != "feedforward"}
+    feedforward = control.get("feedforward", v.feedforward)
+    if not isinstance(feedforward, str) or feedforward not in POLICIES["feedforward"]:
+        raise ConfigError(f"control.feedforward must be one of "
+                          f"{', '.join(POLICIES['feedforward'])}, got {feedforward!r}")
+    return dataclasses.replace(v, pid=dataclasses.replace(v.pid, **gains),
+                               feedforward=feedforward)

@@ -52,6 +52,7 @@ class SessionTask:
     hardware: TwinSettings
     duration_s: float | None
     calibration: str | None  # key of the CalibrationTask it needs
+    control: tuple = ()  # ((name, value), ...): the controller's settings (spec ``control.``)
 
     def row_keys(self) -> list[str]:
         return [f"{self.key}/{m}" for m in self.modes]
@@ -88,16 +89,22 @@ def plan_sweep(spec: SweepSpec) -> Plan:
     if any(m in _OPEN_MODES for m in spec.modes):
         loops.append(("open", tuple(m for m in spec.modes if m in _OPEN_MODES)))
     cals, sessions = [], []
+    cal_of: dict = {}  # (build, hardware) -> the key of its calibration
     for p, values in enumerate(spec.points()):
         for b in range(spec.builds):
             seed = build_seed(spec.seed, b)
             drawn = _drawn(spec, b)
             hw = spec.hardware({**values, **drawn})
+            control = tuple(spec.control({**values, **drawn}).items())
             cal_key = None
             if CALIBRATED in spec.firmwares:
-                cal_key = f"p{p:03d}-b{b:05d}-CAL"
-                cals.append(CalibrationTask(cal_key, p, b, seed, hw,
-                                            spec.calibration_duration_s))
+                # one calibration per built device: points that differ only in what the
+                # firmware does (its gains) share their build's
+                cal_key = cal_of.get((b, hw))
+                if cal_key is None:
+                    cal_key = cal_of[(b, hw)] = f"p{p:03d}-b{b:05d}-CAL"
+                    cals.append(CalibrationTask(cal_key, p, b, seed, hw,
+                                                spec.calibration_duration_s))
             for fw in spec.firmwares:
                 for loop, modes in loops:
                     for trial in spec.trials:
@@ -106,5 +113,6 @@ def plan_sweep(spec: SweepSpec) -> Plan:
                             values=tuple({**values, **drawn}.items()), build=b, seed=seed,
                             firmware=fw, loop=loop, trial=trial, modes=modes, hardware=hw,
                             duration_s=spec.duration_s,
-                            calibration=cal_key if fw == CALIBRATED else None))
+                            calibration=cal_key if fw == CALIBRATED else None,
+                            control=control))
     return Plan(spec, tuple(cals), tuple(sessions))

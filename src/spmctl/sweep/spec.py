@@ -24,8 +24,11 @@ mechanism.zero_offset_sigma_deg = 0.5
 ```
 
 Keys of ``vary`` and ``draw`` are dotted twin settings (``section.field``, the sections of
-``TwinSettings``). Every point is checked when the spec is read, so a bad value fails at once
-with one line naming the key.
+``TwinSettings``), or the controller's under ``control.`` (``control.kp``, ``control.ki``,
+``control.kd``, ``control.output_limit``, ``control.integrator_limit``: the closed loop's PID;
+``control.feedforward``: ``lookahead``, ``held-rate`` or ``none``; see
+``device.variants.with_control``), which every session's firmware runs with. Every point is
+checked when the spec is read, so a bad value fails at once with one line naming the key.
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from spmctl.device.variants import VARIANTS, with_control
 from spmctl.errors import ConfigError
 from spmctl.experiments import CALIBRATED, MODES
 from spmctl.trajectory import TRIALS
@@ -48,6 +52,8 @@ __all__ = ["Distribution", "SweepSpec", "load_spec", "spec_from_dict"]
 _KEYS = {"name", "seed", "builds", "preset", "trials", "modes", "firmwares", "duration_s",
          "calibration_duration_s", "threshold_rad", "settings", "vary", "draw"}
 _FIRMWARES = ("seed", "spmctl", CALIBRATED)
+CONTROL = "control."
+"""The prefix of the controller's settings in a spec (the rest are the twin's)."""
 
 
 @dataclass(frozen=True)
@@ -101,8 +107,15 @@ class SweepSpec:
 
     def hardware(self, values: dict) -> TwinSettings:
         """The twin settings of one point (plus per-build drawn values, if any)."""
-        return settings_from_dict(_nest({**_flatten(self.settings), **values}),
-                                  base=preset(self.preset))
+        flat = {k: v for k, v in {**_flatten(self.settings), **values}.items()
+                if not k.startswith(CONTROL)}
+        return settings_from_dict(_nest(flat), base=preset(self.preset))
+
+    def control(self, values: dict) -> dict:
+        """The controller's settings of one point (``control.kp`` -> ``kp``; empty: the
+        firmware's own)."""
+        flat = {**_flatten(self.settings), **values}
+        return {k[len(CONTROL):]: v for k, v in flat.items() if k.startswith(CONTROL)}
 
     def digest(self) -> str:
         """A fingerprint of everything that decides the table (for ``--resume``)."""
@@ -245,6 +258,9 @@ def _check_points(spec: SweepSpec) -> None:
         for extra in itertools.product(*drawn) if drawn else [()]:
             try:
                 spec.hardware({**values, **dict(extra)})
+                control = spec.control({**values, **dict(extra)})
+                for v in VARIANTS.values():
+                    with_control(v, control)
             except ConfigError as exc:
                 at = ", ".join(f"{k} = {v!r}" for k, v in {**values, **dict(extra)}.items())
                 raise ConfigError(f"{exc}" + (f" (at {at})" if at else "")) from None

@@ -152,7 +152,7 @@ def _session_rows(task: SessionTask, calibration: dict | None) -> list[dict] | s
         try:
             res = run_twin_session(task.hardware, task.firmware, task.loop, task.trial,
                                    task.seed, Path(tmp) / "session", calibration=cal,
-                                   duration_s=task.duration_s)
+                                   duration_s=task.duration_s, control=dict(task.control))
         except Exception as exc:  # recorded with what the host saw of the session
             return _host_outcome(Path(tmp) / "session") + _message(exc)
     features = build_features(task.hardware, task.seed)

@@ -3,11 +3,14 @@ workers, on a cluster started by hand with ``dask scheduler`` + 2 ``dask worker`
 and complete when a worker is killed mid-sweep. Sessions are short (0.5 s trials, a 3 s
 calibration sweep) so the whole file costs little CI time."""
 
+import importlib.util
 import os
 import signal
 import socket
 import subprocess
 import sys
+import urllib.error
+import urllib.request
 
 import pandas as pd
 import pytest
@@ -33,7 +36,8 @@ def plan():
 
 
 def _sweep(plan, out, **kw):
-    with ResultStore(out, plan, resume=kw.pop("resume", False)) as store:
+    with ResultStore(out, plan, resume=kw.pop("resume", False),
+                     parquet=kw.pop("parquet", False)) as store:
         run = run_sweep(store, **kw)
     return run, read_results(out, plan)
 
@@ -41,7 +45,8 @@ def _sweep(plan, out, **kw):
 @pytest.fixture(scope="module")
 def baseline(plan, tmp_path_factory):
     """In this process; interrupted after the first rows, then resumed (with a duplicated row
-    and a torn last line in the file, as a crash could leave them)."""
+    and a torn last line in the file, as a crash could leave them); the Parquet copy of the
+    table holds what the journal held at each stop."""
     out = tmp_path_factory.mktemp("inproc")
 
     class Stop(Exception):
@@ -52,9 +57,10 @@ def baseline(plan, tmp_path_factory):
             raise Stop
 
     with pytest.raises(Stop):
-        _sweep(plan, out, workers=0, progress=stop_after_3)
+        _sweep(plan, out, workers=0, progress=stop_after_3, parquet=True)
     lines = (out / "results.csv").read_text().splitlines(keepends=True)
     assert len(lines) == 1 + 3
+    pd.testing.assert_frame_equal(read_results(out, plan, parquet=True), read_results(out, plan))
     with (out / "results.csv").open("a") as fh:
         fh.write(lines[1])               # a row twice
         fh.write(lines[2][: len(lines[2]) // 2])  # a torn write
@@ -63,8 +69,9 @@ def baseline(plan, tmp_path_factory):
     other = plan_sweep(spec_from_dict({**SPEC, "seed": 8}))
     with pytest.raises(ConfigError, match="different sweep"):
         ResultStore(out, other, resume=True)
-    run, table = _sweep(plan, out, workers=0, resume=True)
+    run, table = _sweep(plan, out, workers=0, resume=True, parquet=True)
     assert run.resumed == 3 and run.written == len(plan.row_keys) - 3
+    pd.testing.assert_frame_equal(read_results(out, plan, parquet=True), table)  # bit for bit
     return table
 
 
@@ -87,8 +94,25 @@ def test_in_process_table_complete_after_resume(baseline, plan):
 
 
 def test_local_cluster_of_two_gives_the_same_table(baseline, plan, tmp_path):
-    run, table = _sweep(plan, tmp_path / "local", workers=2)
+    pages = []
+
+    def open_dashboard(addr, dashboard, n, client, note):
+        try:
+            with urllib.request.urlopen(dashboard, timeout=20) as page:
+                pages.append((page.status, page.read()))
+        except urllib.error.HTTPError as exc:
+            pages.append((exc.code, b""))
+        pages.append(note)
+
+    run, table = _sweep(plan, tmp_path / "local", workers=2, on_start=open_dashboard)
     assert run.workers == 2 and run.scheduler.startswith("tcp://")
+    assert run.dashboard.startswith("http://127.0.0.1:") and run.dashboard.endswith("/status")
+    (status, body), note = pages
+    assert status == 200
+    if importlib.util.find_spec("bokeh") is not None:   # the sweep extra: the dashboard
+        assert b"<title>Dask" in body and b"needs bokeh" not in body and note == ""
+    else:                                              # the address, and why it won't load
+        assert b"needs bokeh" in body and "bokeh >= 3.1" in note
     pd.testing.assert_frame_equal(table, baseline)
     workers = pd.read_csv(tmp_path / "local" / "timings.csv").worker
     assert workers.nunique() == 2
@@ -132,8 +156,8 @@ def test_hand_started_cluster_same_table_even_when_a_worker_is_killed(baseline, 
     address, workers = hand_cluster
     killed = {}
 
-    def on_start(addr, dashboard, n, client):
-        assert n == 2
+    def on_start(addr, dashboard, n, client, note):
+        assert n == 2 and "--no-dashboard" in note    # how this scheduler was started
         killed["client"] = client
 
     def kill_a_busy_worker(done, res):

@@ -30,6 +30,10 @@ def sweep_cmd(
     out: Path = typer.Option(None, "--out", help="Sweep folder (default runs/sweep/NAME)."),
     resume: bool = typer.Option(False, "--resume",
                                 help="Finish the sweep already in --out (same spec)."),
+    parquet: bool = typer.Option(False, "--parquet",
+                                 help="Also keep the table as OUT/results.parquet (rewritten "
+                                      "from the CSV journal at the end, on an interruption and "
+                                      "on --resume; needs pyarrow)."),
     as_json: bool = typer.Option(False, "--json", help="Print the report's summary as JSON."),
 ) -> None:
     """Run every session a sweep spec plans (one twin session per task, each with its own
@@ -46,7 +50,8 @@ def sweep_cmd(
         output_file(out / "results.csv")  # a folder one can write, before any session
         if scheduler is not None and "://" not in scheduler:
             raise ConfigError(f"--scheduler: expected tcp://HOST:PORT, got {scheduler!r}")
-        store = ResultStore(out, plan, spec_path.read_text(encoding="utf-8"), resume=resume)
+        store = ResultStore(out, plan, spec_path.read_text(encoding="utf-8"), resume=resume,
+                            parquet=parquet)
     except SpmError as exc:
         fail(str(exc))
     total = len(plan.row_keys)
@@ -56,10 +61,10 @@ def sweep_cmd(
                          TimeElapsedColumn(), console=_err, transient=as_json) as bar:
         task = bar.add_task("sessions", total=total, completed=len(store.done))
 
-        def started(address, dashboard, n, client):
+        def started(address, dashboard, n, client, note):
             where = "in this process" if client is None else f"scheduler {address}, {n} workers"
-            board = f"; dashboard {dashboard}" if dashboard else (
-                "; dashboard: not available (pip install bokeh)" if client is not None else "")
+            board = "" if client is None else (
+                f"; dashboard {dashboard or 'none'}" + (f" ({note})" if note else ""))
             bar.console.print(f"{spec.name}: {total} rows ({len(store.done)} done) on "
                               f"{where}{board}", markup=False, highlight=False, soft_wrap=True)
 

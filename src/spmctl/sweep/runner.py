@@ -35,6 +35,7 @@ class SweepRun:
     scheduler: str
     dashboard: str | None
     workers: int
+    dashboard_note: str = ""  # why the dashboard's page does not load, if it does not
 
 
 def local_workers() -> int:
@@ -65,10 +66,29 @@ def _take(store: ResultStore, res: dict, progress) -> int:
     return sum(1 for r in res["rows"] if r["status"] != "ok") if new else 0
 
 
-def _has_bokeh() -> bool:
-    import importlib.util
+def _dashboard(client) -> tuple[str | None, str]:
+    """The scheduler's dashboard address and, if its page does not load from here, why. The
+    scheduler serves HTTP either way; the dashboard's pages need bokeh >= 3.1 on the
+    scheduler's side (the ``sweep`` extra; without it the page only says so) and a scheduler
+    not started with ``--no-dashboard`` (then it answers 404)."""
+    import urllib.error
+    import urllib.request
 
-    return importlib.util.find_spec("bokeh") is not None
+    if "dashboard" not in client.scheduler_info().get("services", {}):
+        return None, "the scheduler serves none"
+    link = client.dashboard_link
+    try:
+        with urllib.request.urlopen(link, timeout=5) as page:
+            body = page.read(4096)
+    except urllib.error.HTTPError as exc:
+        return link, (f"its page answers HTTP {exc.code}: the scheduler was started with "
+                      f"--no-dashboard")
+    except (OSError, ValueError) as exc:
+        return link, f"its page does not answer from here ({' '.join(str(exc).split())})"
+    if b"needs bokeh" in body:
+        return link, ("its page only says that Dask needs bokeh >= 3.1 on the scheduler: "
+                      "pip install 'spmctl[sweep]'")
+    return link, ""
 
 
 def _client(scheduler: str | None, workers: int):
@@ -84,7 +104,7 @@ def _client(scheduler: str | None, workers: int):
             raise ConfigError(f"cannot reach the Dask scheduler at {scheduler}: "
                               f"{' '.join(str(exc).split())}") from None
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=":0" if _has_bokeh() else None, host="127.0.0.1")
+                           dashboard_address=":0", host="127.0.0.1")
     return Client(cluster), cluster
 
 
@@ -95,8 +115,9 @@ def run_sweep(store: ResultStore, *, scheduler: str | None = None, workers: int 
     ``workers=0`` runs them in this process, one after the other (no Dask); otherwise on
     ``scheduler`` or on a new ``LocalCluster`` of ``workers`` processes (default one per core).
     ``progress(rows_done, result)`` follows every new result (``result["rows"]``,
-    ``["worker"]``, ``["elapsed_s"]``); ``on_start(scheduler, dashboard,
-    workers, client)`` is called once the cluster is up.
+    ``["worker"]``, ``["elapsed_s"]``); ``on_start(scheduler, dashboard, workers, client,
+    note)`` is called once the cluster is up (``note``: why the dashboard's page does not
+    load, or "").
     """
     planned = len(store.plan.row_keys)
     resumed = len(store.done)
@@ -104,7 +125,7 @@ def run_sweep(store: ResultStore, *, scheduler: str | None = None, workers: int 
     before = len(store.done)
     if workers == 0 and not scheduler:
         if on_start:
-            on_start("in-process", None, 1, None)
+            on_start("in-process", None, 1, None, "")
         failed = _in_process(store, sessions, progress)
         return SweepRun(len(store.done) - before, resumed, failed, planned, "in-process",
                         None, 1)
@@ -116,15 +137,13 @@ def run_sweep(store: ResultStore, *, scheduler: str | None = None, workers: int 
         address = client.scheduler.address
         client.run(_warm_up)
         info = client.scheduler_info()
-        # the scheduler serves its HTTP routes either way; the dashboard pages need bokeh
-        served = "dashboard" in info.get("services", {}) and (cluster is None or _has_bokeh())
-        dashboard = client.dashboard_link if served else None
+        dashboard, note = _dashboard(client)
         n_workers = len(info.get("workers", {})) or n
         if on_start:
-            on_start(address, dashboard, n_workers, client)
+            on_start(address, dashboard, n_workers, client, note)
         failed = _on_cluster(client, store, sessions, progress, as_completed)
         return SweepRun(len(store.done) - before, resumed, failed, planned, address,
-                        dashboard, n_workers)
+                        dashboard, n_workers, note)
     finally:
         client.close()
         if cluster is not None:

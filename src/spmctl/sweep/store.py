@@ -6,7 +6,15 @@ OUT/spec.toml           a copy of the spec
 OUT/results.csv         one row per (session, mode), appended and flushed as results arrive
 OUT/calibrations.jsonl  one identified calibration per line (so a resume does not redo them)
 OUT/timings.csv         per task: where it ran, wall and CPU seconds (not part of the table)
+OUT/results.parquet     with ``parquet=True``: the same table in Parquet, in plan order,
+                        rewritten whole (atomically) whenever the store closes: at the end,
+                        on an interruption, and after a resume
 ```
+
+``results.csv`` is the journal (a Parquet file cannot be appended to): every row is there the
+moment its task completes, and a resume reads it; ``results.parquet`` is the table taken from it
+each time the store closes, so it never holds a row the journal lacks, and a sweep killed
+outright leaves the previous one (``--resume`` brings it up to date).
 
 A row is written once: the store keeps the keys it holds and ignores a second copy (a task a
 dead worker had finished and Dask ran again). An interrupted write leaves at most one partial
@@ -24,10 +32,11 @@ from pathlib import Path
 import pandas as pd
 
 from spmctl.errors import ConfigError
+from spmctl.files import atomic_write
 from spmctl.sweep.plan import Plan
 from spmctl.sweep.tasks import ERROR_COLUMNS, FEATURES
 
-__all__ = ["ResultStore", "columns", "read_results"]
+__all__ = ["ResultStore", "columns", "read_results", "write_parquet", "has_parquet"]
 
 _BASE = ("key", "point", "build", "seed", "firmware", "loop", "trial", "mode", "status",
          "outcome", "message")
@@ -67,9 +76,12 @@ class ResultStore:
     results; ``resume=True`` refuses one that holds another sweep's."""
 
     def __init__(self, folder: str | Path, plan: Plan, spec_text: str = "",
-                 resume: bool = False):
+                 resume: bool = False, parquet: bool = False):
+        if parquet and not has_parquet():
+            raise ConfigError("Parquet output needs pyarrow: pip install 'spmctl[sweep]'")
         self.folder = Path(folder)
         self.plan = plan
+        self.parquet = parquet
         self.columns = columns(plan)
         self.path = self.folder / "results.csv"
         self.cal_path = self.folder / "calibrations.jsonl"
@@ -161,8 +173,13 @@ class ResultStore:
                 if not all(k in self.done for k in s.row_keys())]
 
     def close(self) -> None:
+        """Close the journal; with ``parquet``, (re)write ``results.parquet`` from it."""
+        if self._fh.closed:
+            return
         self._fh.close()
         self._tfh.close()
+        if self.parquet:
+            write_parquet(self.folder, self.plan)
 
     def __enter__(self):
         return self
@@ -174,8 +191,15 @@ class ResultStore:
         return read_results(self.folder, self.plan)
 
 
-def read_results(folder: str | Path, plan: Plan | None = None) -> pd.DataFrame:
-    """The table of a sweep folder, in plan order when ``plan`` is given (else by key)."""
+def read_results(folder: str | Path, plan: Plan | None = None,
+                 parquet: bool = False) -> pd.DataFrame:
+    """The table of a sweep folder, in plan order when ``plan`` is given (else by key), from
+    its journal, or from ``results.parquet`` with ``parquet``."""
+    if parquet:
+        path = Path(folder) / "results.parquet"
+        if not path.exists():
+            raise ConfigError(f"{folder} holds no results.parquet")
+        return pd.read_parquet(path, engine="pyarrow")
     path = Path(folder) / "results.csv"
     if not path.exists():
         raise ConfigError(f"{folder} holds no results.csv")
@@ -189,3 +213,19 @@ def read_results(folder: str | Path, plan: Plan | None = None) -> pd.DataFrame:
     else:
         df = df.sort_values("key")
     return df.reset_index(drop=True)
+
+
+def has_parquet() -> bool:
+    """Whether pandas can write Parquet here (pyarrow, in the ``sweep`` extra)."""
+    import importlib.util
+
+    return importlib.util.find_spec("pyarrow") is not None
+
+
+def write_parquet(folder: str | Path, plan: Plan | None = None) -> Path:
+    """``folder/results.parquet`` from the journal (``results.csv``), whole or not at all."""
+    path = Path(folder) / "results.parquet"
+    table = read_results(folder, plan)
+    with atomic_write(path, "wb") as fh:
+        table.to_parquet(fh, index=False, engine="pyarrow")
+    return path

@@ -4,6 +4,8 @@ import json
 import subprocess
 import sys
 
+import pandas as pd
+
 SPEC = """
 name = "cli"
 seed = 2
@@ -25,7 +27,7 @@ def test_sweep_cli_json_report_and_refused_rerun(tmp_path):
     spec = tmp_path / "s.toml"
     spec.write_text(SPEC)
     out = tmp_path / "out"
-    res = _sweep(str(spec), "--workers", "0", "--out", str(out), "--json")
+    res = _sweep(str(spec), "--workers", "0", "--out", str(out), "--json", "--parquet")
     assert res.returncode == 0, res.stderr
     summary = json.loads(res.stdout)
     assert {(y["firmware"], y["mode"]) for y in summary["yield"]} == {
@@ -33,6 +35,8 @@ def test_sweep_cli_json_report_and_refused_rerun(tmp_path):
     assert (out / "report" / "yield_curves.png").stat().st_size > 0
     lines = (out / "results.csv").read_text().splitlines()
     assert len(lines) == 1 + 2
+    parquet = pd.read_parquet(out / "results.parquet")
+    assert list(parquet.key) == [line.split(",")[0] for line in lines[1:]]
     # the same folder again without --resume: refused in one line, nothing lost
     again = _sweep(str(spec), "--workers", "0", "--out", str(out))
     assert again.returncode == 2 and "--resume" in again.stderr

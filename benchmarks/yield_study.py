@@ -6,9 +6,13 @@ Usage::
 
     .venv/bin/python benchmarks/yield_study.py [--builds N] [--workers N] [--out DIR]
 
-Prints the wall time (target: under 10 minutes for 200 builds on this 2-core machine), the
-machine's load average before and after, and the report's yield and sensitivity tables.
-``--builds`` runs a smaller study from the same spec (the first N builds: the same devices).
+Prints the wall time of the whole command (start-up, cluster, every session, the report;
+target: under 10 minutes for 200 builds on this 2-core machine), the CPU seconds per build and
+per kind of session (from the sweep's ``timings.csv``), the machine's load average before and
+after, and the report's yield and sensitivity tables. Without ``--builds`` the spec runs as
+``examples/thesis_yield.toml`` has it, byte for byte, and its figures replace those in
+``docs/figures/sweep/``; ``--builds N`` runs a smaller study from the same spec (the first N
+builds: the same devices) and copies figures only where ``--figures`` says.
 """
 
 from __future__ import annotations
@@ -31,8 +35,12 @@ def main() -> int:
     ap.add_argument("--builds", type=int, default=None)
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "sweep" / "thesis-yield")
-    ap.add_argument("--figures", type=Path, default=ROOT / "docs" / "figures" / "sweep")
+    ap.add_argument("--figures", type=Path, default=None,
+                    help="copy the report's figures here (default: docs/figures/sweep for "
+                         "the full study, nowhere for --builds)")
     args = ap.parse_args()
+    if args.figures is None and args.builds is None:
+        args.figures = ROOT / "docs" / "figures" / "sweep"
     spec_path = ROOT / "examples" / "thesis_yield.toml"
     text = spec_path.read_text()
     if args.builds is not None:
@@ -54,10 +62,22 @@ def main() -> int:
     print(f"wall {wall:.0f} s ({wall / 60:.1f} min), exit {rc}; load average "
           f"{load0[0]:.1f}/{load0[1]:.1f} -> {load1[0]:.1f}/{load1[1]:.1f} (1/5 min)")
     report = args.out / "report"
+    timings = args.out / "timings.csv"
+    if timings.exists():
+        import pandas as pd
+
+        t = pd.read_csv(timings)
+        builds = args.builds or tomllib.loads(text)["builds"]
+        kind = t.key.str.extract(r"-(CAL|spmctl\+cal|spmctl|seed)(?:-|$)")[0]
+        per = t.groupby(kind).cpu_s.agg(["count", "mean"])
+        print(f"{len(t)} tasks; CPU {t.cpu_s.sum():.0f} s in all, {t.cpu_s.sum() / builds:.1f} s "
+              f"per build; per task: " + ", ".join(f"{k} {r['mean']:.1f} s (x{r['count']})"
+                                                   for k, r in per.iterrows()))
     if rc == 0:
-        args.figures.mkdir(parents=True, exist_ok=True)
-        for png in report.glob("*.png"):
-            shutil.copy(png, args.figures / png.name)
+        if args.figures is not None:
+            args.figures.mkdir(parents=True, exist_ok=True)
+            for png in report.glob("*.png"):
+                shutil.copy(png, args.figures / png.name)
         print((report / "summary.md").read_text())
     return rc
 

@@ -4,7 +4,8 @@ LocalCluster of this machine's cores, then its figures copied to ``docs/figures/
 
 Usage::
 
-    .venv/bin/python benchmarks/yield_study.py [--builds N] [--workers N] [--out DIR]
+    .venv/bin/python benchmarks/yield_study.py [--spec SPEC.toml] [--builds N] [--workers N]
+                                               [--out DIR] [--figures DIR]
 
 Prints the wall time of the whole command (start-up, cluster, every session, the report;
 target: under 10 minutes for 200 builds on this 2-core machine), the CPU seconds per build and
@@ -28,21 +29,31 @@ import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+YIELD_SPEC = ROOT / "examples" / "thesis_yield.toml"
 
 
 def main() -> int:
     ap = argparse.ArgumentParser()
+    ap.add_argument("--spec", type=Path, default=YIELD_SPEC,
+                    help="the study (default examples/thesis_yield.toml, the acceptance study; "
+                         "examples/geometry.toml gives the geometry figure)")
     ap.add_argument("--builds", type=int, default=None)
     ap.add_argument("--workers", type=int, default=None)
-    ap.add_argument("--out", type=Path, default=ROOT / "runs" / "sweep" / "thesis-yield")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="sweep folder (default runs/sweep/<the spec's name>)")
     ap.add_argument("--figures", type=Path, default=None,
                     help="copy the report's figures here (default: docs/figures/sweep for "
-                         "the full study, nowhere for --builds)")
+                         "the full yield study, docs/figures/sweep/<name> for another spec's; "
+                         "nowhere for --builds)")
     args = ap.parse_args()
+    spec_path = args.spec.resolve()
+    text = spec_path.read_text()
+    name = tomllib.loads(text).get("name", spec_path.stem)
+    args.out = args.out or ROOT / "runs" / "sweep" / name
     if args.figures is None and args.builds is None:
         args.figures = ROOT / "docs" / "figures" / "sweep"
-    spec_path = ROOT / "examples" / "thesis_yield.toml"
-    text = spec_path.read_text()
+        if spec_path != YIELD_SPEC:
+            args.figures = args.figures / name
     if args.builds is not None:
         builds = tomllib.loads(text)["builds"]
         text = text.replace(f"builds = {builds}", f"builds = {args.builds}")

@@ -151,7 +151,14 @@ def run_sweep(store: ResultStore, *, scheduler: str | None = None, workers: int 
 
 
 def _warm_up() -> None:
-    """Import the session code on a worker before the first task (not counted as a task)."""
+    """Import the session code on a worker before the first task (not counted as a task),
+    the parts a session imports when it first runs included."""
+    import spmctl.analysis.external  # noqa: F401
+    import spmctl.calibration  # noqa: F401
+    import spmctl.device.board_runtime  # noqa: F401
+    import spmctl.device.emulator  # noqa: F401
+    import spmctl.host.hosted  # noqa: F401
+    import spmctl.host.session  # noqa: F401
     import spmctl.sweep.tasks  # noqa: F401
 
 

@@ -193,10 +193,13 @@ class LostStepDetector:
         self._t_last, self._theta_prev, self._pose_prev, self._pm_prev = (
             t_now, theta.copy(), pose, pm)
         self.last_pose = pose
-        # the map learns from ticks once they leave the window untouched
+        # the map learns from ticks once they leave the window untouched: none while an
+        # event is open (its ticks hold the loss; the conclusion drops them), else the loss
+        # itself would teach the map to explain the next rotation about that axis away
         self._pending.append((t_now, kappa, gamma))
         lam = math.exp(-max(dt_tick, 0.0) / s.map_tau_s)
-        while self._pending and self._pending[0][0] < t_now - s.window_s:
+        while self._onset is None and self._pending and \
+                self._pending[0][0] < t_now - s.window_s:
             _, k, gm = self._pending.popleft()
             self._s_kg = lam * self._s_kg + np.outer(k, gm)
             self._s_gg = lam * self._s_gg + np.outer(gm, gm)

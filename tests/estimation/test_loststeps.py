@@ -23,8 +23,11 @@ ODR = 208.0
 TICK = 0.02
 
 
-def _session(loss=None, seconds=4.0, amp=0.25, gyro_scale=1.0, seed=0):
-    """Feed a detector one synthetic session; loss = (t_s, actuator, microsteps)."""
+def _session(loss=None, seconds=4.0, amp=0.25, gyro_scale=1.0, seed=0, makeup_s=None,
+             amps=None, **settings):
+    """Feed a detector one synthetic session; loss = (t_s, actuator, microsteps); makeup_s:
+    when (s) the firmware steps that rotor back by the loss (counts and rotor together, at
+    1000 microsteps/s, as after a repair); amps: per-actuator amplitudes (rad)."""
     spm = CoaxialSPM.device()
     rng = np.random.default_rng(seed)
     mount = Rotation.from_rotvec(np.radians([2.0, -1.5, 1.0]))
@@ -32,7 +35,8 @@ def _session(loss=None, seconds=4.0, amp=0.25, gyro_scale=1.0, seed=0):
     origin = spm.actuator_origin
     t = np.arange(1, int(seconds * ODR)) / ODR
     # a smooth motion of all three actuators (rad), different frequencies
-    base = origin + amp * np.column_stack([np.sin(2 * np.pi * 0.7 * t),
+    amps = np.full(3, amp) if amps is None else np.asarray(amps, dtype=float)
+    base = origin + amps * np.column_stack([np.sin(2 * np.pi * 0.7 * t),
                                            np.sin(2 * np.pi * 0.5 * t + 1.0),
                                            np.sin(2 * np.pi * 0.9 * t + 2.0)])
     counts = np.round((base - origin) / STEP)
@@ -41,12 +45,17 @@ def _session(loss=None, seconds=4.0, amp=0.25, gyro_scale=1.0, seed=0):
         t_l, a, n = loss
         for j in range(abs(n)):
             true[t >= t_l + 0.02 * (j + 0.5) / abs(n), a] += np.sign(n) * STEP
+        if makeup_s is not None:  # the make-up move: counts and rotor back by -n
+            for j in range(abs(n)):
+                sel = t >= makeup_s + (j + 0.5) / 1000.0
+                true[sel, a] -= np.sign(n) * STEP
+                counts[sel, a] -= np.sign(n)
     poses = spm.fpk(true, guess=Rotation.identity())
     mats = poses.as_matrix()
     rel = Rotation.from_matrix(np.einsum("nji,njk->nik", mats[:-1], mats[1:]))
     omega_body = rel.as_rotvec() * ODR
     gyro = (mount.inv().apply(omega_body)) @ scale.T + 1e-4 * rng.standard_normal((len(t) - 1, 3))
-    det = LostStepDetector(lambda th, g: spm.fpk(th, guess=g), spm.jacobian, STEP)
+    det = LostStepDetector(lambda th, g: spm.fpk(th, guess=g), spm.jacobian, STEP, **settings)
     events = []
     tick_ends = np.arange(TICK, t[-1], TICK)
     k0 = 1
@@ -86,6 +95,22 @@ def test_loss_found_attributed_sized_and_repaired(actuator, microsteps):
     others = np.delete(ev.estimate, actuator)
     assert np.all(np.abs(others) < 1.5 + 0.05 * abs(microsteps))  # Jacobian linearisation
     assert offset[actuator] == ev.microsteps  # repaired once, nothing after
+
+
+def test_make_up_move_after_a_repair_is_not_a_loss():
+    # A loss about an axis the motion does not excite (actuator 2 still), repaired, then the
+    # firmware steps the rotor back. The loss's own ticks must not enter the gyro-to-platform
+    # map: when they did (here: the conclusion came a tick after the onset tick had left the
+    # 50 ms window), the map learnt to explain part of any rotation about that axis away and
+    # the make-up move read as a new loss (-24 microsteps after -64; on the twin -33, then
+    # -20, then -12, each "repair" moving the platform further off).
+    events, offset, det = _session(loss=(2.013, 2, -64), makeup_s=2.3, amps=(0.25, 0.2, 0.0),
+                                   window_s=0.05, settle_s=0.045)
+    assert [(e.actuator, e.microsteps) for e in events] == [(2, -64)]
+    assert offset[2] == -64
+    m = Rotation.from_rotvec(np.radians([2.0, -1.5, 1.0])).as_matrix()
+    expected = m @ np.linalg.inv(np.diag([1.01, 0.995, 1.005]))
+    assert np.abs(det.gyro_map - expected).max() < 0.03  # 0.12 when the loss was learnt
 
 
 def test_saturated_gyro_is_not_repaired():

@@ -13,9 +13,10 @@ import subprocess
 import sys
 
 import pandas as pd
+import pytest
 
 from spmctl.analysis.suite_report import suite_json
-from spmctl.experiments import SuiteSettings, run_suite
+from spmctl.experiments import SuiteSettings, run_calibration, run_suite
 from spmctl.calibration import Calibration
 from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.twin.faults import faults_from_dict
@@ -62,3 +63,23 @@ def test_bad_fault_file_is_one_error(tmp_path):
     assert res.returncode == 2
     assert "microsteps must be [low, high]" in text and "Traceback" not in text
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+def test_repair_on_thesis_hardware_is_followed_by_no_false_loss(tmp_path):
+    # One of the sessions of benchmarks/lost_steps_twin.py that failed before the gyro map
+    # stopped learning from a loss's own ticks: thesis hardware, seed 0, YPT, the loss its
+    # random draw gives (-34 microsteps on actuator 2, 5.701 s in). The make-up move that
+    # follows the repair read as two more losses (-20, -12), each "repaired" by moving the
+    # count offset and the rotor further off: p95 0.043 rad. Now: one detection, p95 <= 0.01.
+    common = dict(trials=("YPT",), modes=("external-closed",), preset="thesis",
+                  firmwares=("spmctl+cal",), seed=0, workers=1)
+    base = SuiteSettings(out=tmp_path, **common)
+    cal = run_calibration(base)
+    spec = faults_from_dict({"step_loss": {"at": [[5.701, 2, -34]]}})
+    (r,) = run_suite(SuiteSettings(out=tmp_path / "f", faults=spec, calibration_file=cal,
+                                   **common))
+    det = r.faults["detected"]
+    assert [(d["actuator"], abs(d["microsteps"] + 34) <= 2) for d in det] == [(2, True)]
+    assert 0.0 <= det[0]["t_s"] - 5.701 <= 0.5
+    assert r.errors["external-closed"]["geodesic"]["p95"] <= 0.01

@@ -10,6 +10,7 @@ the vqf package's default settings on the same samples.
 
     .venv/bin/python benchmarks/broad_cv.py [--data ../shared/data/broad] [--json]
         [--candidates FILE.json]   # {name: {MekfSettings field: value}}; default: below
+        [--later]                  # the second round of candidates (LATER), A trials only
 
 Prints one table per set; exit status 0 when ours <= VQF on every held-out trial and the
 held-out mean is below VQF's.
@@ -50,6 +51,22 @@ CANDIDATES = {
 """Every setting that was scored on the tuning trials (each names its gyro noise terms, so the
 list does not depend on the current defaults)."""
 
+LATER = {
+    "adaptive tau 0.2 s": {"gyro_noise": 2e-3, "gyro_rate_noise": 1e-3,
+                           "accel_adaptive_tau_s": 0.2},
+    "adaptive tau 1.5 s": {"gyro_noise": 2e-3, "gyro_rate_noise": 1e-3,
+                           "accel_adaptive_tau_s": 1.5},
+    "adaptive 3": {"gyro_noise": 2e-3, "gyro_rate_noise": 1e-3, "accel_adaptive": 3.0},
+    "norm weight 0.05": {"gyro_noise": 2e-3, "gyro_rate_noise": 1e-3, "accel_norm_weight": 0.05},
+    "norm weight 0.2": {"gyro_noise": 2e-3, "gyro_rate_noise": 1e-3, "accel_norm_weight": 0.2},
+    "accel noise 0.5, rate 2e-3": {"gyro_noise": 2e-3, "gyro_rate_noise": 2e-3,
+                                   "accel_noise": 0.5},
+}
+"""Scored on the tuning trials after the choice above (a second round, on the A trials only):
+none moved the worst ratio (trial 26, 1.02); "adaptive 3" is ahead on the mean by 0.0002°,
+within noise, and is not adopted (docs/estimation.md). ``--later`` scores them beside the
+chosen setting."""
+
 
 def rmse_deg(trial, method: str, **settings) -> float:
     mask = trial.movement & trial.valid
@@ -63,8 +80,12 @@ def main(argv=None) -> int:
     ap.add_argument("--data", type=Path, default=DEFAULT_DIR)
     ap.add_argument("--candidates", type=Path, default=None)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--later", action="store_true",
+                    help="score the second round (LATER) beside the chosen setting")
     a = ap.parse_args(argv)
     cands = json.loads(a.candidates.read_text()) if a.candidates else CANDIDATES
+    if a.later:
+        cands = {"2e-3 + rate 1e-3": CANDIDATES["2e-3 + rate 1e-3"], **LATER}
     paths = {p.stem[:2]: p for p in find_trials(a.data)}
     missing = [k for k in TUNE + HELD_OUT if k not in paths]
     if missing:

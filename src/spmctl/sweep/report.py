@@ -261,9 +261,16 @@ def plot_geometry(geo: pd.DataFrame, ytab: pd.DataFrame, path: Path) -> Path:
     ax1.set_ylabel("tilt (deg)")
     ax1.set_title("workspace and dexterity (nominal design)", fontsize=10)
     ax1.legend(fontsize=7)
-    for fw_mode, g in ytab.groupby(["firmware", "mode"], sort=True):
+    for i, (fw_mode, g) in enumerate(ytab.groupby(["firmware", "mode"], sort=True)):
         g = g.set_index("point").reindex(geo.point)
-        ax2.plot(x, g.p95_median.to_numpy(), "o-", label=" ".join(fw_mode))
+        v = g.p95_median.to_numpy(float)
+        ax2.plot(x, np.where(np.isfinite(v), v, np.nan), "o-", color=f"C{i}",
+                 label=" ".join(fw_mode))
+        gone = ~np.isfinite(v)  # most builds of the design failed (e.g. out of its workspace)
+        if gone.any():
+            ax2.plot(x[gone], np.full(gone.sum(), 0.97 - 0.04 * i), "x", color=f"C{i}",
+                     transform=ax2.get_xaxis_transform(), ms=8,
+                     label=f"{' '.join(fw_mode)}: most builds failed (results.csv says why)")
     ax2.set_xticks(x, labels, rotation=45, fontsize=7)
     ax2.set_yscale("log")
     ax2.set_ylabel("median p95 over builds (rad)")

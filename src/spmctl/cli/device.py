@@ -67,7 +67,10 @@ def device_cmd(
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM,
                                                       signal.SIGHUP)}
     try:
-        serve_pty(emu, pty, duration_s=duration, should_stop=stop.is_set)
+        stats = serve_pty(emu, pty, duration_s=duration, should_stop=stop.is_set)
+        if stats["max_lag_s"] > 0.02:
+            _err.print(f"the emulated device fell behind real time by up to "
+                       f"{stats['max_lag_s'] * 1e3:.0f} ms (this machine was busy)")
     finally:
         pty.close()
         if folder is not None:

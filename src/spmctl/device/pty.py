@@ -22,7 +22,10 @@ import tty
 
 from spmctl.device.emulator import Emulator
 
-__all__ = ["PtyDevice", "serve_pty"]
+__all__ = ["PtyDevice", "serve_pty", "STALL_S"]
+
+STALL_S = 0.02
+"""A lag behind the wall clock beyond this (one slot) is a stall of this process."""
 
 
 class PtyDevice:
@@ -59,13 +62,16 @@ class PtyDevice:
 
 
 def serve_pty(emulator: Emulator, pty: PtyDevice, duration_s: float | None = None,
-              max_backlog: int = 65536, should_stop=lambda: False) -> None:
+              max_backlog: int = 65536, should_stop=lambda: False) -> dict:
     """Run ``emulator`` in real time behind ``pty`` until ``duration_s`` or ``should_stop()``.
 
     Output is kept until the client reads it; while more than ``max_backlog`` bytes wait, no
-    input is taken (back-pressure, see the module docstring)."""
+    input is taken (back-pressure, see the module docstring). Returns ``{"max_lag_s": ...}``:
+    how far the emulated device fell behind the wall clock at worst (this process descheduled
+    on a loaded machine; it then catches up, taking what arrived meanwhile first)."""
     t0 = time.monotonic()
     base = emulator.true_time
+    stats = {"max_lag_s": 0.0}
     backlog = bytearray()
     tick = 0.005
     while not should_stop():
@@ -76,15 +82,22 @@ def serve_pty(emulator: Emulator, pty: PtyDevice, duration_s: float | None = Non
         # not waiting on "writable": a pty reports room it then refuses, and a loop spinning on
         # that would starve the client; unread output is simply retried every turn
         r, _, _ = select.select([pty.master] if taking else [], [], [], tick)
-        # bring the device up to now first, so that what just arrived meets the right clock
         now = time.monotonic() - t0
         lag = base + now - emulator.true_time
+        stats["max_lag_s"] = max(stats["max_lag_s"], lag)
+        data = pty.read() if r else b""
+        if data and lag > STALL_S:
+            # this process was descheduled (a real MCU never is): the bytes came during the
+            # stall, so the firmware takes them before the slots it has to catch up on
+            emulator.receive(data)
+            data = b""
+        # otherwise bring the device up to now first, so that what just arrived meets the
+        # right clock (a clock query's reply is stamped within microseconds of its arrival)
         if lag > 0:
             emulator.run_for(lag)
-        if r:
-            data = pty.read()
-            if data:
-                emulator.receive(data)
+        if data:
+            emulator.receive(data)
         backlog += emulator.take_output()
         if backlog:  # at once (an XOFF must not wait for the next turn); 0 bytes when full
             del backlog[:pty.write(backlog)]
+    return stats

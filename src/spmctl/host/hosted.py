@@ -41,6 +41,13 @@ REALTIME_LEAD_SLOTS = 10
 up to 200 ms before the board's queue runs dry. In process, on a virtual clock, 4 suffice."""
 
 
+FIRST_SLOT_MARGIN = 2
+"""The first slot after ENABLE goes at least this many slots past the board's slot as the host
+knows it: reports that waited in the port's buffer (the host was busy building its logic, or
+descheduled) make the board's slot look older than it is, and a first slot in the past is
+refused (and stops the motors). Until then the logic's ticks run and nothing is stepped."""
+
+
 class BoardHardware(HardwareInterface):
     """What the host-side firmware logic sees of the board: the slot being planned."""
 
@@ -107,6 +114,9 @@ class HostedDevice:
         if lever_arm_m is not None and v.lever_arm_body_m is None:
             v = dataclasses.replace(v, lever_arm_body_m=tuple(lever_arm_m))
         self.lead = int(lead_slots)
+        # a lost slot frame must be sent again well before the queue runs dry: at most half
+        # the lead (40 ms in process, where acknowledgements come with the next report)
+        self.mcu.rto_s = min(self.mcu.rto_s, 0.5 * self.lead * self.slot_s)
         self.unwrap = Unwrapper(int(i["ticks_period"]))
         self.clock_fit = ClockFit()
         self.timeline = ImuTimeline(i)
@@ -135,6 +145,7 @@ class HostedDevice:
         self._words_end: int | None = None  # the board's word counter after the last report
         self.window = ReportWindow(int(i["report_keep"]))
         self._caught_up = False
+        self._armed = False
         self.fw = Firmware(BoardHardware(self), v, spm=spm, limits=limits,
                            calibration=calibration)
         self.fw.clock = self.mcu_now
@@ -161,6 +172,8 @@ class HostedDevice:
 
     def set_enabled(self, on: bool) -> None:
         self.mcu.send(F.msg_enable() if on else F.msg_disable())
+        if on != self.enabled:
+            self._armed = False  # no slot sent since ENABLE: the board's queue is empty
         self.enabled = on
         self._frac[:] = 0.0
         self.speeds = np.zeros(3)
@@ -252,7 +265,8 @@ class HostedDevice:
             p = self.planned_slot
             self.planned_time = t0 + (p - s0) * self.slot_s
             self.fw.tick()
-            if self.enabled:
+            if self.enabled and (self._armed or p > now_slot + FIRST_SLOT_MARGIN):
+                self._armed = True
                 self._frac += self.speeds * self.slot_s
                 n = np.clip(np.rint(self._frac), -self.max_steps, self.max_steps)
                 self._frac -= n

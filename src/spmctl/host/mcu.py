@@ -133,7 +133,7 @@ class ImuTimeline:
 class McuLink:
     """Reliable frames to the board over ``link``; ``poll`` returns the messages received."""
 
-    def __init__(self, link, rto_s: float = 0.04, window: int = 12, silence_s: float = 2.0):
+    def __init__(self, link, rto_s: float = 0.06, window: int = 12, silence_s: float = 2.0):
         self.link = link
         self.rto_s = rto_s
         self.window = window
@@ -175,16 +175,17 @@ class McuLink:
             self.last_retransmit = now
             self.pending = deque((p, now) for p, _ in self.pending)
 
-    def _ack(self, expect: int) -> None:
+    def _ack(self, expect: int, nak: bool) -> None:
         d = (expect - self.base) & 0x0F
         if 0 < d <= len(self.pending):
             for _ in range(d):
                 self.pending.popleft()
             self.base += d
             self._push()
-        elif d == 0 and self.pending:
-            # the board repeats the number it expects: it refused a frame (bad or out of
-            # order); go back to it, at most once per third of the timeout
+        elif d == 0 and self.pending and nak:
+            # an empty frame repeating the number the board expects: it refused a frame (bad
+            # or out of order); go back to it, at most once per third of the timeout. (A report
+            # that expects the same number only crossed our newer frames on the wire.)
             self.dup_acks += 1
             if self.link.now() - self.last_retransmit > self.rto_s / 3:
                 self._retransmit()
@@ -199,7 +200,7 @@ class McuLink:
                 self.raw_log.write(data)
                 self.raw_log.flush()
             for seq, payload in self.decoder.feed(data):
-                self._ack(seq)
+                self._ack(seq, nak=not payload)
                 try:
                     out.append(F.decode_payload(payload))
                 except ValueError:

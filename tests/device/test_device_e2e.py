@@ -156,6 +156,29 @@ def _open(path):
                         lead_slots=REALTIME_LEAD_SLOTS)
 
 
+def _skip_if_starved(res, link, proc):
+    """The documented load allowance of the real-time tests: on a machine so busy that the
+    host went longer without sending a slot, or the emulated device fell further behind real
+    time, than three quarters of the host's lead (150 ms of the 200 ms the board's queue holds),
+    a stop by the board's safety rules (dry queue, host silence, late slot) is the designed
+    response, not a failure of the code under test; the test is skipped, saying by how much.
+    Any other outcome, or such a stop without such a stall, fails as before."""
+    from spmctl.host.hosted import REALTIME_LEAD_SLOTS
+
+    stats = link.stats()
+    if res.outcome != "device-error" or not {"dry", "silence", "late"} & set(stats["faults"]):
+        return
+    err = proc.stderr.read() if proc.stderr else ""
+    lags = [float(m) / 1e3 for m in re.findall(r"fell behind real time by up to (\d+) ms", err)]
+    stall = max([stats["max_send_gap_s"], *lags])
+    budget = 0.75 * REALTIME_LEAD_SLOTS * 0.02
+    if stall > budget:
+        pytest.skip(f"machine too busy for real time: a {stall * 1e3:.0f} ms stall (host "
+                    f"{stats['max_send_gap_s'] * 1e3:.0f} ms without sending a slot, device "
+                    f"{max(lags, default=0) * 1e3:.0f} ms behind; allowance "
+                    f"{budget * 1e3:.0f} ms) let the board stop by {stats['faults']}")
+
+
 @pytest.mark.slow
 def test_yprt_closed_loop_over_a_real_pty(tmp_path):
     traj = trial("YPRT")
@@ -168,7 +191,9 @@ def test_yprt_closed_loop_over_a_real_pty(tmp_path):
         link.close()
     finally:
         _stop(proc)
+    _skip_if_starved(res, link, proc)
     check_completed_run(res, tmp_path, traj)
+    assert link.stats()["refused"] == []
     # real time: the session took the trajectory's length and more, not a virtual instant
     assert wall > traj.duration
     # the clock fit saw a clock close to the host's (the realistic twin: ~20 ppm)
@@ -193,7 +218,8 @@ def test_killing_the_device_mid_stream(tmp_path):
         link.close()
     finally:
         _stop(proc)
-    assert res.outcome == "link-lost"
+    _skip_if_starved(res, link, proc)
+    assert res.outcome == "link-lost", (res.message, link.stats())
     assert "lost" in res.message and path in res.message
     rows = _rows(tmp_path, "serial")
     samples = [r for r in rows if r["dir"] == "tx" and r["text"].startswith("M")

@@ -146,3 +146,44 @@ def test_resend_returns_the_same_report_and_gone_past_the_window():
             assert got == [next(r for r in reports if r.slot == s)]
         else:
             assert got == [F.Gone(s, newest)]
+
+
+class _Wire:
+    """A byte link that keeps what the host wrote and hands it frames to read."""
+
+    def __init__(self):
+        self.sent, self.inbox, self.t = [], [], 0.0
+
+    def write(self, data):
+        self.sent.append(bytes(data))
+
+    def read(self, timeout):
+        self.t += timeout
+        return self.inbox.pop(0) if self.inbox else b""
+
+    def now(self):
+        return self.t
+
+
+def test_only_an_empty_frame_is_a_negative_acknowledgement():
+    """A report that expects the number of a frame still on the wire (it crossed it) is no
+    reason to send everything again; an empty frame repeating that number (the board refused
+    a frame) is, at once."""
+    import struct
+
+    from spmctl.host.mcu import McuLink
+
+    wire = _Wire()
+    mcu = McuLink(wire)
+    report = struct.pack("<BIIiiiBBBHB", F.fw_constants()["R_REPORT"], 1, 0, 0, 0, 0, 0, 0, 0,
+                         0, 0)
+    mcu.send(F.msg_ping())
+    wire.inbox.append(F.encode_frame(1, report))      # acks frame 0
+    mcu.poll(0.001)
+    mcu.send(F.msg_ping())                            # frame 1 on the wire
+    wire.inbox.append(F.encode_frame(1, report))      # a report that crossed it
+    mcu.poll(0.001)
+    assert mcu.retransmissions == 0 and len(wire.sent) == 2
+    wire.inbox.append(F.encode_frame(1, b""))         # the board refused frame 1
+    mcu.poll(0.001)
+    assert mcu.retransmissions == 1 and wire.sent[-1] == F.encode_frame(1, F.msg_ping())

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import signal
+import sys
 import threading
 from datetime import datetime
 from pathlib import Path
@@ -67,10 +68,12 @@ def device_cmd(
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM,
                                                       signal.SIGHUP)}
     try:
-        stats = serve_pty(emu, pty, duration_s=duration, should_stop=stop.is_set)
-        if stats["max_lag_s"] > 0.02:
-            _err.print(f"the emulated device fell behind real time by up to "
-                       f"{stats['max_lag_s'] * 1e3:.0f} ms (this machine was busy)")
+        def _stall(lag: float) -> None:  # at once: a killed device leaves it said
+            _err.print(f"the emulated device fell behind real time by up to {lag * 1e3:.0f} ms "
+                       "(this machine is busy)", soft_wrap=True)
+            sys.stderr.flush()
+
+        serve_pty(emu, pty, duration_s=duration, should_stop=stop.is_set, on_stall=_stall)
     finally:
         pty.close()
         if folder is not None:

@@ -62,13 +62,14 @@ class PtyDevice:
 
 
 def serve_pty(emulator: Emulator, pty: PtyDevice, duration_s: float | None = None,
-              max_backlog: int = 65536, should_stop=lambda: False) -> dict:
+              max_backlog: int = 65536, should_stop=lambda: False, on_stall=None) -> dict:
     """Run ``emulator`` in real time behind ``pty`` until ``duration_s`` or ``should_stop()``.
 
     Output is kept until the client reads it; while more than ``max_backlog`` bytes wait, no
     input is taken (back-pressure, see the module docstring). Returns ``{"max_lag_s": ...}``:
     how far the emulated device fell behind the wall clock at worst (this process descheduled
-    on a loaded machine; it then catches up, taking what arrived meanwhile first)."""
+    on a loaded machine; it then catches up, taking what arrived meanwhile spread over the
+    catch-up); ``on_stall(lag_s)`` is called each time that worst lag grows past one slot."""
     t0 = time.monotonic()
     base = emulator.true_time
     stats = {"max_lag_s": 0.0}
@@ -84,16 +85,25 @@ def serve_pty(emulator: Emulator, pty: PtyDevice, duration_s: float | None = Non
         r, _, _ = select.select([pty.master] if taking else [], [], [], tick)
         now = time.monotonic() - t0
         lag = base + now - emulator.true_time
-        stats["max_lag_s"] = max(stats["max_lag_s"], lag)
+        if lag > max(STALL_S, stats["max_lag_s"]):
+            stats["max_lag_s"] = lag
+            if on_stall is not None:
+                on_stall(lag)
         data = pty.read() if r else b""
         if data and lag > STALL_S:
             # this process was descheduled (a real MCU never is): the bytes came during the
-            # stall, so the firmware takes them before the slots it has to catch up on
-            emulator.receive(data)
+            # stall, at times unknown; the firmware takes them spread evenly over the slots it
+            # catches up on (the host sends about one frame a slot), not all at its end
+            n = int(lag // STALL_S) + 1
+            step = -(-len(data) // n)
+            for k in range(n):
+                if data[k * step:(k + 1) * step]:
+                    emulator.receive(data[k * step:(k + 1) * step])
+                emulator.run_for(lag / n)
             data = b""
-        # otherwise bring the device up to now first, so that what just arrived meets the
-        # right clock (a clock query's reply is stamped within microseconds of its arrival)
-        if lag > 0:
+        elif lag > 0:
+            # bring the device up to now first, so that what just arrived meets the right
+            # clock (a clock query's reply is stamped within microseconds of its arrival)
             emulator.run_for(lag)
         if data:
             emulator.receive(data)

@@ -146,6 +146,8 @@ class HostedDevice:
         self.window = ReportWindow(int(i["report_keep"]))
         self._caught_up = False
         self._armed = False
+        self._last_send = 0.0
+        self.max_send_gap_s = 0.0  # the longest wait between two slots sent (host busy)
         self.fw = Firmware(BoardHardware(self), v, spm=spm, limits=limits,
                            calibration=calibration)
         self.fw.clock = self.mcu_now
@@ -266,6 +268,12 @@ class HostedDevice:
             self.planned_time = t0 + (p - s0) * self.slot_s
             self.fw.tick()
             if self.enabled and (self._armed or p > now_slot + FIRST_SLOT_MARGIN):
+                if self._armed:  # how long the board's queue went without a new slot
+                    t = self.link.now()
+                    self.max_send_gap_s = max(self.max_send_gap_s, t - self._last_send)
+                    self._last_send = t
+                else:
+                    self._last_send = self.link.now()
                 self._armed = True
                 self._frac += self.speeds * self.slot_s
                 n = np.clip(np.rint(self._frac), -self.max_steps, self.max_steps)
@@ -348,6 +356,7 @@ class HostedDevice:
                 "recovered_reports": self.window.recovered, "lost_reports": self.lost,
                 "lost_imu_words": self.lost_imu_words,
                 "duplicate_reports": self.window.duplicates,
+                "max_send_gap_s": round(self.max_send_gap_s, 4),
                 "slots_sent": self.slots_sent, "retransmissions": m.retransmissions,
                 "dup_acks": m.dup_acks, "bad_frames": m.decoder.bad_frames,
                 "bad_payloads": m.bad_payloads, "faults": self.faults,

@@ -1,5 +1,6 @@
 """The results store without running sessions: re-opening, refusals, a row kept once."""
 
+import pandas as pd
 import pytest
 
 from spmctl.errors import ConfigError
@@ -33,3 +34,16 @@ def test_store_reopen_refusals_and_exact_floats(tmp_path):
     assert table.message.tolist() == [""]
     with pytest.raises(ConfigError, match="different sweep"):
         ResultStore(tmp_path, plan_sweep(spec_from_dict({**SPEC, "builds": 3})), resume=True)
+
+
+def test_parquet_copy_follows_the_journal_through_a_resume(tmp_path):
+    plan = plan_sweep(spec_from_dict(SPEC))
+    keys = plan.row_keys
+    with ResultStore(tmp_path, plan, parquet=True) as store:
+        store.add_rows([_row(keys[0], 0.1 + 0.2)])
+    assert read_results(tmp_path, plan, parquet=True).key.tolist() == [keys[0]]
+    with ResultStore(tmp_path, plan, resume=True) as store:  # --resume without --parquet
+        store.add_rows([_row(keys[1], 1e-300)])
+    table = read_results(tmp_path, plan, parquet=True)
+    assert table.key.tolist() == keys[:2] and table.geodesic_p95.tolist() == [0.1 + 0.2, 1e-300]
+    pd.testing.assert_frame_equal(table, read_results(tmp_path, plan))

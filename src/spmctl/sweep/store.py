@@ -77,9 +77,11 @@ class ResultStore:
 
     def __init__(self, folder: str | Path, plan: Plan, spec_text: str = "",
                  resume: bool = False, parquet: bool = False):
+        self.folder = Path(folder)
+        # a resumed sweep keeps the Parquet copy it started with up to date, asked or not
+        parquet = parquet or (resume and (self.folder / "results.parquet").exists())
         if parquet and not has_parquet():
             raise ConfigError("Parquet output needs pyarrow: pip install 'spmctl[sweep]'")
-        self.folder = Path(folder)
         self.plan = plan
         self.parquet = parquet
         self.columns = columns(plan)

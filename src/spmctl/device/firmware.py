@@ -186,10 +186,8 @@ class Firmware:
         return self.variant.yaw.yaw(self, theta)
 
     def _target_ok(self, rot: Rotation) -> bool:
-        if not self.spm.is_reachable(rot):
-            return False
-        theta = self.spm.ipk(rot, reference=self.actuator_angles())
-        return self.arms_clear(theta)
+        theta = self.spm.ipk_if_reachable(rot, reference=self.actuator_angles())
+        return theta is not None and self.arms_clear(theta)
 
     # ------------------------------------------------------------------ estimation
     def _reset_estimator(self, rot: Rotation) -> None:
@@ -534,7 +532,7 @@ class Firmware:
             t = float(imu.t_device[k])
             if self._last_t is not None and t <= self._last_t:
                 continue
-            est.update(t, imu.gyro[k], imu.accel[k])
+            est.advance(t, imu.gyro[k], imu.accel[k])
             self._last_t = t
             if k == n - 1:
                 est.fuse_pose(pose if pose is not None else

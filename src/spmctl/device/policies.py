@@ -40,7 +40,7 @@ from scipy.spatial.transform import Rotation
 from spmctl import protocol as P
 from spmctl.errors import ConfigError, KinematicsError
 from spmctl.estimation.loststeps import LostStepDetector
-from spmctl.rotations import ypr_from_rotation
+from spmctl.rotations import compose_quat_scalar, quat_of, ypr_from_rotation
 from spmctl.units import TICK_S
 
 __all__ = ["POLICIES", "policy"]
@@ -108,16 +108,21 @@ class EverySampleFeed:
         if not len(t):
             return fw._yaw_from_actuators(theta) is not None
         counts_at = getattr(fw.hw, "step_counts_at", None)
+        est, m = fw.estimator, None
         for k in range(len(t)):
             yaw = None
             if k == len(t) - 1:
                 yaw = fw._yaw_from_actuators(fw._angles_at(float(t[k]), t_now))
                 if yaw is None:
-                    return False
+                    break
             if fw._last_t is not None and t[k] <= fw._last_t:
                 continue
-            fw.estimate = fw.estimator.update(float(t[k]), gyro[k], accel[k], yaw)
+            m = est.advance(float(t[k]), gyro[k], accel[k], yaw)
             fw._last_t = float(t[k])
+        if m is not None:  # the estimate of the last sample taken (a Rotation built once)
+            fw.estimate = est.rotation_of(m)
+        if yaw is None and len(t):
+            return False
         fw._last_imu = (gyro[-1], accel[-1])
         # the filter's estimate is at the last sample: carry it to the tick
         bias = getattr(fw.estimator, "bias", fw.gyro_bias)
@@ -128,7 +133,10 @@ class EverySampleFeed:
             then = fw._pose_guess
             if fw._yaw_from_actuators(theta) is None:
                 return False
-            fw.estimate = fw._pose_guess * then.inv() * fw.estimate
+            x, y, z, w = quat_of(then)  # pose_guess * then^-1 * estimate, on plain floats
+            carry = compose_quat_scalar(quat_of(fw._pose_guess), (-x, -y, -z, w))
+            fw.estimate = Rotation.from_quat(compose_quat_scalar(carry, quat_of(fw.estimate),
+                                                                 normalize=False))
         elif lag > 0.0:
             fw.estimate = fw.estimate * Rotation.from_rotvec((gyro[-1] - bias) * lag)
         return True
@@ -202,8 +210,14 @@ class Lookahead:
         rot_ff, omega_ff = fw.ref_rot, fw.ref_omega
         nxt = fw._next_reference()
         if nxt is not None:
-            omega_ff = (nxt * fw.ref_rot.inv()).as_rotvec() / TICK_S
-            rot_ff = Rotation.from_rotvec(0.5 * TICK_S * omega_ff) * fw.ref_rot
+            # (nxt * ref^-1) and (half-chord * ref) composed on plain floats: the same bits
+            # as the Rotation products, two Rotation objects fewer per tick
+            q_ref = quat_of(fw.ref_rot)
+            q_inv = (-q_ref[0], -q_ref[1], -q_ref[2], q_ref[3])
+            chord = Rotation.from_quat(compose_quat_scalar(quat_of(nxt), q_inv, normalize=False))
+            omega_ff = chord.as_rotvec() / TICK_S
+            half = quat_of(Rotation.from_rotvec(0.5 * TICK_S * omega_ff))
+            rot_ff = Rotation.from_quat(compose_quat_scalar(half, q_ref, normalize=False))
         return rot_ff, omega_ff
 
 

@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 TITLE = "One twin session: CPU seconds against the commit before the session speed-ups"
-BASELINE = "88d2643"
+BASELINE = "d7c49c1"
 """main before the second round of session speed-ups (perf2 branch): bit-identity is checked
 against it."""
 _ROOT = Path(__file__).resolve().parents[1]

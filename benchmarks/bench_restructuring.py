@@ -18,7 +18,7 @@ pose draw:
   whose defaults issue 11 changed (``gyro_noise``, ``gyro_rate_noise``) set to the old defaults
   on both sides, so that both compute the same filter.
 
-Each process runs its workload twice and keeps the faster (the first warms caches).
+Each process runs its workload four times and keeps the fastest (the first warms caches).
 
 Both sides must compute the same numbers: a digest of each workload's output is compared and
 the last row says whether every one agreed (to 1e-9). Run alone:
@@ -167,7 +167,7 @@ if __name__ == "__main__":
     if len(sys.argv) > 2 and sys.argv[1] == "--worker":
         import spmctl
 
-        runs = [_workload(sys.argv[2]) for _ in range(2)]  # the first warms caches
+        runs = [_workload(sys.argv[2]) for _ in range(4)]  # the first warms caches
         cpu, digest = min(r[0] for r in runs), runs[-1][1]
         print(json.dumps({"cpu_s": cpu, "digest": digest, "spmctl": spmctl.__file__}))
     else:

@@ -179,7 +179,7 @@ class LostStepDetector:
                 continue
             if float(wk @ wk) > s.gyro_limit ** 2:
                 saturated = True
-            g = g @ np.reshape(matrix_from_rotvec_scalar(*((wk - bias) * dt)), (3, 3))
+            g = g @ np.array(matrix_from_rotvec_scalar(*((wk - bias) * dt))).reshape(3, 3)
             t_prev = tk
         t_now = float(t[-1])
         dt_tick = t_now - self._t_last

@@ -374,7 +374,7 @@ class Mekf(Estimator):
     def _inject(self, dx: np.ndarray) -> None:
         """Move the nominal state by the error-state correction dx (6,) and reset P."""
         x, y, z = float(dx[0]), float(dx[1]), float(dx[2])
-        self._r = self._r @ np.reshape(matrix_from_rotvec_scalar(x, y, z), (3, 3))
+        self._r = self._r @ np.array(matrix_from_rotvec_scalar(x, y, z)).reshape(3, 3)
         self._b = self._b + dx[3:]
         # covariance reset for the moved linearisation point (first order):
         # G = blockdiag(I - [dtheta/2]x, I)
@@ -394,7 +394,7 @@ class Mekf(Estimator):
         else:
             omega_int = 0.5 * (gyro + self._gyro_prev) - b
         wx, wy, wz = float(omega_int[0]) * dt, float(omega_int[1]) * dt, float(omega_int[2]) * dt
-        phi = np.reshape(matrix_from_rotvec_scalar(wx, wy, wz), (3, 3))
+        phi = np.array(matrix_from_rotvec_scalar(wx, wy, wz)).reshape(3, 3)
         self._r = self._r @ phi
         f = self._f
         f[:3, :3] = phi.T

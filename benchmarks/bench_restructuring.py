@@ -5,8 +5,10 @@ The restructuring moved code (rotations/, calibration/, protocol/, hardware.py, 
 must not make anything slower. Each workload runs in a fresh process on either side: this
 tree's ``src/`` and the baseline commit's ``src/`` (``git archive``, default ``BASELINE``, main
 just before the first restructuring commit), alternating sides ``repeats`` times; a row gives
-the median CPU seconds (``time.process_time``: steadier than wall time on a shared machine) and
-the ratio baseline / this tree (> 1: faster now). Workloads, on the device geometry and a fixed
+the best CPU seconds over those processes (``time.process_time``: steadier than wall time on a
+shared machine; the best, as ``timeit`` takes it, because this virtual machine's speed varies by
+tens of per cent from one second to the next) and the ratio baseline / this tree (> 1: faster
+now), with the medians' ratio in the note. Workloads, on the device geometry and a fixed
 pose draw:
 
 * batch ``fpk`` cold (no guess) and warm (guess 1° off), 100 000 poses in one call;
@@ -133,7 +135,7 @@ def _run_side(src: Path, name: str) -> dict:
 
 
 def run(quick: bool = False, baseline: str = BASELINE) -> list[dict]:
-    repeats = 1 if quick else 3
+    repeats = 1 if quick else 5
     load0 = os.getloadavg()[0]
     rows, same = [], True
     with tempfile.TemporaryDirectory(prefix="spmctl-baseline-") as tmp:
@@ -146,8 +148,10 @@ def run(quick: bool = False, baseline: str = BASELINE) -> list[dict]:
             for _ in range(repeats):
                 for k, src in sides.items():
                     got[k].append(_run_side(src, name))
-            old = statistics.median(r["cpu_s"] for r in got["baseline"])
-            new = statistics.median(r["cpu_s"] for r in got["this tree"])
+            old = min(r["cpu_s"] for r in got["baseline"])
+            new = min(r["cpu_s"] for r in got["this tree"])
+            old_med = statistics.median(r["cpu_s"] for r in got["baseline"])
+            new_med = statistics.median(r["cpu_s"] for r in got["this tree"])
             a, b = got["baseline"][0]["digest"], got["this tree"][0]["digest"]
             agree = len(a) == len(b) and all(abs(x - y) <= 1e-9 * max(1.0, abs(x))
                                              for x, y in zip(a, b))
@@ -156,7 +160,9 @@ def run(quick: bool = False, baseline: str = BASELINE) -> list[dict]:
                          "baseline": f"{baseline}, {old:.3g} CPU s", "ratio": old / new,
                          "target": ">= 0.9x (no regression beyond noise)",
                          "met": old / new >= 0.9,
-                         "note": f"median of {repeats}; same output: {'yes' if agree else 'NO'}"})
+                         "note": f"best of {repeats} processes (medians {new_med:.3g} vs "
+                                 f"{old_med:.3g} CPU s, {old_med / new_med:.2f}x); same output: "
+                                 f"{'yes' if agree else 'NO'}"})
     note = f"load average {load0:.2f} -> {os.getloadavg()[0]:.2f}"
     rows.append({"name": "same output on both sides (every workload)", "value": float(same),
                  "unit": "bool", "target": "to 1e-9", "met": same, "note": note})

@@ -34,7 +34,10 @@ def test_every_slot_comes_out_once_in_order(n, keep, dropped, gone, swaps, dups)
     for i in swaps:  # neighbours swapped: writes reordered
         if i + 1 < n:
             order[i], order[i + 1] = order[i + 1], order[i]
-    arrivals = [s for s in order if s not in dropped] + [s for s in order if s in dups]
+    delivered = [s for s in order if s not in dropped]
+    # the link repeats some delivered reports once more, after the rest (a dropped report never
+    # comes back on its own: only a RESEND brings it)
+    arrivals = delivered + [s for s in delivered if s in dups]
     gone &= dropped  # the board answers GONE only for what it does not have
     w = ReportWindow(keep, retry_s=0.0)
     out = []

@@ -48,16 +48,21 @@ def to_wire_int(value: float, scale: float, what: str) -> int:
     return k
 
 
+_SAFE_MIN, _SAFE_MAX = WIRE_INT_MIN + 1.0, WIRE_INT_MAX - 1.0
+"""Scaled values strictly inside these round into int32 (NaN and infinities never are)."""
+
+
 def check_vector(values, n: int, scale: float, what: str) -> tuple[float, ...]:
     """``n`` real numbers, each of which fits the wire at ``scale``; returned as floats."""
     try:
-        items = tuple(float(v) for v in values)
+        items = tuple(map(float, values))
     except (TypeError, ValueError):
         raise ValueError(f"{what} must be a sequence of {n} numbers, got {values!r}") from None
     if len(items) != n:
         raise ValueError(f"{what} must have {n} components, got {len(items)}: {values!r}")
     for i, v in enumerate(items):
-        to_wire_int(v, scale, f"{what}[{i}]")
+        if not _SAFE_MIN < v * scale < _SAFE_MAX:  # the exact check words the error
+            to_wire_int(v, scale, f"{what}[{i}]")
     return items
 
 

@@ -42,7 +42,6 @@ __all__ = [
     "out_of_bounds_error", "fifo_overflow_error", "command_from_event",
 ]
 
-_TAB, _SPACE, _DEL = 0x09, 0x20, 0x7F
 _WS = " \t"
 _EXCERPT_CHARS = 24
 
@@ -226,6 +225,41 @@ def _parse_fields(group: list[type[Command]], prefix: str, sc: _Scanner) -> Comm
     raise AssertionError("unreachable")  # pragma: no cover
 
 
+_BAD_BYTE = re.compile(rb"[^\t\x20-\x7e]")
+"""A byte no command line may hold: outside ASCII, or a control byte other than tab."""
+
+
+def _fast_patterns() -> dict[str, list[tuple]]:
+    """Per prefix: (class, pattern of its tight form, fields) for the commands without
+    optional or aliased fields. The tight form (tags and integers, no blanks) is what the
+    host sends; a line that matches it is the command the scanner would read, provided its
+    integers lie in range (else the scanner words the error)."""
+    out: dict[str, list[tuple]] = {}
+    for cls in COMMAND_TYPES:
+        spec = cls.spec
+        if spec.alias_field or any(f.optional or f.text or f.null is not None or
+                                   f.enum is not None for f in spec.fields):
+            continue
+        body = "".join(re.escape(tag) + r"([+-]?[0-9]+)" for _, _, tag, _ in spec.components())
+        out.setdefault(spec.prefix, []).append(
+            (cls, re.compile(re.escape(spec.prefix) + body), spec.fields))
+    return out
+
+
+def _fast_build(cls: type[Command], fields, groups: tuple) -> Command | None:
+    """The command of a tight-form match, or None when an integer is out of its range."""
+    kwargs, k = {}, 0
+    for f in fields:
+        items = tuple(int(v) for v in groups[k:k + f.count])
+        k += f.count
+        lo, hi = f.lo, f.hi
+        for v in items:
+            if not lo <= v <= hi:
+                return None
+        kwargs[f.attr] = f.from_wire(items)
+    return cls(**kwargs)
+
+
 def _strip_terminator(data: bytes) -> bytes:
     if data.endswith(b"\n"):
         data = data[:-1]
@@ -256,15 +290,26 @@ def parse_command(line: bytes | bytearray | str) -> Command | ErrorReply:
     if len(data) > MAX_LINE_BYTES:
         return _err(ErrorCode.LINE_TOO_LONG,
                     f"line of {len(data)} bytes exceeds {MAX_LINE_BYTES}", data)
-    for col, b in enumerate(data):
+    bad = _BAD_BYTE.search(data)
+    if bad is not None:
+        col = bad.start()
+        b = data[col]
         if b >= 0x80:
             return _err(ErrorCode.NON_ASCII, f"non-ASCII byte 0x{b:02x} at column {col}", data)
-        if (b < _SPACE and b != _TAB) or b == _DEL:
-            return _err(ErrorCode.NON_ASCII, f"control byte 0x{b:02x} at column {col}", data)
+        return _err(ErrorCode.NON_ASCII, f"control byte 0x{b:02x} at column {col}", data)
     text = data.decode("ascii").strip(_WS)
     if not text:
         return ErrorReply(ErrorCode.EMPTY_LINE, "empty line")
     prefix = text[0]
+    fast = _FAST.get(text[0])
+    if fast is not None:  # the canonical form of a valid command: no scanner needed
+        for cls, pattern, fields in fast:
+            m = pattern.fullmatch(text)
+            if m is not None:
+                cmd = _fast_build(cls, fields, m.groups())
+                if cmd is not None:
+                    return cmd
+                break
     group = _COMMANDS.get(prefix)
     if group is None:
         return _err(ErrorCode.UNKNOWN_COMMAND, f"unknown command '{prefix}'", text)
@@ -272,6 +317,9 @@ def parse_command(line: bytes | bytearray | str) -> Command | ErrorReply:
         return _parse_fields(group, prefix, _Scanner(text[1:], text))
     except _Fail as fail:
         return fail.reply
+
+
+_FAST = _fast_patterns()
 
 
 def _layout(spec) -> tuple:
@@ -343,7 +391,17 @@ def _reply_pattern(cls) -> re.Pattern:
     return re.compile("".join(parts))
 
 
-_REPLIES = {cls.spec.prefix: (cls, _reply_pattern(cls)) for cls in REPLY_TYPES}
+def _reply_slices(cls) -> tuple:
+    """(attr, field, first group, last group + 1) per field of a reply's pattern."""
+    out, k = [], 0
+    for f in cls.spec.fields:
+        out.append((f.attr, f, k, k + f.count))
+        k += f.count
+    return tuple(out)
+
+
+_REPLIES = {cls.spec.prefix: (cls, _reply_pattern(cls), _reply_slices(cls))
+            for cls in REPLY_TYPES}
 
 
 def parse_reply(line: bytes | bytearray | str) -> Reply:
@@ -367,16 +425,16 @@ def parse_reply(line: bytes | bytearray | str) -> Reply:
     entry = _REPLIES.get(kind)
     if entry is None:
         return BadReply(text, "unknown reply")
-    cls, pattern = entry
+    cls, pattern, slices = entry
     m = pattern.fullmatch(text)
     if m is None:
         return BadReply(text, f"malformed #{kind} reply")
-    groups = iter(m.groups())
+    groups = m.groups()
     try:
         kwargs = {}
-        for f in cls.spec.fields:
-            items = tuple(next(groups) for _ in range(f.count))
-            kwargs[f.attr] = f.default if f.optional and items[0] is None \
+        for attr, f, a, b in slices:
+            items = groups[a:b]
+            kwargs[attr] = f.default if f.optional and items[0] is None \
                 else f.from_wire(items)
         return cls(**kwargs)
     except ValueError as exc:  # out-of-range numbers, unknown state, non-printable message

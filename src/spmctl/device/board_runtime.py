@@ -87,8 +87,21 @@ def load_board(standins: dict[str, types.ModuleType], names=BOARD_MODULES[:-1],
         mod.__file__ = str(path)
         mod.__dict__["__builtins__"] = env
         loaded[name] = mod
-        exec(compile(path.read_text(), str(path), "exec"), mod.__dict__)
+        exec(_code(Path(path)), mod.__dict__)
     return loaded
+
+
+_CODE: dict = {}
+
+
+def _code(path: Path):
+    """The compiled source of ``path``, compiled once per process (and again if it changed)."""
+    st = path.stat()
+    key = (str(path), st.st_mtime_ns, st.st_size)
+    code = _CODE.get(key)
+    if code is None:
+        code = _CODE[key] = compile(path.read_text(), str(path), "exec")
+    return code
 
 
 class BoardDevice:

@@ -243,10 +243,12 @@ class HostedDevice:
         if self._mcu_csv is not None:
             self._mcu_csv.writerow([f"{now:.6f}", r.slot, f"{t_dev:.6f}", *r.counts, r.flags,
                                     r.fault, r.queued, n_words])
-            self._imu_csv.writerows([f"{t:.6f}", *(f"{x:.6g}" for x in g),
-                                     *(f"{x:.6g}" for x in a)]
-                                    for t, g, a in zip(samples.t_device, samples.gyro,
-                                                       samples.accel))
+            if len(samples):
+                self._imu_csv.writerows(
+                    [f"{t:.6f}", f"{g[0]:.6g}", f"{g[1]:.6g}", f"{g[2]:.6g}", f"{a[0]:.6g}",
+                     f"{a[1]:.6g}", f"{a[2]:.6g}"]
+                    for t, g, a in zip(samples.t_device.tolist(), samples.gyro.tolist(),
+                                       samples.accel.tolist()))
             for f in self._files:
                 f.flush()
 

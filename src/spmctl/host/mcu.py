@@ -83,17 +83,21 @@ class ImuTimeline:
         self.tag_gyro, self.tag_accel = ident["tag_gyro"], ident["tag_accel"]
         self.period = 1.0 / ident["imu_odr_hz"]
         self.reads: deque = deque(maxlen=window)
+        self._ring = np.empty((window, 2))  # the same reads, in no order (for their minimum)
+        self._n_reads = 0
         self.count = 0
         self._gyro = None
         self.unpaired = 0
         self._since_fit = 0
 
-    def add(self, t_read: float, raw: bytes) -> ImuSamples:
-        words = np.frombuffer(raw, dtype=np.uint8).reshape(-1, 7)
-        tags = words[:, 0] >> 3
-        xyz = words[:, 1:].copy().view("<i2")
+    def _pair(self, tags: np.ndarray, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each gyroscope word with the accelerometer word after it: (gyro, accel) raw."""
+        n = len(tags)
+        if self._gyro is None and n % 2 == 0 and (tags[0::2] == self.tag_gyro).all() and \
+                (tags[1::2] == self.tag_accel).all():
+            return xyz[0::2], xyz[1::2]  # the usual burst: gyro, accel, gyro, accel, ...
         gyro, accel = [], []
-        for k in range(len(tags)):  # pair each gyroscope word with the accelerometer word after
+        for k in range(n):
             if tags[k] == self.tag_gyro:
                 if self._gyro is not None:
                     self.unpaired += 1
@@ -104,10 +108,20 @@ class ImuTimeline:
                 self._gyro = None
             else:
                 self.unpaired += 1
+        return np.asarray(gyro).reshape(-1, 3), np.asarray(accel).reshape(-1, 3)
+
+    def add(self, t_read: float, raw: bytes) -> ImuSamples:
+        words = np.frombuffer(raw, dtype=np.uint8).reshape(-1, 7)
+        tags = words[:, 0] >> 3
+        xyz = words[:, 1:].copy().view("<i2")
+        gyro, accel = self._pair(tags, xyz)
         n = len(gyro)
         first = self.count
         self.count += n
         self.reads.append((self.count - 1, t_read))
+        ring = self._ring
+        ring[self._n_reads % len(ring)] = (self.count - 1, t_read)
+        self._n_reads += 1
         self._since_fit += 1
         early = len(self.reads) < 60
         if (self._since_fit >= 25 or early) and len(self.reads) >= 5 and \
@@ -117,11 +131,10 @@ class ImuTimeline:
             self._since_fit = 0
         if n == 0:
             return ImuSamples.empty()
-        r = np.array(self.reads, dtype=float)
+        r = ring[:min(self._n_reads, len(ring))]
         a = float(np.min(r[:, 1] - self.period * r[:, 0]))
         t = a + self.period * np.arange(first, first + n)
-        return ImuSamples(t, np.asarray(gyro, float) * self.g_scale,
-                          np.asarray(accel, float) * self.a_scale, np.full(n, np.nan))
+        return ImuSamples(t, gyro * self.g_scale, accel * self.a_scale, np.full(n, np.nan))
 
     def skip(self, words: int) -> None:
         """``words`` FIFO words the host never got (reports lost for good): the samples after

@@ -10,6 +10,7 @@ raises ``ValueError`` naming the value.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -269,8 +270,14 @@ def _printable(text: str) -> bool:
     return all(" " <= ch <= "~" for ch in text)
 
 
+_PLAIN = re.compile(r"[ -\[\]-~]*")
+"""Printable ASCII without the backslash: text that escapes to itself."""
+
+
 def escape_text(text: str) -> str:
     """Printable ASCII only: every other character as a backslash escape (error lines, logs)."""
+    if _PLAIN.fullmatch(text):
+        return text
     out = []
     for ch in text:
         if " " <= ch <= "~" and ch != "\\":

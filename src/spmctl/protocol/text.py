@@ -34,7 +34,7 @@ from spmctl.protocol.messages import (
     TextLine,
     escape_text,
 )
-from spmctl.protocol.schema import Field
+from spmctl.protocol.schema import WIRE_INT_MAX, WIRE_INT_MIN, Field
 
 __all__ = [
     "parse_command", "format_command", "encode_command", "parse_reply", "format_reply",
@@ -237,8 +237,9 @@ def _fast_patterns() -> dict[str, list[tuple]]:
     out: dict[str, list[tuple]] = {}
     for cls in COMMAND_TYPES:
         spec = cls.spec
-        if spec.alias_field or any(f.optional or f.text or f.null is not None or
-                                   f.enum is not None for f in spec.fields):
+        if spec.alias_field or "_validate" in vars(cls) or any(
+                f.optional or f.text or f.null is not None or f.enum is not None
+                for f in spec.fields):
             continue
         body = "".join(re.escape(tag) + r"([+-]?[0-9]+)" for _, _, tag, _ in spec.components())
         out.setdefault(spec.prefix, []).append(
@@ -246,18 +247,26 @@ def _fast_patterns() -> dict[str, list[tuple]]:
     return out
 
 
+def _checked(cls, kwargs: dict):
+    """A message object from values its declaration's checks have been seen to pass (wire
+    integers in range, read back by ``Field.from_wire``): built without running them again.
+    Only for declarations without a ``_validate`` hook."""
+    obj = object.__new__(cls)
+    for attr, value in kwargs.items():
+        object.__setattr__(obj, attr, value)
+    return obj
+
+
 def _fast_build(cls: type[Command], fields, groups: tuple) -> Command | None:
     """The command of a tight-form match, or None when an integer is out of its range."""
     kwargs, k = {}, 0
     for f in fields:
-        items = tuple(int(v) for v in groups[k:k + f.count])
+        items = tuple(map(int, groups[k:k + f.count]))
         k += f.count
-        lo, hi = f.lo, f.hi
-        for v in items:
-            if not lo <= v <= hi:
-                return None
+        if not (f.lo <= min(items) and max(items) <= f.hi):
+            return None
         kwargs[f.attr] = f.from_wire(items)
-    return cls(**kwargs)
+    return _checked(cls, kwargs)
 
 
 def _strip_terminator(data: bytes) -> bytes:
@@ -392,16 +401,34 @@ def _reply_pattern(cls) -> re.Pattern:
 
 
 def _reply_slices(cls) -> tuple:
-    """(attr, field, first group, last group + 1) per field of a reply's pattern."""
+    """(attr, field, first group, last group + 1, wire range) per field of a reply's pattern;
+    the range is that of ``Field.check`` (None: no integers to check, or ``check`` does more
+    than a range)."""
     out, k = [], 0
     for f in cls.spec.fields:
-        out.append((f.attr, f, k, k + f.count))
+        if f.text or f.enum is not None:
+            bounds = None
+        elif f.scale is not None:
+            bounds = (WIRE_INT_MIN, WIRE_INT_MAX)  # what to_wire_int allows
+        else:
+            bounds = (f.lo, f.hi)
+        out.append((f.attr, f, k, k + f.count, bounds))
         k += f.count
     return tuple(out)
 
 
-_REPLIES = {cls.spec.prefix: (cls, _reply_pattern(cls), _reply_slices(cls))
-            for cls in REPLY_TYPES}
+_REPLIES = {cls.spec.prefix: (cls, _reply_pattern(cls), _reply_slices(cls),
+                              "_validate" not in vars(cls)) for cls in REPLY_TYPES}
+
+
+def _in_range(items: tuple, f: Field, bounds) -> bool:
+    """True when ``Field.check`` would pass the value read from ``items`` unchanged."""
+    if bounds is None:
+        return f.enum is not None  # read as the enum already; text goes through the checks
+    if f.null is not None and items[0] == f.null:
+        return True
+    lo, hi = bounds
+    return all(lo <= int(v) <= hi for v in items)
 
 
 def parse_reply(line: bytes | bytearray | str) -> Reply:
@@ -425,18 +452,22 @@ def parse_reply(line: bytes | bytearray | str) -> Reply:
     entry = _REPLIES.get(kind)
     if entry is None:
         return BadReply(text, "unknown reply")
-    cls, pattern, slices = entry
+    cls, pattern, slices, plain = entry
     m = pattern.fullmatch(text)
     if m is None:
         return BadReply(text, f"malformed #{kind} reply")
     groups = m.groups()
     try:
         kwargs = {}
-        for attr, f, a, b in slices:
+        for attr, f, a, b, bounds in slices:
             items = groups[a:b]
-            kwargs[attr] = f.default if f.optional and items[0] is None \
-                else f.from_wire(items)
-        return cls(**kwargs)
+            if f.optional and items[0] is None:
+                kwargs[attr] = f.default
+                plain = False
+            else:
+                kwargs[attr] = f.from_wire(items)
+                plain = plain and _in_range(items, f, bounds)
+        return _checked(cls, kwargs) if plain else cls(**kwargs)
     except ValueError as exc:  # out-of-range numbers, unknown state, non-printable message
         return BadReply(text, str(exc))
 

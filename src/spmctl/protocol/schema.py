@@ -156,10 +156,11 @@ class Field:
             return items[0] or ""
         if self.null is not None and items[0] == self.null:
             return None
-        values = tuple(int(v) / self.scale if self.scale is not None else int(v) for v in items)
+        scale = self.scale
+        values = [int(v) for v in items] if scale is None else [int(v) / scale for v in items]
         if self.enum is not None:
-            values = tuple(self.enum(v) for v in values)
-        return values[0] if self.count == 1 else values
+            values = [self.enum(v) for v in values]
+        return values[0] if self.count == 1 else tuple(values)
 
 
 @dataclass(frozen=True)

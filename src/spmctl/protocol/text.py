@@ -427,8 +427,8 @@ def _in_range(items: tuple, f: Field, bounds) -> bool:
         return f.enum is not None  # read as the enum already; text goes through the checks
     if f.null is not None and items[0] == f.null:
         return True
-    lo, hi = bounds
-    return all(lo <= int(v) <= hi for v in items)
+    ints = [int(v) for v in items]
+    return bounds[0] <= min(ints) and max(ints) <= bounds[1]
 
 
 def parse_reply(line: bytes | bytearray | str) -> Reply:

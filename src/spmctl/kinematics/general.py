@@ -31,6 +31,21 @@ _U = np.array([0.0, 0.0, -1.0])
 _TOL = 1e-11  # |residual| at which Newton stops (quadratic: the pose is then good to ~1e-11 rad)
 _MAX_ITER = 20
 _COARSE = 16  # a long batch is first solved on every 16th sample, for warm starts
+# gathers for cross products on rows 3 a + i (component a of vector i), see ``_newton``
+_A1 = [3 * ((a + 1) % 3) + i for a in range(3) for i in range(3)]
+_A2 = [3 * ((a + 2) % 3) + i for a in range(3) for i in range(3)]
+_CROSS_A = np.array(_A1 + _A2)  # v[a+1, i], v[a+2, i]
+_CROSS_B = np.array(_A2 + _A1)  # w[a+2, i], w[a+1, i]
+_I1 = [3 * ((a + 1) % 3) + (i + 1) % 3 for a in range(3) for i in range(3)]
+_I2 = [3 * ((a + 2) % 3) + (i + 2) % 3 for a in range(3) for i in range(3)]
+_I3 = [3 * ((a + 2) % 3) + (i + 1) % 3 for a in range(3) for i in range(3)]
+_I4 = [3 * ((a + 1) % 3) + (i + 2) % 3 for a in range(3) for i in range(3)]
+_ADJ_A = np.array(_I1 + _I3)  # j[a+1, i+1], j[a+2, i+1]
+_ADJ_B = np.array(_I2 + _I4)  # j[a+2, i+2], j[a+1, i+2]
+_ROT_D = np.array([(a + 1) % 3 for a in range(3) for _ in range(3)]
+                  + [(a + 2) % 3 for a in range(3) for _ in range(3)])  # d[a+1], d[a+2]
+_ROT_X = np.array([3 * ((a + 2) % 3) + c for a in range(3) for c in range(3)]
+                  + [3 * ((a + 1) % 3) + c for a in range(3) for c in range(3)])  # x[a+2], x[a+1]
 
 
 class GeneralSPM:
@@ -119,65 +134,60 @@ class GeneralSPM:
         return np.einsum("nki,nki->nk", w, v) - self._c2
 
     def _newton(self, theta: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Newton on SO(3), R <- exp(delta^) R, for N poses at once: (N,3) angles, (N,3,3)
+        """Newton on SO(3), R <- cay(delta) R, for N poses at once: (N,3) angles, (N,3,3)
         starts -> (solved matrices (N,3,3), ok flags: converged to the device's assembly mode).
 
-        Written on component arrays of shape (N,) (layout (3, 3, N)): for the batch sizes of a
-        trial this is several times faster than stacked 3x3 matrix operations.
+        Written on rows of shape (N,) stacked 9 at a time (index 3 a + i: component a of limb
+        i), with the cross products as one gather, one product and one difference: for the
+        batch sizes of a control tick (a few dozen poses) every numpy call costs about the same,
+        so the count of calls is the cost. The retraction is the Cayley map, an exact rotation
+        that agrees with exp to second order: Newton converges as quadratically to the same
+        root (the pose is decided by the loop-closure tolerance, not by the step's map).
         """
-        w = np.ascontiguousarray(self.intermediate_axes(theta).transpose(1, 2, 0))  # (3,3,N)
-        wx, wy, wz = w[:, 0], w[:, 1], w[:, 2]  # each (3 limbs, N)
-        mm = np.ascontiguousarray(np.asarray(m, dtype=float).transpose(1, 2, 0))  # (3,3,N)
+        n = len(theta)
+        phi = _ETA[:, None] - np.asarray(theta, dtype=float).T  # (3 limbs, N)
+        w = np.empty((3, 3, n))  # [a, i, n]: component a of w_i
+        w[0] = self._s1[:, None] * np.cos(phi)
+        w[1] = self._s1[:, None] * np.sin(phi)
+        w[2] = -self._c1[:, None]
+        w9 = w.reshape(9, n)
+        # j_i = v_i x w_i: j[a, i] = v[a+1, i] w[a+2, i] - v[a+2, i] w[a+1, i]
+        w_pair = w9[_CROSS_B]
+        mm = np.asarray(m, dtype=float).transpose(1, 2, 0).reshape(9, n)  # [a, j] rows
         vh = self.v_home
         c2 = self._c2[:, None]
-
-        def platform_axes(mm):
-            # v[i, a] = sum_j m[a, j] vh[i, j]  ->  (3 limbs, 3 xyz, N)
-            return (vh @ mm).transpose(1, 0, 2)
-
-        for _ in range(_MAX_ITER):
-            v = platform_axes(mm)
-            vx, vy, vz = v[:, 0], v[:, 1], v[:, 2]
-            r = wx * vx + wy * vy + wz * vz - c2
-            if np.max(np.abs(r)) < _TOL:
+        for it in range(_MAX_ITER + 1):
+            # v[a, i] = sum_j m[a, j] vh[i, j]
+            v = (vh @ mm.reshape(3, 3, n)).reshape(9, n)
+            r = (w9 * v).reshape(3, 3, n).sum(axis=0) - c2  # (3 limbs, N)
+            jp = v[_CROSS_A] * w_pair
+            j = jp[:9] - jp[9:]  # [a, i]
+            # adjugate rows: adj[a, i] = (j_{i+1} x j_{i+2})[a]
+            cp = j[_ADJ_A] * j[_ADJ_B]
+            adj = cp[:9] - cp[9:]
+            det = (j[0::3] * adj[0::3]).sum(axis=0)  # j_0 . (j_1 x j_2)
+            rmax = np.abs(r).max(axis=0)
+            if it == _MAX_ITER or rmax.max() < _TOL:
                 break
-            jx, jy, jz = vy * wz - vz * wy, vz * wx - vx * wz, vx * wy - vy * wx
-            a0, a1, a2 = jx[0], jy[0], jz[0]
-            b0, b1, b2 = jx[1], jy[1], jz[1]
-            e0, e1, e2 = jx[2], jy[2], jz[2]
-            bc = (b1 * e2 - b2 * e1, b2 * e0 - b0 * e2, b0 * e1 - b1 * e0)
-            ca = (e1 * a2 - e2 * a1, e2 * a0 - e0 * a2, e0 * a1 - e1 * a0)
-            ab = (a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0)
-            det = a0 * bc[0] + a1 * bc[1] + a2 * bc[2]
             det = np.where(np.abs(det) < 1e-300, 1e-300, det)
-            r0, r1, r2 = r[0] / det, r[1] / det, r[2] / det
-            dx = -(bc[0] * r0 + ca[0] * r1 + ab[0] * r2)
-            dy = -(bc[1] * r0 + ca[1] * r1 + ab[1] * r2)
-            dz = -(bc[2] * r0 + ca[2] * r1 + ab[2] * r2)
-            th2 = dx * dx + dy * dy + dz * dz
-            lim = np.minimum(1.0, 0.3 / np.sqrt(np.maximum(th2, 1e-300)))
-            dx, dy, dz, th2 = dx * lim, dy * lim, dz * lim, th2 * lim * lim
-            small = th2 < 1e-12
-            th = np.sqrt(np.where(small, 1.0, th2))
-            ka = np.where(small, 1.0 - th2 / 6.0, np.sin(th) / th)
-            kb = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(th)) / (th * th))
-            e = ((1.0 - kb * (dy * dy + dz * dz), -ka * dz + kb * dx * dy, ka * dy + kb * dx * dz),
-                 (ka * dz + kb * dx * dy, 1.0 - kb * (dx * dx + dz * dz), -ka * dx + kb * dy * dz),
-                 (-ka * dy + kb * dx * dz, ka * dx + kb * dy * dz, 1.0 - kb * (dx * dx + dy * dy)))
-            mm = np.stack([e[a_][0] * mm[0] + e[a_][1] * mm[1] + e[a_][2] * mm[2]
-                           for a_ in range(3)])
-        v = platform_axes(mm)
-        vx, vy, vz = v[:, 0], v[:, 1], v[:, 2]
-        res = np.max(np.abs(wx * vx + wy * vy + wz * vz - c2), axis=0)
+            d = (adj.reshape(3, 3, n) * r).sum(axis=1) / -det  # (3, N)
+            th2 = (d * d).sum(axis=0)
+            if th2.max() > 0.09:  # at most 0.3 rad per step
+                d = d * np.minimum(1.0, 0.3 / np.sqrt(np.maximum(th2, 1e-300)))
+                th2 = (d * d).sum(axis=0)
+            # cay(d) x = x + ka d x x + ka/2 d x (d x x), ka = 1 / (1 + |d|^2 / 4), columns x of m
+            dg = d[_ROT_D]
+            xp = dg * mm[_ROT_X]
+            a1 = xp[:9] - xp[9:]
+            xp = dg * a1[_ROT_X]
+            a2 = xp[:9] - xp[9:]
+            ka = 1.0 / (1.0 + 0.25 * th2)
+            mm = mm + ka * (a1 + (0.5 * a2))
         # working mode: B_i = (u x w_i) . v_i < 0 with u = -z: u x w = (w_y, -w_x, 0)
-        b_i = wy * vx - wx * vy
-        jx, jy, jz = vy * wz - vz * wy, vz * wx - vx * wz, vx * wy - vy * wx
-        det_vw = (jx[0] * (jy[1] * jz[2] - jz[1] * jy[2])
-                  - jy[0] * (jx[1] * jz[2] - jz[1] * jx[2])
-                  + jz[0] * (jx[1] * jy[2] - jy[1] * jx[2]))
-        ok = ((res < 1e-9) & (mm[2, 2] > 0.0) & np.all(b_i < 0.0, axis=0)
-              & (np.sign(-det_vw) == self._home_det_sign))
-        return mm.transpose(2, 0, 1), ok
+        b_i = w[1] * v[0:3] - w[0] * v[3:6]
+        ok = ((rmax < 1e-9) & (mm[8] > 0.0) & np.all(b_i < 0.0, axis=0)
+              & (np.sign(-det) == self._home_det_sign))
+        return mm.reshape(3, 3, n).transpose(2, 0, 1), ok
 
     def fpk(self, theta, guess: Rotation | None = None) -> Rotation:
         """Platform orientation(s) of the device's assembly mode for physical actuator angles

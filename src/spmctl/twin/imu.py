@@ -42,14 +42,8 @@ class ImuErrors:
     accel_bias: np.ndarray
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product of (N, 3) with (N, 3) or (3,) (np.cross is slow on small arrays)."""
-    b = np.broadcast_to(b, a.shape)
-    out = np.empty(a.shape)
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    return out
+_VEE_P = np.array([7, 2, 3])  # rel[2, 1], rel[0, 2], rel[1, 0] of a flattened 3x3
+_VEE_M = np.array([5, 6, 1])  # rel[1, 2], rel[2, 0], rel[0, 1]
 
 
 def _error_matrix(rng: np.random.Generator, scale_sigma: float, mis_sigma: float) -> np.ndarray:
@@ -75,21 +69,22 @@ class ImuModel:
             accel_bias=rng.standard_normal(3) * s.accel_bias_sigma,
         )
         self.lever_arm = np.asarray(s.lever_arm_m, dtype=float)
-        self._walk_g = np.zeros(3)
-        self._walk_a = np.zeros(3)
+        rx, ry, rz = self.lever_arm
+        self._skew_r = np.array([[0.0, -rz, ry], [rz, 0.0, -rx], [-ry, rx, 0.0]])
+        self._walk = np.zeros(6)  # bias random walks, gyro then accelerometer
         self._c_t = self.errors.mount.inv().as_matrix()  # platform -> sensor
-        self._mg = self.errors.gyro_matrix @ self._c_t
-        self._ma = self.errors.accel_matrix @ self._c_t
-        self.period_s = 1.0 / (s.odr_hz * (1.0 + s.odr_error))
+        # per-part constants of ``measure`` on (N, 6) rows (gyro | accel)
+        self._m6 = np.zeros((6, 6))
+        self._m6[:3, :3] = (self.errors.gyro_matrix @ self._c_t).T
+        self._m6[3:, 3:] = (self.errors.accel_matrix @ self._c_t).T
+        self._bias6 = np.concatenate((self.errors.gyro_bias, self.errors.accel_bias))
+        fs = s.odr_hz * (1.0 + s.odr_error)
+        self._walk_step = np.repeat([s.gyro_bias_walk, s.accel_bias_walk], 3) * np.sqrt(1.0 / fs)
+        self._noise6 = np.repeat([s.gyro_noise_density, s.accel_noise_density], 3) * np.sqrt(
+            fs / 2.0)
+        self._lsb6 = np.repeat([s.gyro_full_scale, s.accel_full_scale], 3) / 2.0 ** (s.bits - 1)
+        self.period_s = 1.0 / fs
         """True seconds between samples."""
-
-    @staticmethod
-    def _quantise(x: np.ndarray, full_scale: float, bits: int) -> np.ndarray:
-        if bits == 0:
-            return x
-        lsb = full_scale / 2 ** (bits - 1)
-        q = np.clip(np.round(x / lsb), -(2 ** (bits - 1)), 2 ** (bits - 1) - 1)
-        return q * lsb
 
     def true_signals(self, m_prev: np.ndarray, m: np.ndarray, omega_prev: np.ndarray,
                      dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -99,38 +94,34 @@ class ImuModel:
         sample interval; omega_prev: mean body rate (rad/s) of the interval before the first
         (3,); dt: interval (s). Returns (omega_body (N, 3) rad/s, specific force (N, 3) m/s^2).
         """
-        rel = np.swapaxes(m_prev, 1, 2) @ m  # body-frame increment R_prev^T R
-        vee = 0.5 * np.stack([rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0],
-                              rel[:, 1, 0] - rel[:, 0, 1]], axis=-1)
-        cos = np.clip(0.5 * (rel[:, 0, 0] + rel[:, 1, 1] + rel[:, 2, 2] - 1.0), -1.0, 1.0)
-        sin = np.linalg.norm(vee, axis=1)
-        ang = np.arctan2(sin, cos)
+        rel = (np.swapaxes(m_prev, 1, 2) @ m).reshape(-1, 9)  # body increment R_prev^T R
+        vee = 0.5 * (rel[:, _VEE_P] - rel[:, _VEE_M])
+        cos = 0.5 * (rel[:, 0] + rel[:, 4] + rel[:, 8] - 1.0)
+        sin = np.sqrt((vee * vee).sum(axis=1))
+        ang = np.arctan2(sin, np.minimum(np.maximum(cos, -1.0), 1.0))
         factor = np.where(sin > 1e-12, ang / np.maximum(sin, 1e-300), 1.0)
-        omega = vee * factor[:, None] / dt
-        alpha = np.diff(np.vstack([omega_prev[None], omega]), axis=0) / dt
+        omega = vee * (factor / dt)[:, None]
+        alpha = np.diff(np.concatenate((omega_prev[None], omega)), axis=0) / dt
         r = self.lever_arm
-        # R^T (0, 0, g) is g times the third row of R; the interval's mean is taken
-        g_body = 0.5 * self.gravity * (m[:, 2, :] + m_prev[:, 2, :])
-        f = g_body + _cross(alpha, r) + _cross(omega, _cross(omega, r))
+        # R^T (0, 0, g) is g times the third row of R; the interval's mean is taken;
+        # alpha x r = alpha [r]x, w x (w x r) = w (w . r) - r |w|^2
+        g_body = (0.5 * self.gravity) * (m[:, 2, :] + m_prev[:, 2, :])
+        f = (g_body + alpha @ self._skew_r + omega * (omega @ r)[:, None]
+             - (omega * omega).sum(axis=1)[:, None] * r)
         return omega, f
 
     def measure(self, omega_body: np.ndarray, force_body: np.ndarray) -> tuple[np.ndarray,
                                                                                 np.ndarray]:
         """Sensor outputs (gyro rad/s, accel m/s^2, sensor frame) for true signals (N, 3)."""
-        s = self.settings
-        n = len(omega_body)
-        fs = s.odr_hz * (1.0 + s.odr_error)
-        noise = self._rng.standard_normal((n, 12))
-        sq = np.sqrt(fs / 2.0)
-        walk_g = self._walk_g + np.cumsum(noise[:, 6:9], axis=0) * s.gyro_bias_walk * np.sqrt(
-            1.0 / fs)
-        walk_a = self._walk_a + np.cumsum(noise[:, 9:12], axis=0) * s.accel_bias_walk * np.sqrt(
-            1.0 / fs)
-        if n:
-            self._walk_g, self._walk_a = walk_g[-1].copy(), walk_a[-1].copy()
-        gyro = (omega_body @ self._mg.T + self.errors.gyro_bias + walk_g
-                + noise[:, 0:3] * s.gyro_noise_density * sq)
-        accel = (force_body @ self._ma.T + self.errors.accel_bias + walk_a
-                 + noise[:, 3:6] * s.accel_noise_density * sq)
-        return (self._quantise(gyro, s.gyro_full_scale, s.bits),
-                self._quantise(accel, s.accel_full_scale, s.bits))
+        # gyro and accelerometer side by side, (N, 6): one product, one walk, one rounding
+        noise = self._rng.standard_normal((len(omega_body), 12))
+        walk = self._walk + np.cumsum(noise[:, 6:12], axis=0) * self._walk_step
+        if len(walk):
+            self._walk = walk[-1].copy()
+        y = (np.concatenate((omega_body, force_body), axis=1) @ self._m6 + self._bias6 + walk
+             + noise[:, 0:6] * self._noise6)
+        bits = self.settings.bits
+        if bits:
+            top = 2.0 ** (bits - 1)
+            y = np.minimum(np.maximum(np.round(y / self._lsb6), -top), top - 1.0) * self._lsb6
+        return y[:, 0:3], y[:, 3:6]

@@ -51,6 +51,8 @@ class MocapModel:
         self.markers = np.array([m[1:] for m in settings.markers], dtype=float)  # (M, 3) m
         self.lab = Rotation.from_euler("z", settings.lab_yaw_rad)
         self.lab_offset = np.asarray(settings.lab_offset_m, dtype=float)
+        self._lab_m = self.lab.as_matrix()
+        self._markers_t = np.ascontiguousarray(self.markers.T)  # (3, M)
         self._carry = np.zeros(len(self.names), dtype=np.int64)  # frames still dropped
 
     def observe(self, rot) -> np.ndarray:
@@ -58,8 +60,8 @@ class MocapModel:
         or rotation matrices (N, 3, 3))."""
         s = self.settings
         m = (rot.as_matrix() if isinstance(rot, Rotation) else np.asarray(rot)).reshape(-1, 3, 3)
-        base = np.einsum("nij,mj->nmi", m, self.markers)
-        lab = base @ self.lab.as_matrix().T + self.lab_offset
+        # x = R_lab R p_m + o_lab, as (N, 3, M) products turned to (N, M, 3)
+        lab = np.swapaxes(self._lab_m @ m @ self._markers_t, 1, 2) + self.lab_offset
         n = len(m)
         noise = self._rng_noise.standard_normal(lab.shape) * s.marker_noise_m
         u = self._rng_drop.random((n, len(self.names)))

@@ -65,17 +65,20 @@ class Motion:
         self.starts = starts      # (S,) segment start device times
         self.phase0 = phase0      # (S, 3) generator phase at segment starts (microsteps)
         self.rate = rate          # (S, 3) effective rate (microsteps / device s), 0 if halted
-        self.hold = hold          # (S, 3) silent time at the segment start (device s)
+        self.hold = hold          # (S, 3) silent time at the segment start (device s), or None: 0
         self.slip_t = slip_t      # list of 3 arrays: device times of slips
         self.slip_v = slip_v      # list of 3 arrays: cumulative slip after each (microsteps)
         self.slip0 = slip0        # (3,) cumulative slip before the chunk
 
     def _phase_silent(self, t_device) -> tuple[np.ndarray, np.ndarray]:
         td = np.asarray(t_device, dtype=float)
-        seg = np.clip(np.searchsorted(self.starts, td, side="right") - 1, 0, len(self.starts) - 1)
-        dt = td[:, None] - self.starts[seg][:, None] - self.hold[seg]
-        silent = (self.rate[seg] == 0.0) | (dt < 0.0)
-        return self.phase0[seg] + self.rate[seg] * np.maximum(dt, 0.0), silent
+        seg = np.maximum(np.searchsorted(self.starts, td, side="right") - 1, 0)  # <= S - 1
+        dt = td[:, None] - self.starts[seg][:, None]
+        if self.hold is not None:
+            dt = dt - self.hold[seg]
+        rate = self.rate[seg]
+        silent = (rate == 0.0) | (dt < 0.0)
+        return self.phase0[seg] + rate * np.maximum(dt, 0.0), silent
 
     def phase(self, t_device) -> np.ndarray:
         """Generator phase (microsteps) at sorted device times (N,) -> (N, 3)."""
@@ -84,6 +87,8 @@ class Motion:
     def slip(self, t_device) -> np.ndarray:
         """Cumulative rotor slip (microsteps, rotor minus count) at device times (N,) -> (N, 3)."""
         td = np.asarray(t_device, dtype=float)
+        if not (len(self.slip_t[0]) or len(self.slip_t[1]) or len(self.slip_t[2])):
+            return np.broadcast_to(self.slip0, (len(td), 3))
         out = np.empty((len(td), 3))
         for k in range(3):
             i = np.searchsorted(self.slip_t[k], td, side="right")
@@ -125,6 +130,7 @@ class StepperBank:
         self.events: list[StepEvent] = []
         self.faults: list[tuple] = []  # (t_device, motor, microsteps, kind, event size)
         self._done_faults: list[tuple] = []
+        self.produced = np.zeros((0, 3))  # the rates the last chunk's updates produced (K, 3)
 
     def inject(self, t_device: float, motor: int, microsteps: int, kind: str = "loss",
                duration_s: float = 0.0) -> None:
@@ -168,12 +174,56 @@ class StepperBank:
         return np.where(np.abs(s) < _HALT, 0.0, np.sign(s) * f / (tps * ticks))
 
     # ------------------------------------------------------------------ one chunk
+    def _run_steady(self, d0: float, updates: np.ndarray, speeds: np.ndarray, d_end: float,
+                    clock: McuClock) -> Motion | None:
+        """``run`` where nothing stalls and no injected fault is due (the caller checks): no
+        segment holds, so the phases and the rotor's rate jumps take a few array operations.
+        Returns None, with the bank untouched, where a rate jump would slip the rotor (``run``
+        then takes its full path)."""
+        k = len(updates)
+        starts = np.concatenate(([d0], updates))
+        seg_len = np.maximum(np.diff(np.append(starts, d_end)), 0.0)
+        self.produced = self.effective_rate(speeds) if self.enabled and k else np.zeros((k, 3))
+        rate = np.concatenate((self.rate[None], self.produced))
+        phase0 = np.empty((k + 1, 3))
+        phase0[0] = self.phase
+        if k:
+            phase0[1:] = self.phase + np.cumsum(rate[:-1] * seg_len[:-1, None], axis=0)
+        true_rate = rate * (1.0 / (1.0 + clock.period_error(starts)))[:, None]
+        nz = np.flatnonzero(seg_len > 0)
+        if len(nz):
+            # the rotor's rate jumps at the segment starts: a lag past pull-out slips it
+            amax = self.stepper.max_accel_steps_s2
+            jump = np.abs(true_rate[nz] - np.concatenate((self.rotor_rate[None],
+                                                          true_rate[nz[:-1]])))
+            avail = np.maximum(seg_len[nz], 1e-9)[:, None]
+            lag = np.where(jump / amax <= avail, jump * jump / (2.0 * amax),
+                           jump * avail - 0.5 * amax * avail * avail)
+            if np.any(lag > self.stepper.pullout_lag_microsteps):
+                return None
+            self.rotor_rate = true_rate[nz[-1]].copy()
+        self._rng.random((k, 3))  # the draws of ``run``'s race, so that the stream is the same
+        empty = np.empty(0)
+        motion = Motion(starts, phase0, rate, None, [empty] * 3, [empty] * 3,
+                        self.slip_total.copy())
+        self.phase = phase0[-1] + rate[-1] * max(d_end - starts[-1], 0.0)
+        self.rate = rate[-1].copy()
+        if k:
+            self.halted = rate[-1] == 0.0
+        self.stalled = np.zeros(3, dtype=bool)
+        return motion
+
     def run(self, d0: float, updates: np.ndarray, speeds: np.ndarray, d_end: float,
             clock: McuClock) -> Motion:
         """Advance from device time ``d0`` to ``d_end`` with speed updates at device times
         ``updates`` (K,) (d0 <= u < ... <= d_end) to commanded ``speeds`` (K, 3) microsteps per
         device second. Returns the chunk's ``Motion``; the bank's state moves to ``d_end``."""
         g = self.generator
+        if not ((g.faulty and len(updates) and self.enabled) or self.stalled.any()
+                or any(f[0] < d_end and f not in self._done_faults for f in self.faults)):
+            motion = self._run_steady(d0, updates, speeds, d_end, clock)
+            if motion is not None:
+                return motion
         k = len(updates)
         starts = np.concatenate([[d0], updates])
         ends = np.concatenate([updates, [d_end]])
@@ -183,6 +233,7 @@ class StepperBank:
             new_rate = self.effective_rate(speeds) if k else np.zeros((0, 3))
         else:
             new_rate = np.zeros((k, 3))
+        self.produced = new_rate
         rate = np.vstack([self.rate[None], new_rate])
         hold = np.zeros((n_seg, 3))
         # a channel that was stalled before this chunk stays silent until its first update

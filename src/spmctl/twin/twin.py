@@ -24,7 +24,7 @@ from spmctl.twin.clock import LinearClock, McuClock
 from spmctl.twin.lab import LabView
 from spmctl.twin.imu import ImuModel
 from spmctl.kinematics.general import TrueMechanism
-from spmctl.rotations import matrix_from_rotvec, quat_xyzw_from_matrix
+from spmctl.rotations import quat_xyzw_from_matrix
 from spmctl.twin.mocap import MocapFrames, MocapModel
 from spmctl.twin.settings import TwinSettings, preset
 from spmctl.twin.stepper import StepEvent, StepperBank
@@ -301,9 +301,16 @@ class DigitalTwin(LabView):
         theta = self._theta0 + self._rad_per_step * rotor
         guess = self._pose_m
         if len(uniq) <= 32 and np.any(self._omega_base):
-            # short chunk: predict each pose from the last chunk's angular velocity
-            d = (uniq - t0)[:, None] * self._omega_base
-            guess = matrix_from_rotvec(d) @ self._pose_m
+            # short chunk: predict each pose from the last chunk's angular velocity, rotated
+            # by the Cayley map of (t - t0) omega (a rotation; only a predictor):
+            # cay(s w) = I + ka (s W + s^2 W^2 / 2), ka = 1 / (1 + s^2 |w|^2 / 4)
+            om = self._omega_base
+            wm = np.array([[0.0, -om[2], om[1]], [om[2], 0.0, -om[0]], [-om[1], om[0], 0.0]])
+            w1 = wm @ self._pose_m
+            w2 = wm @ w1
+            sd = uniq - t0
+            ka = sd / (1.0 + (0.25 * float(om @ om)) * sd * sd)
+            guess = self._pose_m + ka[:, None, None] * w1 + (0.5 * ka * sd)[:, None, None] * w2
         try:
             mats = self.mechanism.fpk_matrices(theta, guess=guess)
         except KinematicsError as exc:
@@ -332,7 +339,7 @@ class DigitalTwin(LabView):
             gyro, accel = self.imu.measure(omega, force)
             self._imu_prev_m = m_imu[-1]
             self._imu_prev_omega = omega[-1]
-            samples = ImuSamples(self.clock.device_from_true(imu_t), gyro, accel, imu_t)
+            samples = ImuSamples(td[sl["imu"]], gyro, accel, imu_t)
             self._imu_fifo.append(samples)
             if self._record:
                 self._rec["imu"].append(samples)
@@ -355,8 +362,7 @@ class DigitalTwin(LabView):
                 r["u_td"].append(np.asarray(updates, dtype=float))
                 r["u_t"].append(upd_t)
                 r["u_cmd"].append(np.asarray(speeds, dtype=float))
-                r["u_eff"].append(self.steppers.effective_rate(speeds)
-                                  if self.steppers.enabled else np.zeros_like(speeds))
+                r["u_eff"].append(self.steppers.produced)
                 self._mats["u_rot"].append(mats[iu])
                 r["u_counts"].append(np.floor(phase[iu] + 0.5).astype(np.int64))
 

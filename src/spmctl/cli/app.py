@@ -68,7 +68,21 @@ app = typer.Typer(
 )
 
 
+def one_blas_thread() -> None:
+    """Pin numpy's and scipy's BLAS to one thread, in this process and in the processes it
+    forks (``spmctl run``'s session pool; Dask's workers pin themselves). spmctl's arrays are
+    small (3x3 per pose; the calibration fit's Jacobian, a few thousand rows by 34), and the
+    suite and the sweep run one session per core: OpenBLAS's own threads on top only
+    oversubscribe the cores. Measured on this 2-core machine: the calibration fit of one
+    30 s session took 5-7 CPU s with OpenBLAS's default threads and 1.2-1.3 s with one
+    (its SVDs: 0.22 s against 0.009 s each), with the same result to the last bit."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1, user_api="blas")
+
+
 def main() -> None:
+    one_blas_thread()
     app()
 
 

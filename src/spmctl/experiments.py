@@ -400,6 +400,20 @@ def _expected_cost(job: SessionJob) -> float:
     return duration * _RELATIVE_COST[FIRMWARES[job.firmware].hosted]
 
 
+def _build_yaw_tables(settings: SuiteSettings, jobs: list[SessionJob]) -> None:
+    """Build (into this process's cache) the yaw table of each firmware among ``jobs`` that
+    needs one, for the twin's nominal geometry, as its sessions would."""
+    from spmctl.device.firmware import cached_yaw_table
+    from spmctl.device.variants import variant
+    from spmctl.twin import DigitalTwin, preset
+
+    names = {FIRMWARES[j.firmware].variant for j in jobs}
+    if not any(variant(n).yaw.needs_table for n in names):
+        return
+    hw = preset(settings.preset) if isinstance(settings.preset, str) else settings.preset
+    cached_yaw_table(DigitalTwin(hw, seed=settings.seed).nominal.link_angles)
+
+
 def run_suite(settings: SuiteSettings, progress=None) -> list[SessionOutcome]:
     """Run every session of the suite (in parallel processes) and return their outcomes.
 
@@ -430,25 +444,37 @@ def run_suite(settings: SuiteSettings, progress=None) -> list[SessionOutcome]:
         import multiprocessing as mp
         from concurrent.futures import FIRST_COMPLETED, wait
 
-        ctx = mp.get_context("fork") if hasattr(os, "fork") else mp.get_context()
+        fork = hasattr(os, "fork")
+        ctx = mp.get_context("fork") if fork else mp.get_context()
         # longest first (the calibration session heads the critical path), and never more
         # jobs handed out than there are workers, so that the calibrated sessions, ready once
         # the calibration is, go before the cheaper ones still waiting and no worker is left
         # with a long job at the end while the other idles
         ready = sorted(now, key=_expected_cost, reverse=True)
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            cal_future = pool.submit(run_calibration, settings) if later else None
-            pending = {cal_future} if cal_future is not None else set()
-            while pending or ready:
-                while ready and len(pending) < workers:
-                    pending.add(pool.submit(_run_job, ready.pop(0)))
-                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    if fut is cal_future:
-                        fut.result()  # raises if the calibration failed
-                        ready = sorted(ready + later, key=_expected_cost, reverse=True)
-                    else:
-                        _done(fut.result())
+        # the calibration in a process of its own, started first: meanwhile the seed
+        # firmware's yaw table is built here, once, and the session processes forked after
+        # share it (each would otherwise build its own, seconds of CPU apiece)
+        cal_pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx) if later else None
+        try:
+            cal_future = cal_pool.submit(run_calibration, settings) if later else None
+            if fork:
+                _build_yaw_tables(settings, jobs)
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+                pending = {cal_future} if cal_future is not None else set()
+                while pending or ready:
+                    while ready and len(pending) < workers:
+                        pending.add(pool.submit(_run_job, ready.pop(0)))
+                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in finished:
+                        if fut is cal_future:
+                            fut.result()  # raises if the calibration failed
+                            ready = sorted(ready + later, key=_expected_cost, reverse=True)
+                            cal_pool.shutdown(wait=False)
+                        else:
+                            _done(fut.result())
+        finally:
+            if cal_pool is not None:
+                cal_pool.shutdown(wait=True, cancel_futures=True)
     order = {j.key: i for i, j in enumerate(jobs)}
     results.sort(key=lambda r: order[(r.firmware, r.loop, r.trial)])
     return results

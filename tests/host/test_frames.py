@@ -96,6 +96,29 @@ def test_imu_timeline_times_each_sample_from_the_reads():
     np.testing.assert_allclose(s.accel[0], [0, 0, 0x1F20 * 0.122e-3 * 9.80665])
 
 
+def test_imu_timeline_pairs_irregular_bursts_word_by_word():
+    """A burst that starts with an accelerometer word, ends with a gyroscope word, holds an
+    unknown tag or two gyroscope words in a row is paired word by word (gyro with the accel
+    after it, across reports); regular bursts (gyro, accel, ...) give the same samples."""
+    ident = {"gyro_udps_per_lsb": 17500, "accel_ug_per_lsb": 122, "tag_gyro": 1,
+             "tag_accel": 2, "imu_odr_hz": 208}
+
+    def word(tag, k):
+        return bytes([tag << 3]) + np.array([k, -k, 2 * k], "<i2").tobytes()
+
+    bursts = [[(1, 1), (2, 2), (1, 3), (2, 4)], [(2, 5), (1, 6)], [(2, 7), (1, 8), (1, 9)],
+              [(2, 10), (3, 11), (1, 12), (2, 13)], [(1, 14), (2, 15)]]
+    tl = ImuTimeline(ident)
+    gyro, accel = [], []
+    for k, b in enumerate(bursts):
+        s = tl.add(0.02 * (k + 1), b"".join(word(t, v) for t, v in b))
+        gyro += list(s.gyro[:, 0] / tl.g_scale)
+        accel += list(s.accel[:, 0] / tl.a_scale)
+    assert np.allclose(gyro, [1, 3, 6, 9, 12, 14]) and np.allclose(accel, [2, 4, 7, 10, 13, 15])
+    assert tl.unpaired == 3  # the accel without a gyro, the gyro overwritten, tag 3
+    assert tl.count == 6
+
+
 def test_the_firmware_states_the_declared_frame_messages():
     """The board's MicroPython source restates every declared framed message (its id, and for
     the report its whole layout); the host's codec packs and reads them by the declaration."""

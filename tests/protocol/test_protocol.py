@@ -673,3 +673,19 @@ def test_device_splitter_keeps_flow_bytes_in_the_line():
 def test_splitter_rejects_bad_limit():
     with pytest.raises(ValueError):
         LineSplitter(strip_flow_control=True, max_line_bytes=0)
+
+
+def test_tight_form_reads_as_the_lenient_form():
+    """The tight form (what the host sends, read by one pattern per command) and the same
+    command with blanks, signs and leading zeros (read by the scanner) give equal objects of
+    the same types; out of range, the tight form gets the scanner's error line."""
+    from spmctl import protocol as P
+
+    for tight, loose in [(b"MY1P-2R3y4p5r-6\n", b"  M Y+1 P-2 R 03 y4 p 5 r -6 \r\n"),
+                         (b"MY-1P0R7", b"M\tY-1P+0R07"), (b"f3,4", b"f 3 , 4"), (b"E", b" E ")]:
+        a, b = P.parse_command(tight), P.parse_command(loose)
+        assert a == b and type(a) is type(b)
+        assert [type(getattr(a, k)) for k in vars(a)] == [type(getattr(b, k)) for k in vars(b)]
+    err = P.parse_command(b"MY2147483648P0R0")
+    assert isinstance(err, P.ErrorReply) and err.code == P.ErrorCode.OUT_OF_RANGE
+    assert P.parse_command(b"f1,-2").message == 'j = -2 outside [0, 2147483647] in "f1,-2"'

@@ -145,10 +145,11 @@ class Field:
         """The wire integers (or the null token, or the text) of a checked value."""
         if self.text or value is None:
             return (value if self.text else self.null,)
-        values = (value,) if self.count == 1 else tuple(value)
-        if self.scale is not None:
-            return tuple(round(v * self.scale) for v in values)
-        return tuple(int(v) for v in values)
+        values = (value,) if self.count == 1 else value
+        scale = self.scale
+        if scale is not None:
+            return tuple([round(v * scale) for v in values])
+        return tuple([int(v) for v in values])
 
     def from_wire(self, items: tuple):
         """The attribute's value from its wire components (integers, the null token, text)."""

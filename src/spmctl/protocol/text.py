@@ -351,8 +351,7 @@ def _format(spec, obj) -> str:
         value = getattr(obj, attr)
         if optional and (value is None or (f.text and not value)):
             continue
-        for tag, v in zip(tags, f.to_wire(value)):
-            out.append(f"{tag}{v}")
+        out += [f"{tag}{v}" for tag, v in zip(tags, f.to_wire(value))]
     return "".join(out)
 
 

@@ -31,13 +31,23 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.errors import GeometryError, KinematicsError, UnreachableError
+from spmctl.kinematics.scalar import (
+    NEWTON_MAX_ITER,
+    NEWTON_TOL,
+    RESIDUAL_ACCEPT,
+    fpk_newton_scalar,
+    ipk_scalar,
+    jacobian_rows_scalar,
+)
 from spmctl.rotations import (
+    matrix_from_quat_scalar,
     matrix_from_rotvec,
-    newton_update_scalar,
+    quat_of,
     quat_xyzw_from_matrix_scalar,
     rotation_from_matrix,
     wrap_angle,
 )
+from spmctl.rotations.fast import rotation_from_quat_scalar
 
 __all__ = ["CoaxialSPM"]
 
@@ -45,11 +55,8 @@ _EZ = np.array([0.0, 0.0, 1.0])
 _U = np.array([0.0, 0.0, -1.0])
 ETA = 2.0 * np.pi * np.arange(3) / 3.0
 
-# Newton on SO(3) stops when every loop-closure residual is below this (dimensionless, |cos|).
-_NEWTON_TOL = 1e-14
-_NEWTON_MAX_ITER = 12
-# A converged pose must close every loop to this.
-_RESIDUAL_ACCEPT = 1e-10
+# Newton on SO(3): tolerance, iterations, acceptance (kinematics.scalar's, shared)
+_NEWTON_TOL, _NEWTON_MAX_ITER, _RESIDUAL_ACCEPT = NEWTON_TOL, NEWTON_MAX_ITER, RESIDUAL_ACCEPT
 # Samples of the first limb's cone in the global solve (0.5° apart).
 _GLOBAL_SAMPLES = 720
 
@@ -101,6 +108,10 @@ class CoaxialSPM:
                 self._v_map[3 * i + j, 3 * i:3 * i + 3] = self.v_home[:, j]
         self._v_map_t = np.ascontiguousarray(self._v_map.T)
         self._cos_eta_c, self._sin_eta_c = np.cos(ETA)[:, None], np.sin(ETA)[:, None]
+        # the same constants as plain floats, for one pose (``kinematics.scalar``)
+        self._eta_list = ETA.tolist()
+        self._v_home_list = [tuple(row) for row in self.v_home.tolist()]
+        self._scalar = ((self._s1,) * 3, (self._c1,) * 3, (self._c2,) * 3, self._v_home_list)
         # Can the platform be assembled at home at all?  Limb i closes iff rho^2 >= k^2.
         k_home = (self._c2 + self._c1 * math.cos(beta)) / self._s1
         if k_home**2 > math.sin(beta) ** 2 * (1.0 - 1e-9):
@@ -121,8 +132,6 @@ class CoaxialSPM:
                       np.cross(self.v_home[0], self.v_home[1])], axis=-1)
         self._home_basis_inv = np.linalg.inv(h)
         self._cos_v01 = float(self.v_home[0] @ self.v_home[1])
-        self._eta_list = ETA.tolist()
-        self._v_home_list = [tuple(row) for row in self.v_home.tolist()]
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -213,6 +222,11 @@ class CoaxialSPM:
         Returns shape (3,) for a single rotation, (N, 3) for a stacked one, in [-pi, pi], or, with ``reference`` (same shape), the representative nearest to it (to
         follow an actuator through full turns). Raises ``UnreachableError`` naming the limb.
         """
+        if isinstance(rot, Rotation) and rot.single:  # one pose: on plain floats
+            theta = self._ipk_single(rot, reference)
+            if theta is not None:
+                return theta
+            # a limb cannot close: the array path below names it
         m, single = self._matrices(rot)
         theta, _ = self._ipk_matrices(m)
         if reference is not None:
@@ -220,8 +234,22 @@ class CoaxialSPM:
             theta = ref + wrap_angle(theta - ref)
         return theta[0] if single else theta
 
+    def _ipk_single(self, rot: Rotation, reference) -> np.ndarray | None:
+        """``ipk`` of one pose on plain floats (``scalar.ipk_scalar``, the same formulas to
+        rounding); None where a limb cannot close."""
+        theta = ipk_scalar(*self._scalar, matrix_from_quat_scalar(quat_of(rot)))
+        if theta is None:
+            return None
+        theta = np.array(theta)
+        if reference is None:
+            return theta
+        ref = np.asarray(reference, dtype=float).reshape(3)
+        return ref + wrap_angle(theta - ref)
+
     def ipk_if_reachable(self, rot: Rotation, reference=None) -> np.ndarray | None:
         """``is_reachable`` and ``ipk`` in one solve: None where a limb cannot close."""
+        if isinstance(rot, Rotation) and rot.single:  # one pose: on plain floats
+            return self._ipk_single(rot, reference)
         m, single = self._matrices(rot)
         theta, disc = self._ipk_matrices(m, raise_unreachable=False)
         if not single or not np.all(disc >= 0.0):
@@ -261,10 +289,16 @@ class CoaxialSPM:
         Shape (3, 3) for one rotation, (N, 3, 3) for a stacked one. J = B^-1 A with rows of A
         ``w_i x v_i`` and B = diag((u x w_i) . v_i).
         """
+        if isinstance(rot, Rotation) and rot.single:  # one pose: on plain floats
+            return np.array(self.jacobian_rows(quat_of(rot)))
         m, single = self._matrices(rot)
         theta, _ = self._ipk_matrices(m)
         j = self._jacobian_matrices(m, theta)
         return j[0] if single else j
+
+    def jacobian_rows(self, quat) -> list[tuple[float, float, float]]:
+        """``jacobian`` of one pose given as its quaternion (x, y, z, w), as 3 rows of floats."""
+        return jacobian_rows_scalar(*self._scalar, matrix_from_quat_scalar(quat))
 
     def condition_number(self, rot: Rotation) -> np.ndarray | float:
         """Dexterity measure: 2-norm condition number of J (1 is isotropic, inf is singular)."""
@@ -348,49 +382,11 @@ class CoaxialSPM:
         converged |= res_max < _RESIDUAL_ACCEPT
         return _Solve(m, converged & (res_max < _RESIDUAL_ACCEPT), res_max)
 
-    def _newton_single(self, theta: np.ndarray, m0: np.ndarray) -> list[float] | None:
-        """Scalar Newton for one pose in plain floats (numpy's per-call cost dominates at 3x3).
-
-        Returns the solved matrix (9 floats, row-major) when it converged to the device's assembly mode, else None.
-        """
-        s1, c1, c2 = self._s1, self._c1, self._c2
-        phis = [e - t for e, t in zip(self._eta_list, theta.tolist())]
-        w = [(s1 * math.cos(p), s1 * math.sin(p), -c1) for p in phis]
-        vh = self._v_home_list
-        m = np.asarray(m0).ravel().tolist()
-        for _ in range(_NEWTON_MAX_ITER + 1):
-            v = [(m[0] * a + m[1] * b + m[2] * c, m[3] * a + m[4] * b + m[5] * c,
-                  m[6] * a + m[7] * b + m[8] * c) for a, b, c in vh]
-            r = [wi[0] * vi[0] + wi[1] * vi[1] + wi[2] * vi[2] - c2 for wi, vi in zip(w, v)]
-            # rows of d r / d delta: v_i x w_i
-            j = [(vi[1] * wi[2] - vi[2] * wi[1], vi[2] * wi[0] - vi[0] * wi[2],
-                  vi[0] * wi[1] - vi[1] * wi[0]) for vi, wi in zip(v, w)]
-            det = (j[0][0] * (j[1][1] * j[2][2] - j[1][2] * j[2][1])
-                   - j[0][1] * (j[1][0] * j[2][2] - j[1][2] * j[2][0])
-                   + j[0][2] * (j[1][0] * j[2][1] - j[1][1] * j[2][0]))
-            if max(abs(r[0]), abs(r[1]), abs(r[2])) < _NEWTON_TOL * 10:
-                break
-            if abs(det) < 1e-14:
-                return None
-            m, th2 = newton_update_scalar(j, r, det, m, 0.5)
-            if th2 < 1e-16:
-                # a step under 1e-8 rad: quadratic convergence leaves a residual ~1e-16, so the
-                # residual evaluation that would confirm it is skipped (the round-trip tests
-                # check the result to 1e-9 rad); the mode checks below use v of this iterate
-                r = [0.0, 0.0, 0.0]
-                break
-        else:
-            return None
-        if max(abs(r[0]), abs(r[1]), abs(r[2])) > _RESIDUAL_ACCEPT or m[8] <= 0.0:
-            return None
-        # working mode: B_i = (u x w_i) . v_i < 0 with u x w_i = s1 (sin phi, -cos phi, 0)
-        for p, vi in zip(phis, v):
-            if s1 * (math.sin(p) * vi[0] - math.cos(p) * vi[1]) >= 0.0:
-                return None
-        # det A = det(w_i x v_i) = -det(v_i x w_i)
-        if math.copysign(1.0, -det) != self._home_det_sign:
-            return None
-        return m
+    def _newton_single(self, theta, m0) -> list[float] | None:
+        """``scalar.fpk_newton_scalar`` of this geometry: theta 3 floats, m0 9 floats (or
+        (3, 3)) -> the solved matrix (9 floats) in the device's assembly mode, or None."""
+        return fpk_newton_scalar(self._s1, self._c1, self._c2, self._eta_list,
+                                 self._v_home_list, self._home_det_sign, theta, m0)
 
     def device_mode(self, m: np.ndarray, theta: np.ndarray) -> np.ndarray:
         """Which solved poses are the device's assembly mode: (N,) bool.
@@ -428,9 +424,9 @@ class CoaxialSPM:
                 raise TypeError(f"guess must be a scipy Rotation, got {type(guess).__name__}")
             m0 = guess.as_matrix()
             if single and m0.ndim == 2:  # the hot path of a control loop: one warm solve
-                m1 = self._newton_single(t[0], m0)
+                m1 = self._newton_single(t[0].tolist(), m0)
                 if m1 is not None:
-                    return Rotation.from_quat(quat_xyzw_from_matrix_scalar(m1))
+                    return rotation_from_quat_scalar(quat_xyzw_from_matrix_scalar(m1))
             if m0.ndim == 3 and m0.shape[0] != len(t):
                 raise ValueError(f"guess holds {m0.shape[0]} rotations for {len(t)} actuator "
                                  "sets")
@@ -438,9 +434,9 @@ class CoaxialSPM:
         else:
             m0 = self._yaw_guess(t)
             if single:
-                m1 = self._newton_single(t[0], m0[0])
+                m1 = self._newton_single(t[0].tolist(), m0[0])
                 if m1 is not None:
-                    return Rotation.from_quat(quat_xyzw_from_matrix_scalar(m1))
+                    return rotation_from_quat_scalar(quat_xyzw_from_matrix_scalar(m1))
         m, ok = self._solve_batch(t, np.array(m0))
         if not np.all(ok):
             n = int(np.flatnonzero(~ok)[0])

@@ -1,0 +1,105 @@
+"""Single rotations on plain floats for per-tick loops: a ``Rotation`` built without scipy's
+input checks, and the quaternion forms of ``as_rotvec``, ``from_rotvec`` and the ZYX
+yaw-pitch-roll.
+
+scipy's constructors cost ~15 µs for one rotation (array-API dispatch, checks); a control
+tick built several. ``rotation_from_quat_scalar`` normalises the quaternion as
+``Rotation.from_quat`` does and hands it to the ``Rotation`` through its pickling state
+(``__setstate__``), ~3 µs; it checks once, at import, that such a ``Rotation`` holds the same
+quaternion, matrix and rotation vector as ``Rotation.from_quat`` gives, and uses
+``Rotation.from_quat`` itself where it does not (another scipy).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+__all__ = [
+    "quat_from_rotvec_scalar",
+    "quat_from_ypr_scalar",
+    "rotation_from_quat_scalar",
+    "rotvec_from_quat_scalar",
+]
+
+
+def _from_state(q) -> Rotation:
+    rot = Rotation.__new__(Rotation)
+    rot.__setstate__((np.array((q,)), True))
+    return rot
+
+
+def _state_works() -> bool:
+    """Whether a ``Rotation`` built from its pickling state behaves as ``Rotation.from_quat``'s
+    (quaternion as held, matrix, rotation vector, inverse, products both ways, ``apply``)."""
+    try:
+        for q in ((0.2, -0.3, 0.5, 0.7874007874011811), (-0.1, 0.6, 0.3, -0.7348469228349535)):
+            ref, got = Rotation.from_quat(q), _from_state(q)
+            pairs = ((got.as_quat(canonical=False), ref.as_quat(canonical=False)),
+                     (got.as_matrix(), ref.as_matrix()), (got.as_rotvec(), ref.as_rotvec()),
+                     (got.inv().as_quat(), ref.inv().as_quat()),
+                     ((got * ref).as_quat(), (ref * ref).as_quat()),
+                     ((ref * got).as_quat(), (ref * ref).as_quat()),
+                     (got.apply((1.0, 2.0, 3.0)), ref.apply((1.0, 2.0, 3.0))))
+            if not (type(got) is Rotation and got.single and
+                    all(a.shape == b.shape and np.array_equal(a, b) for a, b in pairs)):
+                return False
+        return True
+    except Exception:  # noqa: BLE001 - any other scipy: the public constructor
+        return False
+
+
+_FAST = _state_works()
+
+
+def rotation_from_quat_scalar(q) -> Rotation:
+    """``Rotation.from_quat(q)`` for one quaternion (x, y, z, w) of 4 floats: normalised as
+    scipy normalises it (the same bits). A zero or non-finite one goes to
+    ``Rotation.from_quat``, which raises its own error."""
+    x, y, z, w = q
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if not (_FAST and 0.0 < n < math.inf):
+        return Rotation.from_quat((x, y, z, w))
+    return _from_state((x / n, y / n, z / n, w / n))
+
+
+def rotvec_from_quat_scalar(q) -> tuple[float, float, float]:
+    """``Rotation.from_quat(q).as_rotvec()`` of a unit quaternion (x, y, z, w) (rad): the
+    quaternion with w >= 0, angle 2 atan2(|v|, w), the series below 1e-3 rad."""
+    x, y, z, w = q
+    if w < 0.0:
+        x, y, z, w = -x, -y, -z, -w
+    angle = 2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), w)
+    if angle <= 1e-3:
+        a2 = angle * angle
+        scale = 2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0
+    else:
+        scale = angle / math.sin(0.5 * angle)
+    return (scale * x, scale * y, scale * z)
+
+
+def quat_from_rotvec_scalar(x: float, y: float, z: float) -> tuple[float, float, float, float]:
+    """The unit quaternion (x, y, z, w) of ``Rotation.from_rotvec((x, y, z))`` (rad)."""
+    angle = math.sqrt(x * x + y * y + z * z)
+    if angle <= 1e-3:
+        a2 = angle * angle
+        scale = 0.5 - a2 / 48.0 + a2 * a2 / 3840.0
+    else:
+        scale = math.sin(0.5 * angle) / angle
+    return (scale * x, scale * y, scale * z, math.cos(0.5 * angle))
+
+
+def quat_from_ypr_scalar(yaw: float, pitch: float, roll: float
+                         ) -> tuple[float, float, float, float]:
+    """The unit quaternion (x, y, z, w) of R = Rz(yaw) Ry(pitch) Rx(roll) (rad): the one
+    ``rotations.rotation_from_ypr`` (scipy's ``from_euler("ZYX", ...)``) holds, sign included."""
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    w = cy * cp * cr + sy * sp * sr
+    x = cy * cp * sr - sy * sp * cr
+    y = cy * sp * cr + sy * cp * sr
+    z = sy * cp * cr - cy * sp * sr
+    return (x, y, z, w)

@@ -95,3 +95,16 @@ def test_quat_from_ypr_matches_scipy_sign_included(yaw, pitch, roll):
     got = quat_from_ypr_scalar(yaw, pitch, roll)
     want = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_quat(canonical=False)
     assert np.allclose(got, want, rtol=0.0, atol=1e-15)
+
+
+@settings(max_examples=300, deadline=None)
+@given(_angle, st.floats(-1.5, 1.5), _angle, st.tuples(_angle, _angle, _angle))
+def test_yaw_and_ypr_rates_match_the_array_functions(yaw, pitch, roll, rate):
+    from spmctl.rotations import omega_from_ypr_rate, rotation_from_ypr, ypr_from_rotation
+    from spmctl.rotations.fast import omega_from_ypr_rate_scalar, yaw_from_quat_scalar
+    rot = rotation_from_ypr([yaw, pitch, roll])
+    got, want = yaw_from_quat_scalar(tuple(rot.as_quat(canonical=False))), ypr_from_rotation(rot)[0]
+    assert -math.pi <= got < math.pi
+    assert abs((got - want + math.pi) % (2 * math.pi) - math.pi) < 1e-12
+    assert np.allclose(omega_from_ypr_rate_scalar((yaw, pitch, roll), rate),
+                       omega_from_ypr_rate([yaw, pitch, roll], rate), rtol=0.0, atol=1e-14)

@@ -28,6 +28,7 @@ from spmctl.control.limits import DEVICE_LIMITS, ActuatorLimits, saturate_rates
 from spmctl.control.pid import PID, TRAJECTORY_PID, PIDSettings, check_dt
 from spmctl.errors import ConfigError
 from spmctl.rotations import compose_quat_scalar, quat_of
+from spmctl.rotations.fast import rotvec_from_quat_scalar
 
 __all__ = [
     "ControlStep",
@@ -61,10 +62,10 @@ def orientation_error(rot_ref: Rotation, rot_meas: Rotation) -> np.ndarray:
     """Rotation-vector error rotvec(R_ref · R_meas⁻¹) (rad, base frame, shape (3,))."""
     _check_rotation(rot_ref, "rot_ref")
     _check_rotation(rot_meas, "rot_meas")
-    if rot_ref.single and rot_meas.single:  # the same bits, one Rotation instead of three
+    if rot_ref.single and rot_meas.single:  # on plain floats, no Rotation built
         x, y, z, w = quat_of(rot_meas)
-        return Rotation.from_quat(compose_quat_scalar(quat_of(rot_ref), (-x, -y, -z, w),
-                                                      normalize=False)).as_rotvec()
+        return np.array(rotvec_from_quat_scalar(compose_quat_scalar(quat_of(rot_ref),
+                                                                    (-x, -y, -z, w))))
     return (rot_ref * rot_meas.inv()).as_rotvec()
 
 

@@ -105,11 +105,12 @@ class PID:
 
     def reset(self) -> None:
         """Forget the integrator, the previous error and the derivative history."""
-        self._integral = np.zeros(self._shape)
-        self._prev_error: np.ndarray | None = None
-        self._diffs: deque[np.ndarray] = deque(maxlen=self.settings.derivative_window)
-        self._saturated = np.zeros(self._shape, dtype=bool)
-        self._derivative = np.zeros(self._shape)
+        n = self.size or 1  # the state per loop, on plain floats (numpy's cost dominates at 3)
+        self._integral = [0.0] * n
+        self._prev_error: list[float] | None = None
+        self._diffs: deque[list[float]] = deque(maxlen=self.settings.derivative_window)
+        self._saturated = [False] * n
+        self._derivative = [0.0] * n
 
     # ------------------------------------------------------------------ state, read-only
     @property
@@ -125,10 +126,10 @@ class PID:
     @property
     def saturated(self):
         """Whether the last update saturated, i.e. the integrator was frozen (bool or (n,))."""
-        return bool(self._saturated) if self.size is None else self._saturated.copy()
+        return self._saturated[0] if self.size is None else np.array(self._saturated)
 
-    def _out(self, x: np.ndarray):
-        return float(x) if self.size is None else x.copy()
+    def _out(self, x: list[float]):
+        return x[0] if self.size is None else np.array(x)
 
     # ------------------------------------------------------------------ the update
     def update(self, error, dt):
@@ -137,22 +138,30 @@ class PID:
         e = np.asarray(error, dtype=float)
         if e.shape != self._shape:
             raise ValueError(f"error must have shape {self._shape or 'scalar'}, got {e.shape}")
-        if not np.all(np.isfinite(e)):
+        el = e.tolist() if self.size is not None else [float(e)]
+        if not all(map(math.isfinite, el)):
             raise ValueError(f"error must be finite, got {error!r}")
         s = self.settings
         if self._prev_error is not None:
-            self._diffs.append((e - self._prev_error) / dt)
-        self._prev_error = e.copy()
-        deriv = np.mean(np.stack(list(self._diffs)), axis=0) if self._diffs \
-            else np.zeros(self._shape)
+            self._diffs.append([(x - p) / dt for x, p in zip(el, self._prev_error)])
+        self._prev_error = el
+        deriv = [0.0] * len(el)
+        if self._diffs:  # the mean of the window, summed in order as numpy's mean sums it
+            for d in self._diffs:
+                deriv = [a + b for a, b in zip(deriv, d)]
+            deriv = [a / len(self._diffs) for a in deriv]
         self._derivative = deriv
-        base = s.kp * e + s.kd * deriv
-        candidate = np.clip(self._integral + s.ki * e * dt, -s.integrator_limit,
-                            s.integrator_limit)
-        out = base + candidate
-        saturated = np.abs(out) > s.output_limit
-        # anti-windup: on a saturating tick the integrator keeps its old value
-        self._integral = np.where(saturated, self._integral, candidate)
-        out = np.clip(base + self._integral, -s.output_limit, s.output_limit)
-        self._saturated = saturated
+        kp, ki, kd = s.kp, s.ki, s.kd
+        lim_i, lim_o = s.integrator_limit, s.output_limit
+        out, integral, saturated = [], [], []
+        for ek, dk, ik in zip(el, deriv, self._integral):
+            base = kp * ek + kd * dk
+            candidate = min(max(ik + ki * ek * dt, -lim_i), lim_i)
+            sat = abs(base + candidate) > lim_o
+            # anti-windup: on a saturating tick the integrator keeps its old value
+            ik = ik if sat else candidate
+            out.append(min(max(base + ik, -lim_o), lim_o))
+            integral.append(ik)
+            saturated.append(sat)
+        self._integral, self._saturated = integral, saturated
         return self._out(out)

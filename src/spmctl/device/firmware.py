@@ -37,7 +37,9 @@ from spmctl.estimation.loststeps import LostStepDetector
 from spmctl.estimation.mekf import Mekf
 from spmctl.kinematics.lookup import YawTable, build_yaw_table
 from spmctl.kinematics.spm import CoaxialSPM
-from spmctl.rotations import omega_from_ypr_rate, rotation_from_ypr, ypr_from_rotation
+from spmctl.rotations import check_ypr, rotation_from_ypr, ypr_from_rotation
+from spmctl.rotations.fast import (omega_from_ypr_rate_scalar, quat_from_ypr_scalar,
+                                   rotation_from_quat_scalar)
 from spmctl.hardware import HardwareInterface
 from spmctl.units import STANDARD_GRAVITY, TICK_S
 
@@ -46,11 +48,19 @@ __all__ = ["Firmware", "TICK_S", "MIN_ARM_GAP", "cached_yaw_table"]
 """Control period (s of device time)."""
 MIN_ARM_GAP = math.radians(25.0)
 """Closest two neighbouring actuator arms may come (rad), the seed's safety rule."""
+_TURN, _THIRD_TURN = 2.0 * np.pi, 2.0 * np.pi / 3.0
+
 HOME_SETTLE_S = 0.5
 HOME_BIAS_SAMPLES = 200
 HOME_FILTER_UPDATES = 50
 TEST_MOTOR_STEPS_PER_S = 200.0
 TEST_MOTOR_S = 0.5
+
+
+def _pose_of_ypr(ypr) -> Rotation:
+    """``rotation_from_ypr`` of one yaw-pitch-roll (rad), on plain floats (a trajectory line's
+    pose, every tick)."""
+    return rotation_from_quat_scalar(quat_from_ypr_scalar(*check_ypr(ypr).tolist()))
 
 
 @lru_cache(maxsize=4)
@@ -176,8 +186,10 @@ class Firmware:
         """True when every pair of neighbouring arms is at least ``MIN_ARM_GAP`` apart. The
         three gaps of uncrossed arms sum to 2π; arms that crossed make one gap negative, which
         the modulo turns into a gap near 2π, so the sum then reads 4π."""
-        gaps = cls.arm_gaps(theta)
-        return bool(np.min(gaps) >= MIN_ARM_GAP and abs(gaps.sum() - 2.0 * np.pi) < 1e-6)
+        a, b, c = theta.tolist() if isinstance(theta, np.ndarray) else theta
+        # arm_gaps on plain floats (the same operations; numpy's per-call cost dominates at 3)
+        g0, g1, g2 = ((_THIRD_TURN + p - q) % _TURN for p, q in ((a, b), (b, c), (c, a)))
+        return min(g0, g1, g2) >= MIN_ARM_GAP and abs(g0 + g1 + g2 - _TURN) < 1e-6
 
     def _yaw_from_actuators(self, theta: np.ndarray) -> float | None:
         """Yaw (rad) from actuator angles, or None when there is no pose."""
@@ -306,12 +318,13 @@ class Firmware:
         elif isinstance(cmd, P.MoveTrajectory):
             _, peeked, rot = self._peeked
             if cmd is not peeked:
-                rot = rotation_from_ypr(cmd.ypr)
+                rot = _pose_of_ypr(cmd.ypr)
             if not self.variant.target_check.ok(self, rot):
                 self.out_of_bounds("trajectory pose outside the workspace")
                 return
             self.ref_rot = rot
-            self.ref_omega = omega_from_ypr_rate(cmd.ypr, cmd.ypr_rate)
+            self.ref_omega = np.array(omega_from_ypr_rate_scalar(
+                check_ypr(cmd.ypr).tolist(), check_ypr(cmd.ypr_rate).tolist()))
         elif isinstance(cmd, P.TelemetryRequest):
             if cmd.period_ticks is None:
                 self._telemetry()
@@ -568,6 +581,6 @@ class Firmware:
             return None
         if line is not self._peeked[0]:
             cmd = P.parse_command(line)
-            rot = rotation_from_ypr(cmd.ypr) if isinstance(cmd, P.MoveTrajectory) else None
+            rot = _pose_of_ypr(cmd.ypr) if isinstance(cmd, P.MoveTrajectory) else None
             self._peeked = (line, cmd, rot)
         return self._peeked[2]

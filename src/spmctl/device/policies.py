@@ -40,7 +40,13 @@ from scipy.spatial.transform import Rotation
 from spmctl import protocol as P
 from spmctl.errors import ConfigError, KinematicsError
 from spmctl.estimation.loststeps import LostStepDetector
-from spmctl.rotations import compose_quat_scalar, quat_of, ypr_from_rotation
+from spmctl.rotations import compose_quat_scalar, normalize_quat_scalar, quat_of
+from spmctl.rotations.fast import (
+    quat_from_rotvec_scalar,
+    rotation_from_quat_scalar,
+    rotvec_from_quat_scalar,
+    yaw_from_quat_scalar,
+)
 from spmctl.units import TICK_S
 
 __all__ = ["POLICIES", "policy"]
@@ -72,7 +78,7 @@ class ForwardKinematicsYaw:
         except KinematicsError:
             return None
         fw._pose_guess = pose
-        return float(ypr_from_rotation(pose)[0])
+        return yaw_from_quat_scalar(quat_of(pose))
 
 
 # ------------------------------------------------------------------ estimator feed
@@ -135,8 +141,8 @@ class EverySampleFeed:
                 return False
             x, y, z, w = quat_of(then)  # pose_guess * then^-1 * estimate, on plain floats
             carry = compose_quat_scalar(quat_of(fw._pose_guess), (-x, -y, -z, w))
-            fw.estimate = Rotation.from_quat(compose_quat_scalar(carry, quat_of(fw.estimate),
-                                                                 normalize=False))
+            fw.estimate = rotation_from_quat_scalar(compose_quat_scalar(
+                carry, quat_of(fw.estimate), normalize=False))
         elif lag > 0.0:
             fw.estimate = fw.estimate * Rotation.from_rotvec((gyro[-1] - bias) * lag)
         return True
@@ -210,14 +216,15 @@ class Lookahead:
         rot_ff, omega_ff = fw.ref_rot, fw.ref_omega
         nxt = fw._next_reference()
         if nxt is not None:
-            # (nxt * ref^-1) and (half-chord * ref) composed on plain floats: the same bits
-            # as the Rotation products, two Rotation objects fewer per tick
+            # (nxt * ref^-1), its rotation vector, and (half-chord * ref) on plain floats:
+            # the Rotation products' quaternions, one Rotation built per tick
             q_ref = quat_of(fw.ref_rot)
             q_inv = (-q_ref[0], -q_ref[1], -q_ref[2], q_ref[3])
-            chord = Rotation.from_quat(compose_quat_scalar(quat_of(nxt), q_inv, normalize=False))
-            omega_ff = chord.as_rotvec() / TICK_S
-            half = quat_of(Rotation.from_rotvec(0.5 * TICK_S * omega_ff))
-            rot_ff = Rotation.from_quat(compose_quat_scalar(half, q_ref, normalize=False))
+            chord = rotvec_from_quat_scalar(normalize_quat_scalar(
+                compose_quat_scalar(quat_of(nxt), q_inv, normalize=False)))
+            omega_ff = np.array(chord) / TICK_S
+            half = quat_from_rotvec_scalar(*(0.5 * TICK_S * omega_ff).tolist())
+            rot_ff = rotation_from_quat_scalar(compose_quat_scalar(half, q_ref, normalize=False))
         return rot_ff, omega_ff
 
 

@@ -422,11 +422,11 @@ class CoaxialSPM:
         if guess is not None:
             if not isinstance(guess, Rotation):
                 raise TypeError(f"guess must be a scipy Rotation, got {type(guess).__name__}")
-            m0 = guess.as_matrix()
-            if single and m0.ndim == 2:  # the hot path of a control loop: one warm solve
-                m1 = self._newton_single(t[0].tolist(), m0)
+            if single and guess.single:  # the hot path of a control loop: one warm solve
+                m1 = self._newton_single(t[0].tolist(), matrix_from_quat_scalar(quat_of(guess)))
                 if m1 is not None:
                     return rotation_from_quat_scalar(quat_xyzw_from_matrix_scalar(m1))
+            m0 = guess.as_matrix()
             if m0.ndim == 3 and m0.shape[0] != len(t):
                 raise ValueError(f"guess holds {m0.shape[0]} rotations for {len(t)} actuator "
                                  "sets")

@@ -18,10 +18,12 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 __all__ = [
+    "omega_from_ypr_rate_scalar",
     "quat_from_rotvec_scalar",
     "quat_from_ypr_scalar",
     "rotation_from_quat_scalar",
     "rotvec_from_quat_scalar",
+    "yaw_from_quat_scalar",
 ]
 
 
@@ -103,3 +105,20 @@ def quat_from_ypr_scalar(yaw: float, pitch: float, roll: float
     y = cy * sp * cr + sy * cp * sr
     z = sy * cp * cr - cy * sp * sr
     return (x, y, z, w)
+
+
+def yaw_from_quat_scalar(q) -> float:
+    """The ZYX yaw (rad, in [-pi, pi)) of a unit quaternion (x, y, z, w): atan2(R10, R00), as
+    ``rotations.ypr_from_rotation`` gives it (to rounding; away from pitch +-90°)."""
+    x, y, z, w = q
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return (yaw + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def omega_from_ypr_rate_scalar(ypr, rate) -> tuple[float, float, float]:
+    """``rotations.omega_from_ypr_rate`` of one yaw-pitch-roll (rad) and its rates (rad/s), 3
+    floats each: the base-frame angular velocity (rad/s), to rounding."""
+    yaw, pitch, _ = ypr
+    yr, pr, rr = rate
+    cy, sy, cp = math.cos(yaw), math.sin(yaw), math.cos(pitch)
+    return (cy * cp * rr - sy * pr, sy * cp * rr + cy * pr, yr - math.sin(pitch) * rr)

@@ -32,9 +32,10 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from spmctl.errors import CalibrationError
+from spmctl.errors import CalibrationError, UnreachableError
 from spmctl.files import OutputError, write_text
 from spmctl.kinematics.general import GeneralSPM
+from spmctl.kinematics.scalar import jacobian_rows_scalar
 from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.rotations import (
     compose_quat_scalar,
@@ -46,6 +47,7 @@ from spmctl.rotations import (
     quat_xyzw_from_matrix_scalar,
     wrap_angle,
 )
+from spmctl.rotations.fast import rotation_from_quat_scalar
 from spmctl.units import STEP_RAD
 
 __all__ = ["STEP_RAD", "FORMAT", "VERSION", "Calibration", "theta_from_counts"]
@@ -162,6 +164,10 @@ class Calibration:
         return self.mocap_from_base.as_matrix()
 
     @cached_property
+    def _fmat_list(self) -> list[float]:
+        return self._fmat.ravel().tolist()
+
+    @cached_property
     def _inverse_frames(self) -> tuple[Rotation, Rotation]:
         return self.mocap_from_base.inv(), self.platform_from_markers.inv()
 
@@ -193,8 +199,8 @@ class Calibration:
             return None
         qb = normalize_quat_scalar(quat_xyzw_from_matrix_scalar(m))
         f, g, _, _ = self._frame_quats
-        return Rotation.from_quat(compose_quat_scalar(compose_quat_scalar(f, qb), g,
-                                                      normalize=False))
+        return rotation_from_quat_scalar(compose_quat_scalar(compose_quat_scalar(f, qb), g,
+                                                             normalize=False))
 
     def _base_of(self, rot: Rotation) -> Rotation:
         """``F^-1 . rot . G^-1``: a motion-capture pose as the mechanism's own."""
@@ -271,19 +277,26 @@ class Calibration:
         gives ``((u x w_i) . v_i) theta_i_dot = (w_i x v_i) . omega_base``, and
         ``omega_base = F^T omega``. Raises ``UnreachableError`` outside the workspace."""
         mech = self.mechanism
-        if _check_rotation(rot, "rot").single:  # the frames composed on plain floats
-            m = np.reshape(matrix_from_quat_scalar(self._base_quat(rot)), (1, 3, 3))
-            theta = np.reshape(self._fw_angles(mech.ipk_matrix(m[0])), (-1, 3))
-        else:
-            base = self._base_of(rot)
-            theta = np.asarray(self._ipk_base(base), dtype=float).reshape(-1, 3)
-            m = base.as_matrix().reshape(-1, 3, 3)
+        if _check_rotation(rot, "rot").single:  # on plain floats: the frames, the rows
+            s1, c1, c2, _, vh, _ = self._scalar
+            m = matrix_from_quat_scalar(self._base_quat(rot))
+            try:
+                rows = jacobian_rows_scalar(s1, c1, c2, vh, m, singular=0.0)
+            except UnreachableError as err:  # the general path's words
+                raise UnreachableError(f"pose 0: limb {err.limb} of the built mechanism cannot "
+                                       "close", limb=err.limb, index=0) from None
+            f = self._fmat_list  # J_base F^T: each row r -> F r
+            return np.array([[f[0] * a + f[1] * b + f[2] * c, f[3] * a + f[4] * b + f[5] * c,
+                              f[6] * a + f[7] * b + f[8] * c] for a, b, c in rows])
+        base = self._base_of(rot)
+        theta = np.asarray(self._ipk_base(base), dtype=float).reshape(-1, 3)
+        m = base.as_matrix().reshape(-1, 3, 3)
         v = np.einsum("nij,kj->nki", m, mech.v_home)
         w = mech.intermediate_axes(theta + self.zero_offset)
         a = np.cross(w, v)
         b = w[..., 1] * v[..., 0] - w[..., 0] * v[..., 1]  # (u x w) . v with u = -z
         j = a / b[..., None] @ self._fmat.T
-        return j[0] if rot.single else j
+        return j
 
     def residuals(self, theta_fw, rot_mocap: Rotation) -> np.ndarray:
         """Rotation vectors (N, 3) of ``R_mocap^-1 . model(theta_fw)`` (rad), body frame."""

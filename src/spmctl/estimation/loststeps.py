@@ -39,7 +39,7 @@ from scipy.spatial.transform import Rotation
 from spmctl.config import check_number
 from spmctl.errors import ConfigError
 from spmctl.estimation.base import build_settings
-from spmctl.rotations import matrix_from_rotvec_scalar, rotvec_from_matrix_scalar
+from spmctl.rotations import matrix_from_quat_scalar, matrix_from_rotvec_scalar, quat_of
 
 __all__ = ["LostStepSettings", "LostStepEvent", "LostStepDetector"]
 
@@ -107,6 +107,28 @@ class LostStepEvent:
                 "misfit": self.misfit, "repaired": self.repaired, "reason": self.reason}
 
 
+_EYE9 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+
+
+def _mul9(a, b) -> list[float]:
+    """The product of two 3x3 matrices given as 9 floats (row-major)."""
+    return [a[i] * b[k] + a[i + 1] * b[3 + k] + a[i + 2] * b[6 + k]
+            for i in (0, 3, 6) for k in range(3)]
+
+
+def _t9(a) -> tuple[float, ...]:
+    """The transpose of a 3x3 matrix given as 9 floats (row-major)."""
+    return (a[0], a[3], a[6], a[1], a[4], a[7], a[2], a[5], a[8])
+
+
+def _log9(m) -> list[float]:
+    """``rotations.rotvec_from_matrix_scalar`` of a matrix given as 9 floats (row-major)."""
+    c = max(-1.0, min(1.0, 0.5 * (m[0] + m[4] + m[8] - 1.0)))
+    a = math.acos(c)
+    k = 0.5 if a < 1e-6 else 0.5 * (a / math.sin(a))
+    return [k * (m[7] - m[5]), k * (m[2] - m[6]), k * (m[3] - m[1])]
+
+
 def _single(rot: Rotation) -> Rotation:
     """A single Rotation from a model that may answer with a stack of one."""
     return rot if rot.single else rot[0]
@@ -146,6 +168,7 @@ class LostStepDetector:
         self._pending: deque = deque()  # (t, kappa, gamma) not yet in the map fit
         self._s_kg = np.zeros((3, 3))
         self._s_gg = np.zeros((3, 3))
+        self._map: list[float] | None = None  # gyro_map as 9 floats, until the sums move
         self._onset: float | None = None
         self.events: list[LostStepEvent] = []
         self.history: list[tuple] = []
@@ -155,6 +178,11 @@ class LostStepDetector:
         """The identified map A (3, 3) with kinematic rotation = A gyro rotation."""
         p = self.settings.map_prior
         return (self._s_kg + p * np.eye(3)) @ np.linalg.inv(self._s_gg + p * np.eye(3))
+
+    def _map_list(self) -> list[float]:
+        if self._map is None:
+            self._map = self.gyro_map.ravel().tolist()
+        return self._map
 
     def update(self, t, gyro, theta, bias=(0.0, 0.0, 0.0)) -> LostStepEvent | None:
         """One tick: IMU sample times t (n,) s and gyro (n, 3) rad/s since the last call,
@@ -169,27 +197,35 @@ class LostStepDetector:
             self._init(t[-1], theta)
             return None
         s = self.settings
-        bias = np.asarray(bias, dtype=float)
-        g = np.eye(3)
+        bx, by, bz = np.asarray(bias, dtype=float).tolist()
+        g = _EYE9  # the gyro's rotation over the tick, on plain floats (9, row-major)
         t_prev = self._t_last
         saturated = False
-        for tk, wk in zip(t, gyro):
+        lim2 = s.gyro_limit ** 2
+        for tk, (wx, wy, wz) in zip(t.tolist(), gyro.tolist()):
             dt = tk - t_prev
             if dt <= 0.0:
                 continue
-            if float(wk @ wk) > s.gyro_limit ** 2:
+            if wx * wx + wy * wy + wz * wz > lim2:
                 saturated = True
-            g = g @ np.array(matrix_from_rotvec_scalar(*((wk - bias) * dt))).reshape(3, 3)
+            g = _mul9(g, matrix_from_rotvec_scalar((wx - bx) * dt, (wy - by) * dt,
+                                                   (wz - bz) * dt))
             t_prev = tk
         t_now = float(t[-1])
         dt_tick = t_now - self._t_last
         pose = _single(self._pose(theta, self._pose_prev))
-        pm = pose.as_matrix()
-        kappa = rotvec_from_matrix_scalar(self._pm_prev.T @ pm)
-        gamma = rotvec_from_matrix_scalar(g)
-        r = kappa - self.gyro_map @ gamma
-        w = pm @ r  # minus the rotation the counts missed, world frame (rad)
-        d = -(self._jacobian(pose) @ w) / self.step_rad
+        pm = matrix_from_quat_scalar(quat_of(pose))  # pose.as_matrix(), bit for bit
+        kappa = _log9(_mul9(_t9(self._pm_prev), pm))
+        gamma = _log9(g)
+        a = self._map_list()
+        r = [kappa[i] - (a[3 * i] * gamma[0] + a[3 * i + 1] * gamma[1] + a[3 * i + 2] * gamma[2])
+             for i in range(3)]
+        # minus the rotation the counts missed, world frame (rad)
+        w = [pm[3 * i] * r[0] + pm[3 * i + 1] * r[1] + pm[3 * i + 2] * r[2] for i in range(3)]
+        jac = self._jacobian(pose).tolist()
+        d = np.array([-(j0 * w[0] + j1 * w[1] + j2 * w[2]) / self.step_rad
+                      for j0, j1, j2 in jac])
+        kappa, gamma, w = np.array(kappa), np.array(gamma), np.array(w)
         self._t_last, self._theta_prev, self._pose_prev, self._pm_prev = (
             t_now, theta.copy(), pose, pm)
         self.last_pose = pose
@@ -203,6 +239,7 @@ class LostStepDetector:
             _, k, gm = self._pending.popleft()
             self._s_kg = lam * self._s_kg + np.outer(k, gm)
             self._s_gg = lam * self._s_gg + np.outer(gm, gm)
+            self._map = None
         self._window.append((t_now, d, saturated, w))
         keep = s.window_s + s.settle_s + 1e-6 if self._onset is not None else s.window_s
         while self._window and self._window[0][0] < t_now - keep:
@@ -237,7 +274,7 @@ class LostStepDetector:
         self._t_last = float(t)
         self._theta_prev = theta.copy()
         self._pose_prev = self.last_pose = _single(self._pose(theta, None))
-        self._pm_prev = self._pose_prev.as_matrix()
+        self._pm_prev = matrix_from_quat_scalar(quat_of(self._pose_prev))
 
     def _conclude(self, t_now: float, total: np.ndarray, saturated: bool) -> LostStepEvent:
         s = self.settings
@@ -268,5 +305,5 @@ class LostStepDetector:
             self._theta_prev[i] += n * self.step_rad
             self._pose_prev = self.last_pose = _single(self._pose(self._theta_prev,
                                                                   self._pose_prev))
-            self._pm_prev = self._pose_prev.as_matrix()
+            self._pm_prev = matrix_from_quat_scalar(quat_of(self._pose_prev))
         return ev

@@ -58,10 +58,12 @@ def ipk_scalar(s1, c1, c2, vh, m) -> list[float] | None:
     return out
 
 
-def jacobian_rows_scalar(s1, c1, c2, vh, m) -> list[tuple[float, float, float]]:
+def jacobian_rows_scalar(s1, c1, c2, vh, m, singular: float = 1e-12
+                         ) -> list[tuple[float, float, float]]:
     """Rows of the inverse velocity Jacobian J (``theta_dot = J omega``, omega in the base
     frame) at pose ``m``: ``(w_i x v_i) / ((u x w_i) . v_i)``. Raises ``UnreachableError``
-    where a limb cannot close or sits at a serial singularity."""
+    where a limb cannot close or sits at a serial singularity (``|(u x w_i) . v_i|`` at most
+    ``singular``; with 0 only where it is exactly 0)."""
     rows = []
     for i in range(3):
         vx, vy, vz, k, disc = _limb(s1[i], c1[i], c2[i], vh[i], m)
@@ -75,7 +77,7 @@ def jacobian_rows_scalar(s1, c1, c2, vh, m) -> list[tuple[float, float, float]]:
         wy = s1[i] * (vy * k - vx * sq) / rho2
         wz = -c1[i]
         b = wy * vx - wx * vy  # (u x w) . v with u = -z
-        if abs(b) < 1e-12:
+        if abs(b) < singular or b == 0.0:
             raise UnreachableError(f"limb {i} is at a serial singularity (pose 0); the "
                                    "Jacobian is unbounded", limb=i, index=0)
         rows.append(((wy * vz - wz * vy) / b, (wz * vx - wx * vz) / b,

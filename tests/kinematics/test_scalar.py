@@ -14,7 +14,7 @@ from scipy.spatial.transform import Rotation
 
 from spmctl import CoaxialSPM, KinematicsError, UnreachableError
 from spmctl.kinematics.scalar import ipk_scalar, jacobian_rows_scalar
-from spmctl.rotations import matrix_from_quat_scalar, quat_of
+from spmctl.rotations import matrix_from_quat_scalar, quat_of, wrap_angle
 
 GEOMETRIES = [CoaxialSPM.device(), CoaxialSPM.textbook()]
 _comp = st.floats(-1.0, 1.0, allow_nan=False, allow_subnormal=False)
@@ -84,7 +84,7 @@ def test_single_pose_fpk_matches_the_array_path(spm, yaw, azimuth, tilt, nudge):
     for got in (spm.fpk(theta, guess=guess), spm.fpk(theta)):
         assert got.single
         assert (got.inv() * batch[0]).magnitude() < 1e-9
-        assert np.allclose(spm.ipk(got), theta, rtol=0.0, atol=1e-9)
+        assert np.all(np.abs(wrap_angle(spm.ipk(got) - theta)) < 1e-9)  # +-pi: one angle
 
 
 def test_jacobian_rows_are_the_jacobian():

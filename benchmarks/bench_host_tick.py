@@ -9,8 +9,12 @@ controller), the step slot framed and written, clock queries) and takes out only
 board does: the time inside the link's ``read`` and ``write`` (on the loopback link those run
 the emulated board and the twin's physics). The host work between two planned slots, divided
 by the slots planned, is one tick's figure; the ticks counted are those of the closed loop
-(state 4). Session: YPRT closed loop on the ``thesis`` twin with a run folder recorded,
-without and with a calibration (the nominal model standing in: the same code path).
+(state 4). Session: YPRT closed loop on the ``thesis`` twin (seed 0) with a run folder
+recorded, without and with a calibration. The calibration is the suite's own for that build
+(``experiments.calibrate_twin``: the calibration sweep recorded and identified), made once
+per benchmark run into a temporary folder (its JSON loaded as ``spmctl run`` loads it): with
+the nominal model standing in, the lost-step watch would compare the gyro with the wrong
+geometry and see phantom losses, which is not the path a calibrated session runs.
 
 Each tick is timed twice: by the wall clock (``time.perf_counter``, the real-time figure the
 target is about) and by the thread's CPU clock (``time.thread_time``: what the code costs,
@@ -43,15 +47,29 @@ class _Clocks:
         self.cpu += time.thread_time() - c0
 
 
-def _hosted(calibrated: bool, duration: float) -> tuple[np.ndarray, np.ndarray]:
-    """Per closed-loop tick: (wall s, CPU s) of the hosted driver's own work."""
+SEED = 0
+"""The twin's build (and the calibration's)."""
+
+
+def _calibration(folder: str, duration: float | None = None):
+    """The suite's calibration of build ``SEED`` of the ``thesis`` twin, saved under
+    ``folder`` and loaded back (the same file a calibrated session of ``spmctl run`` loads)."""
     from spmctl.calibration import Calibration
+    from spmctl.experiments import calibrate_twin
+
+    cal = calibrate_twin("thesis", SEED, os.path.join(folder, "session"), duration_s=duration)
+    return Calibration.load(cal.save(os.path.join(folder, "calibration.json")))
+
+
+def _hosted(calibration, duration: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per closed-loop tick: (wall s, CPU s) of the hosted driver's own work, with
+    ``calibration`` (a ``Calibration``) or without (None)."""
     from spmctl.device.emulator import LoopbackLink, make_emulator
     from spmctl.host.hosted import HostedDevice
     from spmctl.host.session import SessionSettings, run_session
     from spmctl.trajectory import trial
 
-    emu = make_emulator("thesis", "spmctl", seed=0)
+    emu = make_emulator("thesis", "spmctl", seed=SEED, calibration=calibration)
     device = _Clocks()  # time inside the link: the emulated board and the twin
     inside = _Clocks()  # time inside HostedDevice.service
     mark = [0.0, 0.0]   # host time (wall, CPU) at the last tick recorded
@@ -100,7 +118,7 @@ def _hosted(calibrated: bool, duration: float) -> tuple[np.ndarray, np.ndarray]:
     folder = _tmp()
     dev = Timed(TimedLink(emu), spm=emu.twin.nominal,
                 lever_arm_m=emu.twin.settings.imu.lever_arm_m,
-                calibration=Calibration.from_nominal() if calibrated else None,
+                calibration=calibration,
                 record_dir=os.path.join(folder, "device"))
     run_session(dev, trial("YPRT", duration_s=duration), folder, SessionSettings())
     return np.array(wall), np.array(cpu)
@@ -111,7 +129,7 @@ def _device_model(duration: float) -> np.ndarray:
     from spmctl.host.session import SessionSettings, run_session
     from spmctl.trajectory import trial
 
-    emu = make_emulator("thesis", "spmctl", seed=0, board=False)
+    emu = make_emulator("thesis", "spmctl", seed=SEED, board=False)
     fw = emu.firmware
     times: list[float] = []
     tick = fw.tick
@@ -135,17 +153,19 @@ def _tmp():
 
 def run(quick: bool) -> list[dict]:
     duration = 6.0 if quick else 20.0
+    cal = _calibration(_tmp())  # before the timed sessions (it records a session itself)
     load0 = os.getloadavg()[0]
     base = _device_model(duration)
-    got = {cal: _hosted(cal, duration) for cal in (False, True)}
+    got = {calibrated: _hosted(cal if calibrated else None, duration)
+           for calibrated in (False, True)}
     load = f"load average {load0:.2f} -> {os.getloadavg()[0]:.2f}"
     rows = []
     b99 = float(np.percentile(base, 99)) * 1e3
-    for cal, (w, c) in got.items():
+    for calibrated, (w, c) in got.items():
         w, c = w * 1e3, c * 1e3
         p99, med = float(np.percentile(w, 99)), float(np.median(w))
         c99, cmed = float(np.percentile(c, 99)), float(np.median(c))
-        what = "calibrated" if cal else "IMU estimate"
+        what = "calibrated" if calibrated else "IMU estimate"
         rows.append({"name": f"p99 per tick, {what} (wall clock)", "value": round(p99, 3),
                      "unit": "ms", "target": "<= 2 ms", "met": p99 <= 2.0,
                      "baseline": f"same logic in the device model, p99 {b99:.3f} ms",

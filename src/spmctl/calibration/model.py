@@ -35,12 +35,11 @@ from scipy.spatial.transform import Rotation
 from spmctl.errors import CalibrationError, UnreachableError
 from spmctl.files import OutputError, write_text
 from spmctl.kinematics.general import GeneralSPM
-from spmctl.kinematics.scalar import jacobian_rows_scalar
+from spmctl.kinematics.scalar import fpk_newton_scalar, jacobian_rows_scalar
 from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.rotations import (
     compose_quat_scalar,
     matrix_from_quat_scalar,
-    newton_update_scalar,
     normalize_quat_scalar,
     quat_of,
     quat_xyzw_from_matrix,
@@ -413,32 +412,7 @@ def _jsonable(x):
 
 def _newton_scalar(consts: tuple, theta: list, m: list) -> list | None:
     """Newton on SO(3) for one pose of a per-limb geometry in plain floats (numpy's per-call
-    cost dominates at 3x3); the same iteration and acceptance as ``GeneralSPM._newton``.
+    cost dominates at 3x3): ``kinematics.scalar.fpk_newton_scalar`` with the iteration and
+    acceptance of ``GeneralSPM._newton`` (20 steps of at most 0.3 rad, no early stop).
     Returns the matrix (9 floats, row-major) in the device's assembly mode, or None."""
-    s1, c1, c2, eta, vh, det_sign = consts
-    phis = [e - t for e, t in zip(eta, theta)]
-    w = [(s1[i] * math.cos(phis[i]), s1[i] * math.sin(phis[i]), -c1[i]) for i in range(3)]
-    for _ in range(21):
-        v = [(m[0] * a + m[1] * b + m[2] * c, m[3] * a + m[4] * b + m[5] * c,
-              m[6] * a + m[7] * b + m[8] * c) for a, b, c in vh]
-        r = [w[i][0] * v[i][0] + w[i][1] * v[i][1] + w[i][2] * v[i][2] - c2[i] for i in range(3)]
-        j = [(vi[1] * wi[2] - vi[2] * wi[1], vi[2] * wi[0] - vi[0] * wi[2],
-              vi[0] * wi[1] - vi[1] * wi[0]) for vi, wi in zip(v, w)]
-        det = (j[0][0] * (j[1][1] * j[2][2] - j[1][2] * j[2][1])
-               - j[0][1] * (j[1][0] * j[2][2] - j[1][2] * j[2][0])
-               + j[0][2] * (j[1][0] * j[2][1] - j[1][1] * j[2][0]))
-        if max(abs(r[0]), abs(r[1]), abs(r[2])) < 1e-13:
-            break
-        if abs(det) < 1e-14:
-            return None
-        m, _ = newton_update_scalar(j, r, det, m, 0.3)  # 0.3 rad, as the batch solver
-    else:
-        return None
-    if max(abs(r[0]), abs(r[1]), abs(r[2])) > 1e-10 or m[8] <= 0.0:
-        return None
-    for i in range(3):  # working mode: B_i = (u x w_i) . v_i < 0
-        if w[i][1] * v[i][0] - w[i][0] * v[i][1] >= 0.0:
-            return None
-    if math.copysign(1.0, -det) != det_sign:  # det A = -det(v_i x w_i): home side
-        return None
-    return m
+    return fpk_newton_scalar(*consts, theta, m, max_iter=20, max_step=0.3, early=False)

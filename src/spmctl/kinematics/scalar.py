@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from spmctl.errors import UnreachableError
 from spmctl.rotations import newton_update_scalar
 
@@ -84,47 +82,59 @@ def jacobian_rows_scalar(s1, c1, c2, vh, m, singular: float = 1e-12
                      (wx * vy - wy * vx) / b))
     return rows
 
-def fpk_newton_scalar(s1: float, c1: float, c2: float, eta, vh, det_sign: float, theta, m0
-                      ) -> list[float] | None:
-    """Newton on SO(3) for one pose of ``CoaxialSPM`` (link constants ``s1 = sin alpha1``,
-    ``c1 = cos alpha1``, ``c2 = cos alpha2``, base azimuths ``eta``, home platform axes
-    ``vh``, the sign of det A at home), from ``m0`` (9 floats or a (3, 3) array) for the
-    actuator angles ``theta`` (3 floats): the solved matrix (9 floats, row-major) when it
-    converged to the device's assembly mode, else None."""
-    phis = [e - t for e, t in zip(eta, theta)]
-    w = [(s1 * math.cos(p), s1 * math.sin(p), -c1) for p in phis]
-    m = m0 if isinstance(m0, list) else np.asarray(m0).ravel().tolist()
-    for _ in range(NEWTON_MAX_ITER + 1):
-        v = [(m[0] * a + m[1] * b + m[2] * c, m[3] * a + m[4] * b + m[5] * c,
-              m[6] * a + m[7] * b + m[8] * c) for a, b, c in vh]
-        r = [wi[0] * vi[0] + wi[1] * vi[1] + wi[2] * vi[2] - c2 for wi, vi in zip(w, v)]
+
+def fpk_newton_scalar(s1, c1, c2, eta, vh, det_sign: float, theta, m,
+                      max_iter: int = NEWTON_MAX_ITER, max_step: float = 0.5,
+                      early: bool = True) -> list[float] | None:
+    """Newton on SO(3) for one pose of a coaxial mechanism: per-limb constants ``s1``, ``c1``,
+    ``c2`` (3 floats each, as above), base azimuths ``eta``, home platform axes ``vh``, the
+    sign of det A at home, from ``m`` (9 floats, row-major) for the actuator angles ``theta``
+    (3 floats); at most ``max_iter`` steps of at most ``max_step`` rad. Returns the solved
+    matrix (9 floats) when it converged to the device's assembly mode (platform up, the
+    working mode, det A on the home side), else None. ``early``: stop after a step under
+    1e-8 rad (quadratic convergence leaves a residual ~1e-16, so the residual evaluation that
+    would confirm it is skipped; the mode checks use v of that iterate)."""
+    (s10, s11, s12), (c10, c11, c12), (k0, k1, k2) = s1, c1, c2
+    p0, p1, p2 = eta[0] - theta[0], eta[1] - theta[1], eta[2] - theta[2]
+    w0x, w0y, w0z = s10 * math.cos(p0), s10 * math.sin(p0), -c10
+    w1x, w1y, w1z = s11 * math.cos(p1), s11 * math.sin(p1), -c11
+    w2x, w2y, w2z = s12 * math.cos(p2), s12 * math.sin(p2), -c12
+    (a0, b0, e0), (a1, b1, e1), (a2, b2, e2) = vh
+    tol = NEWTON_TOL * 10
+    for _ in range(max_iter + 1):  # unrolled over the limbs: Python's per-op cost dominates
+        m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
+        v0x, v0y, v0z = (m0 * a0 + m1 * b0 + m2 * e0, m3 * a0 + m4 * b0 + m5 * e0,
+                         m6 * a0 + m7 * b0 + m8 * e0)
+        v1x, v1y, v1z = (m0 * a1 + m1 * b1 + m2 * e1, m3 * a1 + m4 * b1 + m5 * e1,
+                         m6 * a1 + m7 * b1 + m8 * e1)
+        v2x, v2y, v2z = (m0 * a2 + m1 * b2 + m2 * e2, m3 * a2 + m4 * b2 + m5 * e2,
+                         m6 * a2 + m7 * b2 + m8 * e2)
+        r = (w0x * v0x + w0y * v0y + w0z * v0z - k0, w1x * v1x + w1y * v1y + w1z * v1z - k1,
+             w2x * v2x + w2y * v2y + w2z * v2z - k2)
         # rows of d r / d delta: v_i x w_i
-        j = [(vi[1] * wi[2] - vi[2] * wi[1], vi[2] * wi[0] - vi[0] * wi[2],
-              vi[0] * wi[1] - vi[1] * wi[0]) for vi, wi in zip(v, w)]
-        det = (j[0][0] * (j[1][1] * j[2][2] - j[1][2] * j[2][1])
-               - j[0][1] * (j[1][0] * j[2][2] - j[1][2] * j[2][0])
-               + j[0][2] * (j[1][0] * j[2][1] - j[1][1] * j[2][0]))
-        if max(abs(r[0]), abs(r[1]), abs(r[2])) < NEWTON_TOL * 10:
+        j = ((v0y * w0z - v0z * w0y, v0z * w0x - v0x * w0z, v0x * w0y - v0y * w0x),
+             (v1y * w1z - v1z * w1y, v1z * w1x - v1x * w1z, v1x * w1y - v1y * w1x),
+             (v2y * w2z - v2z * w2y, v2z * w2x - v2x * w2z, v2x * w2y - v2y * w2x))
+        (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = j
+        det = (j00 * (j11 * j22 - j12 * j21) - j01 * (j10 * j22 - j12 * j20)
+               + j02 * (j10 * j21 - j11 * j20))
+        if max(abs(r[0]), abs(r[1]), abs(r[2])) < tol:
             break
         if abs(det) < 1e-14:
             return None
-        m, th2 = newton_update_scalar(j, r, det, m, 0.5)
-        if th2 < 1e-16:
-            # a step under 1e-8 rad: quadratic convergence leaves a residual ~1e-16, so the
-            # residual evaluation that would confirm it is skipped (the round-trip tests
-            # check the result to 1e-9 rad); the mode checks below use v of this iterate
-            r = [0.0, 0.0, 0.0]
+        m, th2 = newton_update_scalar(j, r, det, m, max_step)
+        if early and th2 < 1e-16:
+            r = (0.0, 0.0, 0.0)
             break
     else:
         return None
     if max(abs(r[0]), abs(r[1]), abs(r[2])) > RESIDUAL_ACCEPT or m[8] <= 0.0:
         return None
-    # working mode: B_i = (u x w_i) . v_i < 0 with u x w_i = s1 (sin phi, -cos phi, 0)
-    for p, vi in zip(phis, v):
-        if s1 * (math.sin(p) * vi[0] - math.cos(p) * vi[1]) >= 0.0:
-            return None
+    # working mode: B_i = (u x w_i) . v_i = w_y v_x - w_x v_y < 0
+    if w0y * v0x - w0x * v0y >= 0.0 or w1y * v1x - w1x * v1y >= 0.0 or \
+            w2y * v2x - w2x * v2y >= 0.0:
+        return None
     # det A = det(w_i x v_i) = -det(v_i x w_i)
     if math.copysign(1.0, -det) != det_sign:
         return None
     return m
-

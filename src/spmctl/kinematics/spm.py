@@ -385,8 +385,10 @@ class CoaxialSPM:
     def _newton_single(self, theta, m0) -> list[float] | None:
         """``scalar.fpk_newton_scalar`` of this geometry: theta 3 floats, m0 9 floats (or
         (3, 3)) -> the solved matrix (9 floats) in the device's assembly mode, or None."""
-        return fpk_newton_scalar(self._s1, self._c1, self._c2, self._eta_list,
-                                 self._v_home_list, self._home_det_sign, theta, m0)
+        if isinstance(m0, np.ndarray):
+            m0 = m0.ravel().tolist()
+        s1, c1, c2, vh = self._scalar
+        return fpk_newton_scalar(s1, c1, c2, self._eta_list, vh, self._home_det_sign, theta, m0)
 
     def device_mode(self, m: np.ndarray, theta: np.ndarray) -> np.ndarray:
         """Which solved poses are the device's assembly mode: (N,) bool.

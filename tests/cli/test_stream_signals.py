@@ -71,7 +71,12 @@ def test_sigterm_to_stream_stops_the_device_and_keeps_every_recording(tmp_path):
                                        "--no-clock-correction"])
     finally:
         killer.join(5)
-        time.sleep(0.2)  # let the device act on I and D
+        # let the device act on I and D: its thread may lag on a loaded machine (0.2 s was
+        # too short at load average 9); the state is asserted below all the same
+        settle = time.monotonic() + 10.0
+        while time.monotonic() < settle and (emu.firmware.state != IDLE
+                                             or emu.twin.motors_enabled):
+            time.sleep(0.02)
         stop.set()
         server.join(5)
         pty.close()

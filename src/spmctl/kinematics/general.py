@@ -166,13 +166,16 @@ class GeneralSPM:
             cp = j[_ADJ_A] * j[_ADJ_B]
             adj = cp[:9] - cp[9:]
             det = (j[0::3] * adj[0::3]).sum(axis=0)  # j_0 . (j_1 x j_2)
-            rmax = np.abs(r).max(axis=0)
-            if it == _MAX_ITER or rmax.max() < _TOL:
+            r_abs = np.abs(r)
+            if it == _MAX_ITER or r_abs.max() < _TOL:
                 break
-            det = np.where(np.abs(det) < 1e-300, 1e-300, det)
-            d = (adj.reshape(3, 3, n) * r).sum(axis=1) / -det  # (3, N)
+            rj = (adj.reshape(3, 3, n) * r).sum(axis=1)
+            d = rj / -det  # (3, N)
             th2 = (d * d).sum(axis=0)
-            if th2.max() > 0.09:  # at most 0.3 rad per step
+            if not th2.max() <= 0.09:  # at most 0.3 rad per step (and a singular J: see det)
+                if np.abs(det).min() < 1e-300:
+                    d = rj / -np.where(np.abs(det) < 1e-300, 1e-300, det)
+                    th2 = (d * d).sum(axis=0)
                 d = d * np.minimum(1.0, 0.3 / np.sqrt(np.maximum(th2, 1e-300)))
                 th2 = (d * d).sum(axis=0)
             # cay(d) x = x + ka d x x + ka/2 d x (d x x), ka = 1 / (1 + |d|^2 / 4), columns x of m
@@ -185,7 +188,7 @@ class GeneralSPM:
             mm = mm + ka * (a1 + (0.5 * a2))
         # working mode: B_i = (u x w_i) . v_i < 0 with u = -z: u x w = (w_y, -w_x, 0)
         b_i = w[1] * v[0:3] - w[0] * v[3:6]
-        ok = ((rmax < 1e-9) & (mm[8] > 0.0) & np.all(b_i < 0.0, axis=0)
+        ok = ((r_abs.max(axis=0) < 1e-9) & (mm[8] > 0.0) & np.all(b_i < 0.0, axis=0)
               & (np.sign(-det) == self._home_det_sign))
         return mm.reshape(3, 3, n).transpose(2, 0, 1), ok
 

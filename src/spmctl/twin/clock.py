@@ -11,6 +11,8 @@ solved by Newton).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from spmctl.twin.settings import ClockSettings
@@ -29,22 +31,32 @@ class McuClock:
 
     def period_error(self, t_device) -> np.ndarray:
         """Period error e (dimensionless) at device time(s) ``t_device`` (s)."""
+        if isinstance(t_device, float):
+            return self._e0 + self._k * (1.0 - math.exp(-t_device / self._tau))
         td = np.asarray(t_device, dtype=float)
         return self._e0 + self._k * (1.0 - np.exp(-td / self._tau))
 
     def true_from_device(self, t_device) -> np.ndarray:
-        """True time (s) at which the MCU clock reads ``t_device`` (s)."""
+        """True time (s) at which the MCU clock reads ``t_device`` (s) (a float for a float)."""
+        if isinstance(t_device, float):  # a scalar: plain floats, the same formula
+            td = t_device
+            return td + self._e0 * td + self._k * (td - self._tau * -math.expm1(-td / self._tau))
         td = np.asarray(t_device, dtype=float)
         return td + self._e0 * td + self._k * (td - self._tau * -np.expm1(-td / self._tau))
 
     def device_from_true(self, t_true) -> np.ndarray:
-        """MCU clock reading (s) at true time(s) ``t_true`` (s)."""
-        t = np.asarray(t_true, dtype=float)
-        td = t / (1.0 + self._e0)
-        if self._k == 0.0:
+        """MCU clock reading (s) at true time(s) ``t_true`` (s) (a float for a float)."""
+        scalar = isinstance(t_true, float)
+        t = t_true if scalar else np.asarray(t_true, dtype=float)
+        e0, k, tau = self._e0, self._k, self._tau
+        td = t / (1.0 + e0)
+        if k == 0.0:
             return td
+        exp, expm1 = (math.exp, math.expm1) if scalar else (np.exp, np.expm1)
         for _ in range(2):  # Newton: the slope 1 + e barely changes, two steps reach rounding
-            td = td - (self.true_from_device(td) - t) / (1.0 + self.period_error(td))
+            x = -td / tau
+            f = td + e0 * td + k * (td - tau * -expm1(x)) - t
+            td = td - f / (1.0 + (e0 + k * (1.0 - exp(x))))
         return td
 
 

@@ -168,10 +168,10 @@ class StepperBank:
         if f <= 0:
             return np.where(np.abs(s) < _HALT, 0.0, s)
         tps = self.generator.toggles_per_step
-        with np.errstate(divide="ignore", over="ignore"):  # |s| = 0 is masked below
-            ticks = np.round(f / (tps * np.abs(s)))
-        ticks = np.maximum(ticks, 1.0)
-        return np.where(np.abs(s) < _HALT, 0.0, np.sign(s) * f / (tps * ticks))
+        a = np.abs(s)
+        # |s| < _HALT is masked below (the floor keeps the division finite)
+        ticks = np.maximum(np.round(f / (tps * np.maximum(a, _HALT))), 1.0)
+        return np.where(a < _HALT, 0.0, np.sign(s) * f / (tps * ticks))
 
     # ------------------------------------------------------------------ one chunk
     def _run_steady(self, d0: float, updates: np.ndarray, speeds: np.ndarray, d_end: float,

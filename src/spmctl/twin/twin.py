@@ -295,7 +295,15 @@ class DigitalTwin(LabView):
         upd_t = self.clock.true_from_device(updates) if self._record else np.empty(0)
 
         all_t = np.concatenate([phys_t, imu_t, mo_t, upd_t, [t_end]])
-        uniq, inv = np.unique(all_t, return_inverse=True)
+        # np.unique(all_t, return_inverse=True), without its wrapper's cost on a tick's ~30
+        order = np.argsort(all_t, kind="stable")
+        srt = all_t[order]
+        first = np.empty(len(srt), dtype=bool)
+        first[0] = True
+        np.not_equal(srt[1:], srt[:-1], out=first[1:])
+        uniq = srt[first]
+        inv = np.empty(len(srt), dtype=np.intp)
+        inv[order] = np.cumsum(first) - 1
         td = self.clock.device_from_true(uniq)
         phase, rotor = motion.phase_and_rotor(td)
         theta = self._theta0 + self._rad_per_step * rotor

@@ -96,10 +96,13 @@ def write_vicon_csv(path: str | Path, frames: MocapFrames, subject: str = "SPM")
         w.writerow(names_row)
         w.writerow(["Frame", "Sub Frame"] + ["X", "Y", "Z"] * len(frames.names))
         w.writerow(["", ""] + ["mm"] * (3 * len(frames.names)))
-        mm = frames.position * 1000.0
-        for i in range(len(frames.frame)):
-            row = [str(int(frames.frame[i])), "0"]
-            for v in mm[i].ravel():
-                row.append("" if np.isnan(v) else f"{v:.6f}")
-            w.writerow(row)
+        # the rows as csv.writer writes them, in one % operation: "%.6f" of NaN is "nan",
+        # which becomes the empty cell of a dropped marker (no number contains "nan")
+        n = len(frames.frame)
+        cols = 3 * len(frames.names)
+        cells = np.empty((n, cols + 1), dtype=object)
+        cells[:, 0] = np.asarray(frames.frame, dtype=np.int64).tolist()
+        cells[:, 1:] = (np.asarray(frames.position, dtype=float) * 1000.0).reshape(n, cols)
+        row = "%d,0" + ",%.6f" * cols + "\r\n"
+        fh.write(((row * n) % tuple(cells.ravel().tolist())).replace("nan", ""))
     return path

@@ -68,9 +68,11 @@ class LinearClock:
         self._offset = float(offset_s)
 
     def true_from_clock(self, t_clock) -> np.ndarray:
-        """True time (s) at which the clock reads ``t_clock`` (s)."""
-        return (np.asarray(t_clock, dtype=float) - self._offset) * self._scale
+        """True time (s) at which the clock reads ``t_clock`` (s) (a float for a float)."""
+        t = t_clock if isinstance(t_clock, float) else np.asarray(t_clock, dtype=float)
+        return (t - self._offset) * self._scale
 
     def clock_from_true(self, t_true) -> np.ndarray:
-        """Clock reading (s) at true time ``t_true`` (s)."""
-        return self._offset + np.asarray(t_true, dtype=float) / self._scale
+        """Clock reading (s) at true time ``t_true`` (s) (a float for a float)."""
+        t = t_true if isinstance(t_true, float) else np.asarray(t_true, dtype=float)
+        return self._offset + t / self._scale

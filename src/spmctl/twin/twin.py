@@ -327,10 +327,9 @@ class DigitalTwin(LabView):
                 f"t = {t0:.4f} s and {t_end:.4f} s (lab time): {exc}") from None
         span = uniq[-1] - t0
         if span > 0:
-            rel = mats[-1] @ self._pose_m.T
-            vee = 0.5 * np.array([rel[2, 1] - rel[1, 2], rel[0, 2] - rel[2, 0],
-                                  rel[1, 0] - rel[0, 1]])
-            self._omega_base = vee / span  # small-angle log: only a predictor
+            r = (mats[-1] @ self._pose_m.T).ravel().tolist()
+            # small-angle log: only a predictor
+            self._omega_base = (0.5 / span) * np.array([r[7] - r[5], r[2] - r[6], r[3] - r[1]])
         i0 = 0
         sl = {}
         for name, arr in (("phys", phys_t), ("imu", imu_t), ("mo", mo_t), ("upd", upd_t)):

@@ -199,7 +199,7 @@ class StepperBank:
             avail = np.maximum(seg_len[nz], 1e-9)[:, None]
             lag = np.where(jump / amax <= avail, jump * jump / (2.0 * amax),
                            jump * avail - 0.5 * amax * avail * avail)
-            if np.any(lag > self.stepper.pullout_lag_microsteps):
+            if lag.max() > self.stepper.pullout_lag_microsteps:
                 return None
             self.rotor_rate = true_rate[nz[-1]].copy()
         self._rng.random((k, 3))  # the draws of ``run``'s race, so that the stream is the same

@@ -292,7 +292,12 @@ class DigitalTwin(LabView):
         mo_k = np.arange(self._mocap_k, k_mo_hi + 1)
         mo_t = self.mocap_clock.true_from_clock(mo_k / rate)
         self._mocap_k = max(self._mocap_k, k_mo_hi + 1)
-        upd_t = self.clock.true_from_device(updates) if self._record else np.empty(0)
+        if not self._record:
+            upd_t = np.empty(0)
+        elif len(updates) == 1:  # a control tick's one update: the float path
+            upd_t = np.array([self.clock.true_from_device(float(updates[0]))])
+        else:
+            upd_t = self.clock.true_from_device(updates)
 
         all_t = np.concatenate([phys_t, imu_t, mo_t, upd_t, [t_end]])
         # np.unique(all_t, return_inverse=True), without its wrapper's cost on a tick's ~30

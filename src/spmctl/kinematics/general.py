@@ -31,6 +31,7 @@ _U = np.array([0.0, 0.0, -1.0])
 _TOL = 1e-11  # |residual| at which Newton stops (quadratic: the pose is then good to ~1e-11 rad)
 _MAX_ITER = 20
 _COARSE = 16  # a long batch is first solved on every 16th sample, for warm starts
+_BLOCK = 1024  # Newton on at most this many poses at once: its rows (18 x 1024 floats) stay in cache
 # gathers for cross products on rows 3 a + i (component a of vector i), see ``_newton``
 _A1 = [3 * ((a + 1) % 3) + i for a in range(3) for i in range(3)]
 _A2 = [3 * ((a + 2) % 3) + i for a in range(3) for i in range(3)]
@@ -145,6 +146,11 @@ class GeneralSPM:
         root (the pose is decided by the loop-closure tolerance, not by the step's map).
         """
         n = len(theta)
+        if n > _BLOCK:  # long batches in blocks whose rows stay in cache
+            parts = [self._newton(theta[i:i + _BLOCK], m[i:i + _BLOCK])
+                     for i in range(0, n, _BLOCK)]
+            return (np.concatenate([p[0] for p in parts]),
+                    np.concatenate([p[1] for p in parts]))
         phi = _ETA[:, None] - np.asarray(theta, dtype=float).T  # (3 limbs, N)
         w = np.empty((3, 3, n))  # [a, i, n]: component a of w_i
         w[0] = self._s1[:, None] * np.cos(phi)

@@ -168,10 +168,10 @@ class StepperBank:
         if f <= 0:
             return np.where(np.abs(s) < _HALT, 0.0, s)
         tps = self.generator.toggles_per_step
-        with np.errstate(divide="ignore", over="ignore"):  # |s| = 0 is masked below
-            ticks = np.round(f / (tps * np.abs(s)))
-        ticks = np.maximum(ticks, 1.0)
-        return np.where(np.abs(s) < _HALT, 0.0, np.sign(s) * f / (tps * ticks))
+        a = np.abs(s)
+        # |s| < _HALT is masked below (the floor keeps the division finite)
+        ticks = np.maximum(np.round(f / (tps * np.maximum(a, _HALT))), 1.0)
+        return np.where(a < _HALT, 0.0, np.sign(s) * f / (tps * ticks))
 
     # ------------------------------------------------------------------ one chunk
     def _run_steady(self, d0: float, updates: np.ndarray, speeds: np.ndarray, d_end: float,
@@ -199,7 +199,7 @@ class StepperBank:
             avail = np.maximum(seg_len[nz], 1e-9)[:, None]
             lag = np.where(jump / amax <= avail, jump * jump / (2.0 * amax),
                            jump * avail - 0.5 * amax * avail * avail)
-            if np.any(lag > self.stepper.pullout_lag_microsteps):
+            if lag.max() > self.stepper.pullout_lag_microsteps:
                 return None
             self.rotor_rate = true_rate[nz[-1]].copy()
         self._rng.random((k, 3))  # the draws of ``run``'s race, so that the stream is the same

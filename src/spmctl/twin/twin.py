@@ -292,10 +292,23 @@ class DigitalTwin(LabView):
         mo_k = np.arange(self._mocap_k, k_mo_hi + 1)
         mo_t = self.mocap_clock.true_from_clock(mo_k / rate)
         self._mocap_k = max(self._mocap_k, k_mo_hi + 1)
-        upd_t = self.clock.true_from_device(updates) if self._record else np.empty(0)
+        if not self._record:
+            upd_t = np.empty(0)
+        elif len(updates) == 1:  # a control tick's one update: the float path
+            upd_t = np.array([self.clock.true_from_device(float(updates[0]))])
+        else:
+            upd_t = self.clock.true_from_device(updates)
 
         all_t = np.concatenate([phys_t, imu_t, mo_t, upd_t, [t_end]])
-        uniq, inv = np.unique(all_t, return_inverse=True)
+        # np.unique(all_t, return_inverse=True), without its wrapper's cost on a tick's ~30
+        order = np.argsort(all_t, kind="stable")
+        srt = all_t[order]
+        first = np.empty(len(srt), dtype=bool)
+        first[0] = True
+        np.not_equal(srt[1:], srt[:-1], out=first[1:])
+        uniq = srt[first]
+        inv = np.empty(len(srt), dtype=np.intp)
+        inv[order] = np.cumsum(first) - 1
         td = self.clock.device_from_true(uniq)
         phase, rotor = motion.phase_and_rotor(td)
         theta = self._theta0 + self._rad_per_step * rotor
@@ -319,10 +332,9 @@ class DigitalTwin(LabView):
                 f"t = {t0:.4f} s and {t_end:.4f} s (lab time): {exc}") from None
         span = uniq[-1] - t0
         if span > 0:
-            rel = mats[-1] @ self._pose_m.T
-            vee = 0.5 * np.array([rel[2, 1] - rel[1, 2], rel[0, 2] - rel[2, 0],
-                                  rel[1, 0] - rel[0, 1]])
-            self._omega_base = vee / span  # small-angle log: only a predictor
+            r = (mats[-1] @ self._pose_m.T).ravel().tolist()
+            # small-angle log: only a predictor
+            self._omega_base = (0.5 / span) * np.array([r[7] - r[5], r[2] - r[6], r[3] - r[1]])
         i0 = 0
         sl = {}
         for name, arr in (("phys", phys_t), ("imu", imu_t), ("mo", mo_t), ("upd", upd_t)):

@@ -108,3 +108,23 @@ def test_yaw_and_ypr_rates_match_the_array_functions(yaw, pitch, roll, rate):
     assert abs((got - want + math.pi) % (2 * math.pi) - math.pi) < 1e-12
     assert np.allclose(omega_from_ypr_rate_scalar((yaw, pitch, roll), rate),
                        omega_from_ypr_rate([yaw, pitch, roll], rate), rtol=0.0, atol=1e-14)
+
+
+@settings(max_examples=200, deadline=None)
+@given(_quat, _quat)
+def test_quat_of_reads_what_as_quat_gives(p, q):
+    from spmctl.rotations import quat_of as quat_of_slow
+    from spmctl.rotations.fast import quat_of
+    assert fast._held is fast._held_state  # the fast path is on for this scipy
+    a, b = Rotation.from_quat(p), rotation_from_quat_scalar(q)
+    for r in (a, b, a * b, b.inv(), Rotation.from_quat([p]), Rotation.from_quat([p, q])):
+        assert quat_of(r) == quat_of_slow(r)  # the same bits, the same nesting
+
+
+def test_quat_of_falls_back_to_as_quat(monkeypatch):
+    from spmctl.rotations.fast import quat_of
+    monkeypatch.setattr(fast, "_held", fast._held_slow)
+    r = Rotation.from_rotvec((0.3, 0.2, -0.1))
+    assert quat_of(r) == r.as_quat(canonical=False).tolist()
+    monkeypatch.setattr(Rotation, "__getstate__", lambda self: (np.zeros((1, 4)), True))
+    assert fast._held_works() is False  # a state that does not hold the quaternion is caught

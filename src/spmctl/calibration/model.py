@@ -41,12 +41,11 @@ from spmctl.rotations import (
     compose_quat_scalar,
     matrix_from_quat_scalar,
     normalize_quat_scalar,
-    quat_of,
     quat_xyzw_from_matrix,
     quat_xyzw_from_matrix_scalar,
     wrap_angle,
 )
-from spmctl.rotations.fast import rotation_from_quat_scalar
+from spmctl.rotations.fast import quat_of, rotation_from_quat_scalar
 from spmctl.units import STEP_RAD
 
 __all__ = ["STEP_RAD", "FORMAT", "VERSION", "Calibration", "theta_from_counts"]

@@ -27,8 +27,8 @@ from spmctl.config import check_number
 from spmctl.control.limits import DEVICE_LIMITS, ActuatorLimits, saturate_rates
 from spmctl.control.pid import PID, TRAJECTORY_PID, PIDSettings, check_dt
 from spmctl.errors import ConfigError
-from spmctl.rotations import compose_quat_scalar, quat_of
-from spmctl.rotations.fast import rotvec_from_quat_scalar
+from spmctl.rotations import compose_quat_scalar
+from spmctl.rotations.fast import quat_of, rotvec_from_quat_scalar
 
 __all__ = [
     "ControlStep",

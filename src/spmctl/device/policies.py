@@ -40,9 +40,10 @@ from scipy.spatial.transform import Rotation
 from spmctl import protocol as P
 from spmctl.errors import ConfigError, KinematicsError
 from spmctl.estimation.loststeps import LostStepDetector
-from spmctl.rotations import compose_quat_scalar, normalize_quat_scalar, quat_of
+from spmctl.rotations import compose_quat_scalar, normalize_quat_scalar
 from spmctl.rotations.fast import (
     quat_from_rotvec_scalar,
+    quat_of,
     rotation_from_quat_scalar,
     rotvec_from_quat_scalar,
     yaw_from_quat_scalar,

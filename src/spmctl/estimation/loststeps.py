@@ -39,7 +39,8 @@ from scipy.spatial.transform import Rotation
 from spmctl.config import check_number
 from spmctl.errors import ConfigError
 from spmctl.estimation.base import build_settings
-from spmctl.rotations import matrix_from_quat_scalar, matrix_from_rotvec_scalar, quat_of
+from spmctl.rotations import matrix_from_quat_scalar, matrix_from_rotvec_scalar
+from spmctl.rotations.fast import quat_of
 
 __all__ = ["LostStepSettings", "LostStepEvent", "LostStepDetector"]
 

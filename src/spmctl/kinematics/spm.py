@@ -42,12 +42,11 @@ from spmctl.kinematics.scalar import (
 from spmctl.rotations import (
     matrix_from_quat_scalar,
     matrix_from_rotvec,
-    quat_of,
     quat_xyzw_from_matrix_scalar,
     rotation_from_matrix,
     wrap_angle,
 )
-from spmctl.rotations.fast import rotation_from_quat_scalar
+from spmctl.rotations.fast import quat_of, rotation_from_quat_scalar
 
 __all__ = ["CoaxialSPM"]
 

@@ -21,6 +21,7 @@ __all__ = [
     "omega_from_ypr_rate_scalar",
     "quat_from_rotvec_scalar",
     "quat_from_ypr_scalar",
+    "quat_of",
     "rotation_from_quat_scalar",
     "rotvec_from_quat_scalar",
     "yaw_from_quat_scalar",
@@ -54,6 +55,37 @@ def _state_works() -> bool:
 
 
 _FAST = _state_works()
+
+
+def _held_slow(rot: Rotation) -> list[float]:
+    return rot.as_quat(canonical=False).tolist()
+
+
+def _held_state(rot: Rotation) -> list[float]:
+    q, single = rot.__getstate__()
+    if single or q.ndim == 1:
+        return q.ravel().tolist()
+    return rot.as_quat(canonical=False).tolist()
+
+
+def _held_works() -> bool:
+    """Whether the pickling state holds what ``as_quat(canonical=False)`` gives (one rotation
+    of each kind a tick builds; a stack of one keeps its own shape)."""
+    try:
+        one = Rotation.from_quat((0.2, -0.3, 0.5, -0.7874007874011811))
+        rots = [one, one.inv(), one * one, Rotation.from_rotvec((0.1, -0.2, 0.3)),
+                Rotation.identity(), rotation_from_quat_scalar((0.1, 0.2, 0.3, 0.9)),
+                Rotation.from_quat([(0.1, 0.2, 0.3, 0.9)])]
+        return all(_held_state(r) == _held_slow(r) for r in rots)
+    except Exception:  # noqa: BLE001 - any other scipy: as_quat
+        return False
+
+
+def quat_of(rot: Rotation) -> list[float]:
+    """``rotations.quat_of``: the quaternion (x, y, z, w) a single ``Rotation`` holds, as it
+    holds it, read from its pickling state (~1 µs against ~5 µs for ``as_quat``; checked at
+    import, ``as_quat`` where the check fails)."""
+    return _held(rot)
 
 
 def rotation_from_quat_scalar(q) -> Rotation:
@@ -122,3 +154,6 @@ def omega_from_ypr_rate_scalar(ypr, rate) -> tuple[float, float, float]:
     yr, pr, rr = rate
     cy, sy, cp = math.cos(yaw), math.sin(yaw), math.cos(pitch)
     return (cy * cp * rr - sy * pr, sy * cp * rr + cy * pr, yr - math.sin(pitch) * rr)
+
+
+_held = _held_state if _held_works() else _held_slow

@@ -300,15 +300,30 @@ class DigitalTwin(LabView):
             upd_t = self.clock.true_from_device(updates)
 
         all_t = np.concatenate([phys_t, imu_t, mo_t, upd_t, [t_end]])
-        # np.unique(all_t, return_inverse=True), without its wrapper's cost on a tick's ~30
-        order = np.argsort(all_t, kind="stable")
-        srt = all_t[order]
-        first = np.empty(len(srt), dtype=bool)
-        first[0] = True
-        np.not_equal(srt[1:], srt[:-1], out=first[1:])
-        uniq = srt[first]
-        inv = np.empty(len(srt), dtype=np.intp)
-        inv[order] = np.cumsum(first) - 1
+        parts = (("phys", phys_t), ("imu", imu_t), ("mo", mo_t), ("upd", upd_t))
+        sl, i0 = {}, 0
+        if len(all_t) <= 32:
+            # a control tick's chunk: the samples as they come, each part a slice (a time
+            # twice is solved twice, at no cost: a short solve costs per call, not per pose)
+            uniq = all_t
+            for name, arr in parts:
+                sl[name] = slice(i0, i0 + len(arr))
+                i0 += len(arr)
+            i_end = len(all_t) - 1
+        else:
+            # np.unique(all_t, return_inverse=True), without its wrapper's cost
+            order = np.argsort(all_t, kind="stable")
+            srt = all_t[order]
+            first = np.empty(len(srt), dtype=bool)
+            first[0] = True
+            np.not_equal(srt[1:], srt[:-1], out=first[1:])
+            uniq = srt[first]
+            inv = np.empty(len(srt), dtype=np.intp)
+            inv[order] = np.cumsum(first) - 1
+            for name, arr in parts:
+                sl[name] = inv[i0:i0 + len(arr)]
+                i0 += len(arr)
+            i_end = inv[-1]
         td = self.clock.device_from_true(uniq)
         phase, rotor = motion.phase_and_rotor(td)
         theta = self._theta0 + self._rad_per_step * rotor
@@ -330,17 +345,12 @@ class DigitalTwin(LabView):
             raise KinematicsError(
                 f"the actuators were driven out of the built mechanism's workspace between "
                 f"t = {t0:.4f} s and {t_end:.4f} s (lab time): {exc}") from None
-        span = uniq[-1] - t0
+        span = t_end - t0
         if span > 0:
-            r = (mats[-1] @ self._pose_m.T).ravel().tolist()
+            r = (mats[i_end] @ self._pose_m.T).ravel().tolist()
             # small-angle log: only a predictor
             self._omega_base = (0.5 / span) * np.array([r[7] - r[5], r[2] - r[6], r[3] - r[1]])
-        i0 = 0
-        sl = {}
-        for name, arr in (("phys", phys_t), ("imu", imu_t), ("mo", mo_t), ("upd", upd_t)):
-            sl[name] = inv[i0:i0 + len(arr)]
-            i0 += len(arr)
-        self._pose_m = mats[inv[-1]]
+        self._pose_m = mats[i_end]
         self._t = t_end
 
         # IMU
@@ -364,19 +374,19 @@ class DigitalTwin(LabView):
             if self._record:
                 self._rec["mocap"].append(frames)
         if self._record:
+            counts = np.floor(phase + 0.5).astype(np.int64)
             ip = sl["phys"]
-            if len(ip):
-                self._append_truth(phys_t, td[ip], mats[ip], theta[ip],
-                                   np.floor(phase[ip] + 0.5).astype(np.int64), rotor[ip])
+            if len(phys_t):
+                self._append_truth(phys_t, td[ip], mats[ip], theta[ip], counts[ip], rotor[ip])
             iu = sl["upd"]
-            if len(iu):
+            if len(upd_t):
                 r = self._rec
                 r["u_td"].append(np.asarray(updates, dtype=float))
                 r["u_t"].append(upd_t)
                 r["u_cmd"].append(np.asarray(speeds, dtype=float))
                 r["u_eff"].append(self.steppers.produced)
                 self._mats["u_rot"].append(mats[iu])
-                r["u_counts"].append(np.floor(phase[iu] + 0.5).astype(np.int64))
+                r["u_counts"].append(counts[iu])
 
     def _append_truth(self, t, td, mats, theta, counts, rotor) -> None:
         r = self._rec

@@ -182,7 +182,7 @@ class StepperBank:
         then takes its full path)."""
         k = len(updates)
         starts = np.concatenate(([d0], updates))
-        seg_len = np.maximum(np.diff(np.append(starts, d_end)), 0.0)
+        seg_len = np.maximum(np.concatenate((updates, [d_end])) - starts, 0.0)
         self.produced = self.effective_rate(speeds) if self.enabled and k else np.zeros((k, 3))
         rate = np.concatenate((self.rate[None], self.produced))
         phase0 = np.empty((k + 1, 3))
@@ -190,7 +190,7 @@ class StepperBank:
         if k:
             phase0[1:] = self.phase + np.cumsum(rate[:-1] * seg_len[:-1, None], axis=0)
         true_rate = rate * (1.0 / (1.0 + clock.period_error(starts)))[:, None]
-        nz = np.flatnonzero(seg_len > 0)
+        nz = (seg_len > 0).nonzero()[0]
         if len(nz):
             # the rotor's rate jumps at the segment starts: a lag past pull-out slips it
             amax = self.stepper.max_accel_steps_s2

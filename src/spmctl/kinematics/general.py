@@ -31,6 +31,7 @@ _U = np.array([0.0, 0.0, -1.0])
 _TOL = 1e-11  # |residual| at which Newton stops (quadratic: the pose is then good to ~1e-11 rad)
 _MAX_ITER = 20
 _COARSE = 16  # a long batch is first solved on every 16th sample, for warm starts
+_BLOCK = 1024  # Newton on at most this many poses at once: its rows (18 x 1024 floats) stay in cache
 # gathers for cross products on rows 3 a + i (component a of vector i), see ``_newton``
 _A1 = [3 * ((a + 1) % 3) + i for a in range(3) for i in range(3)]
 _A2 = [3 * ((a + 2) % 3) + i for a in range(3) for i in range(3)]
@@ -145,6 +146,11 @@ class GeneralSPM:
         root (the pose is decided by the loop-closure tolerance, not by the step's map).
         """
         n = len(theta)
+        if n > _BLOCK:  # long batches in blocks whose rows stay in cache
+            parts = [self._newton(theta[i:i + _BLOCK], m[i:i + _BLOCK])
+                     for i in range(0, n, _BLOCK)]
+            return (np.concatenate([p[0] for p in parts]),
+                    np.concatenate([p[1] for p in parts]))
         phi = _ETA[:, None] - np.asarray(theta, dtype=float).T  # (3 limbs, N)
         w = np.empty((3, 3, n))  # [a, i, n]: component a of w_i
         w[0] = self._s1[:, None] * np.cos(phi)
@@ -166,13 +172,16 @@ class GeneralSPM:
             cp = j[_ADJ_A] * j[_ADJ_B]
             adj = cp[:9] - cp[9:]
             det = (j[0::3] * adj[0::3]).sum(axis=0)  # j_0 . (j_1 x j_2)
-            rmax = np.abs(r).max(axis=0)
-            if it == _MAX_ITER or rmax.max() < _TOL:
+            r_abs = np.abs(r)
+            if it == _MAX_ITER or r_abs.max() < _TOL:
                 break
-            det = np.where(np.abs(det) < 1e-300, 1e-300, det)
-            d = (adj.reshape(3, 3, n) * r).sum(axis=1) / -det  # (3, N)
+            rj = (adj.reshape(3, 3, n) * r).sum(axis=1)
+            d = rj / -det  # (3, N)
             th2 = (d * d).sum(axis=0)
-            if th2.max() > 0.09:  # at most 0.3 rad per step
+            if not th2.max() <= 0.09:  # at most 0.3 rad per step (and a singular J: see det)
+                if np.abs(det).min() < 1e-300:
+                    d = rj / -np.where(np.abs(det) < 1e-300, 1e-300, det)
+                    th2 = (d * d).sum(axis=0)
                 d = d * np.minimum(1.0, 0.3 / np.sqrt(np.maximum(th2, 1e-300)))
                 th2 = (d * d).sum(axis=0)
             # cay(d) x = x + ka d x x + ka/2 d x (d x x), ka = 1 / (1 + |d|^2 / 4), columns x of m
@@ -185,7 +194,7 @@ class GeneralSPM:
             mm = mm + ka * (a1 + (0.5 * a2))
         # working mode: B_i = (u x w_i) . v_i < 0 with u = -z: u x w = (w_y, -w_x, 0)
         b_i = w[1] * v[0:3] - w[0] * v[3:6]
-        ok = ((rmax < 1e-9) & (mm[8] > 0.0) & np.all(b_i < 0.0, axis=0)
+        ok = ((r_abs.max(axis=0) < 1e-9) & (mm[8] > 0.0) & np.all(b_i < 0.0, axis=0)
               & (np.sign(-det) == self._home_det_sign))
         return mm.reshape(3, 3, n).transpose(2, 0, 1), ok
 

@@ -1,0 +1,140 @@
+"""One pose of a coaxial 3-RRR mechanism on plain floats, for per-tick loops (numpy's per-call
+cost dominates at 3x3): the working-mode inverse kinematics and the inverse velocity Jacobian.
+
+Both take the mechanism's per-limb constants, ``s1 = sin alpha1_i``, ``c1 = cos alpha1_i``,
+``c2 = cos alpha2_i`` (3 floats each), the platform joint axes at home ``vh`` (3 rows of 3
+floats, platform frame) and the pose as its matrix ``m`` (9 floats, row-major, platform ->
+base); the actuator axis is ``u = (0, 0, -1)`` and limb ``i``'s base joint sits at azimuth
+``eta_i = 2 pi i / 3`` (``kinematics.spm``'s conventions, which ``GeneralSPM`` shares). Per limb,
+with ``v = m vh_i``, ``k = (c2 + c1 v_z) / s1`` and ``s = sqrt(v_x^2 + v_y^2 - k^2)``, the
+working mode's ``(cos phi, sin phi) = (v_x k + v_y s, v_y k - v_x s) / (v_x^2 + v_y^2)``,
+``phi = eta - theta``, so the intermediate axis ``w = (s1 cos phi, s1 sin phi, -c1)`` needs
+no trigonometry.
+"""
+
+from __future__ import annotations
+
+import math
+
+from spmctl.errors import UnreachableError
+from spmctl.rotations import newton_update_scalar
+
+__all__ = ["fpk_newton_scalar", "ipk_scalar", "jacobian_rows_scalar"]
+
+# Newton on SO(3) stops when every loop-closure residual is below this (dimensionless, |cos|).
+NEWTON_TOL = 1e-14
+NEWTON_MAX_ITER = 12
+# A converged pose must close every loop to this.
+RESIDUAL_ACCEPT = 1e-10
+
+_COS_ETA = tuple(math.cos(2.0 * math.pi * i / 3.0) for i in range(3))
+_SIN_ETA = tuple(math.sin(2.0 * math.pi * i / 3.0) for i in range(3))
+
+
+def _limb(s1: float, c1: float, c2: float, vh, m):
+    """v = m vh, then k and the discriminant v_x^2 + v_y^2 - k^2 of one limb."""
+    a, b, c = vh
+    vx = m[0] * a + m[1] * b + m[2] * c
+    vy = m[3] * a + m[4] * b + m[5] * c
+    vz = m[6] * a + m[7] * b + m[8] * c
+    k = vz * (c1 / s1) + c2 / s1
+    return vx, vy, vz, k, vx * vx + vy * vy - k * k
+
+
+def ipk_scalar(s1, c1, c2, vh, m) -> list[float] | None:
+    """Working-mode actuator angles (rad, in [-pi, pi]) of pose ``m``, as ``CoaxialSPM.ipk``
+    computes them (one atan2 per limb); None where a limb cannot close."""
+    out = []
+    for i in range(3):
+        vx, vy, _, k, disc = _limb(s1[i], c1[i], c2[i], vh[i], m)
+        if disc < 0.0:
+            return None
+        sq = math.sqrt(disc)
+        cx, sx = vx * k + vy * sq, vy * k - vx * sq
+        out.append(math.atan2(_SIN_ETA[i] * cx - _COS_ETA[i] * sx,
+                              _COS_ETA[i] * cx + _SIN_ETA[i] * sx))
+    return out
+
+
+def jacobian_rows_scalar(s1, c1, c2, vh, m, singular: float = 1e-12
+                         ) -> list[tuple[float, float, float]]:
+    """Rows of the inverse velocity Jacobian J (``theta_dot = J omega``, omega in the base
+    frame) at pose ``m``: ``(w_i x v_i) / ((u x w_i) . v_i)``. Raises ``UnreachableError``
+    where a limb cannot close or sits at a serial singularity (``|(u x w_i) . v_i|`` at most
+    ``singular``; with 0 only where it is exactly 0)."""
+    rows = []
+    for i in range(3):
+        vx, vy, vz, k, disc = _limb(s1[i], c1[i], c2[i], vh[i], m)
+        if disc < 0.0:
+            raise UnreachableError(f"limb {i} cannot close (its platform joint is out of the "
+                                   "reach of its links); the orientation is outside the "
+                                   "workspace", limb=i, index=0)
+        sq = math.sqrt(disc)
+        rho2 = vx * vx + vy * vy
+        wx = s1[i] * (vx * k + vy * sq) / rho2
+        wy = s1[i] * (vy * k - vx * sq) / rho2
+        wz = -c1[i]
+        b = wy * vx - wx * vy  # (u x w) . v with u = -z
+        if abs(b) < singular or b == 0.0:
+            raise UnreachableError(f"limb {i} is at a serial singularity (pose 0); the "
+                                   "Jacobian is unbounded", limb=i, index=0)
+        rows.append(((wy * vz - wz * vy) / b, (wz * vx - wx * vz) / b,
+                     (wx * vy - wy * vx) / b))
+    return rows
+
+
+def fpk_newton_scalar(s1, c1, c2, eta, vh, det_sign: float, theta, m,
+                      max_iter: int = NEWTON_MAX_ITER, max_step: float = 0.5,
+                      early: bool = True) -> list[float] | None:
+    """Newton on SO(3) for one pose of a coaxial mechanism: per-limb constants ``s1``, ``c1``,
+    ``c2`` (3 floats each, as above), base azimuths ``eta``, home platform axes ``vh``, the
+    sign of det A at home, from ``m`` (9 floats, row-major) for the actuator angles ``theta``
+    (3 floats); at most ``max_iter`` steps of at most ``max_step`` rad. Returns the solved
+    matrix (9 floats) when it converged to the device's assembly mode (platform up, the
+    working mode, det A on the home side), else None. ``early``: stop after a step under
+    1e-8 rad (quadratic convergence leaves a residual ~1e-16, so the residual evaluation that
+    would confirm it is skipped; the mode checks use v of that iterate)."""
+    (s10, s11, s12), (c10, c11, c12), (k0, k1, k2) = s1, c1, c2
+    p0, p1, p2 = eta[0] - theta[0], eta[1] - theta[1], eta[2] - theta[2]
+    w0x, w0y, w0z = s10 * math.cos(p0), s10 * math.sin(p0), -c10
+    w1x, w1y, w1z = s11 * math.cos(p1), s11 * math.sin(p1), -c11
+    w2x, w2y, w2z = s12 * math.cos(p2), s12 * math.sin(p2), -c12
+    (a0, b0, e0), (a1, b1, e1), (a2, b2, e2) = vh
+    tol = NEWTON_TOL * 10
+    for _ in range(max_iter + 1):  # unrolled over the limbs: Python's per-op cost dominates
+        m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
+        v0x, v0y, v0z = (m0 * a0 + m1 * b0 + m2 * e0, m3 * a0 + m4 * b0 + m5 * e0,
+                         m6 * a0 + m7 * b0 + m8 * e0)
+        v1x, v1y, v1z = (m0 * a1 + m1 * b1 + m2 * e1, m3 * a1 + m4 * b1 + m5 * e1,
+                         m6 * a1 + m7 * b1 + m8 * e1)
+        v2x, v2y, v2z = (m0 * a2 + m1 * b2 + m2 * e2, m3 * a2 + m4 * b2 + m5 * e2,
+                         m6 * a2 + m7 * b2 + m8 * e2)
+        r = (w0x * v0x + w0y * v0y + w0z * v0z - k0, w1x * v1x + w1y * v1y + w1z * v1z - k1,
+             w2x * v2x + w2y * v2y + w2z * v2z - k2)
+        # rows of d r / d delta: v_i x w_i
+        j = ((v0y * w0z - v0z * w0y, v0z * w0x - v0x * w0z, v0x * w0y - v0y * w0x),
+             (v1y * w1z - v1z * w1y, v1z * w1x - v1x * w1z, v1x * w1y - v1y * w1x),
+             (v2y * w2z - v2z * w2y, v2z * w2x - v2x * w2z, v2x * w2y - v2y * w2x))
+        (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = j
+        det = (j00 * (j11 * j22 - j12 * j21) - j01 * (j10 * j22 - j12 * j20)
+               + j02 * (j10 * j21 - j11 * j20))
+        if max(abs(r[0]), abs(r[1]), abs(r[2])) < tol:
+            break
+        if abs(det) < 1e-14:
+            return None
+        m, th2 = newton_update_scalar(j, r, det, m, max_step)
+        if early and th2 < 1e-16:
+            r = (0.0, 0.0, 0.0)
+            break
+    else:
+        return None
+    if max(abs(r[0]), abs(r[1]), abs(r[2])) > RESIDUAL_ACCEPT or m[8] <= 0.0:
+        return None
+    # working mode: B_i = (u x w_i) . v_i = w_y v_x - w_x v_y < 0
+    if w0y * v0x - w0x * v0y >= 0.0 or w1y * v1x - w1x * v1y >= 0.0 or \
+            w2y * v2x - w2x * v2y >= 0.0:
+        return None
+    # det A = det(w_i x v_i) = -det(v_i x w_i)
+    if math.copysign(1.0, -det) != det_sign:
+        return None
+    return m

@@ -75,10 +75,20 @@ class MekfSettings:
         variance: var += accel_norm_weight * M, M = (|f_c| - g)^2 (m^2/s^4) low-passed over
         accel_adaptive_tau_s, taken *before* the pre-filter: linear acceleration shows in it
         even where the pre-filtered innovation is small; 0 = off.
+    accel_norm_arm_m: radius (m) of the rotation that the magnitude error M discounts:
+        M = max(0, | |f_c| - g | - accel_norm_arm_m |omega|^2)^2, so the centripetal
+        acceleration of a hand-held rotation (|omega|^2 r) is not read as linear acceleration;
+        0 = no discount.
     accel_prefilter_hz: cut-off (Hz) of a second-order Butterworth low-pass applied to the
         specific force in a gyro-integrated (strapdown) frame before the update; gravity is
         constant in that frame, dynamic acceleration is attenuated at 40 dB per decade (the
         idea of VQF's inclination correction). 0 = off.
+    accel_prefilter_rate_hz: growth of that cut-off with the rotation rate (Hz per rad/s):
+        the cut-off is accel_prefilter_hz + accel_prefilter_rate_hz |omega_lp| with omega_lp
+        the rate vector low-passed over accel_adaptive_tau_s (vibration averages out), so that fast rotations (where the gyro's scale and
+        misalignment errors grow) are corrected sooner; 0 = a fixed cut-off.
+    accel_prefilter_rate_min: rate (rad/s) below which the cut-off does not grow: it grows
+        with max(0, |omega| - accel_prefilter_rate_min).
     accel_norm_gate: reject the accelerometer when | |f_c| - g | exceeds this (m/s^2);
         math.inf = off.
     accel_chi2_gate: reject when the innovation's NIS (3 dof) exceeds this; math.inf = off.
@@ -115,7 +125,10 @@ class MekfSettings:
     accel_adaptive: float = 1.0
     accel_adaptive_tau_s: float = 0.5
     accel_norm_weight: float = 0.0
+    accel_norm_arm_m: float = 0.0
     accel_prefilter_hz: float = 0.1
+    accel_prefilter_rate_hz: float = 0.0
+    accel_prefilter_rate_min: float = 0.0
     accel_norm_gate: float = math.inf
     accel_chi2_gate: float = math.inf
     gate_recovery_s: float = 2.0
@@ -143,7 +156,8 @@ class MekfSettings:
         for name in ("rest_gyro_threshold", "rest_accel_threshold", "rest_min_s"):
             check_number("MekfSettings", name, getattr(self, name), minval=0, finite=False)
         for name in ("accel_prefilter_hz", "gyro_rate_noise", "gyro_bias_walk", "accel_adaptive",
-                     "gate_recovery_s", "accel_norm_weight"):
+                     "gate_recovery_s", "accel_norm_weight", "accel_norm_arm_m",
+                     "accel_prefilter_rate_hz", "accel_prefilter_rate_min"):
             check_number("MekfSettings", name, getattr(self, name), minval=0)
         for name, unit in (("lever_arm_m", "m"), ("initial_bias", "rad/s")):
             vec = getattr(self, name)
@@ -310,6 +324,8 @@ class Mekf(Estimator):
         self._z1 = None
         self._z2 = None
         self._biquad_dt = None
+        self._biquad_hz = None
+        self._rate = [0.0, 0.0, 0.0]  # low-passed omega (rad/s) of the adaptive cut-off
         self._steps = 0
         self._f = np.eye(6)  # state transition, blocks rewritten each step
         self.rejected_accel = 0
@@ -340,23 +356,37 @@ class Mekf(Estimator):
         return (gx * gx + gy * gy + gz * gz < s.rest_gyro_threshold ** 2 and
                 abs(math.sqrt(ax * ax + ay * ay + az * az) - s.gravity) < s.rest_accel_threshold)
 
-    def _biquad(self, dt: float) -> tuple[float, ...]:
+    def _biquad(self, dt: float, hz: float) -> tuple[float, ...]:
         """Coefficients (b0, b1, b2, a1, a2) of the second-order Butterworth low-pass at dt."""
-        if self._biquad_dt is not None and abs(dt - self._biquad_dt) <= 1e-9 * dt:
+        if self._biquad_dt is not None and abs(dt - self._biquad_dt) <= 1e-9 * dt \
+                and hz == self._biquad_hz:
             return self._coef
-        wc = math.tan(math.pi * min(self.settings.accel_prefilter_hz * dt, 0.49))
+        wc = math.tan(math.pi * min(hz * dt, 0.49))
         k1, k2 = math.sqrt(2.0) * wc, wc * wc
         a0 = 1.0 + k1 + k2
         self._coef = (k2 / a0, 2.0 * k2 / a0, k2 / a0, 2.0 * (k2 - 1.0) / a0,
                       (1.0 - k1 + k2) / a0)
         self._biquad_dt = dt
+        self._biquad_hz = hz
         return self._coef
 
-    def _prefilter(self, f: np.ndarray, phi: np.ndarray, dt: float) -> np.ndarray:
-        """Second-order Butterworth low-pass of f (body, m/s^2) in the strapdown frame."""
+    def _prefilter(self, f: np.ndarray, phi: np.ndarray, dt: float, hz: float) -> np.ndarray:
+        """Second-order Butterworth low-pass (cut-off hz) of f (body, m/s^2) in the strapdown
+        frame."""
         self._rs = self._rs @ phi
         x = self._rs @ f
-        b0, b1, b2, a1, a2 = self._biquad(dt)
+        if self.settings.accel_prefilter_rate_hz:
+            # a varying cut-off: the state-variable form (output and rate), whose steady
+            # state does not depend on the cut-off, so changing it leaves no transient
+            wc = 2.0 * math.pi * hz
+            if self._z1 is None:
+                self._z1 = x
+                self._z2 = np.zeros(3)
+            self._z2 = self._z2 + (wc * wc * dt) * (x - self._z1) - (math.sqrt(2.0) * wc * dt) \
+                * self._z2
+            self._z1 = self._z1 + dt * self._z2
+            return self._rs.T @ self._z1
+        b0, b1, b2, a1, a2 = self._biquad(dt, hz)
         if self._z1 is None:  # start in steady state on the first sample
             self._z1 = (1.0 - b0) * x
             self._z2 = (b2 - a2) * x
@@ -452,11 +482,23 @@ class Mekf(Estimator):
         lam = min(1.0, dt / s.accel_adaptive_tau_s)
         if s.accel_norm_weight:
             # linear acceleration shows in the raw magnitude before the pre-filter hides it
-            dm = math.sqrt(ax * ax + ay * ay + az * az) - g
+            dm = max(0.0, abs(math.sqrt(ax * ax + ay * ay + az * az) - g)
+                     - s.accel_norm_arm_m * w2)
             self._mag += lam * (dm * dm - self._mag)
         fc = np.array([ax, ay, az])
         if s.accel_prefilter_hz > 0.0:
-            fc = self._prefilter(fc, phi, dt)
+            cut = s.accel_prefilter_hz
+            if s.accel_prefilter_rate_hz:
+                # the rate vector low-passed (vibration averages out), then its magnitude
+                rv = self._rate
+                rv[0] += lam * (wx / dt - rv[0])
+                rv[1] += lam * (wy / dt - rv[1])
+                rv[2] += lam * (wz / dt - rv[2])
+                over = math.sqrt(rv[0] * rv[0] + rv[1] * rv[1] + rv[2] * rv[2]) \
+                    - s.accel_prefilter_rate_min
+                if over > 0.0:
+                    cut += s.accel_prefilter_rate_hz * over
+            fc = self._prefilter(fc, phi, dt, cut)
         r = self._r
         h0, h1, h2 = float(r[2, 0]), float(r[2, 1]), float(r[2, 2])  # R^T e_z: body up
         a_innov = fc - g * r[2, :]

@@ -11,6 +11,7 @@ the vqf package's default settings on the same samples.
     .venv/bin/python benchmarks/broad_cv.py [--data ../shared/data/broad] [--json]
         [--candidates FILE.json]   # {name: {MekfSettings field: value}}; default: below
         [--later]                  # the second round of candidates (LATER), A trials only
+        [--third]                  # the third round (THIRD), A trials only
 
 Prints one table per set; exit status 0 when ours <= VQF on every held-out trial and the
 held-out mean is below VQF's.
@@ -68,6 +69,51 @@ within noise, and is not adopted (docs/estimation.md). ``--later`` scores them b
 chosen setting."""
 
 
+_CHOSEN = {"gyro_noise": 2e-3, "gyro_rate_noise": 1e-3}
+_OFF = {"accel_norm_weight": 0.0, "accel_norm_arm_m": 0.0, "accel_prefilter_rate_hz": 0.0,
+        "accel_prefilter_rate_min": 0.0}
+"""Settings added in the third round, off unless a candidate names them (so the earlier
+rounds score what they scored whatever the current defaults are)."""
+THIRD = {
+    # a weight on the raw specific force's magnitude error with the centripetal part of a
+    # rotation of radius accel_norm_arm_m discounted (M = max(0, ||f| - g| - r |omega|^2)^2)
+    "norm 0.05 arm 0.03": {**_CHOSEN, "accel_norm_weight": 0.05, "accel_norm_arm_m": 0.03},
+    "norm 0.1 arm 0.03": {**_CHOSEN, "accel_norm_weight": 0.1, "accel_norm_arm_m": 0.03},
+    "norm 0.1 arm 0.06": {**_CHOSEN, "accel_norm_weight": 0.1, "accel_norm_arm_m": 0.06},
+    "norm 0.3 arm 0.06": {**_CHOSEN, "accel_norm_weight": 0.3, "accel_norm_arm_m": 0.06},
+    "norm 0.05 arm 0.1": {**_CHOSEN, "accel_norm_weight": 0.05, "accel_norm_arm_m": 0.1},
+    "norm 0.05 arm 0.2": {**_CHOSEN, "accel_norm_weight": 0.05, "accel_norm_arm_m": 0.2},
+    "norm 0.2 arm 0.2": {**_CHOSEN, "accel_norm_weight": 0.2, "accel_norm_arm_m": 0.2},
+    "norm 0.1 arm 0.4": {**_CHOSEN, "accel_norm_weight": 0.1, "accel_norm_arm_m": 0.4},
+    "norm 0.2 arm 0.4": {**_CHOSEN, "accel_norm_weight": 0.2, "accel_norm_arm_m": 0.4},
+    "norm 0.15 arm 0.6": {**_CHOSEN, "accel_norm_weight": 0.15, "accel_norm_arm_m": 0.6},
+    "norm 0.1 arm 0.8": {**_CHOSEN, "accel_norm_weight": 0.1, "accel_norm_arm_m": 0.8},
+    "norm 0.3 arm 0.8": {**_CHOSEN, "accel_norm_weight": 0.3, "accel_norm_arm_m": 0.8},
+    "norm 0.2 arm 1.2": {**_CHOSEN, "accel_norm_weight": 0.2, "accel_norm_arm_m": 1.2},
+    # a pre-filter cut-off that grows with the low-passed rate
+    "cut 0.075 + 0.02/rad/s": {**_CHOSEN, "accel_prefilter_hz": 0.075,
+                               "accel_prefilter_rate_hz": 0.02},
+    "cut 0.1 + 0.02/rad/s over 1.5": {**_CHOSEN, "accel_prefilter_rate_hz": 0.02,
+                                      "accel_prefilter_rate_min": 1.5},
+    # VQF's ideas as settings: a faster bias walk (VQF's forgetting: 0.5 deg/s over 100 s),
+    # a slower one, VQF's accelerometer low-pass (tau 3 s: 0.075 Hz) with a faster update
+    "bias walk 2e-4": {**_CHOSEN, "gyro_bias_walk": 2e-4},
+    "bias walk 8.7e-4": {**_CHOSEN, "gyro_bias_walk": 8.7e-4},
+    "bias walk 1e-5": {**_CHOSEN, "gyro_bias_walk": 1e-5},
+    "pre-filter 0.075 Hz, accel noise 0.15": {**_CHOSEN, "accel_prefilter_hz": 0.075,
+                                              "accel_noise": 0.15},
+    "pre-filter 0.05 Hz, accel noise 0.1": {**_CHOSEN, "accel_prefilter_hz": 0.05,
+                                            "accel_noise": 0.1},
+    "accel noise 0.2": {**_CHOSEN, "accel_noise": 0.2},
+}
+"""Third round (2026-12-20, A trials only): what VQF does that the MEKF did not, and a
+magnitude weight that does not mistake a rotation's centripetal acceleration for linear
+acceleration. ``--third`` scores them beside the round-1 choice and reports the winner's B
+trials. The winner on A ("norm 0.2 arm 1.2", worst ratio 1.02, mean 0.7250° vs 0.7295°) lost
+on the held-out trials (16: 0.596° vs VQF 0.540°; 18: 0.634° vs 0.614°), so it is not
+adopted: the defaults stay the round-1 choice (docs/estimation.md)."""
+
+
 def rmse_deg(trial, method: str, **settings) -> float:
     mask = trial.movement & trial.valid
     est = estimate(trial.t, trial.gyro, trial.accel, None, method=method, **settings)
@@ -82,15 +128,20 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--later", action="store_true",
                     help="score the second round (LATER) beside the chosen setting")
+    ap.add_argument("--third", action="store_true",
+                    help="score the third round (THIRD) beside the round-1 choice")
     a = ap.parse_args(argv)
     cands = json.loads(a.candidates.read_text()) if a.candidates else CANDIDATES
     if a.later:
         cands = {"2e-3 + rate 1e-3": CANDIDATES["2e-3 + rate 1e-3"], **LATER}
+    if a.third:
+        cands = {"2e-3 + rate 1e-3": dict(_CHOSEN), **THIRD}
     paths = {p.stem[:2]: p for p in find_trials(a.data)}
     missing = [k for k in TUNE + HELD_OUT if k not in paths]
     if missing:
         print(f"BROAD trials {missing} not found in {a.data}", file=sys.stderr)
         return 2
+    cands = {name: {**_OFF, **s} for name, s in cands.items()}
     trials = {k: load_trial(paths[k]) for k in TUNE + HELD_OUT}
     vqf = {k: rmse_deg(trials[k], "vqf") for k in trials}
     tune = {}

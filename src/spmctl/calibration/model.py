@@ -32,20 +32,20 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from spmctl.errors import CalibrationError
+from spmctl.errors import CalibrationError, UnreachableError
 from spmctl.files import OutputError, write_text
 from spmctl.kinematics.general import GeneralSPM
+from spmctl.kinematics.scalar import fpk_newton_scalar, jacobian_rows_scalar
 from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.rotations import (
     compose_quat_scalar,
     matrix_from_quat_scalar,
-    newton_update_scalar,
     normalize_quat_scalar,
-    quat_of,
     quat_xyzw_from_matrix,
     quat_xyzw_from_matrix_scalar,
     wrap_angle,
 )
+from spmctl.rotations.fast import quat_of, rotation_from_quat_scalar
 from spmctl.units import STEP_RAD
 
 __all__ = ["STEP_RAD", "FORMAT", "VERSION", "Calibration", "theta_from_counts"]
@@ -162,6 +162,10 @@ class Calibration:
         return self.mocap_from_base.as_matrix()
 
     @cached_property
+    def _fmat_list(self) -> list[float]:
+        return self._fmat.ravel().tolist()
+
+    @cached_property
     def _inverse_frames(self) -> tuple[Rotation, Rotation]:
         return self.mocap_from_base.inv(), self.platform_from_markers.inv()
 
@@ -193,8 +197,8 @@ class Calibration:
             return None
         qb = normalize_quat_scalar(quat_xyzw_from_matrix_scalar(m))
         f, g, _, _ = self._frame_quats
-        return Rotation.from_quat(compose_quat_scalar(compose_quat_scalar(f, qb), g,
-                                                      normalize=False))
+        return rotation_from_quat_scalar(compose_quat_scalar(compose_quat_scalar(f, qb), g,
+                                                             normalize=False))
 
     def _base_of(self, rot: Rotation) -> Rotation:
         """``F^-1 . rot . G^-1``: a motion-capture pose as the mechanism's own."""
@@ -271,19 +275,26 @@ class Calibration:
         gives ``((u x w_i) . v_i) theta_i_dot = (w_i x v_i) . omega_base``, and
         ``omega_base = F^T omega``. Raises ``UnreachableError`` outside the workspace."""
         mech = self.mechanism
-        if _check_rotation(rot, "rot").single:  # the frames composed on plain floats
-            m = np.reshape(matrix_from_quat_scalar(self._base_quat(rot)), (1, 3, 3))
-            theta = np.reshape(self._fw_angles(mech.ipk_matrix(m[0])), (-1, 3))
-        else:
-            base = self._base_of(rot)
-            theta = np.asarray(self._ipk_base(base), dtype=float).reshape(-1, 3)
-            m = base.as_matrix().reshape(-1, 3, 3)
+        if _check_rotation(rot, "rot").single:  # on plain floats: the frames, the rows
+            s1, c1, c2, _, vh, _ = self._scalar
+            m = matrix_from_quat_scalar(self._base_quat(rot))
+            try:
+                rows = jacobian_rows_scalar(s1, c1, c2, vh, m, singular=0.0)
+            except UnreachableError as err:  # the general path's words
+                raise UnreachableError(f"pose 0: limb {err.limb} of the built mechanism cannot "
+                                       "close", limb=err.limb, index=0) from None
+            f = self._fmat_list  # J_base F^T: each row r -> F r
+            return np.array([[f[0] * a + f[1] * b + f[2] * c, f[3] * a + f[4] * b + f[5] * c,
+                              f[6] * a + f[7] * b + f[8] * c] for a, b, c in rows])
+        base = self._base_of(rot)
+        theta = np.asarray(self._ipk_base(base), dtype=float).reshape(-1, 3)
+        m = base.as_matrix().reshape(-1, 3, 3)
         v = np.einsum("nij,kj->nki", m, mech.v_home)
         w = mech.intermediate_axes(theta + self.zero_offset)
         a = np.cross(w, v)
         b = w[..., 1] * v[..., 0] - w[..., 0] * v[..., 1]  # (u x w) . v with u = -z
         j = a / b[..., None] @ self._fmat.T
-        return j[0] if rot.single else j
+        return j
 
     def residuals(self, theta_fw, rot_mocap: Rotation) -> np.ndarray:
         """Rotation vectors (N, 3) of ``R_mocap^-1 . model(theta_fw)`` (rad), body frame."""
@@ -400,32 +411,7 @@ def _jsonable(x):
 
 def _newton_scalar(consts: tuple, theta: list, m: list) -> list | None:
     """Newton on SO(3) for one pose of a per-limb geometry in plain floats (numpy's per-call
-    cost dominates at 3x3); the same iteration and acceptance as ``GeneralSPM._newton``.
+    cost dominates at 3x3): ``kinematics.scalar.fpk_newton_scalar`` with the iteration and
+    acceptance of ``GeneralSPM._newton`` (20 steps of at most 0.3 rad, no early stop).
     Returns the matrix (9 floats, row-major) in the device's assembly mode, or None."""
-    s1, c1, c2, eta, vh, det_sign = consts
-    phis = [e - t for e, t in zip(eta, theta)]
-    w = [(s1[i] * math.cos(phis[i]), s1[i] * math.sin(phis[i]), -c1[i]) for i in range(3)]
-    for _ in range(21):
-        v = [(m[0] * a + m[1] * b + m[2] * c, m[3] * a + m[4] * b + m[5] * c,
-              m[6] * a + m[7] * b + m[8] * c) for a, b, c in vh]
-        r = [w[i][0] * v[i][0] + w[i][1] * v[i][1] + w[i][2] * v[i][2] - c2[i] for i in range(3)]
-        j = [(vi[1] * wi[2] - vi[2] * wi[1], vi[2] * wi[0] - vi[0] * wi[2],
-              vi[0] * wi[1] - vi[1] * wi[0]) for vi, wi in zip(v, w)]
-        det = (j[0][0] * (j[1][1] * j[2][2] - j[1][2] * j[2][1])
-               - j[0][1] * (j[1][0] * j[2][2] - j[1][2] * j[2][0])
-               + j[0][2] * (j[1][0] * j[2][1] - j[1][1] * j[2][0]))
-        if max(abs(r[0]), abs(r[1]), abs(r[2])) < 1e-13:
-            break
-        if abs(det) < 1e-14:
-            return None
-        m, _ = newton_update_scalar(j, r, det, m, 0.3)  # 0.3 rad, as the batch solver
-    else:
-        return None
-    if max(abs(r[0]), abs(r[1]), abs(r[2])) > 1e-10 or m[8] <= 0.0:
-        return None
-    for i in range(3):  # working mode: B_i = (u x w_i) . v_i < 0
-        if w[i][1] * v[i][0] - w[i][0] * v[i][1] >= 0.0:
-            return None
-    if math.copysign(1.0, -det) != det_sign:  # det A = -det(v_i x w_i): home side
-        return None
-    return m
+    return fpk_newton_scalar(*consts, theta, m, max_iter=20, max_step=0.3, early=False)

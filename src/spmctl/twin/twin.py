@@ -134,7 +134,7 @@ class DigitalTwin(LabView):
         self._mcu_cache = (math.nan, 0.0)
         self._pose_m = self.mechanism.fpk_matrices(self._theta0[None])[0]
         self._pending: np.ndarray | None = None
-        self._omega_base = np.zeros(3)  # base-frame rate of the last chunk (rad/s), a predictor
+        self._omega_base = (0.0, 0.0, 0.0)  # base-frame rate of the last chunk (rad/s, floats)
         # IMU: samples at t0 + k * period on the sensor's own oscillator
         self._imu_t0 = float(rng_phase.random()) * self.imu.period_s
         self._imu_k = 0
@@ -328,16 +328,16 @@ class DigitalTwin(LabView):
         phase, rotor = motion.phase_and_rotor(td)
         theta = self._theta0 + self._rad_per_step * rotor
         guess = self._pose_m
-        if len(uniq) <= 32 and np.any(self._omega_base):
+        ox, oy, oz = self._omega_base
+        if len(uniq) <= 32 and (ox or oy or oz):
             # short chunk: predict each pose from the last chunk's angular velocity, rotated
             # by the Cayley map of (t - t0) omega (a rotation; only a predictor):
             # cay(s w) = I + ka (s W + s^2 W^2 / 2), ka = 1 / (1 + s^2 |w|^2 / 4)
-            om = self._omega_base
-            wm = np.array([[0.0, -om[2], om[1]], [om[2], 0.0, -om[0]], [-om[1], om[0], 0.0]])
+            wm = np.array([[0.0, -oz, oy], [oz, 0.0, -ox], [-oy, ox, 0.0]])
             w1 = wm @ self._pose_m
             w2 = wm @ w1
             sd = uniq - t0
-            ka = sd / (1.0 + (0.25 * float(om @ om)) * sd * sd)
+            ka = sd / (1.0 + (0.25 * (ox * ox + oy * oy + oz * oz)) * sd * sd)
             guess = self._pose_m + ka[:, None, None] * w1 + (0.5 * ka * sd)[:, None, None] * w2
         try:
             mats = self.mechanism.fpk_matrices(theta, guess=guess)
@@ -349,7 +349,8 @@ class DigitalTwin(LabView):
         if span > 0:
             r = (mats[i_end] @ self._pose_m.T).ravel().tolist()
             # small-angle log: only a predictor
-            self._omega_base = (0.5 / span) * np.array([r[7] - r[5], r[2] - r[6], r[3] - r[1]])
+            h = 0.5 / span
+            self._omega_base = (h * (r[7] - r[5]), h * (r[2] - r[6]), h * (r[3] - r[1]))
         self._pose_m = mats[i_end]
         self._t = t_end
 

@@ -110,7 +110,7 @@ THIRD = {
 magnitude weight that does not mistake a rotation's centripetal acceleration for linear
 acceleration. ``--third`` scores them beside the round-1 choice and reports the winner's B
 trials. The winner on A ("norm 0.2 arm 1.2", worst ratio 1.02, mean 0.7250° vs 0.7295°) lost
-on the held-out trials (16: 0.596° vs VQF 0.540°; 18: 0.634° vs 0.614°), so it is not
+on the held-out trials (16: 0.596° vs VQF 0.539°; 18: 0.634° vs 0.614°), so it is not
 adopted: the defaults stay the round-1 choice (docs/estimation.md)."""
 
 

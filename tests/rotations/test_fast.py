@@ -113,12 +113,12 @@ def test_yaw_and_ypr_rates_match_the_array_functions(yaw, pitch, roll, rate):
 @settings(max_examples=200, deadline=None)
 @given(_quat, _quat)
 def test_quat_of_reads_what_as_quat_gives(p, q):
-    from spmctl.rotations import quat_of as quat_of_slow
-    from spmctl.rotations.fast import quat_of
+    from spmctl.rotations import quat_of
     assert fast._held is fast._held_state  # the fast path is on for this scipy
     a, b = Rotation.from_quat(p), rotation_from_quat_scalar(q)
     for r in (a, b, a * b, b.inv(), Rotation.from_quat([p]), Rotation.from_quat([p, q])):
-        assert quat_of(r) == quat_of_slow(r)  # the same bits, the same nesting
+        # the same bits, the same nesting
+        assert quat_of(r) == r.as_quat(canonical=False).tolist()
 
 
 def test_quat_of_falls_back_to_as_quat(monkeypatch):

@@ -8,14 +8,20 @@
   its scalar fast path, ``rotvec_from_matrix``, ``left_jacobian``, ``left_jacobian_inv``), one
   Newton step on SO(3) in plain floats (``newton_update_scalar``);
 * ``ypr``: yaw-pitch-roll (ZYX) and its rates, the attitude from a gravity direction;
-* ``tilt``: yaw and tilt direction/angle; ``angles``: wrapping, geodesic error.
+* ``tilt``: yaw and tilt direction/angle; ``angles``: wrapping, geodesic error;
+* ``fast``: one rotation on plain floats for per-tick loops: ``quat_of`` (the quaternion a
+  ``Rotation`` holds), ``rotation_from_quat_scalar`` (a ``Rotation`` without scipy's input
+  checks), the quaternion forms of the rotation vector and of yaw-pitch-roll and its rates;
+  what it reads of scipy's ``Rotation`` is checked at import, with scipy's own calls as the
+  fallback.
 
 Names follow ``<target>_from_<source>``; each ``check_*`` returns the checked array and names the
 shape it got. Everything else in spmctl uses these (and scipy's ``Rotation``); nothing keeps a
-copy.
+copy: the scalar forms are tested against the array forms and scipy.
 """
 
 from spmctl.rotations.angles import geodesic_error, wrap_angle, wrap_angle_scalar
+from spmctl.rotations.fast import quat_of
 from spmctl.rotations.matrix import (
     check_matrix,
     matrix_from_quat_wxyz_scalar,
@@ -27,7 +33,6 @@ from spmctl.rotations.quaternion import (
     compose_quat_scalar,
     matrix_from_quat_scalar,
     normalize_quat_scalar,
-    quat_of,
     quat_xyzw_from_matrix,
     quat_xyzw_from_matrix_scalar,
     rotation_from_matrix,

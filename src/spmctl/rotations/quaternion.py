@@ -20,7 +20,7 @@ from scipy.spatial.transform import Rotation
 
 __all__ = ["check_quat_xyzw", "quat_xyzw_from_matrix", "quat_xyzw_from_matrix_scalar",
            "rotation_from_matrix", "compose_quat_scalar", "normalize_quat_scalar",
-           "matrix_from_quat_scalar", "quat_of"]
+           "matrix_from_quat_scalar"]
 
 
 def check_quat_xyzw(q, tol: float = 1e-6) -> np.ndarray:
@@ -82,12 +82,6 @@ def quat_xyzw_from_matrix_scalar(m) -> list[float]:
 def rotation_from_matrix(m) -> Rotation:
     """A scipy ``Rotation`` of orthonormal matrices (..., 3, 3), without re-orthonormalising."""
     return Rotation.from_quat(quat_xyzw_from_matrix(m))
-
-
-def quat_of(rot: Rotation) -> list[float]:
-    """The quaternion (x, y, z, w) a single ``Rotation`` holds, as it holds it (no sign
-    convention applied)."""
-    return rot.as_quat(canonical=False).tolist()
 
 
 def normalize_quat_scalar(q) -> tuple[float, float, float, float]:

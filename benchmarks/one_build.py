@@ -1,0 +1,64 @@
+"""One build of the yield study, timed: the calibration session + fit
+(``experiments.calibrate_twin``), then YPRT closed loop with ``spmctl`` and with ``spmctl+cal``
+(``thesis`` hardware). Prints the CPU seconds of each part and the sessions' p95 errors; with
+``--prof`` a cProfile listing. To compare two trees in one run, alternate
+``PYTHONPATH=<tree>/src`` between calls (docs/sweep.md).
+
+Usage: ``.venv/bin/python benchmarks/one_build.py [--seed 3] [--cal-duration 10] [--prof]
+[--only yprt|cal|calyprt]``"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import pstats
+import tempfile
+import time
+from pathlib import Path
+
+
+def main() -> int:
+    from spmctl.experiments import calibrate_twin, run_twin_session
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seed", type=int, default=3)
+    ap.add_argument("--cal-duration", type=float, default=None,
+                    help="calibration sweep length (s; default the suite's)")
+    ap.add_argument("--prof", action="store_true")
+    ap.add_argument("--only", default="", choices=("", "yprt", "cal", "calyprt"))
+    ap.add_argument("--top", type=int, default=45)
+    a = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="spmctl-build-"))
+    prof = cProfile.Profile() if a.prof else None
+
+    def timed(label, fn):
+        if prof:
+            prof.enable()
+        c0 = time.process_time()
+        out = fn()
+        cpu = time.process_time() - c0
+        if prof:
+            prof.disable()
+        print(f"{label:>12}: {cpu:6.2f} CPU s", flush=True)
+        return out
+
+    calpath = None
+    if a.only in ("", "cal", "calyprt"):
+        cal = timed("cal+fit", lambda: calibrate_twin("thesis", a.seed, tmp / "cal",
+                                                       duration_s=a.cal_duration))
+        calpath = cal.save(tmp / "cal.json")
+    for fw, on in (("spmctl", a.only in ("", "yprt")), ("spmctl+cal", a.only in ("", "calyprt"))):
+        if not on:
+            continue
+        out = timed(fw, lambda fw=fw: run_twin_session(
+            "thesis", fw, "closed", "YPRT", a.seed, tmp / fw,
+            calibration=calpath if fw == "spmctl+cal" else None))
+        p95 = {m: round(e["geodesic"]["p95"], 5) if e else None for m, e in out.errors.items()}
+        print("   outcome:", out.outcome, out.message[:80], "p95:", p95)
+    if prof:
+        pstats.Stats(prof).sort_stats("cumulative").print_stats(a.top)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

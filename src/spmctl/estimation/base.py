@@ -18,6 +18,7 @@ from scipy.spatial.transform import Rotation
 
 from spmctl.errors import ConfigError
 from spmctl.rotations import quat_xyzw_from_matrix_scalar
+from spmctl.rotations.fast import rotation_from_quat_scalar
 from spmctl.units import STANDARD_GRAVITY
 
 __all__ = ["Estimator", "build_settings", "check_batch", "STANDARD_GRAVITY"]
@@ -44,9 +45,16 @@ def _vec3(value, name: str) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.shape != (3,):
         raise ValueError(f"{name} must have shape (3,), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    x, y, z = arr.tolist()
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         raise ValueError(f"{name} is not finite: {arr.tolist()}")
     return arr
+
+
+def _flat9(matrix) -> list | tuple:
+    """An estimate's matrix as 9 floats, row-major: a method's own 9 floats as they are, an
+    array (3, 3) flattened."""
+    return matrix.ravel().tolist() if isinstance(matrix, np.ndarray) else matrix
 
 
 def check_batch(t, gyro, accel, yaw=None):
@@ -109,17 +117,23 @@ class Estimator(ABC):
 
     def update(self, t: float, gyro, accel, yaw: float | None = None) -> Rotation:
         """Process one sample and return the attitude estimate (body -> base)."""
-        return self.rotation_of(self.advance(t, gyro, accel, yaw))
+        return self.rotation_of(self._checked(t, gyro, accel, yaw))
 
     @staticmethod
-    def rotation_of(matrix: np.ndarray) -> Rotation:
-        """The ``Rotation`` that ``update`` returns for an estimate's matrix (3, 3)."""
-        return Rotation.from_quat(quat_xyzw_from_matrix_scalar(matrix.ravel().tolist()))
+    def rotation_of(matrix) -> Rotation:
+        """The ``Rotation`` that ``update`` returns for an estimate's matrix (3, 3) (or its 9
+        floats, row-major)."""
+        return rotation_from_quat_scalar(quat_xyzw_from_matrix_scalar(_flat9(matrix)))
 
     def advance(self, t: float, gyro, accel, yaw: float | None = None) -> np.ndarray:
         """``update`` without building a ``Rotation`` (a caller feeding several samples per
         control tick wants only the last): returns the estimate's matrix (3, 3), body ->
         base, which ``rotation_of`` turns into what ``update`` returns."""
+        return np.array(self._checked(t, gyro, accel, yaw), dtype=float).reshape(3, 3)
+
+    def _checked(self, t, gyro, accel, yaw):
+        """Check one sample's inputs and process it: the estimate's matrix as ``_step`` gives
+        it (an array (3, 3) or 9 floats, row-major; not to be changed by the caller)."""
         t = float(t)
         if not math.isfinite(t):
             raise ValueError(f"t must be finite, got {t!r}")
@@ -130,7 +144,7 @@ class Estimator(ABC):
         yaw = float(yaw)
         if math.isinf(yaw):
             raise ValueError("yaw is infinite (use None or NaN for 'no measurement')")
-        return self._update_checked(t, gyro, accel, yaw).copy()
+        return self._update_checked(t, gyro, accel, yaw)
 
     def run(self, t, gyro, accel, yaw=None, initial: Rotation | None = None) -> Rotation:
         """Reset (to ``initial`` if given), then update with every sample of a recording.
@@ -139,17 +153,18 @@ class Estimator(ABC):
         """
         t, gyro, accel, yaw = check_batch(t, gyro, accel, yaw)
         self.reset(initial)
-        out = np.empty((t.size, 3, 3))
+        out = np.empty((t.size, 9))
         nan = math.nan
         for k in range(t.size):
-            out[k] = self._update_checked(float(t[k]), gyro[k], accel[k],
-                                          nan if yaw is None else float(yaw[k]))
-        return Rotation.from_matrix(out)
+            out[k] = _flat9(self._update_checked(float(t[k]), gyro[k], accel[k],
+                                                 nan if yaw is None else float(yaw[k])))
+        return Rotation.from_matrix(out.reshape(-1, 3, 3))
 
     @property
     def rotation(self) -> Rotation | None:
         """The latest estimate (body -> base), or None before the first sample."""
-        return None if self._matrix is None else Rotation.from_matrix(self._matrix)
+        return None if self._matrix is None else \
+            Rotation.from_matrix(np.reshape(self._matrix, (3, 3)))
 
     # ----------------------------------------------------------------- internals
     def _update_checked(self, t: float, gyro: np.ndarray, accel: np.ndarray,
@@ -171,9 +186,11 @@ class Estimator(ABC):
 
     @abstractmethod
     def _first(self, t: float, gyro: np.ndarray, accel: np.ndarray, yaw: float) -> np.ndarray:
-        """Initialise from the first sample; returns the rotation matrix (3, 3)."""
+        """Initialise from the first sample; returns the rotation matrix (3, 3) (or its 9
+        floats, row-major, which the estimator then leaves unchanged)."""
 
     @abstractmethod
     def _step(self, t: float, dt: float, gyro: np.ndarray, accel: np.ndarray,
               yaw: float) -> np.ndarray:
-        """Process a sample dt (s) after the previous one; returns the rotation matrix."""
+        """Process a sample dt (s) after the previous one; returns the rotation matrix (as
+        ``_first``)."""

@@ -29,7 +29,8 @@ Each update leaves an ``MekfStep`` record (innovations, NIS, accept/reject reaso
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
+from operator import itemgetter
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -37,20 +38,35 @@ from scipy.spatial.transform import Rotation
 from spmctl.config import check_choice, check_number
 from spmctl.errors import ConfigError
 from spmctl.estimation.base import STANDARD_GRAVITY, Estimator
+from spmctl.estimation.mekf_math import (
+    accel_terms,
+    cov_initial,
+    cov_matrix,
+    inject,
+    log_scalar,
+    mat_mul,
+    mat_tmul,
+    mat_tvec,
+    mat_vec,
+    orthonormalise,
+    pose_terms,
+    predict,
+    quad_sym3,
+    rest_terms,
+    update1,
+    update3,
+)
 from spmctl.rotations import (
-    hat,
     matrix_from_accel_yaw,
+    matrix_from_quat_scalar,
     matrix_from_rotvec_scalar,
+    quat_of,
     quat_xyzw_from_matrix_scalar,
-    rotvec_from_matrix_scalar,
     wrap_angle_scalar,
 )
+from spmctl.rotations.fast import rotation_from_quat_scalar
 
 __all__ = ["MekfSettings", "MekfStep", "Mekf"]
-
-_EX = np.array([1.0, 0.0, 0.0])
-_EZ = np.array([0.0, 0.0, 1.0])
-_SKEW_EX = hat(_EX)
 
 
 @dataclass(frozen=True)
@@ -169,9 +185,22 @@ class MekfSettings:
                     x, np.floating) else x, unit=unit)
 
 
-@dataclass(frozen=True)
-class MekfStep:
-    """What one MEKF update did.
+_NAN3 = (math.nan, math.nan, math.nan)
+_STEP_FIELDS = ("t", "dt", "accel_innovation", "accel_nis", "accel_sigma", "accel_status",
+                "yaw_innovation", "yaw_nis", "yaw_status", "at_rest", "covariance", "bias",
+                "pose_innovation", "pose_nis", "pose_status")
+
+
+def _step_from_raw(raw) -> MekfStep:
+    return tuple.__new__(MekfStep, raw)
+
+
+def _vec_property(i: int, doc: str) -> property:
+    return property(lambda self: np.array(self[i], dtype=float), doc=doc)
+
+
+class MekfStep(tuple):
+    """What one MEKF update did (immutable).
 
     t: sample time (s); dt: interval used (s, 0 for the first sample).
     accel_innovation: f_c - g R^T e_z (3,), m/s^2; accel_nis: its normalised innovation
@@ -184,31 +213,60 @@ class MekfStep:
         (NaN without); pose_nis; pose_status: "accepted", "chi2-gate" or "absent".
     covariance: error-state covariance after the update (6, 6): rad^2 and (rad/s)^2 blocks.
     bias: gyro-bias estimate after the update (rad/s, body frame).
+
+    The filter keeps its floats as they are and builds the arrays (``accel_innovation``,
+    ``pose_innovation``, ``covariance``, ``bias``) when they are read, a new array each read.
     """
 
-    t: float
-    dt: float
-    accel_innovation: np.ndarray
-    accel_nis: float
-    accel_sigma: float
-    accel_status: str
-    yaw_innovation: float
-    yaw_nis: float
-    yaw_status: str
-    at_rest: bool
-    covariance: np.ndarray = field(repr=False)
-    bias: np.ndarray = field(repr=False)
-    pose_innovation: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))
-    pose_nis: float = math.nan
-    pose_status: str = "absent"
+    __slots__ = ()
+
+    def __new__(cls, t, dt, accel_innovation, accel_nis, accel_sigma, accel_status,
+                yaw_innovation, yaw_nis, yaw_status, at_rest, covariance, bias,
+                pose_innovation=_NAN3, pose_nis=math.nan, pose_status="absent"):
+        def vec(x):
+            return tuple(float(v) for v in np.asarray(x, dtype=float).reshape(3))
+        return tuple.__new__(cls, (
+            float(t), float(dt), vec(accel_innovation), float(accel_nis), float(accel_sigma),
+            str(accel_status), float(yaw_innovation), float(yaw_nis), str(yaw_status),
+            bool(at_rest), np.array(covariance, dtype=float).reshape(6, 6), vec(bias),
+            vec(pose_innovation), float(pose_nis), str(pose_status)))
+
+    def __reduce__(self):
+        return _step_from_raw, (tuple(self),)
+
+    def __repr__(self) -> str:
+        shown = ", ".join(f"{n}={getattr(self, n)!r}" for n in _STEP_FIELDS
+                          if n not in ("covariance", "bias"))
+        return f"MekfStep({shown})"
+
+    t = property(itemgetter(0))
+    dt = property(itemgetter(1))
+    accel_innovation = _vec_property(2, "f_c - g R^T e_z (3,), m/s^2")
+    accel_nis = property(itemgetter(3))
+    accel_sigma = property(itemgetter(4))
+    accel_status = property(itemgetter(5))
+    yaw_innovation = property(itemgetter(6))
+    yaw_nis = property(itemgetter(7))
+    yaw_status = property(itemgetter(8))
+    at_rest = property(itemgetter(9))
+    bias = _vec_property(11, "gyro-bias estimate after the update (3,), rad/s")
+    pose_innovation = _vec_property(12, "log(R^T R_pose) (3,), rad, NaN without a pose")
+    pose_nis = property(itemgetter(13))
+    pose_status = property(itemgetter(14))
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """Error-state covariance after the update (6, 6)."""
+        c = self[10]
+        return cov_matrix(c) if type(c) is tuple else c.copy()
 
     @property
     def accel_rejected(self) -> bool:
-        return self.accel_status in ("norm-gate", "chi2-gate")
+        return self[5] in ("norm-gate", "chi2-gate")
 
     @property
     def yaw_rejected(self) -> bool:
-        return self.yaw_status in ("chi2-gate", "singular")
+        return self[8] in ("chi2-gate", "singular")
 
 
 class Mekf(Estimator):
@@ -216,7 +274,7 @@ class Mekf(Estimator):
 
     ``record=True`` keeps every ``MekfStep`` in ``history``; ``last`` is always the latest.
     Attributes: ``bias`` (3,) rad/s, ``covariance`` (6, 6), ``rejected_accel`` and
-    ``rejected_yaw`` (counts since reset).
+    ``rejected_yaw`` (counts since reset). The state is held as floats (``mekf_math``).
     """
 
     method = "mekf"
@@ -233,11 +291,11 @@ class Mekf(Estimator):
     # --------------------------------------------------------------- state access
     @property
     def bias(self) -> np.ndarray:
-        return self._b.copy()
+        return np.array(self._b)
 
     @property
     def covariance(self) -> np.ndarray:
-        return self._p.copy()
+        return cov_matrix(self._pc)
 
     def history_arrays(self) -> dict[str, np.ndarray]:
         """The recorded history as arrays (needs ``record=True``)."""
@@ -246,17 +304,17 @@ class Mekf(Estimator):
             return {}
         return {
             "t": np.array([s.t for s in h]),
-            "accel_innovation": np.array([s.accel_innovation for s in h]),
+            "accel_innovation": np.array([s[2] for s in h]),
             "accel_nis": np.array([s.accel_nis for s in h]),
             "accel_rejected": np.array([s.accel_rejected for s in h]),
             "yaw_innovation": np.array([s.yaw_innovation for s in h]),
             "yaw_rejected": np.array([s.yaw_rejected for s in h]),
             "at_rest": np.array([s.at_rest for s in h]),
-            "pose_innovation": np.array([s.pose_innovation for s in h]),
+            "pose_innovation": np.array([s[12] for s in h]),
             "pose_nis": np.array([s.pose_nis for s in h]),
             "pose_rejected": np.array([s.pose_status == "chi2-gate" for s in h]),
             "covariance": np.array([s.covariance for s in h]),
-            "bias": np.array([s.bias for s in h]),
+            "bias": np.array([s[11] for s in h]),
         }
 
     def fuse_pose(self, rotation: Rotation) -> Rotation:
@@ -274,12 +332,9 @@ class Mekf(Estimator):
         if not isinstance(rotation, Rotation) or not rotation.single:
             raise ValueError("fuse_pose needs a single Rotation")
         s = self.settings
-        nu = rotvec_from_matrix_scalar(self._r.T @ rotation.as_matrix())
-        p = self._p
-        sm = p[:3, :3].copy()
-        sm[np.diag_indices(3)] += s.pose_noise ** 2
-        s_inv = np.linalg.inv(sm)
-        nis = float(nu @ s_inv @ nu)
+        nu = log_scalar(mat_tmul(self._r, matrix_from_quat_scalar(quat_of(rotation))))
+        u, v, si = pose_terms(self._pc, self._pose_var)
+        nis = quad_sym3(si, *nu)
         t = self._t_prev
         if self._t_pose is None:
             self._t_pose = t
@@ -287,20 +342,17 @@ class Mekf(Estimator):
             status = "chi2-gate"
         else:
             status = "accepted"
-            k = p[:, :3] @ s_inv
-            self._p = p - k @ p[:3, :]
-            self._p = 0.5 * (self._p + self._p.T)
-            self._inject(k @ nu)
+            pc, dx = update3(self._pc, u, v, si, nu)
+            self._r, self._b, self._pc = inject(self._r, self._b, pc, dx)
             self._t_pose = t
             self._matrix = self._r
         if self.last is not None:
-            step = replace(self.last, pose_innovation=nu, pose_nis=nis,
-                                       pose_status=status, covariance=self._p.copy(),
-                                       bias=self._b.copy())
-            self.last = step
+            raw = list(self.last)
+            raw[10:15] = self._pc, self._b, nu, nis, status
+            step = self.last = tuple.__new__(MekfStep, raw)
             if self.record and self.history:
                 self.history[-1] = step
-        return Rotation.from_quat(quat_xyzw_from_matrix_scalar(self._r.ravel().tolist()))
+        return rotation_from_quat_scalar(quat_xyzw_from_matrix_scalar(self._r))
 
     # ------------------------------------------------------------------ internals
     def _reset(self, rotation: Rotation | None) -> None:
@@ -308,11 +360,10 @@ class Mekf(Estimator):
         if rotation is not None and (not isinstance(rotation, Rotation) or not rotation.single):
             raise ValueError("reset(rotation) needs a single Rotation")
         self._init_rotation = None if rotation is None else rotation.as_matrix()
-        self._r = None
-        self._b = np.asarray(s.initial_bias, dtype=float).copy()
-        self._p = np.diag([s.initial_attitude_std ** 2] * 3 + [s.initial_bias_std ** 2] * 3)
-        self._lever = np.asarray(s.lever_arm_m, dtype=float)
-        self._use_lever = bool(np.any(self._lever != 0.0))
+        self._r = None  # rotation matrix, 9 floats row-major
+        self._b = tuple(float(x) for x in s.initial_bias)
+        self._pc = cov_initial(s.initial_attitude_std ** 2, s.initial_bias_std ** 2)
+        self._use_lever = any(float(x) != 0.0 for x in s.lever_arm_m)
         self._gyro_prev = None
         self._omega_prev = None
         self._t_accepted = None
@@ -320,14 +371,20 @@ class Mekf(Estimator):
         self._t_pose = None
         self._dyn = 0.0
         self._mag = 0.0
-        self._rs = np.eye(3)  # strapdown frame of the pre-filter
+        self._rs = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)  # pre-filter's strapdown frame
         self._z1 = None
         self._z2 = None
         self._biquad_dt = None
         self._biquad_hz = None
         self._rate = [0.0, 0.0, 0.0]  # low-passed omega (rad/s) of the adaptive cut-off
         self._steps = 0
-        self._f = np.eye(6)  # state transition, blocks rewritten each step
+        self._gn2 = s.gyro_noise ** 2
+        self._grn2 = s.gyro_rate_noise ** 2
+        self._gbw2 = s.gyro_bias_walk ** 2
+        self._an2 = s.accel_noise ** 2
+        self._pose_var = s.pose_noise ** 2
+        self._yaw_var = s.yaw_noise ** 2
+        self._still_g2 = s.rest_gyro_threshold ** 2
         self.rejected_accel = 0
         self.rejected_yaw = 0
         self.history: list[MekfStep] = []
@@ -340,20 +397,20 @@ class Mekf(Estimator):
             r = matrix_from_accel_yaw(accel, 0.0 if math.isnan(yaw) else yaw)
         # re-orthonormalise whatever came in
         u, _, vt = np.linalg.svd(r)
-        self._r = u @ vt
-        self._gyro_prev = gyro.copy()
-        self._omega_prev = gyro - self._b
+        self._r = tuple((u @ vt).ravel().tolist())
+        gx, gy, gz = gyro.tolist()
+        b = self._b
+        self._gyro_prev = (gx, gy, gz)
+        self._omega_prev = (gx - b[0], gy - b[1], gz - b[2])
         self._t_accepted = t
-        self._t_still = t if self._still(gyro, accel) else None
-        self._record(t, 0.0, np.zeros(3), math.nan, math.nan, "initial", math.nan, math.nan,
-                     "initial", False)
+        self._t_still = t if self._still(gx, gy, gz, *accel.tolist()) else None
+        self._record(t, 0.0, (0.0, 0.0, 0.0), math.nan, math.nan, "initial", math.nan,
+                     math.nan, "initial", False)
         return self._r
 
-    def _still(self, gyro: np.ndarray, accel: np.ndarray) -> bool:
+    def _still(self, gx: float, gy: float, gz: float, ax: float, ay: float, az: float) -> bool:
         s = self.settings
-        gx, gy, gz = gyro
-        ax, ay, az = accel
-        return (gx * gx + gy * gy + gz * gz < s.rest_gyro_threshold ** 2 and
+        return (gx * gx + gy * gy + gz * gz < self._still_g2 and
                 abs(math.sqrt(ax * ax + ay * ay + az * az) - s.gravity) < s.rest_accel_threshold)
 
     def _biquad(self, dt: float, hz: float) -> tuple[float, ...]:
@@ -370,99 +427,73 @@ class Mekf(Estimator):
         self._biquad_hz = hz
         return self._coef
 
-    def _prefilter(self, f: np.ndarray, phi: np.ndarray, dt: float, hz: float) -> np.ndarray:
+    def _prefilter(self, fx: float, fy: float, fz: float, phi, dt: float, hz: float) -> tuple:
         """Second-order Butterworth low-pass (cut-off hz) of f (body, m/s^2) in the strapdown
         frame."""
-        self._rs = self._rs @ phi
-        x = self._rs @ f
+        rs = self._rs = mat_mul(self._rs, phi)
+        x0, x1, x2 = mat_vec(rs, fx, fy, fz)
         if self.settings.accel_prefilter_rate_hz:
             # a varying cut-off: the state-variable form (output and rate), whose steady
             # state does not depend on the cut-off, so changing it leaves no transient
             wc = 2.0 * math.pi * hz
             if self._z1 is None:
-                self._z1 = x
-                self._z2 = np.zeros(3)
-            self._z2 = self._z2 + (wc * wc * dt) * (x - self._z1) - (math.sqrt(2.0) * wc * dt) \
-                * self._z2
-            self._z1 = self._z1 + dt * self._z2
-            return self._rs.T @ self._z1
+                self._z1 = (x0, x1, x2)
+                self._z2 = (0.0, 0.0, 0.0)
+            (y0, y1, y2), (v0, v1, v2) = self._z1, self._z2
+            k1, k2 = wc * wc * dt, math.sqrt(2.0) * wc * dt
+            v0, v1, v2 = (v0 + k1 * (x0 - y0) - k2 * v0, v1 + k1 * (x1 - y1) - k2 * v1,
+                          v2 + k1 * (x2 - y2) - k2 * v2)
+            y0, y1, y2 = y0 + dt * v0, y1 + dt * v1, y2 + dt * v2
+            self._z1, self._z2 = (y0, y1, y2), (v0, v1, v2)
+            return mat_tvec(rs, y0, y1, y2)
         b0, b1, b2, a1, a2 = self._biquad(dt, hz)
         if self._z1 is None:  # start in steady state on the first sample
-            self._z1 = (1.0 - b0) * x
-            self._z2 = (b2 - a2) * x
-        y = b0 * x + self._z1
-        self._z1 = b1 * x - a1 * y + self._z2
-        self._z2 = b2 * x - a2 * y
-        return self._rs.T @ y
+            self._z1 = ((1.0 - b0) * x0, (1.0 - b0) * x1, (1.0 - b0) * x2)
+            self._z2 = ((b2 - a2) * x0, (b2 - a2) * x1, (b2 - a2) * x2)
+        (p0, p1, p2), (q0, q1, q2) = self._z1, self._z2
+        y0, y1, y2 = b0 * x0 + p0, b0 * x1 + p1, b0 * x2 + p2
+        self._z1 = (b1 * x0 - a1 * y0 + q0, b1 * x1 - a1 * y1 + q1, b1 * x2 - a1 * y2 + q2)
+        self._z2 = (b2 * x0 - a2 * y0, b2 * x1 - a2 * y1, b2 * x2 - a2 * y2)
+        return mat_tvec(rs, y0, y1, y2)
 
     def _record(self, *args):
-        step = MekfStep(*args, covariance=self._p.copy(), bias=self._b.copy())
+        step = tuple.__new__(MekfStep, (*args, self._pc, self._b, _NAN3, math.nan, "absent"))
         self.last = step
         if self.record:
             self.history.append(step)
 
-    def _inject(self, dx: np.ndarray) -> None:
-        """Move the nominal state by the error-state correction dx (6,) and reset P."""
-        x, y, z = float(dx[0]), float(dx[1]), float(dx[2])
-        self._r = self._r @ np.array(matrix_from_rotvec_scalar(x, y, z)).reshape(3, 3)
-        self._b = self._b + dx[3:]
-        # covariance reset for the moved linearisation point (first order):
-        # G = blockdiag(I - [dtheta/2]x, I)
-        a = np.array([[1.0, 0.5 * z, -0.5 * y], [-0.5 * z, 1.0, 0.5 * x],
-                      [0.5 * y, -0.5 * x, 1.0]])
-        p = self._p
-        p[:3, :] = a @ p[:3, :]
-        p[:, :3] = p[:, :3] @ a.T
-
     def _step(self, t, dt, gyro, accel, yaw):
         s = self.settings
         g = self._g
-        b = self._b
+        gx, gy, gz = gyro.tolist()
+        ax, ay, az = accel.tolist()
+        bx, by, bz = self._b
         # ---- predict: the rate over the interval that ends at this sample
         if self._interval:
-            omega_int = gyro - b
+            wx, wy, wz = (gx - bx) * dt, (gy - by) * dt, (gz - bz) * dt
         else:
-            omega_int = 0.5 * (gyro + self._gyro_prev) - b
-        wx, wy, wz = float(omega_int[0]) * dt, float(omega_int[1]) * dt, float(omega_int[2]) * dt
-        phi = np.array(matrix_from_rotvec_scalar(wx, wy, wz)).reshape(3, 3)
-        self._r = self._r @ phi
-        f = self._f
-        f[:3, :3] = phi.T
-        f[0, 3] = f[1, 4] = f[2, 5] = -dt
-        p = f @ self._p @ f.T
+            px, py, pz = self._gyro_prev
+            wx, wy, wz = ((0.5 * (gx + px) - bx) * dt, (0.5 * (gy + py) - by) * dt,
+                          (0.5 * (gz + pz) - bz) * dt)
+        phi = matrix_from_rotvec_scalar(wx, wy, wz)
+        r = mat_mul(self._r, phi)
         w2 = (wx * wx + wy * wy + wz * wz) / (dt * dt)
-        qa = (s.gyro_noise ** 2 + s.gyro_rate_noise ** 2 * w2) * dt
-        qb = s.gyro_bias_walk ** 2 * dt
-        p[0, 0] += qa
-        p[1, 1] += qa
-        p[2, 2] += qa
-        p[3, 3] += qb
-        p[4, 4] += qb
-        p[5, 5] += qb
-        self._p = p
+        pc = predict(self._pc, phi, dt, (self._gn2 + self._grn2 * w2) * dt, self._gbw2 * dt)
+        b = self._b
         # ---- rest: the gyro measures the bias directly (zero-rate update)
-        if self._still(gyro, accel):
+        if self._still(gx, gy, gz, ax, ay, az):
             if self._t_still is None:
                 self._t_still = t
         else:
             self._t_still = None
         at_rest = self._t_still is not None and t - self._t_still >= s.rest_min_s
         if at_rest:
-            rn = s.gyro_noise ** 2 / dt
-            pbb = p[3:, 3:]
-            sm = pbb.copy()
-            sm[0, 0] += rn
-            sm[1, 1] += rn
-            sm[2, 2] += rn
-            k = p[:, 3:] @ np.linalg.inv(sm)  # (6, 3)
-            dx = k @ (gyro - b)
-            self._p = p - k @ p[3:, :]
-            self._inject(dx)
-        omega = gyro - self._b
+            u, v, si = rest_terms(pc, self._gn2 / dt)
+            pc, dx = update3(pc, u, v, si, (gx - bx, gy - by, gz - bz))
+            r, b, pc = inject(r, b, pc, dx)
+        ox, oy, oz = gx - b[0], gy - b[1], gz - b[2]
         # ---- accelerometer: gravity in the body frame at this sample's time
-        ax, ay, az = float(accel[0]), float(accel[1]), float(accel[2])
         if self._use_lever:
-            ox, oy, oz = float(omega[0]), float(omega[1]), float(omega[2])
             op = self._omega_prev
             alx, aly, alz = ((ox - op[0]) / dt, (oy - op[1]) / dt, (oz - op[2]) / dt)
             rx, ry, rz = self._lever_f
@@ -477,15 +508,14 @@ class Mekf(Estimator):
             hx, hy, hz = 0.5 * wx, 0.5 * wy, 0.5 * wz
             ax, ay, az = (ax - (hy * az - hz * ay), ay - (hz * ax - hx * az),
                           az - (hx * ay - hy * ax))
-        self._gyro_prev = gyro
-        self._omega_prev = omega
+        self._gyro_prev = (gx, gy, gz)
+        self._omega_prev = (ox, oy, oz)
         lam = min(1.0, dt / s.accel_adaptive_tau_s)
         if s.accel_norm_weight:
             # linear acceleration shows in the raw magnitude before the pre-filter hides it
             dm = max(0.0, abs(math.sqrt(ax * ax + ay * ay + az * az) - g)
                      - s.accel_norm_arm_m * w2)
             self._mag += lam * (dm * dm - self._mag)
-        fc = np.array([ax, ay, az])
         if s.accel_prefilter_hz > 0.0:
             cut = s.accel_prefilter_hz
             if s.accel_prefilter_rate_hz:
@@ -498,39 +528,27 @@ class Mekf(Estimator):
                     - s.accel_prefilter_rate_min
                 if over > 0.0:
                     cut += s.accel_prefilter_rate_hz * over
-            fc = self._prefilter(fc, phi, dt, cut)
-        r = self._r
-        h0, h1, h2 = float(r[2, 0]), float(r[2, 1]), float(r[2, 2])  # R^T e_z: body up
-        a_innov = fc - g * r[2, :]
-        i0, i1, i2 = float(a_innov[0]), float(a_innov[1]), float(a_innov[2])
+            ax, ay, az = self._prefilter(ax, ay, az, phi, dt, cut)
+        h0, h1, h2 = r[6], r[7], r[8]  # R^T e_z: body up
+        innov = (ax - g * h0, ay - g * h1, az - g * h2)
+        i0, i1, i2 = innov
         # dynamic-acceleration power (m^2/s^4 per axis), low-passed over accel_adaptive_tau_s
         self._dyn += lam * ((i0 * i0 + i1 * i1 + i2 * i2) / 3.0 - self._dyn)
-        var = s.accel_noise ** 2 + s.accel_adaptive * self._dyn + s.accel_norm_weight * self._mag
+        var = self._an2 + s.accel_adaptive * self._dyn + s.accel_norm_weight * self._mag
         sigma = math.sqrt(var)
         a_nis = math.nan
-        fn = float(np.sqrt(fc @ fc))
-        if abs(fn - g) > s.accel_norm_gate:
+        if abs(math.sqrt(ax * ax + ay * ay + az * az) - g) > s.accel_norm_gate:
             a_status = "norm-gate"
         else:
-            # H = [g [h]x, 0]
-            ha = np.array([[0.0, -g * h2, g * h1], [g * h2, 0.0, -g * h0],
-                           [-g * h1, g * h0, 0.0]])
-            p = self._p
-            ph = p[:, :3] @ ha.T  # P H^T (6, 3)
-            sm = ha @ ph[:3, :]
-            sm[0, 0] += var
-            sm[1, 1] += var
-            sm[2, 2] += var
-            s_inv = np.linalg.inv(sm)
-            a_nis = float(a_innov @ s_inv @ a_innov)
+            u, v, si = accel_terms(pc, g * h0, g * h1, g * h2, var)  # H = [g [h]x, 0]
+            a_nis = quad_sym3(si, i0, i1, i2)
             recovering = t - self._t_accepted > s.gate_recovery_s
             if a_nis > s.accel_chi2_gate and not recovering:
                 a_status = "chi2-gate"
             else:
                 a_status = "accepted"
-                k = ph @ s_inv
-                self._p = p - k @ ph.T
-                self._inject(k @ a_innov)
+                pc, dx = update3(pc, u, v, si, innov)
+                r, b, pc = inject(r, b, pc, dx)
                 self._t_accepted = t
         if a_status != "accepted":
             self.rejected_accel += 1
@@ -539,37 +557,32 @@ class Mekf(Estimator):
         if yaw != yaw:  # NaN: no measurement
             y_status = "absent"
         else:
-            m = self._r
-            m00, m10 = float(m[0, 0]), float(m[1, 0])
+            m00, m01, m02, m10, m11, m12 = r[:6]
             den = m00 * m00 + m10 * m10
             if den < 1e-6:  # |pitch| within ~0.06 deg of 90 deg: yaw undefined
                 y_status = "singular"
             else:
-                pred = math.atan2(m10, m00)
-                y_innov = wrap_angle_scalar(yaw - pred)
+                y_innov = wrap_angle_scalar(yaw - math.atan2(m10, m00))
                 # d(R[:, 0])/d(delta_theta) = -R [e_x]x, columns (0, -R[:, 2], R[:, 1])
-                jac = np.array([0.0,
-                                (m10 * m[0, 2] - m00 * m[1, 2]) / den,
-                                (m00 * m[1, 1] - m10 * m[0, 1]) / den])
-                p = self._p
-                pj = p[:, :3] @ jac  # (6,)
-                s_val = float(jac @ pj[:3]) + s.yaw_noise ** 2
+                j1 = (m10 * m02 - m00 * m12) / den
+                j2 = (m00 * m11 - m10 * m01) / den
+                a11, a12, a22 = pc[3], pc[4], pc[5]
+                pa = (pc[1] * j1 + pc[2] * j2, a11 * j1 + a12 * j2, a12 * j1 + a22 * j2)
+                pb = (pc[9] * j1 + pc[12] * j2, pc[10] * j1 + pc[13] * j2,
+                      pc[11] * j1 + pc[14] * j2)  # B^T jac
+                s_val = j1 * pa[1] + j2 * pa[2] + self._yaw_var
                 y_nis = y_innov * y_innov / s_val
                 if y_nis > s.yaw_chi2_gate:
                     y_status = "chi2-gate"
                     self.rejected_yaw += 1
                 else:
                     y_status = "accepted"
-                    k = pj / s_val
-                    self._p = p - np.outer(k, pj)
-                    self._inject(k * y_innov)
-        # keep P symmetric and R orthonormal against round-off
-        p = self._p
-        self._p = 0.5 * (p + p.T)
+                    pc, dx = update1(pc, pa, pb, s_val, y_innov)
+                    r, b, pc = inject(r, b, pc, dx)
+        # keep R orthonormal against round-off (P is symmetric by construction)
         self._steps += 1
         if self._steps % 64 == 0:
-            r = self._r
-            self._r = r @ (1.5 * np.eye(3) - 0.5 * (r.T @ r))
-        self._record(t, dt, a_innov, a_nis, sigma, a_status, y_innov, y_nis, y_status, at_rest)
-        return self._r
-
+            r = orthonormalise(r)
+        self._r, self._b, self._pc = r, b, pc
+        self._record(t, dt, innov, a_nis, sigma, a_status, y_innov, y_nis, y_status, at_rest)
+        return r

@@ -21,6 +21,15 @@ sensor stays in the figure.
         [--seed 1] [--skip 3] [--figure docs/figures/estimation_twin.png] [--json]
 
 Also prints the cost of one ``Mekf.update`` call (µs), the way the device emulator calls it.
+
+``--ab-baseline SRC`` instead times the MEKF's per-sample update of this tree against the
+``spmctl`` package under SRC (e.g. main before a change: ``git archive <commit> src | tar -x
+-C /tmp/base``, then ``--ab-baseline /tmp/base/src``) in the same run: the first preset's
+twin inputs, each variant in its own process, ``--rounds`` rounds alternating A B A B, CPU time
+(``time.process_time``) over the samples. Two call patterns: ``firmware`` (what
+``device/firmware.py`` does per 20 ms tick: ``advance`` per sample, ``fuse_pose`` on the last
+one, ``last`` read for the estimation log) and ``update`` (``Mekf.update`` per sample, yaw on
+the last sample of each tick). Prints µs per sample and the ratio baseline / this tree.
 """
 
 from __future__ import annotations
@@ -28,7 +37,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
@@ -145,6 +159,77 @@ def time_update(d: dict, n: int = 3000, repeats: int = 5) -> float:
     return best
 
 
+_AB_CHILD = r"""
+import json, math, sys, time
+import numpy as np
+from scipy.spatial.transform import Rotation
+from spmctl.estimation import Mekf
+d = np.load(sys.argv[1])
+n, passes = int(sys.argv[2]), int(sys.argv[3])
+t, g, a, y = d["t"][:n], d["gyro"][:n], d["accel"][:n], d["yaw_fk"][:n]
+tick = np.isfinite(y)
+yaws = [float(v) if k else None for v, k in zip(y, tick)]
+poses = Rotation.from_quat(d["pose_quat"][:n])
+pose_at = {k: poses[k] for k in np.flatnonzero(tick)}
+kw = {"lever_arm_m": tuple(d["lever_arm_m"]), "initial_bias": tuple(d["gyro_bias0"])}
+nan3 = (math.nan,) * 3
+
+def firmware():
+    est, log = Mekf(**kw), []
+    t0 = time.process_time()
+    for k in range(n):
+        est.advance(float(t[k]), g[k], a[k])
+        if tick[k]:
+            est.fuse_pose(pose_at[k])
+        st = est.last
+        innov = tuple(st.pose_innovation) if st.pose_status != "absent" else nan3
+        log.append((float(t[k]), *st.accel_innovation, st.accel_status, *innov, st.pose_nis,
+                    st.pose_status))
+    return time.process_time() - t0
+
+def update():
+    est = Mekf(**kw)
+    t0 = time.process_time()
+    for k in range(n):
+        est.update(t[k], g[k], a[k], yaws[k])
+    return time.process_time() - t0
+
+out = {}
+for name, fn in (("firmware", firmware), ("update", update)):
+    fn()  # warm-up
+    out[name] = sorted(fn() / n * 1e6 for _ in range(passes))
+print(json.dumps(out))
+"""
+
+
+def ab_compare(d: dict, baseline_src: str, rounds: int = 5, n: int = 3000,
+               passes: int = 3) -> dict:
+    """µs per sample (CPU) of this tree's Mekf and of the one under ``baseline_src``, each in
+    its own process, rounds alternating; returns per pattern the medians over rounds of each
+    variant's best pass and the median of the per-round ratios baseline / new."""
+    here = str(Path(__file__).resolve().parents[1] / "src")
+    times = {"new": [], "base": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        npz = os.path.join(tmp, "inputs.npz")
+        np.savez(npz, t=d["t"], gyro=d["gyro"], accel=d["accel"], yaw_fk=d["yaw_fk"],
+                 pose_quat=d["truth_sensor"].as_quat(), lever_arm_m=d["lever_arm_m"],
+                 gyro_bias0=d["gyro_bias0"])
+        for _ in range(rounds):
+            for name, src in (("base", baseline_src), ("new", here)):
+                env = dict(os.environ, PYTHONPATH=src)
+                res = subprocess.run([sys.executable, "-c", _AB_CHILD, npz, str(n), str(passes)],
+                                     env=env, capture_output=True, text=True, check=True)
+                times[name].append(json.loads(res.stdout.strip().splitlines()[-1]))
+    out = {}
+    for pattern in ("firmware", "update"):
+        base = [r[pattern][0] for r in times["base"]]
+        new = [r[pattern][0] for r in times["new"]]
+        out[pattern] = {"base_us": float(np.median(base)), "new_us": float(np.median(new)),
+                        "ratio": float(np.median(np.array(base) / np.array(new))),
+                        "ratios": [b / x for b, x in zip(base, new)]}
+    return out
+
+
 def figure(results: dict, data: dict, path: str) -> None:
     import matplotlib
     matplotlib.use("Agg")
@@ -184,7 +269,22 @@ def main(argv=None) -> None:
     ap.add_argument("--skip", type=float, default=3.0, help="s of trajectory left out")
     ap.add_argument("--figure", default=None)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--ab-baseline", default=None, metavar="SRC",
+                    help="time this tree's MEKF update against the spmctl under SRC instead")
+    ap.add_argument("--rounds", type=int, default=5, help="A/B rounds (--ab-baseline)")
     args = ap.parse_args(argv)
+    if args.ab_baseline:
+        ab = ab_compare(twin_inputs(args.presets[0], args.seed), args.ab_baseline, args.rounds)
+        if args.json:
+            print(json.dumps(ab, indent=1))
+            return
+        print(f"MEKF per-sample CPU, {args.presets[0]} twin inputs, {args.rounds} rounds A/B "
+              f"(baseline {args.ab_baseline})")
+        for pattern, r in ab.items():
+            print(f"{pattern:<9} baseline {r['base_us']:7.1f} µs  this tree {r['new_us']:7.1f} µs"
+                  f"  ratio {r['ratio']:.2f}x (rounds: "
+                  f"{', '.join(f'{x:.2f}' for x in r['ratios'])})")
+        return
     results, data = {}, {}
     for p in args.presets:
         data[p] = twin_inputs(p, args.seed)

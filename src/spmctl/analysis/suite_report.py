@@ -129,41 +129,76 @@ def _plot_session(series: pd.DataFrame, title: str, path: Path) -> None:
     axes[0].legend(loc="upper right", fontsize=8)
     axes[1].legend(loc="upper right", fontsize=8)
     axes[0].set_title(title, fontsize=10)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.1, right=0.98, bottom=0.08, top=0.95, hspace=0.1)
     save_figure(fig, path, dpi=110)
 
 
-def _plot_bars(results, modes, trial: str, path: Path) -> None:
-    from matplotlib.figure import Figure
-
+def _bar_data(results, modes, trial: str) -> list[tuple[str, list[tuple[str, list, list]]]]:
+    """Per mode: (mode, [(firmware, means, p95s) over yaw, pitch, roll, geodesic]) of one
+    trial, the numbers ``_plot_bars`` draws."""
     firmwares = sorted({r.firmware for r in results})
-    fig = Figure(figsize=(4 * len(modes), 4))
-    axes = fig.subplots(1, len(modes), squeeze=False)
-    for ax, mode in zip(axes[0], modes):
-        x = np.arange(4)
-        width = 0.8 / max(1, len(firmwares))
-        for k, fw in enumerate(firmwares):
+    keys = ("yaw", "pitch", "roll", "geodesic")
+    data = []
+    for mode in modes:
+        bars = []
+        for fw in firmwares:
             match = [r for r in results if r.firmware == fw and r.trial == trial
                      and r.loop == _loop_of(mode)]
-            if not match:
-                continue
-            summary, _ = _mode_summary(match[0], mode)
-            if summary is None:
-                continue
-            keys = ("yaw", "pitch", "roll", "geodesic")
-            mean = [summary[a]["mean"] for a in keys]
-            p95 = [summary[a]["p95"] for a in keys]
+            summary = _mode_summary(match[0], mode)[0] if match else None
+            if summary is not None:
+                bars.append((fw, [summary[a]["mean"] for a in keys],
+                             [summary[a]["p95"] for a in keys]))
+        data.append((mode, bars))
+    return data
+
+
+def _plot_bars(data, trial: str, path: Path) -> None:
+    from matplotlib.figure import Figure
+
+    n_fw = max([len(bars) for _, bars in data] + [1])
+    fig = Figure(figsize=(4 * len(data), 4))
+    axes = fig.subplots(1, len(data), squeeze=False)
+    width = 0.8 / n_fw
+    x = np.arange(4)
+    for ax, (mode, bars) in zip(axes[0], data):
+        for k, (fw, mean, p95) in enumerate(bars):
             ax.bar(x + k * width, mean, width, label=f"{fw} mean", alpha=0.85)
             ax.errorbar(x + k * width, mean, yerr=[np.zeros(4), np.subtract(p95, mean)],
                         fmt="none", ecolor="k", capsize=3)
-        ax.set_xticks(x + width * (len(firmwares) - 1) / 2, ["Y", "P", "R", "geo"])
+        ax.set_xticks(x + width * (n_fw - 1) / 2, ["Y", "P", "R", "geo"])
         ax.set_yscale("log")
         ax.set_title(mode, fontsize=10)
         ax.set_ylabel("|error| (rad): mean, bar to p95")
-        ax.legend(fontsize=8)
+        if bars:
+            ax.legend(fontsize=8)
     fig.suptitle(f"{trial}: error by test mode and firmware", fontsize=11)
-    fig.tight_layout()
+    # fixed margins: tight_layout measured every label's extent, ~40 % of the figure's cost
+    fig.subplots_adjust(left=0.08, right=0.99, bottom=0.08, top=0.86, wspace=0.38)
     save_figure(fig, path, dpi=110)
+
+
+def _draw(job) -> None:
+    """Draw one figure of the report: (function, its arguments)."""
+    fn, args = job
+    fn(*args)
+
+
+def _draw_all(jobs: list) -> None:
+    """Draw the report's figures, in parallel processes where the machine has more than one
+    core (a figure is ~0.3-1 CPU s of matplotlib, and the suite's cores are idle by then)."""
+    import os
+
+    workers = min(len(jobs), os.cpu_count() or 1)
+    if workers <= 1 or not hasattr(os, "fork"):
+        for job in jobs:
+            _draw(job)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as pool:
+        for fut in [pool.submit(_draw, job) for job in jobs]:
+            fut.result()  # a figure that could not be written raises here
 
 
 _EXPLAIN = {
@@ -266,6 +301,7 @@ def write_suite_report(results, modes, out: Path, settings_text: str = "") -> Pa
                    + ", ".join(f"{k} {v:.5f}" for k, v in clock.items()), ""]
     # figures
     md += ["## Figures", ""]
+    jobs = []
     for r in results:
         if r.trial != "YPRT":
             continue
@@ -273,13 +309,14 @@ def write_suite_report(results, modes, out: Path, settings_text: str = "") -> Pa
             path = out / "figures" / f"{r.firmware}_{mode}_YPRT.png"
             what = ("the device's own estimate during an open-loop run (like the seed's "
                     "Figure 15)" if mode == "standalone-open" else mode)
-            _plot_session(series, f"{r.firmware} firmware, {what}, YPRT", path)
+            jobs.append((_plot_session, (series, f"{r.firmware} firmware, {what}, YPRT", path)))
             md += [f"![{r.firmware} {mode} YPRT](figures/{path.name})", ""]
     trials = {r.trial for r in results}
     for trial in sorted(trials):
         path = out / "figures" / f"bars_{trial}.png"
-        _plot_bars(results, modes, trial, path)
+        jobs.append((_plot_bars, (_bar_data(results, modes, trial), trial, path)))
         if trial == "YPRT":
             md += [f"![error distributions YPRT](figures/{path.name})", ""]
+    _draw_all(jobs)
     write_text(out / "summary.json", json.dumps(suite_json(results, modes), indent=2))
     return write_text(out / "summary.md", "\n".join(md))

@@ -16,9 +16,11 @@ per benchmark run into a temporary folder (its JSON loaded as ``spmctl run`` loa
 the nominal model standing in, the lost-step watch would compare the gyro with the wrong
 geometry and see phantom losses, which is not the path a calibrated session runs.
 
-Each tick is timed twice: by the wall clock (``time.perf_counter``, the real-time figure the
-target is about) and by the thread's CPU clock (``time.thread_time``: what the code costs,
-without the time the thread waited for a core; on a shared machine the two differ). Target:
+Each tick is timed twice, in two passes of the same (deterministic) session: by the wall clock
+(``time.perf_counter``, the real-time figure the target is about) and by the thread's CPU clock
+(``time.thread_time``: what the code costs, without the time the thread waited for a core; on a
+shared machine the two differ). Two passes, because reading the CPU clock costs ~8 us here
+(the wall clock ~0.2 us) and the instrumentation reads it ~20 times per tick. Target:
 wall p99 <= 2 ms, so the loop keeps its slots ahead. Baseline in the same run: the same logic
 ticked inside the emulated device (the retired CPython model of our firmware,
 ``make_emulator(..., board=False)``), per tick (its ``Firmware.tick`` only).
@@ -37,14 +39,24 @@ import numpy as np
 TITLE = "Host: work per 20 ms tick for our firmware (estimation, control, framing)"
 
 
+def _no_cpu_clock() -> float:
+    return 0.0
+
+
 class _Clocks:
-    def __init__(self):
+    """Time accumulated inside some calls: wall clock, and (when ``cpu``) the thread's CPU
+    clock, whose reading costs ~8 us on this virtual machine against ~0.2 us for the wall
+    clock; read some 20 times per tick, it would add ~0.15 ms to the figure it measures, so
+    the wall-clock pass does without it."""
+
+    def __init__(self, cpu: bool):
         self.wall = 0.0
         self.cpu = 0.0
+        self.clock = time.thread_time if cpu else _no_cpu_clock
 
     def add(self, w0: float, c0: float) -> None:
         self.wall += time.perf_counter() - w0
-        self.cpu += time.thread_time() - c0
+        self.cpu += self.clock() - c0
 
 
 SEED = 0
@@ -61,31 +73,33 @@ def _calibration(folder: str, duration: float | None = None):
     return Calibration.load(cal.save(os.path.join(folder, "calibration.json")))
 
 
-def _hosted(calibration, duration: float) -> tuple[np.ndarray, np.ndarray]:
-    """Per closed-loop tick: (wall s, CPU s) of the hosted driver's own work, with
-    ``calibration`` (a ``Calibration``) or without (None)."""
+def _hosted(calibration, duration: float, cpu: bool) -> np.ndarray:
+    """Per closed-loop tick: the hosted driver's own work (s) by the wall clock, or with
+    ``cpu`` by the thread's CPU clock, with ``calibration`` (a ``Calibration``) or without
+    (None)."""
     from spmctl.device.emulator import LoopbackLink, make_emulator
     from spmctl.host.hosted import HostedDevice
     from spmctl.host.session import SessionSettings, run_session
     from spmctl.trajectory import trial
 
     emu = make_emulator("thesis", "spmctl", seed=SEED, calibration=calibration)
-    device = _Clocks()  # time inside the link: the emulated board and the twin
-    inside = _Clocks()  # time inside HostedDevice.service
+    device = _Clocks(cpu)  # time inside the link: the emulated board and the twin
+    inside = _Clocks(cpu)  # time inside HostedDevice.service
+    clock = device.clock
     mark = [0.0, 0.0]   # host time (wall, CPU) at the last tick recorded
     wall: list[float] = []
-    cpu: list[float] = []
+    cpu_times: list[float] = []
 
     class TimedLink(LoopbackLink):
         def read(self, timeout):
-            w0, c0 = time.perf_counter(), time.thread_time()
+            w0, c0 = time.perf_counter(), clock()
             try:
                 return super().read(timeout)
             finally:
                 device.add(w0, c0)
 
         def write(self, data):
-            w0, c0 = time.perf_counter(), time.thread_time()
+            w0, c0 = time.perf_counter(), clock()
             try:
                 return super().write(data)
             finally:
@@ -95,7 +109,7 @@ def _hosted(calibration, duration: float) -> tuple[np.ndarray, np.ndarray]:
 
     class Timed(HostedDevice):
         def service(self, timeout):
-            entry[:] = [time.perf_counter(), time.thread_time()]
+            entry[:] = [time.perf_counter(), clock()]
             try:
                 return super().service(timeout)
             finally:
@@ -109,10 +123,10 @@ def _hosted(calibration, duration: float) -> tuple[np.ndarray, np.ndarray]:
                 return
             # host work so far: every service call, this one up to now, less the device's
             host_w = inside.wall + time.perf_counter() - entry[0] - device.wall
-            host_c = inside.cpu + time.thread_time() - entry[1] - device.cpu
+            host_c = inside.cpu + clock() - entry[1] - device.cpu
             if self.fw.state == 4:
                 wall.append((host_w - mark[0]) / n)
-                cpu.append((host_c - mark[1]) / n)
+                cpu_times.append((host_c - mark[1]) / n)
             mark[:] = [host_w, host_c]
 
     folder = _tmp()
@@ -121,7 +135,7 @@ def _hosted(calibration, duration: float) -> tuple[np.ndarray, np.ndarray]:
                 calibration=calibration,
                 record_dir=os.path.join(folder, "device"))
     run_session(dev, trial("YPRT", duration_s=duration), folder, SessionSettings())
-    return np.array(wall), np.array(cpu)
+    return np.array(cpu_times if cpu else wall)
 
 
 def _device_model(duration: float) -> np.ndarray:
@@ -156,7 +170,8 @@ def run(quick: bool) -> list[dict]:
     cal = _calibration(_tmp())  # before the timed sessions (it records a session itself)
     load0 = os.getloadavg()[0]
     base = _device_model(duration)
-    got = {calibrated: _hosted(cal if calibrated else None, duration)
+    got = {calibrated: tuple(_hosted(cal if calibrated else None, duration, cpu)
+                             for cpu in (False, True))
            for calibrated in (False, True)}
     load = f"load average {load0:.2f} -> {os.getloadavg()[0]:.2f}"
     rows = []

@@ -299,7 +299,7 @@ def test_the_streams_reach_every_branch():
 def test_steps_keep_their_arrays_apart():
     """Each read of a record's arrays is a new array; changing one changes nothing else."""
     est = Mekf()
-    t, gyro, accel, yaw, _, _ = _stream(3, 20)
+    t, gyro, accel, *_ = _stream(3, 20)
     for k in range(t.size):
         est.advance(t[k], gyro[k], accel[k])
     st = est.last

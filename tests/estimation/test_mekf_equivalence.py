@@ -311,3 +311,33 @@ def test_steps_keep_their_arrays_apart():
     np.testing.assert_array_equal(st.covariance, st.covariance.T)
     with pytest.raises(AttributeError):
         st.accel_status = "accepted"
+
+
+def test_a_filter_and_its_records_survive_pickling():
+    """A filter pickled mid-run (a worker process, a snapshot) goes on as the original."""
+    import pickle
+
+    t, gyro, accel, *_ = _stream(4, 200)
+    est = Mekf(record=True)
+    for k in range(100):
+        est.advance(t[k], gyro[k], accel[k])
+    twin = pickle.loads(pickle.dumps(est))
+    assert repr(twin.last) == repr(est.last)
+    np.testing.assert_array_equal(twin.last.covariance, est.last.covariance)
+    for k in range(100, 200):
+        a = est.advance(t[k], gyro[k], accel[k])
+        b = twin.advance(t[k], gyro[k], accel[k])
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(est.covariance, twin.covariance)
+
+
+def test_a_step_built_by_hand_reads_back():
+    from spmctl.estimation import MekfStep
+
+    cov = np.arange(36.0).reshape(6, 6)
+    st = MekfStep(1.0, 0.01, np.array([0.1, 0.2, 0.3]), 2.0, 0.3, "accepted", math.nan,
+                  math.nan, "absent", False, cov, [0.0, 1e-3, 0.0])
+    np.testing.assert_array_equal(st.covariance, cov)
+    np.testing.assert_array_equal(st.accel_innovation, [0.1, 0.2, 0.3])
+    assert st.pose_status == "absent" and np.all(np.isnan(st.pose_innovation))
+    assert not st.accel_rejected and st.bias[1] == 1e-3

@@ -540,20 +540,16 @@ class Firmware:
         if not isinstance(est, Mekf):  # only our filter fuses a whole pose
             return
         n = len(imu)
-        nan3 = (math.nan, math.nan, math.nan)
-        for k in range(n):
-            t = float(imu.t_device[k])
+        gyro, accel, log = imu.gyro, imu.accel, self.estimation_log
+        for k, t in enumerate(imu.t_device.tolist()):
             if self._last_t is not None and t <= self._last_t:
                 continue
-            est.advance(t, imu.gyro[k], imu.accel[k])
+            est.feed(t, gyro[k], accel[k])
             self._last_t = t
             if k == n - 1:
                 est.fuse_pose(pose if pose is not None else
                               self.calibration.model(theta_last, guess=self.estimate))
-            st = est.last
-            innov = tuple(st.pose_innovation) if st.pose_status != "absent" else nan3
-            self.estimation_log.append((t, *st.accel_innovation, st.accel_status, *innov,
-                                        st.pose_nis, st.pose_status))
+            log.append((t, *est.last.log_fields()))
 
     def _position_step(self) -> None:
         rates = self.setpoint.update(self.target, self.estimate)

@@ -130,6 +130,25 @@ def _log9(m) -> list[float]:
     return [k * (m[7] - m[5]), k * (m[2] - m[6]), k * (m[3] - m[1])]
 
 
+def _decay_outer(lam: float, s, a, b) -> tuple[float, ...]:
+    """``lam * S + outer(a, b)`` with S given as 9 floats (row-major)."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return (lam * s[0] + a0 * b0, lam * s[1] + a0 * b1, lam * s[2] + a0 * b2,
+            lam * s[3] + a1 * b0, lam * s[4] + a1 * b1, lam * s[5] + a1 * b2,
+            lam * s[6] + a2 * b0, lam * s[7] + a2 * b1, lam * s[8] + a2 * b2)
+
+
+def _sum3(rows) -> list[float]:
+    """The component-wise sum of 3-vectors (plain floats; 0 for none)."""
+    x = y = z = 0.0
+    for a, b, c in rows:
+        x += a
+        y += b
+        z += c
+    return [x, y, z]
+
+
 def _single(rot: Rotation) -> Rotation:
     """A single Rotation from a model that may answer with a stack of one."""
     return rot if rot.single else rot[0]
@@ -167,8 +186,8 @@ class LostStepDetector:
         """The kinematic pose of the latest ``update``'s angles (a caller may reuse it)."""
         self._window: deque = deque()   # (t, d (3,) microsteps, saturated)
         self._pending: deque = deque()  # (t, kappa, gamma) not yet in the map fit
-        self._s_kg = np.zeros((3, 3))
-        self._s_gg = np.zeros((3, 3))
+        self._s_kg: tuple[float, ...] = (0.0,) * 9  # the map's sums, 9 floats (row-major)
+        self._s_gg: tuple[float, ...] = (0.0,) * 9
         self._map: list[float] | None = None  # gyro_map as 9 floats, until the sums move
         self._onset: float | None = None
         self.events: list[LostStepEvent] = []
@@ -177,22 +196,33 @@ class LostStepDetector:
     @property
     def gyro_map(self) -> np.ndarray:
         """The identified map A (3, 3) with kinematic rotation = A gyro rotation."""
-        p = self.settings.map_prior
-        return (self._s_kg + p * np.eye(3)) @ np.linalg.inv(self._s_gg + p * np.eye(3))
+        return np.array(self._map_list()).reshape(3, 3)
 
     def _map_list(self) -> list[float]:
+        """A = (S_kg + p I) (S_gg + p I)^-1 as 9 floats (row-major), rebuilt only when the
+        sums moved (the inverse in closed form: the adjugate over the determinant)."""
         if self._map is None:
-            self._map = self.gyro_map.ravel().tolist()
+            p = self.settings.map_prior
+            k, g = self._s_kg, self._s_gg
+            k = (k[0] + p, k[1], k[2], k[3], k[4] + p, k[5], k[6], k[7], k[8] + p)
+            g0, g1, g2, g3, g4, g5, g6, g7, g8 = g
+            g0, g4, g8 = g0 + p, g4 + p, g8 + p
+            c0, c1, c2 = g4 * g8 - g5 * g7, g5 * g6 - g3 * g8, g3 * g7 - g4 * g6
+            det = g0 * c0 + g1 * c1 + g2 * c2
+            inv = (c0 / det, (g2 * g7 - g1 * g8) / det, (g1 * g5 - g2 * g4) / det,
+                   c1 / det, (g0 * g8 - g2 * g6) / det, (g2 * g3 - g0 * g5) / det,
+                   c2 / det, (g1 * g6 - g0 * g7) / det, (g0 * g4 - g1 * g3) / det)
+            self._map = _mul9(k, inv)
         return self._map
 
     def update(self, t, gyro, theta, bias=(0.0, 0.0, 0.0)) -> LostStepEvent | None:
         """One tick: IMU sample times t (n,) s and gyro (n, 3) rad/s since the last call,
         actuator angles theta (3,) rad at t[-1] (with every correction applied so far), the
         gyro bias (3,) rad/s. Returns an event when one is concluded, else None."""
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        gyro = np.asarray(gyro, dtype=float).reshape(-1, 3)
-        theta = np.asarray(theta, dtype=float)
-        if len(t) == 0:
+        t = np.asarray(t, dtype=float).reshape(-1).tolist()
+        gyro = np.asarray(gyro, dtype=float).reshape(-1, 3).tolist()
+        theta = np.array(theta, dtype=float)  # a copy: kept as the previous tick's angles
+        if not t:
             return None
         if self._t_last is None:
             self._init(t[-1], theta)
@@ -203,7 +233,7 @@ class LostStepDetector:
         t_prev = self._t_last
         saturated = False
         lim2 = s.gyro_limit ** 2
-        for tk, (wx, wy, wz) in zip(t.tolist(), gyro.tolist()):
+        for tk, (wx, wy, wz) in zip(t, gyro):
             dt = tk - t_prev
             if dt <= 0.0:
                 continue
@@ -212,7 +242,7 @@ class LostStepDetector:
             g = _mul9(g, matrix_from_rotvec_scalar((wx - bx) * dt, (wy - by) * dt,
                                                    (wz - bz) * dt))
             t_prev = tk
-        t_now = float(t[-1])
+        t_now = t[-1]
         dt_tick = t_now - self._t_last
         pose = _single(self._pose(theta, self._pose_prev))
         pm = matrix_from_quat_scalar(quat_of(pose))  # pose.as_matrix(), bit for bit
@@ -223,12 +253,11 @@ class LostStepDetector:
              for i in range(3)]
         # minus the rotation the counts missed, world frame (rad)
         w = [pm[3 * i] * r[0] + pm[3 * i + 1] * r[1] + pm[3 * i + 2] * r[2] for i in range(3)]
-        jac = self._jacobian(pose).tolist()
-        d = np.array([-(j0 * w[0] + j1 * w[1] + j2 * w[2]) / self.step_rad
-                      for j0, j1, j2 in jac])
-        kappa, gamma, w = np.array(kappa), np.array(gamma), np.array(w)
+        step = self.step_rad
+        d = [-(j0 * w[0] + j1 * w[1] + j2 * w[2]) / step
+             for j0, j1, j2 in self._jacobian(pose).tolist()]
         self._t_last, self._theta_prev, self._pose_prev, self._pm_prev = (
-            t_now, theta.copy(), pose, pm)
+            t_now, theta, pose, pm)
         self.last_pose = pose
         # the map learns from ticks once they leave the window untouched: none while an
         # event is open (its ticks hold the loss; the conclusion drops them), else the loss
@@ -238,25 +267,24 @@ class LostStepDetector:
         while self._onset is None and self._pending and \
                 self._pending[0][0] < t_now - s.window_s:
             _, k, gm = self._pending.popleft()
-            self._s_kg = lam * self._s_kg + np.outer(k, gm)
-            self._s_gg = lam * self._s_gg + np.outer(gm, gm)
+            self._s_kg = _decay_outer(lam, self._s_kg, k, gm)
+            self._s_gg = _decay_outer(lam, self._s_gg, gm, gm)
             self._map = None
         self._window.append((t_now, d, saturated, w))
         keep = s.window_s + s.settle_s + 1e-6 if self._onset is not None else s.window_s
         while self._window and self._window[0][0] < t_now - keep:
             self._window.popleft()
-        total = np.sum([w[1] for w in self._window if w[0] > t_now - s.window_s - 1e-9],
-                       axis=0)
+        total = _sum3(e[1] for e in self._window if e[0] > t_now - s.window_s - 1e-9)
         if self.record:
-            self.history.append((t_now, *total.tolist(), saturated, *kappa, *gamma, *d))
+            self.history.append((t_now, *total, saturated, *kappa, *gamma, *d))
         if self._onset is None:
-            if float(np.max(np.abs(total))) > s.threshold_microsteps:
+            if max(abs(total[0]), abs(total[1]), abs(total[2])) > s.threshold_microsteps:
                 self._onset = t_now
             return None
         if t_now - self._onset < s.settle_s - 1e-9:
             return None
-        span = [w for w in self._window if w[0] > self._onset - s.window_s - 1e-9]
-        total = np.sum([w[1] for w in span], axis=0)
+        span = [e for e in self._window if e[0] > self._onset - s.window_s - 1e-9]
+        total = np.array(_sum3(e[1] for e in span))
         # the Jacobian at the believed pose is off by the loss itself: once more at the
         # midpoint between the believed and the corrected angles
         i = int(np.argmax(np.abs(total)))
@@ -264,11 +292,11 @@ class LostStepDetector:
         mid[i] += 0.5 * total[i] * self.step_rad
         try:
             p_mid = _single(self._pose(mid, self._pose_prev))
-            total = -(self._jacobian(p_mid) @ np.sum([w[3] for w in span], axis=0)) / \
+            total = -(self._jacobian(p_mid) @ np.array(_sum3(e[3] for e in span))) / \
                 self.step_rad
         except ValueError:  # no pose there (KinematicsError is a ValueError): keep the first
             pass
-        return self._conclude(t_now, total, any(w[2] for w in span))
+        return self._conclude(t_now, total, any(e[2] for e in span))
 
     # ------------------------------------------------------------------ internals
     def _init(self, t: float, theta: np.ndarray) -> None:

@@ -260,6 +260,13 @@ class MekfStep(tuple):
         c = self[10]
         return cov_matrix(c) if type(c) is tuple else c.copy()
 
+    def log_fields(self) -> tuple:
+        """The innovations as a log row on plain floats, without the arrays the properties
+        build: (accel_innovation x, y, z, accel_status, pose_innovation x, y, z (NaN when
+        the pose is absent), pose_nis, pose_status)."""
+        pose = self[12] if self[14] != "absent" else _NAN3
+        return (*self[2], self[5], *pose, self[13], self[14])
+
     @property
     def accel_rejected(self) -> bool:
         return self[5] in ("norm-gate", "chi2-gate")

@@ -53,7 +53,8 @@ def _check_vector(v, name: str) -> np.ndarray:
     arr = np.asarray(v, dtype=float)
     if arr.shape != (3,):
         raise ValueError(f"{name} must have shape (3,), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    x, y, z = arr.tolist()  # on plain floats: numpy's reductions cost ~15 us each here
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         raise ValueError(f"{name} must be finite, got {arr.tolist()}")
     return arr
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,11 +61,12 @@ def saturate_rates(rates, max_rate: float) -> tuple[np.ndarray, float]:
     r = np.asarray(rates, dtype=float)
     if r.shape != (3,):
         raise ValueError(f"actuator rates must have shape (3,), got {r.shape}")
-    if not np.all(np.isfinite(r)):
+    x, y, z = r.tolist()  # on plain floats: numpy's reductions cost ~15 us each here
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         raise ValueError(f"actuator rates must be finite, got {r.tolist()}")
     if not (isinstance(max_rate, (int, float)) and max_rate > 0.0):
         raise ValueError(f"max_rate must be a number > 0 rad/s, got {max_rate!r}")
-    peak = float(np.max(np.abs(r)))
+    peak = max(abs(x), abs(y), abs(z))
     if peak <= max_rate:
         return r.copy(), 1.0
     scale = max_rate / peak

@@ -37,9 +37,9 @@ from spmctl.estimation.loststeps import LostStepDetector
 from spmctl.estimation.mekf import Mekf
 from spmctl.kinematics.lookup import YawTable, build_yaw_table
 from spmctl.kinematics.spm import CoaxialSPM
-from spmctl.rotations import check_ypr, rotation_from_ypr, ypr_from_rotation
+from spmctl.rotations import rotation_from_ypr, ypr_from_rotation
 from spmctl.rotations.fast import (omega_from_ypr_rate_scalar, quat_from_ypr_scalar,
-                                   rotation_from_quat_scalar)
+                                   rotation_from_quat_scalar, ypr_floats)
 from spmctl.hardware import HardwareInterface
 from spmctl.units import STANDARD_GRAVITY, TICK_S
 
@@ -60,7 +60,7 @@ TEST_MOTOR_S = 0.5
 def _pose_of_ypr(ypr) -> Rotation:
     """``rotation_from_ypr`` of one yaw-pitch-roll (rad), on plain floats (a trajectory line's
     pose, every tick)."""
-    return rotation_from_quat_scalar(quat_from_ypr_scalar(*check_ypr(ypr).tolist()))
+    return rotation_from_quat_scalar(quat_from_ypr_scalar(*ypr_floats(ypr)))
 
 
 @lru_cache(maxsize=4)
@@ -225,18 +225,23 @@ class Firmware:
     # ------------------------------------------------------------------ motors
     def set_rates(self, rates: np.ndarray) -> None:
         """Actuator rates (rad/s) -> step rates, whole vector scaled to the limit."""
-        steps = np.asarray(rates, dtype=float) / self.step_angle
-        if self._makeup.any():
+        # on plain floats (numpy's per-call cost dominates at 3, its reductions ~15 us each)
+        step = self.step_angle
+        s0, s1, s2 = (r / step for r in np.asarray(rates, dtype=float).tolist())
+        m0, m1, m2 = self._makeup.tolist()
+        if m0 or m1 or m2:
             # a repaired loss: step the rotor back to where the counts say, at up to a fifth of
             # the speed limit on top of the loop's own rates (the loop alone takes ~1 s; half
             # the limit made the rotor pull out of synchronism on top of a fast trajectory)
             cap = 0.2 * self.limits.max_step_rate * TICK_S
-            extra = np.clip(self._makeup, -cap, cap)
-            self._makeup = self._makeup - extra
-            steps = steps + extra / TICK_S
-        peak = np.max(np.abs(steps))
-        if peak > self.limits.max_step_rate:
-            steps *= self.limits.max_step_rate / peak
+            e0, e1, e2 = (min(max(m, -cap), cap) for m in (m0, m1, m2))
+            self._makeup = np.array([m0 - e0, m1 - e1, m2 - e2])
+            s0, s1, s2 = s0 + e0 / TICK_S, s1 + e1 / TICK_S, s2 + e2 / TICK_S
+        peak = max(abs(s0), abs(s1), abs(s2))
+        lim = self.limits.max_step_rate
+        if peak > lim:
+            s0, s1, s2 = (x * (lim / peak) for x in (s0, s1, s2))
+        steps = np.array([s0, s1, s2])
         self.speeds = steps
         self.hw.set_speeds(steps if self.motors_on else np.zeros(3))
 
@@ -323,8 +328,8 @@ class Firmware:
                 self.out_of_bounds("trajectory pose outside the workspace")
                 return
             self.ref_rot = rot
-            self.ref_omega = np.array(omega_from_ypr_rate_scalar(
-                check_ypr(cmd.ypr).tolist(), check_ypr(cmd.ypr_rate).tolist()))
+            self.ref_omega = np.array(omega_from_ypr_rate_scalar(ypr_floats(cmd.ypr),
+                                                                 ypr_floats(cmd.ypr_rate)))
         elif isinstance(cmd, P.TelemetryRequest):
             if cmd.period_ticks is None:
                 self._telemetry()

@@ -25,6 +25,7 @@ __all__ = [
     "rotation_from_quat_scalar",
     "rotvec_from_quat_scalar",
     "yaw_from_quat_scalar",
+    "ypr_floats",
 ]
 
 
@@ -145,6 +146,28 @@ def yaw_from_quat_scalar(q) -> float:
     x, y, z, w = q
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return (yaw + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def ypr_floats(ypr) -> tuple[float, float, float]:
+    """``rotations.check_ypr`` of one yaw-pitch-roll (or any 3-vector of rates) as 3 plain
+    floats: a tuple or list of 3 finite numbers without numpy's per-call cost (~15 µs for the
+    finiteness reduction here), anything else through ``check_ypr`` (its errors), which must
+    give shape (3,)."""
+    if isinstance(ypr, (tuple, list)) and len(ypr) == 3:
+        try:
+            y, p, r = float(ypr[0]), float(ypr[1]), float(ypr[2])
+        except (TypeError, ValueError):
+            pass
+        else:
+            if math.isfinite(y) and math.isfinite(p) and math.isfinite(r):
+                return (y, p, r)
+    from spmctl.rotations.ypr import check_ypr
+
+    arr = check_ypr(ypr)
+    if arr.shape != (3,):
+        raise ValueError(f"one yaw-pitch-roll must have shape (3,), got {arr.shape}")
+    y, p, r = arr.tolist()
+    return (y, p, r)
 
 
 def omega_from_ypr_rate_scalar(ypr, rate) -> tuple[float, float, float]:

@@ -111,10 +111,15 @@ class LostStepEvent:
 _EYE9 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
 
-def _mul9(a, b) -> list[float]:
-    """The product of two 3x3 matrices given as 9 floats (row-major)."""
-    return [a[i] * b[k] + a[i + 1] * b[3 + k] + a[i + 2] * b[6 + k]
-            for i in (0, 3, 6) for k in range(3)]
+def _mul9(a, b) -> tuple[float, ...]:
+    """The product of two 3x3 matrices given as 9 floats (row-major), unrolled."""
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
+    return (a0 * b0 + a1 * b3 + a2 * b6, a0 * b1 + a1 * b4 + a2 * b7,
+            a0 * b2 + a1 * b5 + a2 * b8, a3 * b0 + a4 * b3 + a5 * b6,
+            a3 * b1 + a4 * b4 + a5 * b7, a3 * b2 + a4 * b5 + a5 * b8,
+            a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7,
+            a6 * b2 + a7 * b5 + a8 * b8)
 
 
 def _t9(a) -> tuple[float, ...]:
@@ -188,7 +193,7 @@ class LostStepDetector:
         self._pending: deque = deque()  # (t, kappa, gamma) not yet in the map fit
         self._s_kg: tuple[float, ...] = (0.0,) * 9  # the map's sums, 9 floats (row-major)
         self._s_gg: tuple[float, ...] = (0.0,) * 9
-        self._map: list[float] | None = None  # gyro_map as 9 floats, until the sums move
+        self._map: tuple[float, ...] | None = None  # gyro_map as 9 floats, until the sums move
         self._onset: float | None = None
         self.events: list[LostStepEvent] = []
         self.history: list[tuple] = []
@@ -198,7 +203,7 @@ class LostStepDetector:
         """The identified map A (3, 3) with kinematic rotation = A gyro rotation."""
         return np.array(self._map_list()).reshape(3, 3)
 
-    def _map_list(self) -> list[float]:
+    def _map_list(self) -> tuple[float, ...]:
         """A = (S_kg + p I) (S_gg + p I)^-1 as 9 floats (row-major), rebuilt only when the
         sums moved (the inverse in closed form: the adjugate over the determinant)."""
         if self._map is None:

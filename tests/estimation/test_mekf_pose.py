@@ -57,3 +57,35 @@ def test_pose_gate_rejects_an_outlier_then_recovers():
     assert statuses[0] == "chi2-gate"
     assert "accepted" in statuses  # the recovery bypass lets the filter follow at last
     assert (statuses.index("accepted") + 1) * 0.005 >= 0.5 - 1e-9
+
+
+def test_feed_and_feed_pose_are_advance_and_fuse_pose_without_the_results():
+    """``feed``/``feed_pose`` (the firmware's per-sample calls) leave the filter exactly where
+    ``advance``/``fuse_pose`` do; ``log_fields`` is the innovations the arrays give."""
+    a, b = Mekf(), Mekf()
+    start = Rotation.from_euler("ZYX", [0.3, 0.05, -0.03])
+    truth = Rotation.from_euler("ZYX", [0.32, 0.04, -0.02])
+    a.reset(start)
+    b.reset(start)
+    t = 0.0
+    for k in range(40):
+        t += 0.005
+        gyro, acc = _still(truth)
+        a.advance(t, gyro, acc)
+        b.feed(t, gyro, acc)
+        if k % 5 == 4:
+            got = a.fuse_pose(truth)
+            assert b.feed_pose(truth) is None
+            np.testing.assert_array_equal(a.rotation.as_quat(), b.rotation.as_quat())
+            np.testing.assert_allclose(got.as_quat(), b.rotation.as_quat(), rtol=0, atol=1e-15)
+        assert repr(tuple(a.last)[:10]) == repr(tuple(b.last)[:10])  # NaN-aware, bit for bit
+        np.testing.assert_array_equal(a.covariance, b.covariance)
+        fields = b.last.log_fields()
+        assert all(type(x) in (float, str) for x in fields)
+        last = b.last
+        pose = last.pose_innovation if last.pose_status != "absent" else np.full(3, np.nan)
+        np.testing.assert_array_equal(np.array(fields[:3]), last.accel_innovation)
+        assert fields[3] == last.accel_status and fields[8] == last.pose_status
+        np.testing.assert_array_equal(np.array(fields[4:7]), pose)
+        assert fields[7] == last.pose_nis or (np.isnan(fields[7]) and np.isnan(last.pose_nis))
+    np.testing.assert_array_equal(a.rotation.as_quat(), b.rotation.as_quat())

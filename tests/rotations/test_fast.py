@@ -128,3 +128,17 @@ def test_quat_of_falls_back_to_as_quat(monkeypatch):
     assert quat_of(r) == r.as_quat(canonical=False).tolist()
     monkeypatch.setattr(Rotation, "__getstate__", lambda self: (np.zeros((1, 4)), True))
     assert fast._held_works() is False  # a state that does not hold the quaternion is caught
+
+
+def test_ypr_floats_is_check_ypr_of_one_on_plain_floats():
+    from spmctl.rotations import check_ypr
+    from spmctl.rotations.fast import ypr_floats
+    for good in ((0.1, -0.2, 0.3), [1, 2, 3], np.array([0.5, 0.0, -0.5]),
+                 (np.float32(0.25), 0.0, 1.0)):
+        got = ypr_floats(good)
+        assert type(got) is tuple and all(type(x) is float for x in got)
+        assert got == tuple(check_ypr(good).tolist())
+    for bad in ((0.0, math.nan, 0.0), [0.0, 0.0, math.inf], (1.0, 2.0), np.zeros((2, 3)),
+                ("a", 0.0, 0.0)):
+        with pytest.raises(ValueError):
+            ypr_floats(bad)

@@ -534,13 +534,17 @@ class Firmware:
                 det = self.detector
                 pose = det.last_pose if det is not None and det.last_pose is not None and \
                     repaired == len(self.lost_step_events) else None
-                self._fuse(imu, self._angles_at(float(imu.t_device[-1]), t_now), pose)
+                self._fuse(imu, t_now, pose)
+            # warm-started from the last tick's (a host plans its slots ~4 ticks ahead of the
+            # samples: the tick before is closer than the pose at the last sample)
             self.estimate = self.calibration.model(theta, guess=self.estimate)
         except (KinematicsError, ValueError):
             return False
         return True
 
-    def _fuse(self, imu, theta_last: np.ndarray, pose: Rotation | None) -> None:
+    def _fuse(self, imu, t_now: float, pose: Rotation | None) -> None:
+        """The filter over the tick's samples, the pose at the last (``pose``, else the
+        model's at the angles then) fused there, each sample's innovations logged."""
         est = self.estimator
         if not isinstance(est, Mekf):  # only our filter fuses a whole pose
             return
@@ -552,8 +556,8 @@ class Firmware:
             est.feed(t, gyro[k], accel[k])
             self._last_t = t
             if k == n - 1:
-                est.fuse_pose(pose if pose is not None else
-                              self.calibration.model(theta_last, guess=self.estimate))
+                est.feed_pose(pose if pose is not None else self.calibration.model(
+                    self._angles_at(t, t_now), guess=self.estimate))
             log.append((t, *est.last.log_fields()))
 
     def _position_step(self) -> None:

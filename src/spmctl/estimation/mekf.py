@@ -332,6 +332,12 @@ class Mekf(Estimator):
         by ``pose_chi2_gate`` (with the recovery bypass). The outcome is added to ``last``
         (and to the latest ``history`` entry).
         """
+        self.feed_pose(rotation)
+        return rotation_from_quat_scalar(quat_xyzw_from_matrix_scalar(self._r))
+
+    def feed_pose(self, rotation: Rotation) -> None:
+        """``fuse_pose`` for a caller that does not read the new estimate (no ``Rotation``
+        built; ``rotation`` and ``last`` read it)."""
         if self._r is None:
             raise ValueError("fuse_pose needs a sample first (call update)")
         if isinstance(rotation, Rotation) and not rotation.single and len(rotation) == 1:
@@ -359,7 +365,6 @@ class Mekf(Estimator):
             step = self.last = tuple.__new__(MekfStep, raw)
             if self.record and self.history:
                 self.history[-1] = step
-        return rotation_from_quat_scalar(quat_xyzw_from_matrix_scalar(self._r))
 
     # ------------------------------------------------------------------ internals
     def _reset(self, rotation: Rotation | None) -> None:

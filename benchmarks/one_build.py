@@ -18,7 +18,10 @@ from pathlib import Path
 
 
 def main() -> int:
+    from spmctl.cli.app import one_blas_thread
     from spmctl.experiments import calibrate_twin, run_twin_session
+
+    one_blas_thread()  # as spmctl's commands and the sweep's Dask workers run
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--seed", type=int, default=3)

@@ -12,6 +12,9 @@ the vqf package's default settings on the same samples.
         [--candidates FILE.json]   # {name: {MekfSettings field: value}}; default: below
         [--later]                  # the second round of candidates (LATER), A trials only
         [--third]                  # the third round (THIRD), A trials only
+        [--fourth]                 # the fourth round (FOURTH) on the split TUNE4 / HELD4
+        [--tune-only]              # score the tuning trials only (no held-out figures)
+        [--vqf-cache FILE.json]    # VQF's figures, read if present, else computed and written
 
 Prints one table per set; exit status 0 when ours <= VQF on every held-out trial and the
 held-out mean is below VQF's.
@@ -114,6 +117,31 @@ on the held-out trials (16: 0.596° vs VQF 0.539°; 18: 0.634° vs 0.614°), so 
 adopted: the defaults stay the round-1 choice (docs/estimation.md)."""
 
 
+_OFF4 = {**_OFF, "accel_leak_weight": 0.0}
+TUNE4 = ("01", "04", "08", "10", "16", "26")
+HELD4 = ("02", "14", "18", "25")
+"""The fourth round's split, by a rule fixed before scoring (docs/estimation.md): each
+held-out trial has a tuning trial of the same motion and speed (trials.json); the one kind
+the A sessions leave uncovered, fast translation, takes the B trial that earlier work had
+already tuned on (16); 18 stays held out."""
+FOURTH = {
+    # the leaked dynamic acceleration counted as correlated (accel_leak_weight)
+    "leak 0.003": {**_CHOSEN, "accel_leak_weight": 0.003},
+    "leak 0.01": {**_CHOSEN, "accel_leak_weight": 0.01},
+    "leak 0.03": {**_CHOSEN, "accel_leak_weight": 0.03},
+    "leak 0.1": {**_CHOSEN, "accel_leak_weight": 0.1},
+    # with it, more rate noise (what helped the rotations and cost the translations)
+    "leak 0.01, rate 2e-3": {"gyro_noise": 2e-3, "gyro_rate_noise": 2e-3,
+                             "accel_leak_weight": 0.01},
+    "leak 0.03, rate 2e-3": {"gyro_noise": 2e-3, "gyro_rate_noise": 2e-3,
+                             "accel_leak_weight": 0.03},
+    "leak 0.1, rate 3e-3": {"gyro_noise": 2e-3, "gyro_rate_noise": 3e-3,
+                            "accel_leak_weight": 0.1},
+}
+"""Fourth round (2026-12-20, helper D), scored on TUNE4; ``--fourth`` scores them beside the
+round-1 choice."""
+
+
 def rmse_deg(trial, method: str, **settings) -> float:
     mask = trial.movement & trial.valid
     est = estimate(trial.t, trial.gyro, trial.accel, None, method=method, **settings)
@@ -130,45 +158,60 @@ def main(argv=None) -> int:
                     help="score the second round (LATER) beside the chosen setting")
     ap.add_argument("--third", action="store_true",
                     help="score the third round (THIRD) beside the round-1 choice")
+    ap.add_argument("--fourth", action="store_true",
+                    help="score the fourth round (FOURTH) on TUNE4, report HELD4")
+    ap.add_argument("--tune-only", action="store_true", help="no held-out figures")
+    ap.add_argument("--vqf-cache", type=Path, default=None)
     a = ap.parse_args(argv)
     cands = json.loads(a.candidates.read_text()) if a.candidates else CANDIDATES
     if a.later:
         cands = {"2e-3 + rate 1e-3": CANDIDATES["2e-3 + rate 1e-3"], **LATER}
     if a.third:
         cands = {"2e-3 + rate 1e-3": dict(_CHOSEN), **THIRD}
+    tune_set, held_set, off = (TUNE4, HELD4, _OFF4) if a.fourth else (TUNE, HELD_OUT, _OFF)
+    if a.fourth:
+        cands = {"2e-3 + rate 1e-3": dict(_CHOSEN), **FOURTH}
     paths = {p.stem[:2]: p for p in find_trials(a.data)}
     missing = [k for k in TUNE + HELD_OUT if k not in paths]
     if missing:
         print(f"BROAD trials {missing} not found in {a.data}", file=sys.stderr)
         return 2
-    cands = {name: {**_OFF, **s} for name, s in cands.items()}
+    cands = {name: {**off, **s} for name, s in cands.items()}
     trials = {k: load_trial(paths[k]) for k in TUNE + HELD_OUT}
-    vqf = {k: rmse_deg(trials[k], "vqf") for k in trials}
+    cached = json.loads(a.vqf_cache.read_text()) if a.vqf_cache and a.vqf_cache.exists() else {}
+    vqf = {k: cached[k] if k in cached else rmse_deg(trials[k], "vqf") for k in trials}
+    if a.vqf_cache:
+        a.vqf_cache.write_text(json.dumps(vqf, indent=1))
     tune = {}
     for name, s in cands.items():
-        tune[name] = {k: rmse_deg(trials[k], "mekf", **s) for k in TUNE}
-        worst = max(tune[name][k] / vqf[k] for k in TUNE)
+        tune[name] = {k: rmse_deg(trials[k], "mekf", **s) for k in tune_set}
+        worst = max(tune[name][k] / vqf[k] for k in tune_set)
         print(f"tune  {name:28s} worst ratio {worst:.3f} mean "
-              f"{np.mean(list(tune[name].values())):.4f}", file=sys.stderr, flush=True)
+              f"{np.mean(list(tune[name].values())):.4f} | "
+              + " ".join(f"{k} {v:.3f}" for k, v in tune[name].items()), file=sys.stderr,
+              flush=True)
     # worst ratios within 1 % count as equal (run-to-run and trial noise), then the mean
-    best = min(cands, key=lambda n: (round(max(tune[n][k] / vqf[k] for k in TUNE), 2),
+    best = min(cands, key=lambda n: (round(max(tune[n][k] / vqf[k] for k in tune_set), 2),
                                      np.mean(list(tune[n].values()))))
-    held = {k: rmse_deg(trials[k], "mekf", **cands[best]) for k in HELD_OUT}
-    ok = all(held[k] <= vqf[k] for k in HELD_OUT) and \
-        np.mean(list(held.values())) < np.mean([vqf[k] for k in HELD_OUT])
+    if a.tune_only:
+        print(json.dumps({"chosen": best, "tune": tune, "vqf": vqf}, indent=1))
+        return 0
+    held = {k: rmse_deg(trials[k], "mekf", **cands[best]) for k in held_set}
+    ok = all(held[k] <= vqf[k] for k in held_set) and \
+        np.mean(list(held.values())) < np.mean([vqf[k] for k in held_set])
     out = {"chosen": best, "settings": cands[best], "tune": tune, "held_out": held,
            "vqf": vqf, "ok": bool(ok)}
     if a.json:
         print(json.dumps(out, indent=1))
     else:
-        print(f"chosen on {', '.join(TUNE)}: {best} {cands[best]}")
+        print(f"chosen on {', '.join(tune_set)}: {best} {cands[best]}")
         print("| trial | set | mekf (chosen) | vqf |\n|---|---|---|---|")
-        for k in TUNE + HELD_OUT:
-            v = tune[best][k] if k in TUNE else held[k]
-            print(f"| {trials[k].name} | {'tune' if k in TUNE else 'held out'} | {v:.3f}° | "
+        for k in tune_set + held_set:
+            v = tune[best][k] if k in tune_set else held[k]
+            print(f"| {trials[k].name} | {'tune' if k in tune_set else 'held out'} | {v:.3f}° | "
                   f"{vqf[k]:.3f}° |")
         print(f"held-out mean: mekf {np.mean(list(held.values())):.4f}°, vqf "
-              f"{np.mean([vqf[k] for k in HELD_OUT]):.4f}°; ok = {ok}")
+              f"{np.mean([vqf[k] for k in held_set]):.4f}°; ok = {ok}")
     return 0 if ok else 1
 
 

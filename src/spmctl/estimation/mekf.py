@@ -89,6 +89,12 @@ class MekfSettings:
         misalignment errors grow) are corrected sooner; 0 = a fixed cut-off.
     accel_prefilter_rate_min: rate (rad/s) below which the cut-off does not grow: it grows
         with max(0, |omega| - accel_prefilter_rate_min).
+    accel_leak_weight: weight (unitless) of the dynamic acceleration that leaks through the
+        pre-filter, counted as correlated: var += w n_c L, with L the power of | |f_lp| - g_0 |
+        (pre-filtered magnitude error: leak, not tilt; g_0 the magnitude read at rest) over n_c
+        = 1/(2 B dt) samples, the samples per independent one (B = 1.11 cut-off, the filter's
+        noise bandwidth); a correlated error entered as white samples needs n_c times the
+        variance. 0 = off.
     accel_norm_gate: reject the accelerometer when | |f_c| - g | exceeds this (m/s^2);
         math.inf = off.
     accel_chi2_gate: reject when the innovation's NIS (3 dof) exceeds this; math.inf = off.
@@ -129,6 +135,7 @@ class MekfSettings:
     accel_prefilter_hz: float = 0.1
     accel_prefilter_rate_hz: float = 0.0
     accel_prefilter_rate_min: float = 0.0
+    accel_leak_weight: float = 0.0
     accel_norm_gate: float = math.inf
     accel_chi2_gate: float = math.inf
     gate_recovery_s: float = 2.0
@@ -157,7 +164,7 @@ class MekfSettings:
             check_number("MekfSettings", name, getattr(self, name), minval=0, finite=False)
         for name in ("accel_prefilter_hz", "gyro_rate_noise", "gyro_bias_walk", "accel_adaptive",
                      "gate_recovery_s", "accel_norm_weight", "accel_norm_arm_m",
-                     "accel_prefilter_rate_hz", "accel_prefilter_rate_min"):
+                     "accel_prefilter_rate_hz", "accel_prefilter_rate_min", "accel_leak_weight"):
             check_number("MekfSettings", name, getattr(self, name), minval=0)
         for name, unit in (("lever_arm_m", "m"), ("initial_bias", "rad/s")):
             vec = getattr(self, name)
@@ -320,6 +327,7 @@ class Mekf(Estimator):
         self._t_pose = None
         self._dyn = 0.0
         self._mag = 0.0
+        self._leak, self._g0 = 0.0, float(s.gravity)  # leak power, magnitude at rest
         self._rs = np.eye(3)  # strapdown frame of the pre-filter
         self._z1 = None
         self._z2 = None
@@ -480,14 +488,16 @@ class Mekf(Estimator):
         self._gyro_prev = gyro
         self._omega_prev = omega
         lam = min(1.0, dt / s.accel_adaptive_tau_s)
+        if at_rest and s.accel_leak_weight:
+            self._g0 += lam * (math.sqrt(ax * ax + ay * ay + az * az) - self._g0)
         if s.accel_norm_weight:
             # linear acceleration shows in the raw magnitude before the pre-filter hides it
             dm = max(0.0, abs(math.sqrt(ax * ax + ay * ay + az * az) - g)
                      - s.accel_norm_arm_m * w2)
             self._mag += lam * (dm * dm - self._mag)
         fc = np.array([ax, ay, az])
-        if s.accel_prefilter_hz > 0.0:
-            cut = s.accel_prefilter_hz
+        cut = s.accel_prefilter_hz
+        if cut > 0.0:
             if s.accel_prefilter_rate_hz:
                 # the rate vector low-passed (vibration averages out), then its magnitude
                 rv = self._rate
@@ -506,9 +516,13 @@ class Mekf(Estimator):
         # dynamic-acceleration power (m^2/s^4 per axis), low-passed over accel_adaptive_tau_s
         self._dyn += lam * ((i0 * i0 + i1 * i1 + i2 * i2) / 3.0 - self._dyn)
         var = s.accel_noise ** 2 + s.accel_adaptive * self._dyn + s.accel_norm_weight * self._mag
+        fn = math.sqrt(fc[0] * fc[0] + fc[1] * fc[1] + fc[2] * fc[2])
+        if s.accel_leak_weight:
+            n_c = max(1.0, 1.0 / (2.2214 * cut * dt)) if cut > 0.0 else 1.0
+            self._leak += ((fn - self._g0) ** 2 - self._leak) / n_c  # over the correlation time
+            var += s.accel_leak_weight * n_c * self._leak
         sigma = math.sqrt(var)
         a_nis = math.nan
-        fn = float(np.sqrt(fc @ fc))
         if abs(fn - g) > s.accel_norm_gate:
             a_status = "norm-gate"
         else:

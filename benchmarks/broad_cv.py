@@ -12,7 +12,8 @@ the vqf package's default settings on the same samples.
         [--candidates FILE.json]   # {name: {MekfSettings field: value}}; default: below
         [--later]                  # the second round of candidates (LATER), A trials only
         [--third]                  # the third round (THIRD), A trials only
-        [--fourth]                 # the fourth round (FOURTH) on the split TUNE4 / HELD4
+        [--fourth]                 # the fourth round (FOURTH, FOURTH_B, or --candidates)
+                                   # on the split TUNE4 / HELD4
         [--tune-only]              # score the tuning trials only (no held-out figures)
         [--vqf-cache FILE.json]    # VQF's figures, read if present, else computed and written
 
@@ -117,7 +118,7 @@ on the held-out trials (16: 0.596° vs VQF 0.539°; 18: 0.634° vs 0.614°), so 
 adopted: the defaults stay the round-1 choice (docs/estimation.md)."""
 
 
-_OFF4 = {**_OFF, "accel_leak_weight": 0.0}
+_OFF4 = {**_OFF, "accel_leak_weight": 0.0, "gyro_rate_tau_s": 0.0}
 TUNE4 = ("01", "04", "08", "10", "16", "26")
 HELD4 = ("02", "14", "18", "25")
 """The fourth round's split, by a rule fixed before scoring (docs/estimation.md): each
@@ -138,8 +139,18 @@ FOURTH = {
     "leak 0.1, rate 3e-3": {"gyro_noise": 2e-3, "gyro_rate_noise": 3e-3,
                             "accel_leak_weight": 0.1},
 }
-"""Fourth round (2026-12-20, helper D), scored on TUNE4; ``--fourth`` scores them beside the
-round-1 choice."""
+FOURTH_B = {
+    # the rate noise driven by the low-passed rate vector (gyro_rate_tau_s): the net rotation
+    "rate lp 0.25 s": {**_CHOSEN, "gyro_rate_tau_s": 0.25},
+    "rate lp 1 s": {**_CHOSEN, "gyro_rate_tau_s": 1.0},
+    "rate lp 4 s": {**_CHOSEN, "gyro_rate_tau_s": 4.0},
+    "rate 2e-3, lp 1 s": {"gyro_noise": 2e-3, "gyro_rate_noise": 2e-3, "gyro_rate_tau_s": 1.0},
+    "rate 3e-3, lp 1 s": {"gyro_noise": 2e-3, "gyro_rate_noise": 3e-3, "gyro_rate_tau_s": 1.0},
+    "rate 3e-3, lp 4 s": {"gyro_noise": 2e-3, "gyro_rate_noise": 3e-3, "gyro_rate_tau_s": 4.0},
+}
+"""Fourth round (2026-12-20, helper D), scored on TUNE4: FOURTH (the leak weight) first, then
+FOURTH_B (written after FOURTH's tuning scores, before any held-out score); ``--fourth``
+scores both beside the round-1 choice."""
 
 
 def rmse_deg(trial, method: str, **settings) -> float:
@@ -170,7 +181,8 @@ def main(argv=None) -> int:
         cands = {"2e-3 + rate 1e-3": dict(_CHOSEN), **THIRD}
     tune_set, held_set, off = (TUNE4, HELD4, _OFF4) if a.fourth else (TUNE, HELD_OUT, _OFF)
     if a.fourth:
-        cands = {"2e-3 + rate 1e-3": dict(_CHOSEN), **FOURTH}
+        more = json.loads(a.candidates.read_text()) if a.candidates else {**FOURTH, **FOURTH_B}
+        cands = {"2e-3 + rate 1e-3": dict(_CHOSEN), **more}
     paths = {p.stem[:2]: p for p in find_trials(a.data)}
     missing = [k for k in TUNE + HELD_OUT if k not in paths]
     if missing:

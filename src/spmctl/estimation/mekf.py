@@ -64,6 +64,9 @@ class MekfSettings:
     gyro_rate_noise: extra attitude noise density per unit rate (sqrt(s)): the attitude
         process noise is (gyro_noise^2 + (gyro_rate_noise |omega|)^2) dt, for gyro errors that
         grow with the rate (scale factor, misalignment, timing).
+    gyro_rate_tau_s: time constant (s) of a low-pass of the rate vector omega that then drives
+        that term: a scale-factor error accumulates with the net rotation, which an oscillating
+        rate (hand-held shaking) lacks and a steady spin has; 0 = the instantaneous |omega|.
     gyro_bias_walk: bias random walk density (rad/s/sqrt(s)).
     accel_noise: accelerometer noise (m/s^2 per axis) without dynamic acceleration; it also
         covers calibration errors.
@@ -126,6 +129,7 @@ class MekfSettings:
 
     gyro_noise: float = 2e-3
     gyro_rate_noise: float = 1e-3
+    gyro_rate_tau_s: float = 0.0
     gyro_bias_walk: float = 5e-5
     accel_noise: float = 0.3
     accel_adaptive: float = 1.0
@@ -162,7 +166,7 @@ class MekfSettings:
             check_number("MekfSettings", name, getattr(self, name), above=0, finite=False)
         for name in ("rest_gyro_threshold", "rest_accel_threshold", "rest_min_s"):
             check_number("MekfSettings", name, getattr(self, name), minval=0, finite=False)
-        for name in ("accel_prefilter_hz", "gyro_rate_noise", "gyro_bias_walk", "accel_adaptive",
+        for name in ("accel_prefilter_hz", "gyro_rate_noise", "gyro_rate_tau_s", "gyro_bias_walk", "accel_adaptive",
                      "gate_recovery_s", "accel_norm_weight", "accel_norm_arm_m",
                      "accel_prefilter_rate_hz", "accel_prefilter_rate_min", "accel_leak_weight"):
             check_number("MekfSettings", name, getattr(self, name), minval=0)
@@ -334,6 +338,7 @@ class Mekf(Estimator):
         self._biquad_dt = None
         self._biquad_hz = None
         self._rate = [0.0, 0.0, 0.0]  # low-passed omega (rad/s) of the adaptive cut-off
+        self._wlp = [0.0, 0.0, 0.0]  # low-passed omega (rad/s) of the rate noise
         self._steps = 0
         self._f = np.eye(6)  # state transition, blocks rewritten each step
         self.rejected_accel = 0
@@ -439,7 +444,13 @@ class Mekf(Estimator):
         f[0, 3] = f[1, 4] = f[2, 5] = -dt
         p = f @ self._p @ f.T
         w2 = (wx * wx + wy * wy + wz * wz) / (dt * dt)
-        qa = (s.gyro_noise ** 2 + s.gyro_rate_noise ** 2 * w2) * dt
+        w2q = w2
+        if s.gyro_rate_tau_s:
+            v, lr = self._wlp, min(1.0, dt / s.gyro_rate_tau_s)
+            for i, wi in enumerate((wx, wy, wz)):
+                v[i] += lr * (wi / dt - v[i])
+            w2q = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+        qa = (s.gyro_noise ** 2 + s.gyro_rate_noise ** 2 * w2q) * dt
         qb = s.gyro_bias_walk ** 2 * dt
         p[0, 0] += qa
         p[1, 1] += qa

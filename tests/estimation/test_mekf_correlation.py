@@ -62,3 +62,30 @@ def test_magnitude_read_at_rest_is_not_taken_for_leaked_acceleration():
     base = MekfSettings().accel_noise
     assert sig[-1] < 1.05 * base  # g_0 has learnt 1.01 g and the leak power has decayed
     assert sig.max() > 1.1 * base  # before the first rest it had not
+
+
+def _rotation(rate_of_t, dt=0.005, n=2000):
+    t = np.arange(n) * dt
+    rates = np.array([rate_of_t(x) for x in t])
+    rot = [TILT]
+    for k in range(1, n):  # interval-mean samples: the rate over the interval ending at t_k
+        rot.append(rot[-1] * Rotation.from_rotvec(rates[k] * dt))
+    rot = Rotation.concatenate(rot)
+    return t, rates, rot.inv().apply(G * EZ)
+
+
+def test_rate_noise_from_the_net_rotation():
+    # shaking (zero-mean rate, 3 rad/s at 2 Hz) accumulates no scale-factor error; a steady
+    # spin does: with gyro_rate_tau_s the first adds little attitude noise, the second as before
+    shake = _rotation(lambda x: np.array([3.0 * np.sin(2 * np.pi * 2.0 * x), 0.0, 0.0]))
+    spin = _rotation(lambda x: np.array([3.0, 0.0, 0.0]))
+    att = {}
+    for name, (t, gyro, accel) in (("shake", shake), ("spin", spin)):
+        for tau in (0.0, 1.0):
+            est = Mekf(record=True, gyro_rate_noise=1e-2, gyro_rate_tau_s=tau)
+            est.run(t, gyro, accel, initial=TILT)
+            pa, up = est.history[-1].covariance[:3, :3], accel[-1] / G
+            att[name, tau] = np.trace(pa) - up @ pa @ up  # tilt (yaw is unobservable)
+    assert att["shake", 1.0] < 0.5 * att["shake", 0.0]
+    assert att["spin", 1.0] == pytest.approx(att["spin", 0.0], rel=0.05)
+    assert MekfSettings().gyro_rate_tau_s == 0.0

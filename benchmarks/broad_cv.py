@@ -148,9 +148,17 @@ FOURTH_B = {
     "rate 3e-3, lp 1 s": {"gyro_noise": 2e-3, "gyro_rate_noise": 3e-3, "gyro_rate_tau_s": 1.0},
     "rate 3e-3, lp 4 s": {"gyro_noise": 2e-3, "gyro_rate_noise": 3e-3, "gyro_rate_tau_s": 4.0},
 }
-"""Fourth round (2026-12-20, helper D), scored on TUNE4: FOURTH (the leak weight) first, then
-FOURTH_B (written after FOURTH's tuning scores, before any held-out score); ``--fourth``
-scores both beside the round-1 choice."""
+FOURTH_C = {
+    "rate 5e-3, lp 1 s": {"gyro_noise": 2e-3, "gyro_rate_noise": 5e-3, "gyro_rate_tau_s": 1.0},
+    "rate 1e-2, lp 1 s": {"gyro_noise": 2e-3, "gyro_rate_noise": 1e-2, "gyro_rate_tau_s": 1.0},
+    "rate 3e-3, lp 0.5 s": {"gyro_noise": 2e-3, "gyro_rate_noise": 3e-3,
+                            "gyro_rate_tau_s": 0.5},
+    "rate 3e-3, lp 2 s": {"gyro_noise": 2e-3, "gyro_rate_noise": 3e-3, "gyro_rate_tau_s": 2.0},
+}
+"""Fourth round (2026-12-20, helper D), scored on TUNE4 in three batches, each written after
+the previous one's tuning scores and before any held-out score: FOURTH (the leak weight),
+FOURTH_B (the rate noise from the low-passed rate), FOURTH_C (around FOURTH_B's best);
+``--fourth`` scores them all beside the round-1 choice."""
 
 
 def rmse_deg(trial, method: str, **settings) -> float:
@@ -181,7 +189,8 @@ def main(argv=None) -> int:
         cands = {"2e-3 + rate 1e-3": dict(_CHOSEN), **THIRD}
     tune_set, held_set, off = (TUNE4, HELD4, _OFF4) if a.fourth else (TUNE, HELD_OUT, _OFF)
     if a.fourth:
-        more = json.loads(a.candidates.read_text()) if a.candidates else {**FOURTH, **FOURTH_B}
+        more = json.loads(a.candidates.read_text()) if a.candidates else {**FOURTH, **FOURTH_B,
+                                                                        **FOURTH_C}
         cands = {"2e-3 + rate 1e-3": dict(_CHOSEN), **more}
     paths = {p.stem[:2]: p for p in find_trials(a.data)}
     missing = [k for k in TUNE + HELD_OUT if k not in paths]

@@ -75,9 +75,9 @@ chosen setting."""
 
 _CHOSEN = {"gyro_noise": 2e-3, "gyro_rate_noise": 1e-3}
 _OFF = {"accel_norm_weight": 0.0, "accel_norm_arm_m": 0.0, "accel_prefilter_rate_hz": 0.0,
-        "accel_prefilter_rate_min": 0.0}
-"""Settings added in the third round, off unless a candidate names them (so the earlier
-rounds score what they scored whatever the current defaults are)."""
+        "accel_prefilter_rate_min": 0.0, "accel_leak_weight": 0.0, "gyro_rate_tau_s": 0.0}
+"""Settings added in the third and fourth rounds, off unless a candidate names them (so the
+earlier rounds score what they scored whatever the current defaults are)."""
 THIRD = {
     # a weight on the raw specific force's magnitude error with the centripetal part of a
     # rotation of radius accel_norm_arm_m discounted (M = max(0, ||f| - g| - r |omega|^2)^2)
@@ -118,7 +118,6 @@ on the held-out trials (16: 0.596° vs VQF 0.539°; 18: 0.634° vs 0.614°), so 
 adopted: the defaults stay the round-1 choice (docs/estimation.md)."""
 
 
-_OFF4 = {**_OFF, "accel_leak_weight": 0.0, "gyro_rate_tau_s": 0.0}
 TUNE4 = ("01", "04", "08", "10", "16", "26")
 HELD4 = ("02", "14", "18", "25")
 """The fourth round's split, by a rule fixed before scoring (docs/estimation.md): each
@@ -187,7 +186,7 @@ def main(argv=None) -> int:
         cands = {"2e-3 + rate 1e-3": CANDIDATES["2e-3 + rate 1e-3"], **LATER}
     if a.third:
         cands = {"2e-3 + rate 1e-3": dict(_CHOSEN), **THIRD}
-    tune_set, held_set, off = (TUNE4, HELD4, _OFF4) if a.fourth else (TUNE, HELD_OUT, _OFF)
+    tune_set, held_set = (TUNE4, HELD4) if a.fourth else (TUNE, HELD_OUT)
     if a.fourth:
         more = json.loads(a.candidates.read_text()) if a.candidates else {**FOURTH, **FOURTH_B,
                                                                         **FOURTH_C}
@@ -197,7 +196,7 @@ def main(argv=None) -> int:
     if missing:
         print(f"BROAD trials {missing} not found in {a.data}", file=sys.stderr)
         return 2
-    cands = {name: {**off, **s} for name, s in cands.items()}
+    cands = {name: {**_OFF, **s} for name, s in cands.items()}
     trials = {k: load_trial(paths[k]) for k in TUNE + HELD_OUT}
     cached = json.loads(a.vqf_cache.read_text()) if a.vqf_cache and a.vqf_cache.exists() else {}
     vqf = {k: cached[k] if k in cached else rmse_deg(trials[k], "vqf") for k in trials}

@@ -157,7 +157,10 @@ FOURTH_C = {
 """Fourth round (2026-12-20, helper D), scored on TUNE4 in three batches, each written after
 the previous one's tuning scores and before any held-out score: FOURTH (the leak weight),
 FOURTH_B (the rate noise from the low-passed rate), FOURTH_C (around FOURTH_B's best);
-``--fourth`` scores them all beside the round-1 choice."""
+``--fourth`` scores them all beside the round-1 choice. The winner on TUNE4 ("rate 5e-3, lp
+1 s", worst ratio 1.02, mean 0.6742° vs 0.6920°) was checked on HELD4 once: 18 0.638° vs VQF
+0.614°, held-out mean 0.4540° vs 0.4594° (defaults 0.4530°), so it is not adopted
+(docs/estimation.md)."""
 
 
 def rmse_deg(trial, method: str, **settings) -> float:

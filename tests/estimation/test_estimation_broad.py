@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from spmctl.estimation.broad import (DEFAULT_DIR, check_frames, evaluate_trial,
-                                     inclination_error, load_trial)
+from spmctl.estimation.broad import (
+    DEFAULT_DIR,
+    check_frames,
+    evaluate_trial,
+    inclination_error,
+    load_trial,
+)
 
 BROAD = DEFAULT_DIR
 TRIALS = sorted(BROAD.glob("*.mat")) if BROAD.is_dir() else []
@@ -48,7 +51,9 @@ def test_broad_frames_and_6d_inclination(path):
     if path.stem[:2] in HELD_OUT:
         if path.stem.startswith("18_") and ours > vqf:
             # the one held-out trial where the chosen setting loses (0.642 vs 0.614 deg):
-            # fast translation, where more trust in the accelerometer costs (docs/estimation.md)
+            # fast translation, where more trust in the accelerometer costs; a fourth round of
+            # structural candidates (a correlated leak model, rate noise from the net
+            # rotation) did not close it either (docs/estimation.md)
             pytest.xfail("held-out trial 18: MEKF above VQF (known, documented)")
         assert ours <= vqf
     # trial 08 (fast rotation, 10 rad/s) is above 1 deg for every filter, VQF included

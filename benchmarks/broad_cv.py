@@ -12,7 +12,7 @@ the vqf package's default settings on the same samples.
         [--candidates FILE.json]   # {name: {MekfSettings field: value}}; default: below
         [--later]                  # the second round of candidates (LATER), A trials only
         [--third]                  # the third round (THIRD), A trials only
-        [--fourth]                 # the fourth round (FOURTH, FOURTH_B, or --candidates)
+        [--fourth]                 # the fourth round (FOURTH_B, FOURTH_C, or --candidates)
                                    # on the split TUNE4 / HELD4
         [--tune-only]              # score the tuning trials only (no held-out figures)
         [--vqf-cache FILE.json]    # VQF's figures, read if present, else computed and written
@@ -75,7 +75,7 @@ chosen setting."""
 
 _CHOSEN = {"gyro_noise": 2e-3, "gyro_rate_noise": 1e-3}
 _OFF = {"accel_norm_weight": 0.0, "accel_norm_arm_m": 0.0, "accel_prefilter_rate_hz": 0.0,
-        "accel_prefilter_rate_min": 0.0, "accel_leak_weight": 0.0, "gyro_rate_tau_s": 0.0}
+        "accel_prefilter_rate_min": 0.0, "gyro_rate_tau_s": 0.0}
 """Settings added in the third and fourth rounds, off unless a candidate names them (so the
 earlier rounds score what they scored whatever the current defaults are)."""
 THIRD = {
@@ -125,7 +125,8 @@ held-out trial has a tuning trial of the same motion and speed (trials.json); th
 the A sessions leave uncovered, fast translation, takes the B trial that earlier work had
 already tuned on (16); 18 stays held out."""
 FOURTH = {
-    # the leaked dynamic acceleration counted as correlated (accel_leak_weight)
+    # the leaked dynamic acceleration counted as correlated (accel_leak_weight: a setting of
+    # commit b75754f on branch loc3, not kept after the round; scored there, see below)
     "leak 0.003": {**_CHOSEN, "accel_leak_weight": 0.003},
     "leak 0.01": {**_CHOSEN, "accel_leak_weight": 0.01},
     "leak 0.03": {**_CHOSEN, "accel_leak_weight": 0.03},
@@ -157,7 +158,8 @@ FOURTH_C = {
 """Fourth round (2026-12-20, helper D), scored on TUNE4 in three batches, each written after
 the previous one's tuning scores and before any held-out score: FOURTH (the leak weight),
 FOURTH_B (the rate noise from the low-passed rate), FOURTH_C (around FOURTH_B's best);
-``--fourth`` scores them all beside the round-1 choice. The winner on TUNE4 ("rate 5e-3, lp
+``--fourth`` scores FOURTH_B and FOURTH_C beside the round-1 choice (FOURTH needs the code of
+commit b75754f: ``--candidates`` there). The winner on TUNE4 ("rate 5e-3, lp
 1 s", worst ratio 1.02, mean 0.6742° vs 0.6920°) was checked on HELD4 once: 18 0.638° vs VQF
 0.614°, held-out mean 0.4540° vs 0.4594° (defaults 0.4530°), so it is not adopted
 (docs/estimation.md)."""
@@ -191,8 +193,7 @@ def main(argv=None) -> int:
         cands = {"2e-3 + rate 1e-3": dict(_CHOSEN), **THIRD}
     tune_set, held_set = (TUNE4, HELD4) if a.fourth else (TUNE, HELD_OUT)
     if a.fourth:
-        more = json.loads(a.candidates.read_text()) if a.candidates else {**FOURTH, **FOURTH_B,
-                                                                        **FOURTH_C}
+        more = json.loads(a.candidates.read_text()) if a.candidates else {**FOURTH_B, **FOURTH_C}
         cands = {"2e-3 + rate 1e-3": dict(_CHOSEN), **more}
     paths = {p.stem[:2]: p for p in find_trials(a.data)}
     missing = [k for k in TUNE + HELD_OUT if k not in paths]

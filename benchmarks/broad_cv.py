@@ -12,6 +12,10 @@ the vqf package's default settings on the same samples.
         [--candidates FILE.json]   # {name: {MekfSettings field: value}}; default: below
         [--later]                  # the second round of candidates (LATER), A trials only
         [--third]                  # the third round (THIRD), A trials only
+        [--fourth]                 # the fourth round (FOURTH_B, FOURTH_C, or --candidates)
+                                   # on the split TUNE4 / HELD4
+        [--tune-only]              # score the tuning trials only (no held-out figures)
+        [--vqf-cache FILE.json]    # VQF's figures, read if present, else computed and written
 
 Prints one table per set; exit status 0 when ours <= VQF on every held-out trial and the
 held-out mean is below VQF's.
@@ -71,9 +75,9 @@ chosen setting."""
 
 _CHOSEN = {"gyro_noise": 2e-3, "gyro_rate_noise": 1e-3}
 _OFF = {"accel_norm_weight": 0.0, "accel_norm_arm_m": 0.0, "accel_prefilter_rate_hz": 0.0,
-        "accel_prefilter_rate_min": 0.0}
-"""Settings added in the third round, off unless a candidate names them (so the earlier
-rounds score what they scored whatever the current defaults are)."""
+        "accel_prefilter_rate_min": 0.0, "gyro_rate_tau_s": 0.0}
+"""Settings added in the third and fourth rounds, off unless a candidate names them (so the
+earlier rounds score what they scored whatever the current defaults are)."""
 THIRD = {
     # a weight on the raw specific force's magnitude error with the centripetal part of a
     # rotation of radius accel_norm_arm_m discounted (M = max(0, ||f| - g| - r |omega|^2)^2)
@@ -114,6 +118,53 @@ on the held-out trials (16: 0.596° vs VQF 0.539°; 18: 0.634° vs 0.614°), so 
 adopted: the defaults stay the round-1 choice (docs/estimation.md)."""
 
 
+TUNE4 = ("01", "04", "08", "10", "16", "26")
+HELD4 = ("02", "14", "18", "25")
+"""The fourth round's split, by a rule fixed before scoring (docs/estimation.md): each
+held-out trial has a tuning trial of the same motion and speed (trials.json); the one kind
+the A sessions leave uncovered, fast translation, takes the B trial that earlier work had
+already tuned on (16); 18 stays held out."""
+FOURTH = {
+    # the leaked dynamic acceleration counted as correlated (accel_leak_weight: a setting of
+    # commit b75754f on branch loc3, not kept after the round; scored there, see below)
+    "leak 0.003": {**_CHOSEN, "accel_leak_weight": 0.003},
+    "leak 0.01": {**_CHOSEN, "accel_leak_weight": 0.01},
+    "leak 0.03": {**_CHOSEN, "accel_leak_weight": 0.03},
+    "leak 0.1": {**_CHOSEN, "accel_leak_weight": 0.1},
+    # with it, more rate noise (what helped the rotations and cost the translations)
+    "leak 0.01, rate 2e-3": {"gyro_noise": 2e-3, "gyro_rate_noise": 2e-3,
+                             "accel_leak_weight": 0.01},
+    "leak 0.03, rate 2e-3": {"gyro_noise": 2e-3, "gyro_rate_noise": 2e-3,
+                             "accel_leak_weight": 0.03},
+    "leak 0.1, rate 3e-3": {"gyro_noise": 2e-3, "gyro_rate_noise": 3e-3,
+                            "accel_leak_weight": 0.1},
+}
+FOURTH_B = {
+    # the rate noise driven by the low-passed rate vector (gyro_rate_tau_s): the net rotation
+    "rate lp 0.25 s": {**_CHOSEN, "gyro_rate_tau_s": 0.25},
+    "rate lp 1 s": {**_CHOSEN, "gyro_rate_tau_s": 1.0},
+    "rate lp 4 s": {**_CHOSEN, "gyro_rate_tau_s": 4.0},
+    "rate 2e-3, lp 1 s": {"gyro_noise": 2e-3, "gyro_rate_noise": 2e-3, "gyro_rate_tau_s": 1.0},
+    "rate 3e-3, lp 1 s": {"gyro_noise": 2e-3, "gyro_rate_noise": 3e-3, "gyro_rate_tau_s": 1.0},
+    "rate 3e-3, lp 4 s": {"gyro_noise": 2e-3, "gyro_rate_noise": 3e-3, "gyro_rate_tau_s": 4.0},
+}
+FOURTH_C = {
+    "rate 5e-3, lp 1 s": {"gyro_noise": 2e-3, "gyro_rate_noise": 5e-3, "gyro_rate_tau_s": 1.0},
+    "rate 1e-2, lp 1 s": {"gyro_noise": 2e-3, "gyro_rate_noise": 1e-2, "gyro_rate_tau_s": 1.0},
+    "rate 3e-3, lp 0.5 s": {"gyro_noise": 2e-3, "gyro_rate_noise": 3e-3,
+                            "gyro_rate_tau_s": 0.5},
+    "rate 3e-3, lp 2 s": {"gyro_noise": 2e-3, "gyro_rate_noise": 3e-3, "gyro_rate_tau_s": 2.0},
+}
+"""Fourth round (2026-12-20, helper D), scored on TUNE4 in three batches, each written after
+the previous one's tuning scores and before any held-out score: FOURTH (the leak weight),
+FOURTH_B (the rate noise from the low-passed rate), FOURTH_C (around FOURTH_B's best);
+``--fourth`` scores FOURTH_B and FOURTH_C beside the round-1 choice (FOURTH needs the code of
+commit b75754f: ``--candidates`` there). The winner on TUNE4 ("rate 5e-3, lp
+1 s", worst ratio 1.02, mean 0.6742° vs 0.6920°) was checked on HELD4 once: 18 0.638° vs VQF
+0.614°, held-out mean 0.4540° vs 0.4594° (defaults 0.4530°), so it is not adopted
+(docs/estimation.md)."""
+
+
 def rmse_deg(trial, method: str, **settings) -> float:
     mask = trial.movement & trial.valid
     est = estimate(trial.t, trial.gyro, trial.accel, None, method=method, **settings)
@@ -130,12 +181,20 @@ def main(argv=None) -> int:
                     help="score the second round (LATER) beside the chosen setting")
     ap.add_argument("--third", action="store_true",
                     help="score the third round (THIRD) beside the round-1 choice")
+    ap.add_argument("--fourth", action="store_true",
+                    help="score the fourth round (FOURTH) on TUNE4, report HELD4")
+    ap.add_argument("--tune-only", action="store_true", help="no held-out figures")
+    ap.add_argument("--vqf-cache", type=Path, default=None)
     a = ap.parse_args(argv)
     cands = json.loads(a.candidates.read_text()) if a.candidates else CANDIDATES
     if a.later:
         cands = {"2e-3 + rate 1e-3": CANDIDATES["2e-3 + rate 1e-3"], **LATER}
     if a.third:
         cands = {"2e-3 + rate 1e-3": dict(_CHOSEN), **THIRD}
+    tune_set, held_set = (TUNE4, HELD4) if a.fourth else (TUNE, HELD_OUT)
+    if a.fourth:
+        more = json.loads(a.candidates.read_text()) if a.candidates else {**FOURTH_B, **FOURTH_C}
+        cands = {"2e-3 + rate 1e-3": dict(_CHOSEN), **more}
     paths = {p.stem[:2]: p for p in find_trials(a.data)}
     missing = [k for k in TUNE + HELD_OUT if k not in paths]
     if missing:
@@ -143,32 +202,40 @@ def main(argv=None) -> int:
         return 2
     cands = {name: {**_OFF, **s} for name, s in cands.items()}
     trials = {k: load_trial(paths[k]) for k in TUNE + HELD_OUT}
-    vqf = {k: rmse_deg(trials[k], "vqf") for k in trials}
+    cached = json.loads(a.vqf_cache.read_text()) if a.vqf_cache and a.vqf_cache.exists() else {}
+    vqf = {k: cached[k] if k in cached else rmse_deg(trials[k], "vqf") for k in trials}
+    if a.vqf_cache:
+        a.vqf_cache.write_text(json.dumps(vqf, indent=1))
     tune = {}
     for name, s in cands.items():
-        tune[name] = {k: rmse_deg(trials[k], "mekf", **s) for k in TUNE}
-        worst = max(tune[name][k] / vqf[k] for k in TUNE)
+        tune[name] = {k: rmse_deg(trials[k], "mekf", **s) for k in tune_set}
+        worst = max(tune[name][k] / vqf[k] for k in tune_set)
         print(f"tune  {name:28s} worst ratio {worst:.3f} mean "
-              f"{np.mean(list(tune[name].values())):.4f}", file=sys.stderr, flush=True)
+              f"{np.mean(list(tune[name].values())):.4f} | "
+              + " ".join(f"{k} {v:.3f}" for k, v in tune[name].items()), file=sys.stderr,
+              flush=True)
     # worst ratios within 1 % count as equal (run-to-run and trial noise), then the mean
-    best = min(cands, key=lambda n: (round(max(tune[n][k] / vqf[k] for k in TUNE), 2),
+    best = min(cands, key=lambda n: (round(max(tune[n][k] / vqf[k] for k in tune_set), 2),
                                      np.mean(list(tune[n].values()))))
-    held = {k: rmse_deg(trials[k], "mekf", **cands[best]) for k in HELD_OUT}
-    ok = all(held[k] <= vqf[k] for k in HELD_OUT) and \
-        np.mean(list(held.values())) < np.mean([vqf[k] for k in HELD_OUT])
+    if a.tune_only:
+        print(json.dumps({"chosen": best, "tune": tune, "vqf": vqf}, indent=1))
+        return 0
+    held = {k: rmse_deg(trials[k], "mekf", **cands[best]) for k in held_set}
+    ok = all(held[k] <= vqf[k] for k in held_set) and \
+        np.mean(list(held.values())) < np.mean([vqf[k] for k in held_set])
     out = {"chosen": best, "settings": cands[best], "tune": tune, "held_out": held,
            "vqf": vqf, "ok": bool(ok)}
     if a.json:
         print(json.dumps(out, indent=1))
     else:
-        print(f"chosen on {', '.join(TUNE)}: {best} {cands[best]}")
+        print(f"chosen on {', '.join(tune_set)}: {best} {cands[best]}")
         print("| trial | set | mekf (chosen) | vqf |\n|---|---|---|---|")
-        for k in TUNE + HELD_OUT:
-            v = tune[best][k] if k in TUNE else held[k]
-            print(f"| {trials[k].name} | {'tune' if k in TUNE else 'held out'} | {v:.3f}° | "
+        for k in tune_set + held_set:
+            v = tune[best][k] if k in tune_set else held[k]
+            print(f"| {trials[k].name} | {'tune' if k in tune_set else 'held out'} | {v:.3f}° | "
                   f"{vqf[k]:.3f}° |")
         print(f"held-out mean: mekf {np.mean(list(held.values())):.4f}°, vqf "
-              f"{np.mean([vqf[k] for k in HELD_OUT]):.4f}°; ok = {ok}")
+              f"{np.mean([vqf[k] for k in held_set]):.4f}°; ok = {ok}")
     return 0 if ok else 1
 
 

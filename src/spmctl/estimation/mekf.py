@@ -80,6 +80,8 @@ class MekfSettings:
     gyro_rate_noise: extra attitude noise density per unit rate (sqrt(s)): the attitude
         process noise is (gyro_noise^2 + (gyro_rate_noise |omega|)^2) dt, for gyro errors that
         grow with the rate (scale factor, misalignment, timing).
+    gyro_rate_tau_s: with it (s), that term takes the rate vector low-passed over this time:
+        a scale-factor error grows with the net rotation, not with shaking; 0 = off.
     gyro_bias_walk: bias random walk density (rad/s/sqrt(s)).
     accel_noise: accelerometer noise (m/s^2 per axis) without dynamic acceleration; it also
         covers calibration errors.
@@ -136,6 +138,7 @@ class MekfSettings:
 
     gyro_noise: float = 2e-3
     gyro_rate_noise: float = 1e-3
+    gyro_rate_tau_s: float = 0.0
     gyro_bias_walk: float = 5e-5
     accel_noise: float = 0.3
     accel_adaptive: float = 1.0
@@ -173,7 +176,7 @@ class MekfSettings:
             check_number("MekfSettings", name, getattr(self, name), minval=0, finite=False)
         for name in ("accel_prefilter_hz", "gyro_rate_noise", "gyro_bias_walk", "accel_adaptive",
                      "gate_recovery_s", "accel_norm_weight", "accel_norm_arm_m",
-                     "accel_prefilter_rate_hz", "accel_prefilter_rate_min"):
+                     "accel_prefilter_rate_hz", "accel_prefilter_rate_min", "gyro_rate_tau_s"):
             check_number("MekfSettings", name, getattr(self, name), minval=0)
         for name, unit in (("lever_arm_m", "m"), ("initial_bias", "rad/s")):
             vec = getattr(self, name)
@@ -389,6 +392,7 @@ class Mekf(Estimator):
         self._biquad_dt = None
         self._biquad_hz = None
         self._rate = [0.0, 0.0, 0.0]  # low-passed omega (rad/s) of the adaptive cut-off
+        self._wlp = [0.0, 0.0, 0.0]  # low-passed omega (rad/s) of the rate noise
         self._steps = 0
         self._gn2 = s.gyro_noise ** 2
         self._grn2 = s.gyro_rate_noise ** 2
@@ -490,7 +494,12 @@ class Mekf(Estimator):
         phi = matrix_from_rotvec_scalar(wx, wy, wz)
         r = mat_mul(self._r, phi)
         w2 = (wx * wx + wy * wy + wz * wz) / (dt * dt)
-        pc = predict(self._pc, phi, dt, (self._gn2 + self._grn2 * w2) * dt, self._gbw2 * dt)
+        w2q = w2
+        if s.gyro_rate_tau_s:  # the rate noise from the net rotation (low-passed rate)
+            lr, v = min(1.0, dt / s.gyro_rate_tau_s), self._wlp
+            v[:] = [vi + lr * (wi / dt - vi) for vi, wi in zip(v, (wx, wy, wz))]
+            w2q = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+        pc = predict(self._pc, phi, dt, (self._gn2 + self._grn2 * w2q) * dt, self._gbw2 * dt)
         b = self._b
         # ---- rest: the gyro measures the bias directly (zero-rate update)
         if self._still(gx, gy, gz, ax, ay, az):

@@ -61,7 +61,8 @@ def test_pose_gate_rejects_an_outlier_then_recovers():
 
 def test_feed_and_feed_pose_are_advance_and_fuse_pose_without_the_results():
     """``feed``/``feed_pose`` (the firmware's per-sample calls) leave the filter exactly where
-    ``advance``/``fuse_pose`` do; ``log_fields`` is the innovations the arrays give."""
+    ``advance``/``fuse_pose`` do (``feed`` gives the same matrix, as the filter holds it);
+    ``log_fields`` is the innovations the arrays give."""
     a, b = Mekf(), Mekf()
     start = Rotation.from_euler("ZYX", [0.3, 0.05, -0.03])
     truth = Rotation.from_euler("ZYX", [0.32, 0.04, -0.02])
@@ -71,8 +72,8 @@ def test_feed_and_feed_pose_are_advance_and_fuse_pose_without_the_results():
     for k in range(40):
         t += 0.005
         gyro, acc = _still(truth)
-        a.advance(t, gyro, acc)
-        b.feed(t, gyro, acc)
+        np.testing.assert_array_equal(np.reshape(b.feed(t, gyro, acc), (3, 3)),
+                                      a.advance(t, gyro, acc))
         if k % 5 == 4:
             got = a.fuse_pose(truth)
             assert b.feed_pose(truth) is None

@@ -162,6 +162,10 @@ class Calibration:
         return self.mocap_from_base.as_matrix()
 
     @cached_property
+    def _zero_list(self) -> list[float]:
+        return self.zero_offset.tolist()
+
+    @cached_property
     def _fmat_list(self) -> list[float]:
         return self._fmat.ravel().tolist()
 
@@ -190,8 +194,9 @@ class Calibration:
         t = np.asarray(theta_fw, dtype=float)
         if t.shape != (3,):
             return None
-        phys = t + self.zero_offset
-        m = _newton_scalar(self._scalar, phys.tolist(),
+        a, b, c = t.tolist()
+        z0, z1, z2 = self._zero_list  # t + zero_offset on plain floats
+        m = _newton_scalar(self._scalar, [a + z0, b + z1, c + z2],
                            matrix_from_quat_scalar(self._base_quat(guess)))
         if m is None:
             return None

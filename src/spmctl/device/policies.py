@@ -124,7 +124,7 @@ class EverySampleFeed:
                     break
             if fw._last_t is not None and t[k] <= fw._last_t:
                 continue
-            m = est.advance(float(t[k]), gyro[k], accel[k], yaw)
+            m = est.feed(float(t[k]), gyro[k], accel[k], yaw)
             fw._last_t = float(t[k])
         if m is not None:  # the estimate of the last sample taken (a Rotation built once)
             fw.estimate = est.rotation_of(m)
@@ -223,8 +223,10 @@ class Lookahead:
             q_inv = (-q_ref[0], -q_ref[1], -q_ref[2], q_ref[3])
             chord = rotvec_from_quat_scalar(normalize_quat_scalar(
                 compose_quat_scalar(quat_of(nxt), q_inv, normalize=False)))
-            omega_ff = np.array(chord) / TICK_S
-            half = quat_from_rotvec_scalar(*(0.5 * TICK_S * omega_ff).tolist())
+            wx, wy, wz = chord[0] / TICK_S, chord[1] / TICK_S, chord[2] / TICK_S
+            omega_ff = np.array([wx, wy, wz])
+            h = 0.5 * TICK_S
+            half = quat_from_rotvec_scalar(h * wx, h * wy, h * wz)
             rot_ff = rotation_from_quat_scalar(compose_quat_scalar(half, q_ref, normalize=False))
         return rot_ff, omega_ff
 

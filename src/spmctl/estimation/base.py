@@ -131,10 +131,11 @@ class Estimator(ABC):
         base, which ``rotation_of`` turns into what ``update`` returns."""
         return np.array(self._checked(t, gyro, accel, yaw), dtype=float).reshape(3, 3)
 
-    def feed(self, t: float, gyro, accel, yaw: float | None = None) -> None:
-        """``advance`` for a caller that reads neither the matrix nor the ``Rotation`` (the
-        estimate stays in the filter; ``rotation`` and ``last`` read it)."""
-        self._checked(t, gyro, accel, yaw)
+    def feed(self, t: float, gyro, accel, yaw: float | None = None):
+        """``advance`` without the array: the estimate's matrix as the filter holds it (9
+        floats, row-major, or an array (3, 3); not to be changed by the caller), which
+        ``rotation_of`` turns into what ``update`` returns."""
+        return self._checked(t, gyro, accel, yaw)
 
     def _checked(self, t, gyro, accel, yaw):
         """Check one sample's inputs and process it: the estimate's matrix as ``_step`` gives

@@ -210,3 +210,16 @@ def test_only_an_empty_frame_is_a_negative_acknowledgement():
     wire.inbox.append(F.encode_frame(1, b""))         # the board refused frame 1
     mcu.poll(0.001)
     assert mcu.retransmissions == 1 and wire.sent[-1] == F.encode_frame(1, F.msg_ping())
+
+
+def test_imu_timeline_refuses_a_partial_fifo_word():
+    ident = {"gyro_udps_per_lsb": 17500, "accel_ug_per_lsb": 122, "tag_gyro": 1,
+             "tag_accel": 2, "imu_odr_hz": 208}
+    tl = ImuTimeline(ident)
+    try:
+        tl.add(0.02, bytes(7 * 2 + 3))
+    except ValueError as exc:
+        assert "7-byte words" in str(exc)
+    else:
+        raise AssertionError("a partial word was accepted")
+    assert tl.count == 0

@@ -19,6 +19,7 @@ can no longer come (the board says GONE, or has overwritten it) is returned as `
 from __future__ import annotations
 
 import math
+import struct
 from collections import deque
 from dataclasses import dataclass
 
@@ -72,6 +73,11 @@ class ClockFit:
         return self.offset + self.rate * (t_host - self._mid0)
 
 
+_FIFO_WORD = struct.Struct("<B3h")
+"""One LSM6DSO FIFO word as the board forwards it: the tag byte (tag in bits 7-3), then x, y, z
+as little-endian int16."""
+
+
 class ImuTimeline:
     """Decode FIFO words into ImuSamples (rad/s, m/s^2) with MCU timestamps (s)."""
 
@@ -90,31 +96,32 @@ class ImuTimeline:
         self.unpaired = 0
         self._since_fit = 0
 
-    def _pair(self, tags: np.ndarray, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Each gyroscope word with the accelerometer word after it: (gyro, accel) raw."""
-        n = len(tags)
-        if self._gyro is None and n % 2 == 0 and (tags[0::2] == self.tag_gyro).all() and \
-                (tags[1::2] == self.tag_accel).all():
-            return xyz[0::2], xyz[1::2]  # the usual burst: gyro, accel, gyro, accel, ...
+    def _pair(self, raw: bytes) -> tuple[list, list]:
+        """Each gyroscope word with the accelerometer word after it (across reports):
+        (gyro, accel) raw counts, as lists of (x, y, z)."""
+        if len(raw) % _FIFO_WORD.size:
+            raise ValueError(f"{len(raw)} bytes of FIFO words: not a whole number of "
+                             f"{_FIFO_WORD.size}-byte words")
+        tag_gyro, tag_accel = self.tag_gyro, self.tag_accel
         gyro, accel = [], []
-        for k in range(n):
-            if tags[k] == self.tag_gyro:
-                if self._gyro is not None:
+        held = self._gyro
+        for tag, x, y, z in _FIFO_WORD.iter_unpack(raw):
+            tag >>= 3
+            if tag == tag_gyro:
+                if held is not None:
                     self.unpaired += 1
-                self._gyro = xyz[k]
-            elif tags[k] == self.tag_accel and self._gyro is not None:
-                gyro.append(self._gyro)
-                accel.append(xyz[k])
-                self._gyro = None
+                held = (x, y, z)
+            elif tag == tag_accel and held is not None:
+                gyro.append(held)
+                accel.append((x, y, z))
+                held = None
             else:
                 self.unpaired += 1
-        return np.asarray(gyro).reshape(-1, 3), np.asarray(accel).reshape(-1, 3)
+        self._gyro = held
+        return gyro, accel
 
     def add(self, t_read: float, raw: bytes) -> ImuSamples:
-        words = np.frombuffer(raw, dtype=np.uint8).reshape(-1, 7)
-        tags = words[:, 0] >> 3
-        xyz = words[:, 1:].copy().view("<i2")
-        gyro, accel = self._pair(tags, xyz)
+        gyro, accel = self._pair(raw)
         n = len(gyro)
         first = self.count
         self.count += n
@@ -124,17 +131,20 @@ class ImuTimeline:
         self._n_reads += 1
         self._since_fit += 1
         early = len(self.reads) < 60
+        r = ring[:min(self._n_reads, len(ring))]
         if (self._since_fit >= 25 or early) and len(self.reads) >= 5 and \
                 self.reads[-1][0] - self.reads[0][0] > 10:
-            r = np.array(self.reads, dtype=float)
-            self.period = float(np.polyfit(r[:, 0], r[:, 1], 1)[0])
+            # least-squares slope of read time on sample count (the ring holds the same reads
+            # as ``reads``, in another order, which a least-squares fit does not see)
+            x = r[:, 0] - r[:, 0].mean()
+            self.period = float(x @ (r[:, 1] - r[:, 1].mean()) / (x @ x))
             self._since_fit = 0
         if n == 0:
             return ImuSamples.empty()
-        r = ring[:min(self._n_reads, len(ring))]
         a = float(np.min(r[:, 1] - self.period * r[:, 0]))
         t = a + self.period * np.arange(first, first + n)
-        return ImuSamples(t, gyro * self.g_scale, accel * self.a_scale, np.full(n, np.nan))
+        return ImuSamples(t, np.array(gyro, dtype=float) * self.g_scale,
+                          np.array(accel, dtype=float) * self.a_scale, np.full(n, np.nan))
 
     def skip(self, words: int) -> None:
         """``words`` FIFO words the host never got (reports lost for good): the samples after

@@ -48,24 +48,35 @@ class Unwrapper:
 
 
 class ClockFit:
-    """MCU seconds as a linear function of host seconds, from clock-query round trips."""
+    """MCU seconds as a linear function of host seconds, from clock-query round trips: the
+    last ``keep`` round trips, those whose round-trip time is within 0.1 ms of the median
+    (a reply delayed on the way would bias the fit), least squares."""
 
     def __init__(self, keep: int = 200):
-        self.rows: deque = deque(maxlen=keep)
+        self._ring = np.empty((int(keep), 3))  # (host mid-time, round trip, MCU time) rows
+        self._n = 0
         self.rate = 1.0
         self.offset: float | None = None
         self._mid0 = 0.0
 
     def add(self, t_send: float, t_recv: float, t_mcu: float) -> None:
-        self.rows.append((0.5 * (t_send + t_recv), t_recv - t_send, t_mcu))
-        rows = np.array(self.rows)
+        ring = self._ring
+        ring[self._n % len(ring)] = (0.5 * (t_send + t_recv), t_recv - t_send, t_mcu)
+        self._n += 1
+        # the kept rows in no particular order: a least-squares fit does not see the order,
+        # and the host times only grow, so the earliest is the smallest
+        rows = ring[:min(self._n, len(ring))]
         keep = rows[:, 1] <= np.median(rows[:, 1]) + 1e-4
         mid, mcu = rows[keep, 0], rows[keep, 2]
-        self._mid0 = float(mid[0])
-        if len(mid) >= 3 and mid[-1] - mid[0] > 0.5:
-            self.rate, self.offset = (float(v) for v in np.polyfit(mid - mid[0], mcu, 1))
+        self._mid0 = mid0 = float(mid.min())
+        x = mid - mid0
+        if len(mid) >= 3 and float(x.max()) > 0.5:
+            xc = x - x.mean()
+            ym = float(mcu.mean())
+            self.rate = float(xc @ (mcu - ym) / (xc @ xc))
+            self.offset = ym - self.rate * float(x.mean())
         else:
-            self.offset = float(np.mean(mcu - self.rate * (mid - mid[0])))
+            self.offset = float(np.mean(mcu - self.rate * x))
 
     def mcu_at(self, t_host: float) -> float | None:
         if self.offset is None:

@@ -47,6 +47,15 @@ class Unwrapper:
         return self.base + ticks
 
 
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a 1-D array by partition (the same value; ~10x cheaper at 200)."""
+    k = len(x) // 2
+    if len(x) % 2:
+        return float(np.partition(x, k)[k])
+    p = np.partition(x, (k - 1, k))
+    return float((p[k - 1] + p[k]) / 2.0)
+
+
 class ClockFit:
     """MCU seconds as a linear function of host seconds, from clock-query round trips: the
     last ``keep`` round trips, those whose round-trip time is within 0.1 ms of the median
@@ -66,7 +75,7 @@ class ClockFit:
         # the kept rows in no particular order: a least-squares fit does not see the order,
         # and the host times only grow, so the earliest is the smallest
         rows = ring[:min(self._n, len(ring))]
-        keep = rows[:, 1] <= np.median(rows[:, 1]) + 1e-4
+        keep = rows[:, 1] <= _median(rows[:, 1]) + 1e-4
         mid, mcu = rows[keep, 0], rows[keep, 2]
         self._mid0 = mid0 = float(mid.min())
         x = mid - mid0

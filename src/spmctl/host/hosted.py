@@ -188,7 +188,9 @@ class HostedDevice:
             self.planned_counts.astype(float)
 
     def take_imu(self) -> ImuSamples:
-        out = ImuSamples.concatenate(self._imu)
+        # one report per tick is the rule: its samples as they are (fresh arrays, held nowhere
+        # else), without concatenate's copies
+        out = self._imu[0] if len(self._imu) == 1 else ImuSamples.concatenate(self._imu)
         self._imu = []
         return out
 

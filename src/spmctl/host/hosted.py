@@ -161,11 +161,11 @@ class HostedDevice:
         fi = open(folder / "imu.csv", "x", newline="")
         self._files = [raw, fm, fi]
         self.mcu.raw_log = raw
-        self._mcu_csv = csv.writer(fm)
-        self._mcu_csv.writerow(["t_host", "slot", "t_device", "n0", "n1", "n2", "flags",
-                                "fault", "queued", "imu_words"])
-        self._imu_csv = csv.writer(fi)
-        self._imu_csv.writerow(["t_device", "gx", "gy", "gz", "ax", "ay", "az"])
+        # rows written as csv.writer writes them (commas, "\r\n"; numbers only, nothing to
+        # quote), formatted in one go per report
+        self._mcu_csv, self._imu_csv = fm, fi
+        fm.write("t_host,slot,t_device,n0,n1,n2,flags,fault,queued,imu_words\r\n")
+        fi.write("t_device,gx,gy,gz,ax,ay,az\r\n")
 
     # ------------------------------------------------------------------ board side
     def mcu_now(self) -> float:
@@ -243,14 +243,15 @@ class HostedDevice:
         if len(samples):
             self._imu.append(samples)
         if self._mcu_csv is not None:
-            self._mcu_csv.writerow([f"{now:.6f}", r.slot, f"{t_dev:.6f}", *r.counts, r.flags,
-                                    r.fault, r.queued, n_words])
+            c0, c1, c2 = r.counts
+            self._mcu_csv.write(f"{now:.6f},{r.slot},{t_dev:.6f},{c0},{c1},{c2},{r.flags},"
+                                f"{r.fault},{r.queued},{n_words}\r\n")
             if len(samples):
-                self._imu_csv.writerows(
-                    [f"{t:.6f}", f"{g[0]:.6g}", f"{g[1]:.6g}", f"{g[2]:.6g}", f"{a[0]:.6g}",
-                     f"{a[1]:.6g}", f"{a[2]:.6g}"]
-                    for t, g, a in zip(samples.t_device.tolist(), samples.gyro.tolist(),
-                                       samples.accel.tolist()))
+                self._imu_csv.write("".join(
+                    f"{t:.6f},{gx:.6g},{gy:.6g},{gz:.6g},{ax:.6g},{ay:.6g},{az:.6g}\r\n"
+                    for t, (gx, gy, gz), (ax, ay, az) in zip(
+                        samples.t_device.tolist(), samples.gyro.tolist(),
+                        samples.accel.tolist())))
             for f in self._files:
                 f.flush()
 

@@ -17,7 +17,6 @@ and ``link.json`` (link statistics: retransmissions, bad frames, faults) when it
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 from collections import deque

@@ -39,6 +39,7 @@ from scipy.spatial.transform import Rotation
 from spmctl.config import check_number
 from spmctl.errors import ConfigError
 from spmctl.estimation.base import build_settings
+from spmctl.estimation.mekf_math import log_scalar, mat_mul, mat_tmul
 from spmctl.rotations import matrix_from_quat_scalar, matrix_from_rotvec_scalar
 from spmctl.rotations.fast import quat_of
 
@@ -109,30 +110,6 @@ class LostStepEvent:
 
 
 _EYE9 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
-
-
-def _mul9(a, b) -> tuple[float, ...]:
-    """The product of two 3x3 matrices given as 9 floats (row-major), unrolled."""
-    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
-    b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
-    return (a0 * b0 + a1 * b3 + a2 * b6, a0 * b1 + a1 * b4 + a2 * b7,
-            a0 * b2 + a1 * b5 + a2 * b8, a3 * b0 + a4 * b3 + a5 * b6,
-            a3 * b1 + a4 * b4 + a5 * b7, a3 * b2 + a4 * b5 + a5 * b8,
-            a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7,
-            a6 * b2 + a7 * b5 + a8 * b8)
-
-
-def _t9(a) -> tuple[float, ...]:
-    """The transpose of a 3x3 matrix given as 9 floats (row-major)."""
-    return (a[0], a[3], a[6], a[1], a[4], a[7], a[2], a[5], a[8])
-
-
-def _log9(m) -> list[float]:
-    """``rotations.rotvec_from_matrix_scalar`` of a matrix given as 9 floats (row-major)."""
-    c = max(-1.0, min(1.0, 0.5 * (m[0] + m[4] + m[8] - 1.0)))
-    a = math.acos(c)
-    k = 0.5 if a < 1e-6 else 0.5 * (a / math.sin(a))
-    return [k * (m[7] - m[5]), k * (m[2] - m[6]), k * (m[3] - m[1])]
 
 
 def _decay_outer(lam: float, s, a, b) -> tuple[float, ...]:
@@ -217,7 +194,7 @@ class LostStepDetector:
             inv = (c0 / det, (g2 * g7 - g1 * g8) / det, (g1 * g5 - g2 * g4) / det,
                    c1 / det, (g0 * g8 - g2 * g6) / det, (g2 * g3 - g0 * g5) / det,
                    c2 / det, (g1 * g6 - g0 * g7) / det, (g0 * g4 - g1 * g3) / det)
-            self._map = _mul9(k, inv)
+            self._map = mat_mul(k, inv)
         return self._map
 
     def update(self, t, gyro, theta, bias=(0.0, 0.0, 0.0)) -> LostStepEvent | None:
@@ -244,15 +221,15 @@ class LostStepDetector:
                 continue
             if wx * wx + wy * wy + wz * wz > lim2:
                 saturated = True
-            g = _mul9(g, matrix_from_rotvec_scalar((wx - bx) * dt, (wy - by) * dt,
+            g = mat_mul(g, matrix_from_rotvec_scalar((wx - bx) * dt, (wy - by) * dt,
                                                    (wz - bz) * dt))
             t_prev = tk
         t_now = t[-1]
         dt_tick = t_now - self._t_last
         pose = _single(self._pose(theta, self._pose_prev))
         pm = matrix_from_quat_scalar(quat_of(pose))  # pose.as_matrix(), bit for bit
-        kappa = _log9(_mul9(_t9(self._pm_prev), pm))
-        gamma = _log9(g)
+        kappa = log_scalar(mat_tmul(self._pm_prev, pm))
+        gamma = log_scalar(g)
         a = self._map_list()
         r = [kappa[i] - (a[3 * i] * gamma[0] + a[3 * i + 1] * gamma[1] + a[3 * i + 2] * gamma[2])
              for i in range(3)]

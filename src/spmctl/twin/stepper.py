@@ -72,6 +72,12 @@ class Motion:
 
     def _phase_silent(self, t_device) -> tuple[np.ndarray, np.ndarray]:
         td = np.asarray(t_device, dtype=float)
+        s_last = self.starts[-1]
+        if self.hold is None and len(td) and td.min() >= s_last:
+            # every time in the last segment (a control tick's chunk): dt >= 0
+            rate = self.rate[-1]
+            return self.phase0[-1] + rate * (td - s_last)[:, None], np.broadcast_to(
+                rate == 0.0, (len(td), 3))
         seg = np.maximum(np.searchsorted(self.starts, td, side="right") - 1, 0)  # <= S - 1
         dt = td[:, None] - self.starts[seg][:, None]
         if self.hold is not None:
@@ -181,6 +187,8 @@ class StepperBank:
         Returns None, with the bank untouched, where a rate jump would slip the rotor (``run``
         then takes its full path)."""
         k = len(updates)
+        if k <= 1:
+            return self._run_steady_tick(d0, updates, speeds, d_end, clock)
         starts = np.concatenate(([d0], updates))
         seg_len = np.maximum(np.concatenate((updates, [d_end])) - starts, 0.0)
         self.produced = self.effective_rate(speeds) if self.enabled and k else np.zeros((k, 3))
@@ -212,6 +220,75 @@ class StepperBank:
             self.halted = rate[-1] == 0.0
         self.stalled = np.zeros(3, dtype=bool)
         return motion
+
+    def _run_steady_tick(self, d0: float, updates: np.ndarray, speeds: np.ndarray,
+                         d_end: float, clock: McuClock) -> Motion | None:
+        """``_run_steady`` for a control tick's chunk (at most one update), on plain floats:
+        the same operations in the same order, per channel."""
+        k = len(updates)
+        ph = self.phase.tolist()
+        r0 = self.rate.tolist()
+        if k:
+            u = float(updates[0])
+            starts = (d0, u)
+            seg = (max(u - d0, 0.0), max(d_end - u, 0.0))
+            if self.enabled:
+                produced = self._effective_rate_floats(speeds[0].tolist())
+            else:
+                produced = [0.0, 0.0, 0.0]
+            rates = (r0, produced)
+            ph1 = [ph[c] + r0[c] * seg[0] for c in range(3)]
+            phases = (ph, ph1)
+        else:
+            starts, seg, rates, phases = (d0,), (max(d_end - d0, 0.0),), (r0,), (ph,)
+        scale = (1.0 / (1.0 + clock.period_error(np.array(starts)))).tolist()
+        amax = self.stepper.max_accel_steps_s2
+        prev = self.rotor_rate.tolist()
+        last = None
+        for j in range(k + 1):
+            if not seg[j] > 0:
+                continue
+            tr = [rates[j][c] * scale[j] for c in range(3)]
+            avail = max(seg[j], 1e-9)
+            for c in range(3):
+                jump = abs(tr[c] - prev[c])
+                lag = (jump * jump / (2.0 * amax) if jump / amax <= avail
+                       else jump * avail - 0.5 * amax * avail * avail)
+                if lag > self.stepper.pullout_lag_microsteps:
+                    return None
+            prev = last = tr
+        if last is not None:
+            self.rotor_rate = np.array(last)
+        self.produced = np.array([produced]) if k else np.zeros((0, 3))
+        if k:
+            self._rng.random((k, 3))  # the draws of ``run``'s race, so that the stream is the same
+        empty = np.empty(0)
+        motion = Motion(np.array(starts), np.array(phases), np.array(rates), None, [empty] * 3,
+                        [empty] * 3, self.slip_total.copy())
+        dt = max(d_end - starts[-1], 0.0)
+        rl = rates[-1]
+        self.phase = np.array([phases[-1][c] + rl[c] * dt for c in range(3)])
+        self.rate = np.array(rl)
+        if k:
+            self.halted = self.rate == 0.0
+        self.stalled = np.zeros(3, dtype=bool)
+        return motion
+
+    def _effective_rate_floats(self, speed: list[float]) -> list[float]:
+        """``effective_rate`` of one command (3 floats), the same operations on floats."""
+        f = self.generator.timer_hz
+        if f <= 0:
+            return [0.0 if abs(s) < _HALT else s for s in speed]
+        tps = self.generator.toggles_per_step
+        out = []
+        for s in speed:
+            a = abs(s)
+            if a < _HALT:
+                out.append(0.0)
+            else:
+                ticks = max(float(round(f / (tps * a))), 1.0)
+                out.append(math.copysign(1.0, s) * f / (tps * ticks))
+        return out
 
     def run(self, d0: float, updates: np.ndarray, speeds: np.ndarray, d_end: float,
             clock: McuClock) -> Motion:

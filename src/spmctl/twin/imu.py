@@ -17,6 +17,7 @@ ODR/2), and ``Q`` rounding to the LSB of a ``bits``-bit word over the full scale
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -85,6 +86,87 @@ class ImuModel:
         self._lsb6 = np.repeat([s.gyro_full_scale, s.accel_full_scale], 3) / 2.0 ** (s.bits - 1)
         self.period_s = 1.0 / fs
         """True seconds between samples."""
+        # the same constants as floats, for the few samples of a control tick
+        self._r3 = self.lever_arm.tolist()
+        self._m6_cols = [self._m6[:3, j].tolist() for j in range(3)] + [
+            self._m6[3:, j].tolist() for j in range(3, 6)]
+        self._bias6_f = self._bias6.tolist()
+        self._walk_step_f = self._walk_step.tolist()
+        self._noise6_f = self._noise6.tolist()
+        self._lsb6_f = self._lsb6.tolist()
+
+    def sample_floats(self, m_prev: list[float], m: list[list[float]], omega_prev: list[float],
+                      dt: float) -> tuple[list[list[float]], list[list[float]],
+                                          list[list[float]]]:
+        """``true_signals`` then ``measure`` for a few samples on plain floats (a control
+        tick's): m_prev the matrix (9 floats, row-major) before the first sample, m one per
+        sample, omega_prev (3 floats). Returns (omega_body, gyro, accel), 3 floats a sample;
+        the same formulas and random draws (products summed in order, as floats)."""
+        g, (rx, ry, rz) = self.gravity, self._r3
+        hg = 0.5 * g
+        omegas, forces = [], []
+        wx0, wy0, wz0 = omega_prev
+        p = m_prev
+        for b in m:
+            a0, a1, a2, a3, a4, a5, a6, a7, a8 = p
+            b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
+            # rel = a^T b
+            r00 = a0 * b0 + a3 * b3 + a6 * b6
+            r11 = a1 * b1 + a4 * b4 + a7 * b7
+            r22 = a2 * b2 + a5 * b5 + a8 * b8
+            r01 = a0 * b1 + a3 * b4 + a6 * b7
+            r02 = a0 * b2 + a3 * b5 + a6 * b8
+            r10 = a1 * b0 + a4 * b3 + a7 * b6
+            r12 = a1 * b2 + a4 * b5 + a7 * b8
+            r20 = a2 * b0 + a5 * b3 + a8 * b6
+            r21 = a2 * b1 + a5 * b4 + a8 * b7
+            vx, vy, vz = 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)
+            cos = 0.5 * (r00 + r11 + r22 - 1.0)
+            sin = math.sqrt(vx * vx + vy * vy + vz * vz)
+            ang = math.atan2(sin, min(max(cos, -1.0), 1.0))
+            factor = ang / max(sin, 1e-300) if sin > 1e-12 else 1.0
+            fd = factor / dt
+            wx, wy, wz = vx * fd, vy * fd, vz * fd
+            ax, ay, az = (wx - wx0) / dt, (wy - wy0) / dt, (wz - wz0) / dt
+            # g_body + alpha x r + w (w . r) - r |w|^2
+            wr = wx * rx + wy * ry + wz * rz
+            w2 = wx * wx + wy * wy + wz * wz
+            forces.append((hg * (b6 + a6) + (ay * rz - az * ry) + wx * wr - w2 * rx,
+                           hg * (b7 + a7) + (az * rx - ax * rz) + wy * wr - w2 * ry,
+                           hg * (b8 + a8) + (ax * ry - ay * rx) + wz * wr - w2 * rz))
+            omegas.append([wx, wy, wz])
+            wx0, wy0, wz0 = wx, wy, wz
+            p = b
+        n = len(m)
+        noise = self._rng.standard_normal((n, 12)).tolist()
+        walk = list(self._walk.tolist())
+        csum = [0.0] * 6
+        cols, bias, step, dens, lsb = (self._m6_cols, self._bias6_f, self._walk_step_f,
+                                       self._noise6_f, self._lsb6_f)
+        bits = self.settings.bits
+        top = 2.0 ** (bits - 1)
+        gyros, accels = [], []
+        for k in range(n):
+            x = omegas[k] + list(forces[k])
+            nz = noise[k]
+            y = []
+            for j in range(6):
+                csum[j] = csum[j] + nz[6 + j]
+                c = cols[j]
+                o = 0 if j < 3 else 3
+                xm = x[o] * c[0] + x[o + 1] * c[1] + x[o + 2] * c[2]
+                w = walk[j] + csum[j] * step[j]
+                v = xm + bias[j] + w + nz[j] * dens[j]
+                if bits:
+                    q = v / lsb[j]
+                    rq = float(round(q)) or math.copysign(0.0, q)  # np.round keeps -0.0
+                    v = min(max(rq, -top), top - 1.0) * lsb[j]
+                y.append(v)
+            gyros.append(y[0:3])
+            accels.append(y[3:6])
+        if n:
+            self._walk = np.array([walk[j] + csum[j] * step[j] for j in range(6)])
+        return omegas, gyros, accels
 
     def true_signals(self, m_prev: np.ndarray, m: np.ndarray, omega_prev: np.ndarray,
                      dt: float) -> tuple[np.ndarray, np.ndarray]:

@@ -357,9 +357,15 @@ class DigitalTwin(LabView):
         # IMU
         if len(imu_t):
             m_imu = mats[sl["imu"]]
-            m_prev = np.concatenate([self._imu_prev_m[None], m_imu[:-1]])
-            omega, force = self.imu.true_signals(m_prev, m_imu, self._imu_prev_omega, per)
-            gyro, accel = self.imu.measure(omega, force)
+            if len(imu_t) <= 8:  # a control tick's few samples: on floats
+                omega, gyro, accel = self.imu.sample_floats(
+                    self._imu_prev_m.ravel().tolist(), m_imu.reshape(-1, 9).tolist(),
+                    self._imu_prev_omega.tolist(), per)
+                omega, gyro, accel = np.array(omega), np.array(gyro), np.array(accel)
+            else:
+                m_prev = np.concatenate([self._imu_prev_m[None], m_imu[:-1]])
+                omega, force = self.imu.true_signals(m_prev, m_imu, self._imu_prev_omega, per)
+                gyro, accel = self.imu.measure(omega, force)
             self._imu_prev_m = m_imu[-1]
             self._imu_prev_omega = omega[-1]
             samples = ImuSamples(td[sl["imu"]], gyro, accel, imu_t)

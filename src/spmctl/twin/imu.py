@@ -139,33 +139,42 @@ class ImuModel:
             p = b
         n = len(m)
         noise = self._rng.standard_normal((n, 12)).tolist()
-        walk = list(self._walk.tolist())
-        csum = [0.0] * 6
-        cols, bias, step, dens, lsb = (self._m6_cols, self._bias6_f, self._walk_step_f,
-                                       self._noise6_f, self._lsb6_f)
-        bits = self.settings.bits
-        top = 2.0 ** (bits - 1)
-        gyros, accels = [], []
-        for k in range(n):
-            x = omegas[k] + list(forces[k])
-            nz = noise[k]
-            y = []
-            for j in range(6):
-                csum[j] = csum[j] + nz[6 + j]
-                c = cols[j]
-                o = 0 if j < 3 else 3
-                xm = x[o] * c[0] + x[o + 1] * c[1] + x[o + 2] * c[2]
-                w = walk[j] + csum[j] * step[j]
-                v = xm + bias[j] + w + nz[j] * dens[j]
-                if bits:
-                    q = v / lsb[j]
-                    rq = float(round(q)) or math.copysign(0.0, q)  # np.round keeps -0.0
-                    v = min(max(rq, -top), top - 1.0) * lsb[j]
-                y.append(v)
-            gyros.append(y[0:3])
-            accels.append(y[3:6])
+        c0, c1, c2, c3, c4, c5 = self._m6_cols
+        b0, b1, b2, b3, b4, b5 = self._bias6_f
+        s0, s1, s2, s3, s4, s5 = self._walk_step_f
+        d0, d1, d2, d3, d4, d5 = self._noise6_f
+        w0, w1, w2, w3, w4, w5 = self._walk.tolist()
+        u0 = u1 = u2 = u3 = u4 = u5 = 0.0  # the walks' cumulative sums
+        ys = []
+        for (ox, oy, oz), (fx, fy, fz), nz in zip(omegas, forces, noise):
+            u0, u1, u2 = u0 + nz[6], u1 + nz[7], u2 + nz[8]
+            u3, u4, u5 = u3 + nz[9], u4 + nz[10], u5 + nz[11]
+            ys.append((
+                ox * c0[0] + oy * c0[1] + oz * c0[2] + b0 + (w0 + u0 * s0) + nz[0] * d0,
+                ox * c1[0] + oy * c1[1] + oz * c1[2] + b1 + (w1 + u1 * s1) + nz[1] * d1,
+                ox * c2[0] + oy * c2[1] + oz * c2[2] + b2 + (w2 + u2 * s2) + nz[2] * d2,
+                fx * c3[0] + fy * c3[1] + fz * c3[2] + b3 + (w3 + u3 * s3) + nz[3] * d3,
+                fx * c4[0] + fy * c4[1] + fz * c4[2] + b4 + (w4 + u4 * s4) + nz[4] * d4,
+                fx * c5[0] + fy * c5[1] + fz * c5[2] + b5 + (w5 + u5 * s5) + nz[5] * d5))
         if n:
-            self._walk = np.array([walk[j] + csum[j] * step[j] for j in range(6)])
+            self._walk = np.array((w0 + u0 * s0, w1 + u1 * s1, w2 + u2 * s2, w3 + u3 * s3,
+                                   w4 + u4 * s4, w5 + u5 * s5))
+        bits = self.settings.bits
+        if bits:
+            top, lsb = 2.0 ** (bits - 1), self._lsb6_f
+            lo, hi = -top, top - 1.0
+            out = []
+            for y in ys:
+                row = []
+                for v, q in zip(y, lsb):
+                    r = round(v / q)
+                    # as np.round: a zero keeps the sign of v
+                    row.append((lo if r < lo else hi if r > hi else r or math.copysign(0.0, v))
+                               * q)
+                out.append(row)
+            ys = out
+        gyros = [y[0:3] for y in ys]
+        accels = [y[3:6] for y in ys]
         return omegas, gyros, accels
 
     def true_signals(self, m_prev: np.ndarray, m: np.ndarray, omega_prev: np.ndarray,

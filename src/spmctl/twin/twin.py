@@ -146,6 +146,9 @@ class DigitalTwin(LabView):
         self._phys_k = 1
         self._imu_fifo: list[ImuSamples] = []
         self._mocap_fifo: list[MocapFrames] = []
+        # frames whose poses are solved but not yet seen (``_observe_mocap``): nobody reads them
+        # during a tick, and the model's draws do not depend on how the frames are grouped
+        self._mocap_todo: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._rec: dict[str, list] = {k: [] for k in (
             "t", "td", "rot", "theta", "counts", "rotor", "u_td", "u_t", "u_cmd", "u_eff",
             "u_rot", "u_counts", "imu", "mocap")}
@@ -209,6 +212,7 @@ class DigitalTwin(LabView):
         return self._theta0 + self._rad_per_step * self.steppers.rotor_now()
 
     def read_mocap(self) -> MocapFrames:
+        self._observe_mocap()
         out = self._cat_frames(self._mocap_fifo)
         self._mocap_fifo = []
         return out
@@ -374,12 +378,7 @@ class DigitalTwin(LabView):
                 self._rec["imu"].append(samples)
         # mocap
         if len(mo_t):
-            pos = self.mocap.observe(mats[sl["mo"]])
-            frames = MocapFrames(mo_k - self._mocap_first + 1, mo_k / rate, mo_t,
-                                 self.mocap.names, pos)
-            self._mocap_fifo.append(frames)
-            if self._record:
-                self._rec["mocap"].append(frames)
+            self._mocap_todo.append((mo_k, mo_t, mats[sl["mo"]]))
         if self._record:
             counts = np.floor(phase + 0.5).astype(np.int64)
             ip = sl["phys"]
@@ -394,6 +393,21 @@ class DigitalTwin(LabView):
                 r["u_eff"].append(self.steppers.produced)
                 self._mats["u_rot"].append(mats[iu])
                 r["u_counts"].append(counts[iu])
+
+    def _observe_mocap(self) -> None:
+        """The frames of ``_mocap_todo`` through the mocap model, in one batch."""
+        todo = self._mocap_todo
+        if not todo:
+            return
+        mo_k = np.concatenate([x[0] for x in todo])
+        mo_t = np.concatenate([x[1] for x in todo])
+        pos = self.mocap.observe(np.concatenate([x[2] for x in todo]))
+        self._mocap_todo = []
+        frames = MocapFrames(mo_k - self._mocap_first + 1, mo_k / self.settings.mocap.rate_hz,
+                             mo_t, self.mocap.names, pos)
+        self._mocap_fifo.append(frames)
+        if self._record:
+            self._rec["mocap"].append(frames)
 
     def _append_truth(self, t, td, mats, theta, counts, rotor) -> None:
         r = self._rec
@@ -419,6 +433,7 @@ class DigitalTwin(LabView):
         """Everything recorded so far (raises if the twin was built with ``record=False``)."""
         if not self._record:
             raise RuntimeError("this twin was built with record=False")
+        self._observe_mocap()
         r = self._rec
         for key, mats in self._mats.items():
             if mats:

@@ -66,6 +66,9 @@ class GeneralSPM:
                 raise ValueError(f"{name} must be finite, got {getattr(self, name)}")
         self._s1, self._c1 = np.sin(self.alpha1), np.cos(self.alpha1)
         self._c2 = np.cos(self.alpha2)
+        # ``_newton``'s columns of them (computed once)
+        self._s1_col, self._c2_col = self._s1[:, None], self._c2[:, None]
+        self._neg_c1_col = -self._c1[:, None]
         self.v_home = np.stack([-np.sin(self.eta) * np.sin(self.beta),
                                 np.cos(self.eta) * np.sin(self.beta), np.cos(self.beta)], -1)
         # the nominal model with the mean link angles, for robust first guesses
@@ -153,15 +156,16 @@ class GeneralSPM:
                     np.concatenate([p[1] for p in parts]))
         phi = _ETA[:, None] - np.asarray(theta, dtype=float).T  # (3 limbs, N)
         w = np.empty((3, 3, n))  # [a, i, n]: component a of w_i
-        w[0] = self._s1[:, None] * np.cos(phi)
-        w[1] = self._s1[:, None] * np.sin(phi)
-        w[2] = -self._c1[:, None]
+        s1 = self._s1_col
+        w[0] = s1 * np.cos(phi)
+        w[1] = s1 * np.sin(phi)
+        w[2] = self._neg_c1_col
         w9 = w.reshape(9, n)
         # j_i = v_i x w_i: j[a, i] = v[a+1, i] w[a+2, i] - v[a+2, i] w[a+1, i]
         w_pair = w9[_CROSS_B]
         mm = np.asarray(m, dtype=float).transpose(1, 2, 0).reshape(9, n)  # [a, j] rows
         vh = self.v_home
-        c2 = self._c2[:, None]
+        c2 = self._c2_col
         for it in range(_MAX_ITER + 1):
             # v[a, i] = sum_j m[a, j] vh[i, j]
             v = (vh @ mm.reshape(3, 3, n)).reshape(9, n)
@@ -226,7 +230,7 @@ class GeneralSPM:
             idx = np.arange(0, n, _COARSE)
             coarse = self.nominal.fpk(t[idx]).as_matrix().reshape(-1, 3, 3)
             mc, okc = self._newton(t[idx], coarse)
-            if not np.all(okc):
+            if not okc.all():
                 raise KinematicsError("built mechanism: forward kinematics failed for actuator "
                                       f"angles {np.degrees(t[idx][~okc][0]).round(3).tolist()}°")
             # guesses: the coarse solutions interpolated (normalised quaternion lerp)
@@ -240,7 +244,7 @@ class GeneralSPM:
             qi = (1.0 - fr) * q[lo] + fr * q[hi]
             m0 = matrix_from_quat_xyzw(qi / np.linalg.norm(qi, axis=1, keepdims=True))
         m, ok = self._newton(t, np.asarray(m0))
-        if not np.all(ok):
+        if not ok.all():
             # not time-ordered, or a far guess: start again from the nominal model's poses
             bad = np.flatnonzero(~ok)
             mb, okb = self._newton(t[bad], self.nominal.fpk(t[bad]).as_matrix().reshape(-1, 3, 3))

@@ -75,9 +75,8 @@ class Motion:
         s_last = self.starts[-1]
         if self.hold is None and len(td) and td.min() >= s_last:
             # every time in the last segment (a control tick's chunk): dt >= 0
-            rate = self.rate[-1]
-            return self.phase0[-1] + rate * (td - s_last)[:, None], np.broadcast_to(
-                rate == 0.0, (len(td), 3))
+            rate = self.rate[-1]  # silent: (3,), broadcast by the caller
+            return self.phase0[-1] + rate * (td - s_last)[:, None], rate == 0.0
         seg = np.maximum(np.searchsorted(self.starts, td, side="right") - 1, 0)  # <= S - 1
         dt = td[:, None] - self.starts[seg][:, None]
         if self.hold is not None:
@@ -115,7 +114,13 @@ class Motion:
     def phase_and_rotor(self, t_device) -> tuple[np.ndarray, np.ndarray]:
         """``phase`` and ``rotor`` at the same device times, evaluated once."""
         ph, silent = self._phase_silent(t_device)
-        return ph, np.where(silent, np.floor(ph + 0.5), ph) + self.slip(t_device)
+        if not silent.any():
+            rotor = ph
+        else:
+            rotor = np.where(silent, np.floor(ph + 0.5), ph)
+        if not (len(self.slip_t[0]) or len(self.slip_t[1]) or len(self.slip_t[2])):
+            return ph, rotor + self.slip0  # no slip in the chunk: the same for every time
+        return ph, rotor + self.slip(t_device)
 
 
 class StepperBank:

@@ -183,7 +183,7 @@ class DigitalTwin(LabView):
 
     def set_speeds(self, steps_per_s) -> None:
         s = np.asarray(steps_per_s, dtype=float)
-        if s.shape != (3,) or not np.all(np.isfinite(s)):
+        if s.shape != (3,) or not np.isfinite(s).all():
             raise ValueError(f"speeds must be 3 finite numbers (microsteps/s), got {s!r}")
         self._pending = s.copy()
 

@@ -27,3 +27,53 @@ def test_imu_sample_floats_matches_true_signals_and_measure():
         np.testing.assert_array_equal(np.array(ac_f), accel)
         np.testing.assert_allclose(b._walk, a._walk, rtol=0, atol=0)
         assert a._rng.random() == b._rng.random()  # the same draws
+
+
+def test_newton_floats_agrees_with_the_batch_newton():
+    from spmctl.twin import DigitalTwin
+
+    tw = DigitalTwin("realistic", seed=2, record=False)
+    mech = tw.mechanism
+    rng = np.random.default_rng(3)
+    theta = tw._theta0 + rng.normal(0.0, 0.05, (20, 3))
+    exact = mech.fpk_matrices(theta)
+    starts = Rotation.from_rotvec(rng.normal(0.0, 3e-3, (20, 3))).as_matrix() @ exact
+    batch, ok = mech._newton(theta, starts)
+    assert ok.all()
+    for th, m0, mb in zip(theta, starts, batch):
+        m = mech.newton_floats(th.tolist(), m0.ravel().tolist())
+        assert m is not None
+        np.testing.assert_allclose(np.array(m).reshape(3, 3), mb, rtol=0, atol=1e-11)
+    # a start across the workspace: no answer (the caller solves the batch)
+    far = Rotation.from_rotvec([0.0, 2.5, 0.0]).as_matrix() @ exact[0]
+    assert mech.newton_floats(theta[0].tolist(), far.ravel().tolist()) is None
+
+
+def test_control_ticks_record_the_same_truth_as_one_batch():
+    from spmctl.twin import DigitalTwin
+
+    def run(per_tick):
+        tw = DigitalTwin("realistic", seed=1)
+        tw.enable_motors()
+        t = np.arange(40) * 0.02
+        s = np.column_stack([800 * np.sin(3 * t), -600 * np.cos(2 * t), 500 * np.sin(t)])
+        if per_tick:
+            for tk, sk in zip(t, s):
+                tw.advance_to_device_time(float(tk))
+                tw.set_speeds(sk)
+                tw.read_imu()
+            tw.advance_to_device_time(0.8)
+        else:
+            tw.apply_speed_schedule(t, s, 0.8)
+        return tw, tw.recording()
+
+    tw, a = run(True)
+    _, b = run(False)
+    np.testing.assert_array_equal(a.truth.t_true, b.truth.t_true)
+    err = (a.truth.rotation.inv() * b.truth.rotation).magnitude()
+    assert err.max() < 1e-9
+    assert len(a.mocap.frame) == len(b.mocap.frame)
+    np.testing.assert_allclose(a.updates.rotation.as_matrix(), b.updates.rotation.as_matrix(),
+                               atol=1e-9)
+    # the pose now, solved when asked for
+    assert (tw.true_pose().inv() * a.truth.rotation[-1]).magnitude() < 0.02

@@ -17,6 +17,8 @@ firmware's count is 0 (``GeneralSPM.zero_offset``), applied by the twin.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -71,6 +73,9 @@ class GeneralSPM:
         self._neg_c1_col = -self._c1[:, None]
         self.v_home = np.stack([-np.sin(self.eta) * np.sin(self.beta),
                                 np.cos(self.eta) * np.sin(self.beta), np.cos(self.beta)], -1)
+        # ``newton_floats``'s constants
+        self._floats = (self._s1.tolist(), self._c1.tolist(), self._c2.tolist(),
+                        self.v_home.ravel().tolist(), _ETA.tolist())
         # the nominal model with the mean link angles, for robust first guesses
         self.nominal = CoaxialSPM(float(np.mean(self.alpha1)), float(np.mean(self.alpha2)),
                                   float(np.mean(self.beta)))
@@ -243,7 +248,13 @@ class GeneralSPM:
             fr = (pos - lo)[:, None]
             qi = (1.0 - fr) * q[lo] + fr * q[hi]
             m0 = matrix_from_quat_xyzw(qi / np.linalg.norm(qi, axis=1, keepdims=True))
-        m, ok = self._newton(t, np.asarray(m0))
+        return self.solve_from(t, np.asarray(m0))
+
+    def solve_from(self, t: np.ndarray, m0: np.ndarray) -> np.ndarray:
+        """``fpk_matrices`` from one start per sample: angles (N, 3), starts (N, 3, 3) (any N:
+        Newton runs on blocks) -> rotation matrices (N, 3, 3); samples that do not converge are
+        solved again as ``fpk_matrices`` does."""
+        m, ok = self._newton(t, m0)
         if not ok.all():
             # not time-ordered, or a far guess: start again from the nominal model's poses
             bad = np.flatnonzero(~ok)
@@ -258,6 +269,71 @@ class GeneralSPM:
                         f"angles {np.degrees(t[j]).round(4).tolist()}°")
                 m[j] = mj[0]
         return m
+
+    def newton_floats(self, theta: list[float], m: list[float]) -> tuple[float, ...] | None:
+        """``_newton`` for one pose on plain floats (a control tick solves a few): angles (3
+        floats), start (9 floats, row-major) -> the solved matrix (9 floats), or None where it
+        does not converge (within 20 steps of at most 0.3 rad) to the device's assembly mode.
+        The same iteration as ``_newton`` (Cayley steps, stop below the same residual), in
+        another order of the sums: the pose agrees to the tolerance (~1e-12 rad)."""
+        (s0, s1, s2), (c0, c1, c2), (k0, k1, k2), vh, eta = self._floats
+        a0, b0, e0, a1, b1, e1, a2, b2, e2 = vh
+        p0, p1, p2 = eta[0] - theta[0], eta[1] - theta[1], eta[2] - theta[2]
+        ux, uy, uz = s0 * math.cos(p0), s0 * math.sin(p0), -c0  # w_0
+        vx, vy, vz = s1 * math.cos(p1), s1 * math.sin(p1), -c1  # w_1
+        wx, wy, wz = s2 * math.cos(p2), s2 * math.sin(p2), -c2  # w_2
+        m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
+        for it in range(_MAX_ITER + 1):
+            # v_i = m vh_i, then the residuals w_i . v_i - cos alpha2_i
+            px, py, pz = m0 * a0 + m1 * b0 + m2 * e0, m3 * a0 + m4 * b0 + m5 * e0, \
+                m6 * a0 + m7 * b0 + m8 * e0
+            qx, qy, qz = m0 * a1 + m1 * b1 + m2 * e1, m3 * a1 + m4 * b1 + m5 * e1, \
+                m6 * a1 + m7 * b1 + m8 * e1
+            rx, ry, rz = m0 * a2 + m1 * b2 + m2 * e2, m3 * a2 + m4 * b2 + m5 * e2, \
+                m6 * a2 + m7 * b2 + m8 * e2
+            f0 = ux * px + uy * py + uz * pz - k0
+            f1 = vx * qx + vy * qy + vz * qz - k1
+            f2 = wx * rx + wy * ry + wz * rz - k2
+            # rows j_i = v_i x w_i of d r / d delta, and det
+            j00, j01, j02 = py * uz - pz * uy, pz * ux - px * uz, px * uy - py * ux
+            j10, j11, j12 = qy * vz - qz * vy, qz * vx - qx * vz, qx * vy - qy * vx
+            j20, j21, j22 = ry * wz - rz * wy, rz * wx - rx * wz, rx * wy - ry * wx
+            g0, g1, g2 = j11 * j22 - j12 * j21, j12 * j20 - j10 * j22, j10 * j21 - j11 * j20
+            det = j00 * g0 + j01 * g1 + j02 * g2
+            if abs(f0) < _TOL and abs(f1) < _TOL and abs(f2) < _TOL:
+                break
+            if it == _MAX_ITER or not abs(det) > 1e-300:
+                return None
+            # delta = -J^-1 r (adjugate columns j_1 x j_2, j_2 x j_0, j_0 x j_1)
+            h0, h1, h2 = j21 * j02 - j22 * j01, j22 * j00 - j20 * j02, j20 * j01 - j21 * j00
+            l0, l1, l2 = j01 * j12 - j02 * j11, j02 * j10 - j00 * j12, j00 * j11 - j01 * j10
+            nd = -det
+            dx = (g0 * f0 + h0 * f1 + l0 * f2) / nd
+            dy = (g1 * f0 + h1 * f1 + l1 * f2) / nd
+            dz = (g2 * f0 + h2 * f1 + l2 * f2) / nd
+            th2 = dx * dx + dy * dy + dz * dz
+            if not th2 <= 0.09:
+                return None
+            # cay(d) x = x + ka (d x x + d x (d x x) / 2) on the columns x of m
+            ka = 1.0 / (1.0 + 0.25 * th2)
+            cx, cy, cz = dy * m6 - dz * m3, dz * m0 - dx * m6, dx * m3 - dy * m0
+            m0 += ka * (cx + 0.5 * (dy * cz - dz * cy))
+            m3 += ka * (cy + 0.5 * (dz * cx - dx * cz))
+            m6 += ka * (cz + 0.5 * (dx * cy - dy * cx))
+            cx, cy, cz = dy * m7 - dz * m4, dz * m1 - dx * m7, dx * m4 - dy * m1
+            m1 += ka * (cx + 0.5 * (dy * cz - dz * cy))
+            m4 += ka * (cy + 0.5 * (dz * cx - dx * cz))
+            m7 += ka * (cz + 0.5 * (dx * cy - dy * cx))
+            cx, cy, cz = dy * m8 - dz * m5, dz * m2 - dx * m8, dx * m5 - dy * m2
+            m2 += ka * (cx + 0.5 * (dy * cz - dz * cy))
+            m5 += ka * (cy + 0.5 * (dz * cx - dx * cz))
+            m8 += ka * (cz + 0.5 * (dx * cy - dy * cx))
+        # the device's mode: platform up, B_i = w_y v_x - w_x v_y < 0, det A on the home side
+        if not (m8 > 0.0 and uy * px - ux * py < 0.0 and vy * qx - vx * qy < 0.0
+                and wy * rx - wx * ry < 0.0 and math.copysign(1.0, -det) == self._home_det_sign
+                and det != 0.0):
+            return None
+        return (m0, m1, m2, m3, m4, m5, m6, m7, m8)
 
 
 TrueMechanism = GeneralSPM

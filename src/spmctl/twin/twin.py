@@ -133,8 +133,16 @@ class DigitalTwin(LabView):
         self._t = 0.0
         self._mcu_cache = (math.nan, 0.0)
         self._pose_m = self.mechanism.fpk_matrices(self._theta0[None])[0]
+        """The pose at ``_t`` (None until asked for: ``_end_pose``), of angles ``_end_theta``."""
+        self._end_theta = self._theta0
+        # the predictor's anchor: the latest solved pose (``_anchor_m``) and its time
+        self._anchor_t, self._anchor_m = 0.0, self._pose_m
         self._pending: np.ndarray | None = None
         self._omega_base = (0.0, 0.0, 0.0)  # base-frame rate of the last chunk (rad/s, floats)
+        # a control tick solves only the poses the device senses (IMU samples); the others (truth,
+        # updates, mocap) wait here as (kind, angles, starts, extra) and are solved in one batch
+        # (``_solve_deferred``) when read, from the same predicted starts, to the same tolerance
+        self._deferred: list[tuple[str, np.ndarray, np.ndarray, tuple]] = []
         # IMU: samples at t0 + k * period on the sensor's own oscillator
         self._imu_t0 = float(rng_phase.random()) * self.imu.period_s
         self._imu_k = 0
@@ -206,7 +214,7 @@ class DigitalTwin(LabView):
         return self._t
 
     def true_pose(self) -> Rotation:
-        return Rotation.from_quat(quat_xyzw_from_matrix(self._pose_m))
+        return Rotation.from_quat(quat_xyzw_from_matrix(self._end_pose()))
 
     def true_actuator_angles(self) -> np.ndarray:
         return self._theta0 + self._rad_per_step * self.steppers.rotor_now()
@@ -331,36 +339,20 @@ class DigitalTwin(LabView):
         td = self.clock.device_from_true(uniq)
         phase, rotor = motion.phase_and_rotor(td)
         theta = self._theta0 + self._rad_per_step * rotor
-        guess = self._pose_m
-        ox, oy, oz = self._omega_base
-        if len(uniq) <= 32 and (ox or oy or oz):
-            # short chunk: predict each pose from the last chunk's angular velocity, rotated
-            # by the Cayley map of (t - t0) omega (a rotation; only a predictor):
-            # cay(s w) = I + ka (s W + s^2 W^2 / 2), ka = 1 / (1 + s^2 |w|^2 / 4)
-            wm = np.array([[0.0, -oz, oy], [oz, 0.0, -ox], [-oy, ox, 0.0]])
-            w1 = wm @ self._pose_m
-            w2 = wm @ w1
-            sd = uniq - t0
-            ka = sd / (1.0 + (0.25 * (ox * ox + oy * oy + oz * oz)) * sd * sd)
-            guess = self._pose_m + ka[:, None, None] * w1 + (0.5 * ka * sd)[:, None, None] * w2
-        try:
-            mats = self.mechanism.fpk_matrices(theta, guess=guess)
-        except KinematicsError as exc:
-            raise KinematicsError(
-                f"the actuators were driven out of the built mechanism's workspace between "
-                f"t = {t0:.4f} s and {t_end:.4f} s (lab time): {exc}") from None
-        span = t_end - t0
-        if span > 0:
-            r = (mats[i_end] @ self._pose_m.T).ravel().tolist()
-            # small-angle log: only a predictor
-            h = 0.5 / span
-            self._omega_base = (h * (r[7] - r[5]), h * (r[2] - r[6]), h * (r[3] - r[1]))
-        self._pose_m = mats[i_end]
+        guess = m_imu = None
+        if len(uniq) <= 32:
+            guess, m_imu = self._tick_poses(uniq, theta, sl["imu"])
+        deferred = m_imu is not None
+        if not deferred:
+            self._solve_deferred()  # the records stay in time order
+            mats = self._solve_all(uniq, theta, i_end, t0, t_end)
+            m_imu = mats[sl["imu"]]
+        else:
+            self._pose_m, self._end_theta = None, theta[i_end]
         self._t = t_end
 
         # IMU
         if len(imu_t):
-            m_imu = mats[sl["imu"]]
             if len(imu_t) <= 8:  # a control tick's few samples: on floats
                 omega, gyro, accel = self.imu.sample_floats(
                     self._imu_prev_m.ravel().tolist(), m_imu.reshape(-1, 9).tolist(),
@@ -378,12 +370,18 @@ class DigitalTwin(LabView):
                 self._rec["imu"].append(samples)
         # mocap
         if len(mo_t):
-            self._mocap_todo.append((mo_k, mo_t, mats[sl["mo"]]))
+            if deferred:
+                self._deferred.append(("mo", theta[sl["mo"]], guess[sl["mo"]], (mo_k, mo_t)))
+            else:
+                self._mocap_todo.append((mo_k, mo_t, mats[sl["mo"]]))
         if self._record:
             counts = np.floor(phase + 0.5).astype(np.int64)
             ip = sl["phys"]
             if len(phys_t):
-                self._append_truth(phys_t, td[ip], mats[ip], theta[ip], counts[ip], rotor[ip])
+                if deferred:
+                    self._deferred.append(("rot", theta[ip], guess[ip], ()))
+                self._append_truth(phys_t, td[ip], None if deferred else mats[ip], theta[ip],
+                                   counts[ip], rotor[ip])
             iu = sl["upd"]
             if len(upd_t):
                 r = self._rec
@@ -391,11 +389,112 @@ class DigitalTwin(LabView):
                 r["u_t"].append(upd_t)
                 r["u_cmd"].append(np.asarray(speeds, dtype=float))
                 r["u_eff"].append(self.steppers.produced)
-                self._mats["u_rot"].append(mats[iu])
+                if deferred:
+                    self._deferred.append(("u_rot", theta[iu], guess[iu], ()))
+                else:
+                    self._mats["u_rot"].append(mats[iu])
                 r["u_counts"].append(counts[iu])
+
+    def _tick_poses(self, uniq: np.ndarray, theta: np.ndarray, imu: slice
+                    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """A control tick's poses: the predicted start of every sample (N, 3, 3) from the
+        anchor, rotated by the Cayley map of (t - t_anchor) omega (a rotation; only a
+        predictor): cay(s w) = I + ka (s W + s^2 W^2 / 2), ka = 1 / (1 + s^2 |w|^2 / 4); and the
+        IMU samples' poses solved on floats (None where one does not converge: the caller
+        solves the chunk as a batch)."""
+        a = self._anchor_m
+        ox, oy, oz = self._omega_base
+        if ox or oy or oz:
+            wm = np.array([[0.0, -oz, oy], [oz, 0.0, -ox], [-oy, ox, 0.0]])
+            w1 = wm @ a
+            w2 = wm @ w1
+            sd = uniq - self._anchor_t
+            ka = sd / (1.0 + (0.25 * (ox * ox + oy * oy + oz * oz)) * sd * sd)
+            guess = a + ka[:, None, None] * w1 + (0.5 * ka * sd)[:, None, None] * w2
+        else:
+            guess = np.broadcast_to(a, (len(uniq), 3, 3))
+        starts = guess[imu].reshape(-1, 9).tolist()
+        if not starts:
+            return guess, np.empty((0, 3, 3))
+        solve = self.mechanism.newton_floats
+        out = []
+        for th, m0 in zip(theta[imu].tolist(), starts):
+            m = solve(th, m0)
+            if m is None:
+                return guess, None
+            out.append(m)
+        m_imu = np.array(out).reshape(-1, 3, 3)
+        # the last sample is the new anchor; omega: the small-angle log since the last one
+        t_new = float(uniq[imu][-1])
+        span = t_new - self._anchor_t
+        if span > 0:
+            r = (m_imu[-1] @ a.T).ravel().tolist()
+            h = 0.5 / span
+            self._omega_base = (h * (r[7] - r[5]), h * (r[2] - r[6]), h * (r[3] - r[1]))
+        self._anchor_t, self._anchor_m = t_new, m_imu[-1]
+        return guess, m_imu
+
+    def _solve_all(self, uniq: np.ndarray, theta: np.ndarray, i_end, t0: float,
+                   t_end: float) -> np.ndarray:
+        """Every pose of a chunk in one batch (a long chunk, or a tick whose float solve
+        failed), from the pose at ``t0``; it becomes the anchor."""
+        pose = self._end_pose()
+        guess = pose
+        ox, oy, oz = self._omega_base
+        if len(uniq) <= 32 and (ox or oy or oz):  # the predictor of ``_tick_poses``, from t0
+            wm = np.array([[0.0, -oz, oy], [oz, 0.0, -ox], [-oy, ox, 0.0]])
+            w1 = wm @ pose
+            w2 = wm @ w1
+            sd = uniq - t0
+            ka = sd / (1.0 + (0.25 * (ox * ox + oy * oy + oz * oz)) * sd * sd)
+            guess = pose + ka[:, None, None] * w1 + (0.5 * ka * sd)[:, None, None] * w2
+        try:
+            mats = self.mechanism.fpk_matrices(theta, guess=guess)
+        except KinematicsError as exc:
+            raise KinematicsError(
+                f"the actuators were driven out of the built mechanism's workspace between "
+                f"t = {t0:.4f} s and {t_end:.4f} s (lab time): {exc}") from None
+        span = t_end - t0
+        if span > 0:
+            r = (mats[i_end] @ pose.T).ravel().tolist()
+            # small-angle log: only a predictor
+            h = 0.5 / span
+            self._omega_base = (h * (r[7] - r[5]), h * (r[2] - r[6]), h * (r[3] - r[1]))
+        self._pose_m, self._end_theta = mats[i_end], theta[i_end]
+        self._anchor_t, self._anchor_m = t_end, self._pose_m
+        return mats
+
+    def _end_pose(self) -> np.ndarray:
+        """The pose at ``_t`` (solved when first asked for after a control tick)."""
+        if self._pose_m is None:
+            self._pose_m = self.mechanism.fpk_matrices(self._end_theta[None],
+                                                       guess=self._anchor_m)[0]
+        return self._pose_m
+
+    def _solve_deferred(self) -> None:
+        """The poses a control tick left (``_deferred``), in one batch, to their records."""
+        todo = self._deferred
+        if not todo:
+            return
+        self._deferred = []
+        try:
+            mats = self.mechanism.solve_from(np.concatenate([x[1] for x in todo]),
+                                             np.concatenate([x[2] for x in todo]))
+        except KinematicsError as exc:
+            raise KinematicsError(f"the actuators were driven out of the built mechanism's "
+                                  f"workspace before t = {self._t:.4f} s: {exc}") from None
+        i = 0
+        for kind, th, _, extra in todo:
+            part = mats[i:i + len(th)]
+            i += len(th)
+            if kind == "mo":
+                self._mocap_todo.append((extra[0], extra[1], part))
+            else:
+                self._mats[kind].append(part)
 
     def _observe_mocap(self) -> None:
         """The frames of ``_mocap_todo`` through the mocap model, in one batch."""
+        self._solve_deferred()
         todo = self._mocap_todo
         if not todo:
             return
@@ -413,7 +512,8 @@ class DigitalTwin(LabView):
         r = self._rec
         r["t"].append(np.asarray(t, dtype=float))
         r["td"].append(np.asarray(td, dtype=float))
-        self._mats["rot"].append(mats)
+        if mats is not None:
+            self._mats["rot"].append(mats)
         r["theta"].append(theta)
         r["counts"].append(counts)
         r["rotor"].append(rotor)
@@ -433,7 +533,7 @@ class DigitalTwin(LabView):
         """Everything recorded so far (raises if the twin was built with ``record=False``)."""
         if not self._record:
             raise RuntimeError("this twin was built with record=False")
-        self._observe_mocap()
+        self._observe_mocap()  # and the deferred poses
         r = self._rec
         for key, mats in self._mats.items():
             if mats:

@@ -32,7 +32,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.interpolate import CubicSpline
 from scipy.signal import correlate
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
 from spmctl.analysis.metrics import error_series, stats
 from spmctl.analysis.mocap import MeasuredOrientation
@@ -108,7 +108,7 @@ class _Sampler:
 
     def __init__(self, measured: MeasuredOrientation):
         self.t = measured.t_mocap
-        self.slerp = Slerp(self.t, measured.rotation)
+        self.slerp = measured.slerp
 
     def __call__(self, t) -> Rotation:
         return self.slerp(np.clip(np.asarray(t, dtype=float), self.t[0], self.t[-1]))
@@ -250,6 +250,43 @@ def _rms(reference, sampler, offset, rate, max_gap_s) -> tuple[float | None, int
     return float(np.sqrt(np.mean(g * g))), int(ok.sum())
 
 
+def _compose(p, q):
+    """Quaternion products p q of (x, y, z, w) rows (4, N), before normalisation: the
+    arithmetic of scipy's ``Rotation.__mul__``, in the same order (the same bits)."""
+    p0, p1, p2, p3 = p
+    q0, q1, q2, q3 = q
+    return (p3 * q0 + q3 * p0 + (p1 * q2 - p2 * q1), p3 * q1 + q3 * p1 + (p2 * q0 - p0 * q2),
+            p3 * q2 + q3 * p2 + (p0 * q1 - p1 * q0), p3 * q3 - p0 * q0 - p1 * q1 - p2 * q2)
+
+
+def _quat_rows_from_ypr(ypr: np.ndarray):
+    """``Rotation.from_euler("ZYX", ypr).as_quat(canonical=False)`` as rows (4, N): the
+    elementary quaternions composed in scipy's order (the same bits, a tenth of its cost)."""
+    half = 0.5 * ypr.T
+    c, s = np.cos(half), np.sin(half)
+    zero = np.zeros_like(c[0])
+    qz = (zero, zero, s[0], c[0])
+    return _compose(_compose(qz, (zero, s[1], zero, c[1])), (s[2], zero, zero, c[2]))
+
+
+def _rotvec_of_ref_inv_meas(q_ref, q_meas) -> np.ndarray:
+    """``(Rotation.from_quat(q_ref).inv() * Rotation.from_quat(q_meas)).as_rotvec()`` (N, 3)
+    for unit quaternion rows (4, N) as ``Rotation`` holds them: scipy's composition,
+    normalisation and logarithm written out on whole rows (the same bits)."""
+    r0, r1, r2, r3 = q_ref
+    x, y, z, w = _compose((-r0, -r1, -r2, r3), q_meas)
+    n = np.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    sign = np.where(w < 0, -1.0, 1.0)  # the rotation vector of the quaternion with w >= 0
+    x, y, z, w = x * sign, y * sign, z * sign, w * sign
+    angle = 2.0 * np.arctan2(np.sqrt(x * x + y * y + z * z), w)
+    a2 = angle * angle
+    with np.errstate(invalid="ignore", divide="ignore"):
+        big = angle / np.sin(0.5 * angle)
+    scale = np.where(angle <= 1e-3, 2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0, big)
+    return np.stack([scale * x, scale * y, scale * z], axis=-1)
+
+
 class _ReferenceSpline:
     """The reference orientation at any time: a cubic spline of its (unwrapped) yaw-pitch-roll
     (the seed's references are 10 Hz-smoothed waves sampled at 50 Hz, which a cubic follows to
@@ -259,9 +296,11 @@ class _ReferenceSpline:
         self.t = reference.t
         self.spline = CubicSpline(reference.t, _reference_ypr(reference, reference.t), axis=0)
 
+    def ypr(self, t) -> np.ndarray:
+        return self.spline(np.clip(np.asarray(t, dtype=float), self.t[0], self.t[-1]))
+
     def __call__(self, t) -> Rotation:
-        t = np.clip(np.asarray(t, dtype=float), self.t[0], self.t[-1])
-        return Rotation.from_euler("ZYX", self.spline(t))
+        return Rotation.from_euler("ZYX", self.ypr(t))
 
 
 def align_time(reference: Trajectory, measured: MeasuredOrientation, fit_rate: bool = True,
@@ -309,6 +348,7 @@ def align_time(reference: Trajectory, measured: MeasuredOrientation, fit_rate: b
     lower = np.array([-np.inf, -bound if fit_rate else -1e-12])
     upper = np.array([np.inf, bound if fit_rate else 1e-12])
     result = None
+    q_meas = measured.rotation.as_quat(canonical=False).T
     for _ in range(2):  # the frames used are chosen at the start point, then again at the fit
         margin = 0.02 + (max_rate_error if result is None else 0.002) * np.abs(t_m - t_mc)
         tau = ref_times(x, t_m)
@@ -317,10 +357,11 @@ def align_time(reference: Trajectory, measured: MeasuredOrientation, fit_rate: b
             raise AlignmentError(f"only {int(used.sum())} frames fall inside the reference at "
                                  "the coarse alignment; does the recording hold this trial?")
         tu = t_m[used]
-        meas = measured.rotation[used]
+        meas = q_meas[:, used]
 
-        def residual(x, tu=tu, meas=meas):
-            return (ref(ref_times(x, tu)).inv() * meas).as_rotvec().ravel()
+        def residual(x, tu=tu, meas=meas):  # (ref(tau).inv() * meas).as_rotvec(), raveled
+            return _rotvec_of_ref_inv_meas(_quat_rows_from_ypr(ref.ypr(ref_times(x, tu))),
+                                           meas).ravel()
 
         x0 = np.clip(x, lower + 1e-15, upper - 1e-15)
         result = least_squares(residual, x0, bounds=(lower, upper), loss=loss,

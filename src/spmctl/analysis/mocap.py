@@ -26,10 +26,11 @@ import csv
 import math
 import re
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 from spmctl.errors import MocapFormatError
 
@@ -131,6 +132,12 @@ class MeasuredOrientation:
 
     def __len__(self) -> int:
         return len(self.t_mocap)
+
+    @cached_property
+    def slerp(self) -> Slerp:
+        """The Slerp of the samples over ``t_mocap``, built once (the alignment's passes and
+        the comparisons all sample it)."""
+        return Slerp(self.t_mocap, self.rotation)
 
     @property
     def ypr(self) -> np.ndarray:

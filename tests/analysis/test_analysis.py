@@ -202,6 +202,49 @@ def test_vicon_round_trip_and_robustness(tmp_path):
                                equal_nan=True)
 
 
+@pytest.mark.parametrize("variant", ["plain", "trailing", "section", "short_row", "spaces",
+                                     "partial", "exponent"])
+def test_vicon_whole_block_reading_is_the_row_by_row_reading(tmp_path, monkeypatch, variant):
+    """The data rows are read in whole arrays where they are plain numbers; the result is the
+    row-by-row reading's, bit for bit, in every case (the cases that are not plain go the
+    row-by-row way)."""
+    from spmctl.analysis import mocap
+
+    rng = np.random.default_rng(5)
+    mk = _markers(_poses(n=40), Rotation.from_euler("z", 0.2), first_frame=12)
+    pos = mk.position.copy()
+    pos[rng.random(pos.shape[:2]) < 0.15] = np.nan
+    mk = MarkerTrajectories(mk.frame, mk.t_mocap, mk.rate_hz, "SPM", NAMES, pos)
+    lines = _vicon_text(mk, trailing=",," if variant == "trailing" else "").splitlines()
+    if variant == "section":  # the next section straight after the data, no blank line
+        lines += ["Joints", "100", ",,SPM:j1"]
+    elif variant == "short_row":  # a row that stops before its last marker
+        lines[9] = ",".join(lines[9].split(",")[:-3])
+    elif variant == "spaces":
+        lines[8] = lines[8].replace(",", ", ")
+    elif variant == "partial":  # one cell of a triple empty: the marker is unseen
+        cells = lines[10].split(",")
+        cells[3] = ""
+        lines[10] = ",".join(cells)
+    elif variant == "exponent":
+        cells = lines[11].split(",")
+        cells[2] = "5.1e2"
+        lines[11] = ",".join(cells)
+    path = tmp_path / "m.csv"
+    path.write_text("\n".join(lines) + "\n")
+    whole = mocap._data_block
+    got = []
+    monkeypatch.setattr(mocap, "_data_block", lambda *a: got.append(whole(*a)) or got[-1])
+    fast = read_vicon_csv(path)
+    assert (got[0] is None) == (variant in ("short_row", "spaces"))
+    monkeypatch.setattr(mocap, "_data_block", lambda *a: None)
+    slow = read_vicon_csv(path)
+    for key in ("frame", "t_mocap", "position"):
+        np.testing.assert_array_equal(getattr(fast, key), getattr(slow, key))
+    assert (fast.names, fast.subject, fast.rate_hz) == (slow.names, slow.subject, slow.rate_hz)
+    assert np.isnan(fast.position).any()
+
+
 def _bad(tmp_path, text):
     p = tmp_path / "bad.csv"
     p.write_text(text)

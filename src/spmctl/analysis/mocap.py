@@ -196,6 +196,11 @@ class _Rows:
         except csv.Error as exc:  # e.g. a field over the csv module's limit (128 KiB)
             raise MocapFormatError(f"not a CSV line: {exc}", self.path, i + 1) from None
 
+    def offset(self, i: int) -> int:
+        """Where line ``i`` starts in ``text``."""
+        self[i]
+        return self._pos
+
     def titles(self) -> list[tuple[int, str]]:
         """(0-based line, section name) of every section title line, found without parsing."""
         names = {n.lower(): n for n in SECTION_NAMES}
@@ -313,6 +318,9 @@ def read_vicon_csv(path: str | Path, subject: str | None = None) -> MarkerTrajec
             scale[k] = _UNITS_TO_M[next(iter(units))]
         i += 1
     # data until a blank line, the next section or the end
+    fast = _data_block(rows, i, [t for t, _ in titles], n_cols, [c for _, _, c in columns])
+    if fast is not None:
+        return _markers(path, columns, names_line, subject, rate, scale, *fast)
     frames: list[int] = []
     values = array.array("d")  # compact: a large export is not held as lists of floats
     nan = float("nan")
@@ -347,6 +355,72 @@ def read_vicon_csv(path: str | Path, subject: str | None = None) -> MarkerTrajec
         i += 1
     if not frames:
         raise MocapFormatError("the Trajectories section holds no data rows", path, i + 1)
+    return _markers(path, columns, names_line, subject, rate, scale,
+                    np.asarray(frames, dtype=np.int64),
+                    np.frombuffer(values, dtype=float).reshape(len(frames), len(columns), 3))
+
+
+_NUMBER_BYTES = b"0123456789.,+-eE"
+
+
+def _data_block(rows: _Rows, start: int, title_lines: list[int], n_cols: int,
+                first_columns: list[int]) -> tuple[np.ndarray, np.ndarray] | None:
+    """The data rows from line ``start`` (to a blank line, the next section or the end) read
+    in whole arrays: (frame numbers (N,) int64, positions in file units (N, markers, 3), NaN
+    where a triple has an empty cell), exactly what the row-by-row reading gives (the same
+    ``float`` of each cell). None where the block is not the plain case (every row the same
+    number of cells, no more than ``n_cols`` of them filled, nothing but numbers, whole
+    increasing frame numbers in range, finite values): the row-by-row reading then reads it
+    and names any fault."""
+    end = min([len(rows.text)] + [rows.offset(t) for t in title_lines if t > start])
+    lines = rows.text[rows.offset(start):end].split("\n")
+    for k, line in enumerate(lines):
+        if not line.strip(" \t,"):  # a blank row ends the section
+            del lines[k:]
+            break
+    widths = {line.count(",") for line in lines}
+    if len(widths) != 1:
+        return None
+    width = widths.pop() + 1
+    if width < n_cols:
+        return None
+    flat = ",".join(lines)
+    try:
+        if flat.encode("ascii").translate(None, _NUMBER_BYTES):
+            return None  # a cell that is not a plain number (or an empty one)
+    except UnicodeEncodeError:
+        return None
+    # an empty cell becomes "nan" (no cell holds letters, so every NaN below is an empty cell)
+    flat = flat.replace(",,", ",nan,").replace(",,", ",nan,")  # twice: runs of empty cells
+    if flat.startswith(","):
+        return None
+    if flat.endswith(","):
+        flat += "nan"
+    try:
+        cells = np.array(list(map(float, flat.split(",")))).reshape(len(lines), width)
+    except ValueError:
+        return None
+    empty = np.isnan(cells)
+    if width > n_cols and not empty[:, n_cols:].all():
+        return None
+    frame = cells[:, 0]
+    pick = [c + j for c in first_columns for j in range(3)]
+    vals, unseen = cells[:, pick], empty[:, pick]
+    if not (np.all(np.isfinite(frame)) and np.all(np.isfinite(vals) | unseen)):
+        return None
+    if np.any(frame != np.floor(frame)) or np.any((frame < 0) | (frame > MAX_FRAME)):
+        return None
+    frames = frame.astype(np.int64)
+    if np.any(np.diff(frames) <= 0):
+        return None
+    pos = vals.reshape(len(lines), len(first_columns), 3)
+    pos[unseen.reshape(pos.shape).any(axis=-1)] = np.nan  # a partly empty triple: unseen
+    return frames, pos
+
+
+def _markers(path: Path, columns, names_line: int, subject, rate: float, scale: np.ndarray,
+             frame_arr: np.ndarray, pos: np.ndarray) -> MarkerTrajectories:
+    """The subject's markers of the positions read (N, all markers, 3), in m."""
     subjects = list(dict.fromkeys(s for s, _, _ in columns))
     if subject is None:
         if len(subjects) > 1:
@@ -361,9 +435,7 @@ def read_vicon_csv(path: str | Path, subject: str | None = None) -> MarkerTrajec
     if len(set(names)) != len(names):
         raise MocapFormatError(f"duplicate marker names in subject {subject!r}: {names}", path,
                                names_line)
-    pos = np.frombuffer(values, dtype=float).reshape(len(frames), len(columns), 3)[:, keep]
-    pos = pos * scale[keep][None, :, None]
-    frame_arr = np.asarray(frames, dtype=np.int64)
+    pos = pos[:, keep] * scale[keep][None, :, None]
     return MarkerTrajectories(frame_arr, (frame_arr - 1) / rate, float(rate), subject, names,
                               pos, str(path))
 

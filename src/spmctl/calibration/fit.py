@@ -144,6 +144,7 @@ class FitProblem:
         self.prior_on = bool(np.any(free[:_N_GEOM]))
         self.n = _N_GEOM + 6 + degree + 1
         self._cache = None
+        self._fk = None  # (geometry's bytes, (mechanism, poses)): the last forward kinematics
 
     def geometry(self, x):
         a1, a2, b, eta = self.base
@@ -164,12 +165,17 @@ class FitProblem:
     def _evaluate(self, x):
         if self._cache is not None and np.array_equal(self._cache[0], x):
             return self._cache[1]
-        a1, a2, b, eta, z = self.geometry(x)
-        try:
-            mech = GeneralSPM(a1, a2, b, eta)
-            rb = mech.fpk_matrices(self.theta + z)
-        except (KinematicsError, UnreachableError) as exc:
-            raise CalibrationError(f"the fit left the mechanism's workspace: {exc}") from None
+        key = x[:_N_GEOM].tobytes()
+        if self._fk is not None and self._fk[0] == key:
+            mech, rb = self._fk[1]  # the geometry is held (a frames and time pass)
+        else:
+            a1, a2, b, eta, z = self.geometry(x)
+            try:
+                mech = GeneralSPM(a1, a2, b, eta)
+                rb = mech.fpk_matrices(self.theta + z)
+            except (KinematicsError, UnreachableError) as exc:
+                raise CalibrationError(f"the fit left the mechanism's workspace: {exc}") from None
+            self._fk = (key, (mech, rb))
         f, g = self.frames(x)
         mk, wb, _, _ = self.track(self.times(x))
         e_mat = np.swapaxes(mk, 1, 2) @ (f @ rb @ g)

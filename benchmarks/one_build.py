@@ -5,7 +5,7 @@
 ``PYTHONPATH=<tree>/src`` between calls (docs/sweep.md).
 
 Usage: ``.venv/bin/python benchmarks/one_build.py [--seed 3] [--cal-duration 10] [--prof]
-[--only yprt|cal|calyprt]``"""
+[--only yprt|cal|calyprt] [--exact]``"""
 
 from __future__ import annotations
 
@@ -30,6 +30,8 @@ def main() -> int:
     ap.add_argument("--prof", action="store_true")
     ap.add_argument("--only", default="", choices=("", "yprt", "cal", "calyprt"))
     ap.add_argument("--top", type=int, default=45)
+    ap.add_argument("--exact", action="store_true",
+                    help="print every p95 in full and a digest of the calibration identified")
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="spmctl-build-"))
     prof = cProfile.Profile() if a.prof else None
@@ -50,13 +52,24 @@ def main() -> int:
         cal = timed("cal+fit", lambda: calibrate_twin("thesis", a.seed, tmp / "cal",
                                                        duration_s=a.cal_duration))
         calpath = cal.save(tmp / "cal.json")
+        if a.exact:
+            import hashlib
+            import json
+
+            d = cal.to_dict()
+            d["fit"].pop("wall_s", None)
+            d["meta"].pop("run_dir", None)
+            d["meta"].pop("mocap", None)
+            print("   calibration sha1:", hashlib.sha1(json.dumps(d, sort_keys=True).encode())
+                  .hexdigest()[:16], "alpha1:", d["alpha1_rad"])
     for fw, on in (("spmctl", a.only in ("", "yprt")), ("spmctl+cal", a.only in ("", "calyprt"))):
         if not on:
             continue
         out = timed(fw, lambda fw=fw: run_twin_session(
             "thesis", fw, "closed", "YPRT", a.seed, tmp / fw,
             calibration=calpath if fw == "spmctl+cal" else None))
-        p95 = {m: round(e["geodesic"]["p95"], 5) if e else None for m, e in out.errors.items()}
+        p95 = {m: (e["geodesic"]["p95"] if a.exact else round(e["geodesic"]["p95"], 5))
+               if e else None for m, e in out.errors.items()}
         print("   outcome:", out.outcome, out.message[:80], "p95:", p95)
     if prof:
         pstats.Stats(prof).sort_stats("cumulative").print_stats(a.top)

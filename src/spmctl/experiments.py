@@ -28,7 +28,7 @@ from spmctl.files import atomic_write, fresh_folder, write_text
 from spmctl.rotations import rotation_from_ypr
 from spmctl.runfolder import ESTIMATION, LOST_STEPS, read_run_folder
 from spmctl.trajectory import SEED_TRIALS, TRIALS, trial
-from spmctl.twin.recording import write_recording
+from spmctl.twin.recording import check_files, write_recording
 from spmctl.twin.settings import TwinSettings
 from spmctl.units import TICK_S
 
@@ -244,7 +244,8 @@ def _run_job(job: SessionJob) -> SessionOutcome:
 
 def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, folder,
                      calibration=None, duration_s: float | None = None, *,
-                     faults=None, control: dict | None = None) -> SessionOutcome:
+                     faults=None, control: dict | None = None,
+                     twin_files: tuple[str, ...] | None = None) -> SessionOutcome:
     """One session of the suite, exactly as ``spmctl run`` runs it: ``firmware`` (a variant,
     or ``spmctl+cal`` with ``calibration``, a ``Calibration`` or its JSON path) on the twin of
     ``hardware`` (a preset name or ``TwinSettings``) built from ``seed``, in ``loop`` ("open"
@@ -253,12 +254,15 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
     injected (not into the calibration sweep). ``duration_s`` shortens the trajectory (default:
     the catalogue's). ``control``: the controller's settings by name
     (``device.variants.with_control``: PID gains, feedforward), for the device's firmware or
-    the host's control alike."""
+    the host's control alike. ``twin_files``: which files of the twin's recording go under
+    ``twin/`` (``twin.recording.TWIN_FILES``; default all; the errors are read from
+    ``mocap.csv``)."""
     from spmctl.device.emulator import LoopbackLink, make_emulator
     from spmctl.device.variants import variant, with_control
     from spmctl.host.session import SessionSettings, run_session
     from spmctl.trajectory import calibration_sweep
 
+    check_files(twin_files)
     folder = fresh_folder(folder)  # reserved before the hosted device records into it
     try:
         choice = FIRMWARES[firmware]
@@ -296,7 +300,7 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
         link.close()
     emu.finish()
     rec = emu.twin.recording()
-    write_recording(rec, folder / "twin", emu.twin.settings, seed)
+    write_recording(rec, folder / "twin", emu.twin.settings, seed, files=twin_files)
     if name == CALIBRATION_TRIAL:
         errors, series, notes = {}, {}, {}
     else:
@@ -342,14 +346,17 @@ def _fault_report(emu, fw, res, faults, folder: Path) -> dict:
             "kinds": [f.kind for f in faults]}
 
 
-def calibrate_twin(hardware, seed: int, folder, duration_s: float | None = None):
+def calibrate_twin(hardware, seed: int, folder, duration_s: float | None = None,
+                   twin_files: tuple[str, ...] | None = None):
     """The suite's calibration of one built device: record the calibration session (our
     firmware, open loop, the calibration sweep) into ``folder`` and identify the device from
-    its host recording and motion capture only. Returns the ``Calibration``."""
+    its host recording and motion capture only. Returns the ``Calibration``. ``twin_files``:
+    as for ``run_twin_session`` (``mocap.csv`` is needed)."""
     from spmctl.calibration import calibrate_session
 
     folder = run_twin_session(hardware, "spmctl", "open", CALIBRATION_TRIAL, seed, folder,
-                              duration_s=duration_s).folder  # a new one if that held files
+                              duration_s=duration_s,
+                              twin_files=twin_files).folder  # a new one if that held files
     return calibrate_session(folder, folder / "twin" / "mocap.csv")
 
 

@@ -50,3 +50,24 @@ def test_bad_suite_settings_are_rejected():
     assert res.exit_code == 2 and "unknown trial" in res.output
     res = runner.invoke(app, ["run", "--preset", "perfect"])
     assert res.exit_code == 2 and "unknown preset" in res.output
+
+
+def test_a_session_writing_only_the_motion_capture_gives_the_same_errors(tmp_path):
+    """The sweep writes only some of the twin's files (``twin_files``): the errors are read back
+    from the same mocap.csv, so they are the same; the files left out are not written."""
+    from spmctl.experiments import run_twin_session
+    from spmctl.twin.recording import TWIN_FILES
+
+    full = run_twin_session("thesis", "spmctl", "closed", "YT", 2, tmp_path / "full",
+                            duration_s=3.0)
+    some = run_twin_session("thesis", "spmctl", "closed", "YT", 2, tmp_path / "some",
+                            duration_s=3.0, twin_files=("mocap.csv", "settings.json"))
+    assert full.errors and some.errors == full.errors
+    assert sorted(p.name for p in (full.folder / "twin").iterdir()) == sorted(TWIN_FILES)
+    assert sorted(p.name for p in (some.folder / "twin").iterdir()) == ["mocap.csv",
+                                                                        "settings.json"]
+    mocap = "twin/mocap.csv"
+    assert (some.folder / mocap).read_bytes() == (full.folder / mocap).read_bytes()
+    with pytest.raises(ValueError, match="unknown recording file"):
+        run_twin_session("thesis", "spmctl", "closed", "YT", 2, tmp_path / "bad",
+                         duration_s=1.0, twin_files=("truth.txt",))

@@ -3,7 +3,9 @@
 
 A task never raises: an exception becomes a row with ``status = "failed"`` and its message, so
 the sweep goes on. Recordings go to a temporary folder on the worker and are removed; the rows
-are what a sweep keeps.
+are what a sweep keeps. Of the twin's recording only ``TWIN_FILES`` are written: the motion
+capture the errors are read back from, the events and the settings (the truth, steps and IMU
+tables, megabytes a session that nobody reads before the folder goes, are left out).
 """
 
 from __future__ import annotations
@@ -22,8 +24,11 @@ from spmctl.experiments import calibrate_twin, run_twin_session
 from spmctl.sweep.plan import CalibrationTask, SessionTask
 from spmctl.twin import DigitalTwin
 
-__all__ = ["ERROR_COLUMNS", "FEATURES", "run_calibration_task", "run_session_task",
-           "build_features"]
+__all__ = ["ERROR_COLUMNS", "FEATURES", "TWIN_FILES", "run_calibration_task",
+           "run_session_task", "build_features"]
+
+TWIN_FILES = ("mocap.csv", "events.csv", "settings.json")
+"""The twin's files a sweep's session writes (``twin.recording.TWIN_FILES``)."""
 
 _STATS = ("max", "mean", "p5", "p95")
 ERROR_COLUMNS = tuple(f"{axis}_{s}" for axis in AXES for s in _STATS)
@@ -113,7 +118,7 @@ def run_calibration_task(task: CalibrationTask) -> dict:
     try:
         with tempfile.TemporaryDirectory(prefix="spmctl-cal-") as tmp:
             cal = calibrate_twin(task.hardware, task.seed, Path(tmp) / "session",
-                                 duration_s=task.duration_s)
+                                 duration_s=task.duration_s, twin_files=TWIN_FILES)
             out["calibration"] = cal.to_dict()
     except Exception as exc:  # a task records its failure; the sweep goes on
         out["message"] = _message(exc)
@@ -152,7 +157,8 @@ def _session_rows(task: SessionTask, calibration: dict | None) -> list[dict] | s
         try:
             res = run_twin_session(task.hardware, task.firmware, task.loop, task.trial,
                                    task.seed, Path(tmp) / "session", calibration=cal,
-                                   duration_s=task.duration_s, control=dict(task.control))
+                                   duration_s=task.duration_s, control=dict(task.control),
+                                   twin_files=TWIN_FILES)
         except Exception as exc:  # recorded with what the host saw of the session
             return _host_outcome(Path(tmp) / "session") + _message(exc)
     features = build_features(task.hardware, task.seed)

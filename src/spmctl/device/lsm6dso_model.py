@@ -41,6 +41,10 @@ def _tag_byte(sensor: int, cnt: int) -> int:
     return b | (bin(b).count("1") & 1)
 
 
+_GYRO_TAGS = np.array([_tag_byte(TAG_GYRO, c) for c in range(4)], dtype=np.uint8)
+_ACCEL_TAGS = np.array([_tag_byte(TAG_ACCEL, c) for c in range(4)], dtype=np.uint8)
+
+
 def decode_fifo_words(raw: bytes) -> list[tuple[int, int, tuple[int, int, int]]]:
     """(sensor tag, TAG_CNT, (x, y, z) raw int16) of each 7-byte FIFO word."""
     out = []
@@ -93,10 +97,18 @@ class Lsm6dsoModel:
         g_lsb = math.radians(GYRO_DPS_PER_LSB[(r[0x11] >> 2) & 3])
         gyro = np.clip(np.rint(samples.gyro / g_lsb), -32768, 32767).astype("<i2")
         accel = np.clip(np.rint(samples.accel / a_lsb), -32768, 32767).astype("<i2")
-        for g, a in zip(gyro, accel):
-            self.fifo.append(bytes([_tag_byte(TAG_GYRO, self.cnt)]) + g.tobytes())
-            self.fifo.append(bytes([_tag_byte(TAG_ACCEL, self.cnt)]) + a.tobytes())
-            self.cnt = (self.cnt + 1) & 3
+        # the words, a gyroscope and an accelerometer one per sample, as one (N, 2, 7) block
+        # of bytes: tag, then x, y, z little-endian
+        n = len(gyro)
+        words = np.empty((n, 2, 7), dtype=np.uint8)
+        cnt = (self.cnt + np.arange(n)) & 3
+        words[:, 0, 0] = _GYRO_TAGS[cnt]
+        words[:, 1, 0] = _ACCEL_TAGS[cnt]
+        words[:, 0, 1:] = np.ascontiguousarray(gyro).view(np.uint8).reshape(n, 6)
+        words[:, 1, 1:] = np.ascontiguousarray(accel).view(np.uint8).reshape(n, 6)
+        raw = words.tobytes()
+        self.fifo += [raw[k:k + 7] for k in range(0, len(raw), 7)]
+        self.cnt = (self.cnt + n) & 3
         if len(self.fifo) > FIFO_WORDS:
             del self.fifo[:len(self.fifo) - FIFO_WORDS]
             self.overrun = True

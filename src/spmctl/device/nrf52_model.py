@@ -190,8 +190,19 @@ class RegisterFile:
         self.pwm = [Pwm(k, clock, on_pwm_start) for k in range(len(PWM_BASES))]
         self.gpio = [Gpio(b) for b in GPIO_BASES]
         self.writes = 0
+        # every modelled register by its address, what ``_find`` returns for it (the firmware
+        # writes ~17 registers per slot: a dict lookup instead of walking the bases)
+        self._regs = {base + off: (self.pwm[k], reg) for k, base in enumerate(PWM_BASES)
+                      for off, reg in _PWM_REGS.items()}
+        self._regs.update({base + off: (self.gpio[k], (name, 0xFFFFFFFF))
+                           for k, base in enumerate(GPIO_BASES)
+                           for off, name in _GPIO_REGS.items()})
 
     def _find(self, address: int):
+        if type(address) is int:  # an int subclass (bool) or another type: the checks below
+            hit = self._regs.get(address)
+            if hit is not None:
+                return hit
         if not isinstance(address, int) or address % 4:
             raise PeripheralError(f"mem32 address {address!r} is not a word address")
         for k, base in enumerate(PWM_BASES):
@@ -209,12 +220,13 @@ class RegisterFile:
         raise PeripheralError(f"mem32[{address:#010x}]: no modelled register there")
 
     def __setitem__(self, address: int, value: int) -> None:
-        model, (name, largest) = self._find(address)
+        hit = self._regs.get(address) if type(address) is int else None
+        model, (name, largest) = hit if hit is not None else self._find(address)
         if not isinstance(value, int) or not 0 <= value <= largest:
             raise PeripheralError(f"mem32[{address:#010x}] ({name}) = {value!r}: outside "
                                   f"0 ... {largest:#x}")
         self.writes += 1
-        if isinstance(model, Pwm):
+        if model.__class__ is Pwm:
             model.write(name, value, self.ram)
         else:
             model.write(name, value)

@@ -16,6 +16,7 @@ to int16. The model refuses a configuration the twin cannot produce (another out
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 
@@ -41,8 +42,9 @@ def _tag_byte(sensor: int, cnt: int) -> int:
     return b | (bin(b).count("1") & 1)
 
 
-_GYRO_TAGS = np.array([_tag_byte(TAG_GYRO, c) for c in range(4)], dtype=np.uint8)
-_ACCEL_TAGS = np.array([_tag_byte(TAG_ACCEL, c) for c in range(4)], dtype=np.uint8)
+_GYRO_TAGS = [_tag_byte(TAG_GYRO, c) for c in range(4)]
+_ACCEL_TAGS = [_tag_byte(TAG_ACCEL, c) for c in range(4)]
+_WORD = struct.Struct("<Bhhh")
 
 
 def decode_fifo_words(raw: bytes) -> list[tuple[int, int, tuple[int, int, int]]]:
@@ -95,20 +97,18 @@ class Lsm6dsoModel:
         r = self.reg
         a_lsb = ACCEL_G_PER_LSB[(r[0x10] >> 2) & 3] * STANDARD_G
         g_lsb = math.radians(GYRO_DPS_PER_LSB[(r[0x11] >> 2) & 3])
-        gyro = np.clip(np.rint(samples.gyro / g_lsb), -32768, 32767).astype("<i2")
-        accel = np.clip(np.rint(samples.accel / a_lsb), -32768, 32767).astype("<i2")
-        # the words, a gyroscope and an accelerometer one per sample, as one (N, 2, 7) block
-        # of bytes: tag, then x, y, z little-endian
-        n = len(gyro)
-        words = np.empty((n, 2, 7), dtype=np.uint8)
-        cnt = (self.cnt + np.arange(n)) & 3
-        words[:, 0, 0] = _GYRO_TAGS[cnt]
-        words[:, 1, 0] = _ACCEL_TAGS[cnt]
-        words[:, 0, 1:] = np.ascontiguousarray(gyro).view(np.uint8).reshape(n, 6)
-        words[:, 1, 1:] = np.ascontiguousarray(accel).view(np.uint8).reshape(n, 6)
-        raw = words.tobytes()
-        self.fifo += [raw[k:k + 7] for k in range(0, len(raw), 7)]
-        self.cnt = (self.cnt + n) & 3
+        # rounded and clipped to int16 (np.clip's bounds, without its per-call overhead), then
+        # each sample's words, gyroscope then accelerometer: tag byte, x, y, z little-endian
+        gyro = np.minimum(np.maximum(np.rint(samples.gyro / g_lsb), -32768), 32767) \
+            .astype("<i2").tolist()
+        accel = np.minimum(np.maximum(np.rint(samples.accel / a_lsb), -32768), 32767) \
+            .astype("<i2").tolist()
+        cnt, pack, append = self.cnt, _WORD.pack, self.fifo.append
+        for (gx, gy, gz), (ax, ay, az) in zip(gyro, accel):
+            append(pack(_GYRO_TAGS[cnt], gx, gy, gz))
+            append(pack(_ACCEL_TAGS[cnt], ax, ay, az))
+            cnt = (cnt + 1) & 3
+        self.cnt = cnt
         if len(self.fifo) > FIFO_WORDS:
             del self.fifo[:len(self.fifo) - FIFO_WORDS]
             self.overrun = True

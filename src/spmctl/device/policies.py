@@ -116,16 +116,18 @@ class EverySampleFeed:
             return fw._yaw_from_actuators(theta) is not None
         counts_at = getattr(fw.hw, "step_counts_at", None)
         est, m = fw.estimator, None
-        for k in range(len(t)):
+        times = t.tolist()  # the same floats as float(t[k])
+        last = len(times) - 1
+        for k, tk in enumerate(times):
             yaw = None
-            if k == len(t) - 1:
-                yaw = fw._yaw_from_actuators(fw._angles_at(float(t[k]), t_now))
+            if k == last:
+                yaw = fw._yaw_from_actuators(fw._angles_at(tk, t_now))
                 if yaw is None:
                     break
-            if fw._last_t is not None and t[k] <= fw._last_t:
+            if fw._last_t is not None and tk <= fw._last_t:
                 continue
-            m = est.feed(float(t[k]), gyro[k], accel[k], yaw)
-            fw._last_t = float(t[k])
+            m = est.feed(tk, gyro[k], accel[k], yaw)
+            fw._last_t = tk
         if m is not None:  # the estimate of the last sample taken (a Rotation built once)
             fw.estimate = est.rotation_of(m)
         if yaw is None and len(t):
@@ -133,7 +135,7 @@ class EverySampleFeed:
         fw._last_imu = (gyro[-1], accel[-1])
         # the filter's estimate is at the last sample: carry it to the tick
         bias = getattr(fw.estimator, "bias", fw.gyro_bias)
-        lag = t_now - float(t[-1])
+        lag = t_now - times[-1]
         if lag > 0.0 and counts_at is not None:
             # a host plans slots ahead of the samples: carry the estimate over the lag by the
             # motion the kinematics give for the steps scheduled in between

@@ -17,6 +17,7 @@ ODR/2), and ``Q`` rounding to the LSB of a ``bits``-bit word over the full scale
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -85,6 +86,96 @@ class ImuModel:
         self._lsb6 = np.repeat([s.gyro_full_scale, s.accel_full_scale], 3) / 2.0 ** (s.bits - 1)
         self.period_s = 1.0 / fs
         """True seconds between samples."""
+        # the same constants as floats, for the few samples of a control tick
+        self._r3 = self.lever_arm.tolist()
+        self._m6_cols = [self._m6[:3, j].tolist() for j in range(3)] + [
+            self._m6[3:, j].tolist() for j in range(3, 6)]
+        self._bias6_f = self._bias6.tolist()
+        self._walk_step_f = self._walk_step.tolist()
+        self._noise6_f = self._noise6.tolist()
+        self._lsb6_f = self._lsb6.tolist()
+
+    def sample_floats(self, m_prev: list[float], m: list[list[float]], omega_prev: list[float],
+                      dt: float) -> tuple[list[list[float]], list[list[float]],
+                                          list[list[float]]]:
+        """``true_signals`` then ``measure`` for a few samples on plain floats (a control
+        tick's): m_prev the matrix (9 floats, row-major) before the first sample, m one per
+        sample, omega_prev (3 floats). Returns (omega_body, gyro, accel), 3 floats a sample;
+        the same formulas and random draws (products summed in order, as floats)."""
+        g, (rx, ry, rz) = self.gravity, self._r3
+        hg = 0.5 * g
+        omegas, forces = [], []
+        wx0, wy0, wz0 = omega_prev
+        p = m_prev
+        for b in m:
+            a0, a1, a2, a3, a4, a5, a6, a7, a8 = p
+            b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
+            # rel = a^T b
+            r00 = a0 * b0 + a3 * b3 + a6 * b6
+            r11 = a1 * b1 + a4 * b4 + a7 * b7
+            r22 = a2 * b2 + a5 * b5 + a8 * b8
+            r01 = a0 * b1 + a3 * b4 + a6 * b7
+            r02 = a0 * b2 + a3 * b5 + a6 * b8
+            r10 = a1 * b0 + a4 * b3 + a7 * b6
+            r12 = a1 * b2 + a4 * b5 + a7 * b8
+            r20 = a2 * b0 + a5 * b3 + a8 * b6
+            r21 = a2 * b1 + a5 * b4 + a8 * b7
+            vx, vy, vz = 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)
+            cos = 0.5 * (r00 + r11 + r22 - 1.0)
+            sin = math.sqrt(vx * vx + vy * vy + vz * vz)
+            ang = math.atan2(sin, min(max(cos, -1.0), 1.0))
+            factor = ang / max(sin, 1e-300) if sin > 1e-12 else 1.0
+            fd = factor / dt
+            wx, wy, wz = vx * fd, vy * fd, vz * fd
+            ax, ay, az = (wx - wx0) / dt, (wy - wy0) / dt, (wz - wz0) / dt
+            # g_body + alpha x r + w (w . r) - r |w|^2
+            wr = wx * rx + wy * ry + wz * rz
+            w2 = wx * wx + wy * wy + wz * wz
+            forces.append((hg * (b6 + a6) + (ay * rz - az * ry) + wx * wr - w2 * rx,
+                           hg * (b7 + a7) + (az * rx - ax * rz) + wy * wr - w2 * ry,
+                           hg * (b8 + a8) + (ax * ry - ay * rx) + wz * wr - w2 * rz))
+            omegas.append([wx, wy, wz])
+            wx0, wy0, wz0 = wx, wy, wz
+            p = b
+        n = len(m)
+        noise = self._rng.standard_normal((n, 12)).tolist()
+        c0, c1, c2, c3, c4, c5 = self._m6_cols
+        b0, b1, b2, b3, b4, b5 = self._bias6_f
+        s0, s1, s2, s3, s4, s5 = self._walk_step_f
+        d0, d1, d2, d3, d4, d5 = self._noise6_f
+        w0, w1, w2, w3, w4, w5 = self._walk.tolist()
+        u0 = u1 = u2 = u3 = u4 = u5 = 0.0  # the walks' cumulative sums
+        ys = []
+        for (ox, oy, oz), (fx, fy, fz), nz in zip(omegas, forces, noise):
+            u0, u1, u2 = u0 + nz[6], u1 + nz[7], u2 + nz[8]
+            u3, u4, u5 = u3 + nz[9], u4 + nz[10], u5 + nz[11]
+            ys.append((
+                ox * c0[0] + oy * c0[1] + oz * c0[2] + b0 + (w0 + u0 * s0) + nz[0] * d0,
+                ox * c1[0] + oy * c1[1] + oz * c1[2] + b1 + (w1 + u1 * s1) + nz[1] * d1,
+                ox * c2[0] + oy * c2[1] + oz * c2[2] + b2 + (w2 + u2 * s2) + nz[2] * d2,
+                fx * c3[0] + fy * c3[1] + fz * c3[2] + b3 + (w3 + u3 * s3) + nz[3] * d3,
+                fx * c4[0] + fy * c4[1] + fz * c4[2] + b4 + (w4 + u4 * s4) + nz[4] * d4,
+                fx * c5[0] + fy * c5[1] + fz * c5[2] + b5 + (w5 + u5 * s5) + nz[5] * d5))
+        if n:
+            self._walk = np.array((w0 + u0 * s0, w1 + u1 * s1, w2 + u2 * s2, w3 + u3 * s3,
+                                   w4 + u4 * s4, w5 + u5 * s5))
+        bits = self.settings.bits
+        if bits:
+            top, lsb = 2.0 ** (bits - 1), self._lsb6_f
+            lo, hi = -top, top - 1.0
+            out = []
+            for y in ys:
+                row = []
+                for v, q in zip(y, lsb):
+                    r = round(v / q)
+                    # as np.round: a zero keeps the sign of v
+                    row.append((lo if r < lo else hi if r > hi else r or math.copysign(0.0, v))
+                               * q)
+                out.append(row)
+            ys = out
+        gyros = [y[0:3] for y in ys]
+        accels = [y[3:6] for y in ys]
+        return omegas, gyros, accels
 
     def true_signals(self, m_prev: np.ndarray, m: np.ndarray, omega_prev: np.ndarray,
                      dt: float) -> tuple[np.ndarray, np.ndarray]:

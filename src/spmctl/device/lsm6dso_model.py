@@ -16,6 +16,7 @@ to int16. The model refuses a configuration the twin cannot produce (another out
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 
@@ -39,6 +40,11 @@ TAG_GYRO, TAG_ACCEL = 0x01, 0x02
 def _tag_byte(sensor: int, cnt: int) -> int:
     b = (sensor << 3) | ((cnt & 3) << 1)
     return b | (bin(b).count("1") & 1)
+
+
+_GYRO_TAGS = [_tag_byte(TAG_GYRO, c) for c in range(4)]
+_ACCEL_TAGS = [_tag_byte(TAG_ACCEL, c) for c in range(4)]
+_WORD = struct.Struct("<Bhhh")
 
 
 def decode_fifo_words(raw: bytes) -> list[tuple[int, int, tuple[int, int, int]]]:
@@ -91,12 +97,18 @@ class Lsm6dsoModel:
         r = self.reg
         a_lsb = ACCEL_G_PER_LSB[(r[0x10] >> 2) & 3] * STANDARD_G
         g_lsb = math.radians(GYRO_DPS_PER_LSB[(r[0x11] >> 2) & 3])
-        gyro = np.clip(np.rint(samples.gyro / g_lsb), -32768, 32767).astype("<i2")
-        accel = np.clip(np.rint(samples.accel / a_lsb), -32768, 32767).astype("<i2")
-        for g, a in zip(gyro, accel):
-            self.fifo.append(bytes([_tag_byte(TAG_GYRO, self.cnt)]) + g.tobytes())
-            self.fifo.append(bytes([_tag_byte(TAG_ACCEL, self.cnt)]) + a.tobytes())
-            self.cnt = (self.cnt + 1) & 3
+        # rounded and clipped to int16 (np.clip's bounds, without its per-call overhead), then
+        # each sample's words, gyroscope then accelerometer: tag byte, x, y, z little-endian
+        gyro = np.minimum(np.maximum(np.rint(samples.gyro / g_lsb), -32768), 32767) \
+            .astype("<i2").tolist()
+        accel = np.minimum(np.maximum(np.rint(samples.accel / a_lsb), -32768), 32767) \
+            .astype("<i2").tolist()
+        cnt, pack, append = self.cnt, _WORD.pack, self.fifo.append
+        for (gx, gy, gz), (ax, ay, az) in zip(gyro, accel):
+            append(pack(_GYRO_TAGS[cnt], gx, gy, gz))
+            append(pack(_ACCEL_TAGS[cnt], ax, ay, az))
+            cnt = (cnt + 1) & 3
+        self.cnt = cnt
         if len(self.fifo) > FIFO_WORDS:
             del self.fifo[:len(self.fifo) - FIFO_WORDS]
             self.overrun = True

@@ -135,18 +135,19 @@ class DigitalTwin(LabView):
         self._pose_m = self.mechanism.fpk_matrices(self._theta0[None])[0]
         """The pose at ``_t`` (None until asked for: ``_end_pose``), of angles ``_end_theta``."""
         self._end_theta = self._theta0
-        # the predictor's anchor: the latest solved pose (``_anchor_m``) and its time
-        self._anchor_t, self._anchor_m = 0.0, self._pose_m
+        # the predictor's anchor: the latest solved pose (9 floats) and its time
+        self._anchor_t, self._anchor_f = 0.0, self._pose_m.ravel().tolist()
         self._pending: np.ndarray | None = None
         self._omega_base = (0.0, 0.0, 0.0)  # base-frame rate of the last chunk (rad/s, floats)
         # a control tick solves only the poses the device senses (IMU samples); the others (truth,
-        # updates, mocap) wait here as (kind, angles, starts, extra) and are solved in one batch
-        # (``_solve_deferred``) when read, from the same predicted starts, to the same tolerance
-        self._deferred: list[tuple[str, np.ndarray, np.ndarray, tuple]] = []
+        # updates, mocap) wait here as (kind, angles, times, predictor, extra) and are solved in
+        # one batch (``_solve_deferred``) when read, from the same predicted starts, to the
+        # same tolerance
+        self._deferred: list[tuple[str, np.ndarray, np.ndarray, tuple, tuple]] = []
         # IMU: samples at t0 + k * period on the sensor's own oscillator
         self._imu_t0 = float(rng_phase.random()) * self.imu.period_s
         self._imu_k = 0
-        self._imu_prev_m = self._pose_m
+        self._imu_prev_f = self._pose_m.ravel().tolist()  # the last sample's pose (9 floats)
         self._imu_prev_omega = np.zeros(3)
         # mocap: frames when the mocap clock reads whole multiples of 1 / rate
         self._mocap_k = int(math.ceil(self.mocap_clock.clock_from_true(0.0) * s.mocap.rate_hz))
@@ -339,14 +340,15 @@ class DigitalTwin(LabView):
         td = self.clock.device_from_true(uniq)
         phase, rotor = motion.phase_and_rotor(td)
         theta = self._theta0 + self._rad_per_step * rotor
-        guess = m_imu = None
+        pred = rows = None
         if len(uniq) <= 32:
-            guess, m_imu = self._tick_poses(uniq, theta, sl["imu"])
-        deferred = m_imu is not None
+            pred, rows = self._tick_poses(uniq, theta, sl["imu"])
+        deferred = rows is not None
         if not deferred:
             self._solve_deferred()  # the records stay in time order
             mats = self._solve_all(uniq, theta, i_end, t0, t_end)
             m_imu = mats[sl["imu"]]
+            rows = m_imu.reshape(-1, 9).tolist() if len(imu_t) <= 8 else None
         else:
             self._pose_m, self._end_theta = None, theta[i_end]
         self._t = t_end
@@ -355,14 +357,16 @@ class DigitalTwin(LabView):
         if len(imu_t):
             if len(imu_t) <= 8:  # a control tick's few samples: on floats
                 omega, gyro, accel = self.imu.sample_floats(
-                    self._imu_prev_m.ravel().tolist(), m_imu.reshape(-1, 9).tolist(),
-                    self._imu_prev_omega.tolist(), per)
+                    self._imu_prev_f, rows, self._imu_prev_omega.tolist(), per)
                 omega, gyro, accel = np.array(omega), np.array(gyro), np.array(accel)
+                self._imu_prev_f = list(rows[-1])
             else:
-                m_prev = np.concatenate([self._imu_prev_m[None], m_imu[:-1]])
+                if deferred:
+                    m_imu = np.array(rows).reshape(-1, 3, 3)
+                m_prev = np.concatenate([np.reshape(self._imu_prev_f, (1, 3, 3)), m_imu[:-1]])
                 omega, force = self.imu.true_signals(m_prev, m_imu, self._imu_prev_omega, per)
                 gyro, accel = self.imu.measure(omega, force)
-            self._imu_prev_m = m_imu[-1]
+                self._imu_prev_f = m_imu[-1].ravel().tolist()
             self._imu_prev_omega = omega[-1]
             samples = ImuSamples(td[sl["imu"]], gyro, accel, imu_t)
             self._imu_fifo.append(samples)
@@ -371,7 +375,8 @@ class DigitalTwin(LabView):
         # mocap
         if len(mo_t):
             if deferred:
-                self._deferred.append(("mo", theta[sl["mo"]], guess[sl["mo"]], (mo_k, mo_t)))
+                im = sl["mo"]
+                self._deferred.append(("mo", theta[im], uniq[im], pred, (mo_k, mo_t)))
             else:
                 self._mocap_todo.append((mo_k, mo_t, mats[sl["mo"]]))
         if self._record:
@@ -379,7 +384,7 @@ class DigitalTwin(LabView):
             ip = sl["phys"]
             if len(phys_t):
                 if deferred:
-                    self._deferred.append(("rot", theta[ip], guess[ip], ()))
+                    self._deferred.append(("rot", theta[ip], uniq[ip], pred, ()))
                 self._append_truth(phys_t, td[ip], None if deferred else mats[ip], theta[ip],
                                    counts[ip], rotor[ip])
             iu = sl["upd"]
@@ -390,49 +395,54 @@ class DigitalTwin(LabView):
                 r["u_cmd"].append(np.asarray(speeds, dtype=float))
                 r["u_eff"].append(self.steppers.produced)
                 if deferred:
-                    self._deferred.append(("u_rot", theta[iu], guess[iu], ()))
+                    self._deferred.append(("u_rot", theta[iu], uniq[iu], pred, ()))
                 else:
                     self._mats["u_rot"].append(mats[iu])
                 r["u_counts"].append(counts[iu])
 
     def _tick_poses(self, uniq: np.ndarray, theta: np.ndarray, imu: slice
-                    ) -> tuple[np.ndarray, np.ndarray | None]:
-        """A control tick's poses: the predicted start of every sample (N, 3, 3) from the
-        anchor, rotated by the Cayley map of (t - t_anchor) omega (a rotation; only a
-        predictor): cay(s w) = I + ka (s W + s^2 W^2 / 2), ka = 1 / (1 + s^2 |w|^2 / 4); and the
-        IMU samples' poses solved on floats (None where one does not converge: the caller
-        solves the chunk as a batch)."""
-        a = self._anchor_m
+                    ) -> tuple[tuple, list | None]:
+        """A control tick's poses. The predictor: the anchor A rotated by the Cayley map of
+        (t - t_anchor) omega (a rotation; only a start), cay(s w) A = A + ka (s W A + s W W A
+        / 2), ka = s / (1 + s^2 |w|^2 / 4), as (t_anchor, A, W A, W W A, |w|^2 / 4) (floats);
+        and the IMU samples' poses (9 floats each) solved on floats from it (None where one
+        does not converge: the caller solves the chunk as a batch)."""
+        a = self._anchor_f
+        t_a = self._anchor_t
         ox, oy, oz = self._omega_base
-        if ox or oy or oz:
-            wm = np.array([[0.0, -oz, oy], [oz, 0.0, -ox], [-oy, ox, 0.0]])
-            w1 = wm @ a
-            w2 = wm @ w1
-            sd = uniq - self._anchor_t
-            ka = sd / (1.0 + (0.25 * (ox * ox + oy * oy + oz * oz)) * sd * sd)
-            guess = a + ka[:, None, None] * w1 + (0.5 * ka * sd)[:, None, None] * w2
-        else:
-            guess = np.broadcast_to(a, (len(uniq), 3, 3))
-        starts = guess[imu].reshape(-1, 9).tolist()
-        if not starts:
-            return guess, np.empty((0, 3, 3))
+        a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
+        w1 = (oy * a6 - oz * a3, oy * a7 - oz * a4, oy * a8 - oz * a5,
+              oz * a0 - ox * a6, oz * a1 - ox * a7, oz * a2 - ox * a8,
+              ox * a3 - oy * a0, ox * a4 - oy * a1, ox * a5 - oy * a2)
+        b0, b1, b2, b3, b4, b5, b6, b7, b8 = w1
+        w2 = (oy * b6 - oz * b3, oy * b7 - oz * b4, oy * b8 - oz * b5,
+              oz * b0 - ox * b6, oz * b1 - ox * b7, oz * b2 - ox * b8,
+              ox * b3 - oy * b0, ox * b4 - oy * b1, ox * b5 - oy * b2)
+        q = 0.25 * (ox * ox + oy * oy + oz * oz)
+        pred = (t_a, a, w1, w2, q)
         solve = self.mechanism.newton_floats
-        out = []
-        for th, m0 in zip(theta[imu].tolist(), starts):
-            m = solve(th, m0)
+        rows = []
+        t_new = t_a
+        for t_new, th in zip(uniq[imu].tolist(), theta[imu].tolist()):
+            sd = t_new - t_a
+            ka = sd / (1.0 + q * sd * sd)
+            kb = 0.5 * ka * sd
+            m = solve(th, [x + ka * y + kb * z for x, y, z in zip(a, w1, w2)])
             if m is None:
-                return guess, None
-            out.append(m)
-        m_imu = np.array(out).reshape(-1, 3, 3)
-        # the last sample is the new anchor; omega: the small-angle log since the last one
-        t_new = float(uniq[imu][-1])
-        span = t_new - self._anchor_t
-        if span > 0:
-            r = (m_imu[-1] @ a.T).ravel().tolist()
-            h = 0.5 / span
-            self._omega_base = (h * (r[7] - r[5]), h * (r[2] - r[6]), h * (r[3] - r[1]))
-        self._anchor_t, self._anchor_m = t_new, m_imu[-1]
-        return guess, m_imu
+                return pred, None
+            rows.append(m)
+        if rows:
+            # the last sample is the new anchor; omega: the small-angle log of M A^T since
+            m = rows[-1]
+            span = t_new - t_a
+            if span > 0:
+                h = 0.5 / span
+                self._omega_base = (
+                    h * ((m[6] * a3 + m[7] * a4 + m[8] * a5) - (m[3] * a6 + m[4] * a7 + m[5] * a8)),
+                    h * ((m[0] * a6 + m[1] * a7 + m[2] * a8) - (m[6] * a0 + m[7] * a1 + m[8] * a2)),
+                    h * ((m[3] * a0 + m[4] * a1 + m[5] * a2) - (m[0] * a3 + m[1] * a4 + m[2] * a5)))
+            self._anchor_t, self._anchor_f = t_new, m
+        return pred, rows
 
     def _solve_all(self, uniq: np.ndarray, theta: np.ndarray, i_end, t0: float,
                    t_end: float) -> np.ndarray:
@@ -461,14 +471,14 @@ class DigitalTwin(LabView):
             h = 0.5 / span
             self._omega_base = (h * (r[7] - r[5]), h * (r[2] - r[6]), h * (r[3] - r[1]))
         self._pose_m, self._end_theta = mats[i_end], theta[i_end]
-        self._anchor_t, self._anchor_m = t_end, self._pose_m
+        self._anchor_t, self._anchor_f = t_end, self._pose_m.ravel().tolist()
         return mats
 
     def _end_pose(self) -> np.ndarray:
         """The pose at ``_t`` (solved when first asked for after a control tick)."""
         if self._pose_m is None:
-            self._pose_m = self.mechanism.fpk_matrices(self._end_theta[None],
-                                                       guess=self._anchor_m)[0]
+            self._pose_m = self.mechanism.fpk_matrices(
+                self._end_theta[None], guess=np.reshape(self._anchor_f, (3, 3)))[0]
         return self._pose_m
 
     def _solve_deferred(self) -> None:
@@ -477,14 +487,22 @@ class DigitalTwin(LabView):
         if not todo:
             return
         self._deferred = []
+        # the predicted starts (``_tick_poses``), all at once
+        counts = [len(x[1]) for x in todo]
+        each = np.array([(x[3][0], x[3][4]) for x in todo])
+        t_a, q = (np.repeat(each[:, k], counts) for k in (0, 1))
+        sd = np.concatenate([x[2] for x in todo]) - t_a
+        ka = sd / (1.0 + q * sd * sd)
+        start = np.repeat(np.array([x[3][1:4] for x in todo]), counts, axis=0)  # (N, 3, 9)
+        guess = start[:, 0] + ka[:, None] * start[:, 1] + (0.5 * ka * sd)[:, None] * start[:, 2]
         try:
             mats = self.mechanism.solve_from(np.concatenate([x[1] for x in todo]),
-                                             np.concatenate([x[2] for x in todo]))
+                                             guess.reshape(-1, 3, 3))
         except KinematicsError as exc:
             raise KinematicsError(f"the actuators were driven out of the built mechanism's "
                                   f"workspace before t = {self._t:.4f} s: {exc}") from None
         i = 0
-        for kind, th, _, extra in todo:
+        for kind, th, _, _, extra in todo:
             part = mats[i:i + len(th)]
             i += len(th)
             if kind == "mo":

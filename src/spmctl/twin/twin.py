@@ -148,7 +148,7 @@ class DigitalTwin(LabView):
         self._imu_t0 = float(rng_phase.random()) * self.imu.period_s
         self._imu_k = 0
         self._imu_prev_f = self._pose_m.ravel().tolist()  # the last sample's pose (9 floats)
-        self._imu_prev_omega = np.zeros(3)
+        self._imu_prev_omega = [0.0, 0.0, 0.0]
         # mocap: frames when the mocap clock reads whole multiples of 1 / rate
         self._mocap_k = int(math.ceil(self.mocap_clock.clock_from_true(0.0) * s.mocap.rate_hz))
         self._mocap_first = self._mocap_k
@@ -291,28 +291,44 @@ class DigitalTwin(LabView):
         f = s.physics_rate_hz
         if self._record:
             k_hi = int(math.floor(t_end * f + 1e-9))
-            phys_t = np.arange(self._phys_k, k_hi + 1) / f
+            phys_r = range(self._phys_k, k_hi + 1)
             self._phys_k = max(self._phys_k, k_hi + 1)
         else:
-            phys_t = np.empty(0)
+            phys_r = range(0)
         per = self.imu.period_s
         k_imu_hi = int(math.floor((t_end - self._imu_t0) / per + 1e-12))
-        imu_k = np.arange(self._imu_k, k_imu_hi + 1)
-        imu_t = self._imu_t0 + imu_k * per
+        imu_r = range(self._imu_k, k_imu_hi + 1)
         self._imu_k = max(self._imu_k, k_imu_hi + 1)
         rate = s.mocap.rate_hz
         k_mo_hi = int(math.floor(self.mocap_clock.clock_from_true(t_end) * rate + 1e-9))
         mo_k = np.arange(self._mocap_k, k_mo_hi + 1)
-        mo_t = self.mocap_clock.true_from_clock(mo_k / rate)
         self._mocap_k = max(self._mocap_k, k_mo_hi + 1)
-        if not self._record:
-            upd_t = np.empty(0)
-        elif len(updates) == 1:  # a control tick's one update: the float path
-            upd_t = np.array([self.clock.true_from_device(float(updates[0]))])
+        n_upd = len(updates) if self._record else 0
+        if len(phys_r) + len(imu_r) + len(mo_k) + n_upd < 32:
+            # a control tick's few times on floats (the same formulas), then one array
+            t_i, mc = self._imu_t0, self.mocap_clock
+            if n_upd == 1:
+                upd_l = [self.clock.true_from_device(float(updates[0]))]
+            else:
+                upd_l = self.clock.true_from_device(updates).tolist() if n_upd else []
+            all_t = np.array([k / f for k in phys_r] + [t_i + k * per for k in imu_r]
+                             + [mc.true_from_clock(k / rate) for k in mo_k.tolist()] + upd_l
+                             + [t_end])
+            i0 = 0
+            parts = []
+            for n in (len(phys_r), len(imu_r), len(mo_k), n_upd):
+                parts.append(all_t[i0:i0 + n])
+                i0 += n
+            phys_t, imu_t, mo_t, upd_t = parts
         else:
-            upd_t = self.clock.true_from_device(updates)
-
-        all_t = np.concatenate([phys_t, imu_t, mo_t, upd_t, [t_end]])
+            phys_t = np.arange(phys_r.start, phys_r.stop) / f
+            imu_t = self._imu_t0 + np.arange(imu_r.start, imu_r.stop) * per
+            mo_t = self.mocap_clock.true_from_clock(mo_k / rate)
+            if n_upd == 1:  # one update: the float path
+                upd_t = np.array([self.clock.true_from_device(float(updates[0]))])
+            else:
+                upd_t = self.clock.true_from_device(updates) if n_upd else np.empty(0)
+            all_t = np.concatenate([phys_t, imu_t, mo_t, upd_t, [t_end]])
         parts = (("phys", phys_t), ("imu", imu_t), ("mo", mo_t), ("upd", upd_t))
         sl, i0 = {}, 0
         if len(all_t) <= 32:
@@ -357,17 +373,19 @@ class DigitalTwin(LabView):
         if len(imu_t):
             if len(imu_t) <= 8:  # a control tick's few samples: on floats
                 omega, gyro, accel = self.imu.sample_floats(
-                    self._imu_prev_f, rows, self._imu_prev_omega.tolist(), per)
-                omega, gyro, accel = np.array(omega), np.array(gyro), np.array(accel)
+                    self._imu_prev_f, rows, self._imu_prev_omega, per)
+                self._imu_prev_omega = omega[-1]
+                gyro, accel = np.array((gyro, accel))
                 self._imu_prev_f = list(rows[-1])
             else:
                 if deferred:
                     m_imu = np.array(rows).reshape(-1, 3, 3)
                 m_prev = np.concatenate([np.reshape(self._imu_prev_f, (1, 3, 3)), m_imu[:-1]])
-                omega, force = self.imu.true_signals(m_prev, m_imu, self._imu_prev_omega, per)
+                omega, force = self.imu.true_signals(m_prev, m_imu,
+                                                     np.array(self._imu_prev_omega), per)
                 gyro, accel = self.imu.measure(omega, force)
+                self._imu_prev_omega = omega[-1].tolist()
                 self._imu_prev_f = m_imu[-1].ravel().tolist()
-            self._imu_prev_omega = omega[-1]
             samples = ImuSamples(td[sl["imu"]], gyro, accel, imu_t)
             self._imu_fifo.append(samples)
             if self._record:

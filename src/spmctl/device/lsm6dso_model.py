@@ -64,6 +64,7 @@ class Lsm6dsoModel:
     def __init__(self, source, nominal_odr_hz: float):
         self.source = source
         self.nominal_odr_hz = float(nominal_odr_hz)
+        self._config_ok: tuple | None = None  # the last (FIFO_CTRL3, ODR_XL, ODR_G, rate) passed
         self.reset()
         self.words_written = 0
         self.overruns = 0
@@ -78,6 +79,9 @@ class Lsm6dsoModel:
 
     def _check_config(self) -> None:
         r = self.reg
+        key = (r[0x09], r[0x10] >> 4, r[0x11] >> 4, self.nominal_odr_hz)
+        if key == self._config_ok:  # these rates passed already
+            return
         odr_xl, odr_g = r[0x10] >> 4, r[0x11] >> 4
         bdr_xl, bdr_g = r[0x09] & 0xF, r[0x09] >> 4
         for name, code in (("ODR_XL", odr_xl), ("ODR_G", odr_g), ("BDR_XL", bdr_xl),
@@ -86,6 +90,7 @@ class Lsm6dsoModel:
             if hz is None or not math.isclose(hz, self.nominal_odr_hz):
                 raise PeripheralError(f"LSM6DSO {name} code {code} ({hz} Hz): the twin's IMU "
                                       f"runs at {self.nominal_odr_hz:g} Hz")
+        self._config_ok = key
 
     def _fill(self) -> None:
         samples = self.source()

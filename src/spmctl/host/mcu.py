@@ -115,6 +115,10 @@ class ImuTimeline:
         self._gyro = None
         self.unpaired = 0
         self._since_fit = 0
+        # read time - period x index of each read in the ring (for the earliest start), kept
+        # for the period it was computed with: the same differences, only the new row's
+        self._offsets = np.empty(window)
+        self._offsets_period: float | None = None
 
     def _pair(self, raw: bytes) -> tuple[list, list]:
         """Each gyroscope word with the accelerometer word after it (across reports):
@@ -151,7 +155,8 @@ class ImuTimeline:
         self._n_reads += 1
         self._since_fit += 1
         early = len(self.reads) < 60
-        r = ring[:min(self._n_reads, len(ring))]
+        m = min(self._n_reads, len(ring))
+        r = ring[:m]
         if (self._since_fit >= 25 or early) and len(self.reads) >= 5 and \
                 self.reads[-1][0] - self.reads[0][0] > 10:
             # least-squares slope of read time on sample count (the ring holds the same reads
@@ -159,10 +164,18 @@ class ImuTimeline:
             x = r[:, 0] - r[:, 0].mean()
             self.period = float(x @ (r[:, 1] - r[:, 1].mean()) / (x @ x))
             self._since_fit = 0
+        offsets = self._offsets
+        if self._offsets_period != self.period:
+            offsets[:m] = r[:, 1] - self.period * r[:, 0]
+            self._offsets_period = self.period
+        else:
+            k = (self._n_reads - 1) % len(ring)
+            offsets[k] = ring[k, 1] - self.period * ring[k, 0]
         if n == 0:
             return ImuSamples.empty()
-        a = float(np.min(r[:, 1] - self.period * r[:, 0]))
-        t = a + self.period * np.arange(first, first + n)
+        a, period = float(offsets[:m].min()), self.period
+        # a + period * index on floats (numpy's per-call cost dominates at ~4 samples)
+        t = np.array([a + period * k for k in range(first, first + n)])
         return ImuSamples(t, np.array(gyro, dtype=float) * self.g_scale,
                           np.array(accel, dtype=float) * self.a_scale, np.full(n, np.nan))
 

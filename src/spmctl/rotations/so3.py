@@ -118,20 +118,21 @@ def newton_update_scalar(j, r, det: float, m: list, max_step: float) -> tuple[li
     """One Newton step on SO(3) in plain floats: solve ``J delta = -r`` (3x3, rows ``j``,
     determinant ``det``) by Cramer's rule, cap ``|delta|`` at ``max_step`` (rad) and return
     ``exp(hat(delta)) R`` (9 floats, row-major, from ``m``) and ``|delta|^2``."""
-    c0 = (j[1][1] * j[2][2] - j[1][2] * j[2][1], j[0][2] * j[2][1] - j[0][1] * j[2][2],
-          j[0][1] * j[1][2] - j[0][2] * j[1][1])
-    c1 = (j[1][2] * j[2][0] - j[1][0] * j[2][2], j[0][0] * j[2][2] - j[0][2] * j[2][0],
-          j[0][2] * j[1][0] - j[0][0] * j[1][2])
-    c2 = (j[1][0] * j[2][1] - j[1][1] * j[2][0], j[0][1] * j[2][0] - j[0][0] * j[2][1],
-          j[0][0] * j[1][1] - j[0][1] * j[1][0])
-    dx = -(c0[0] * r[0] + c0[1] * r[1] + c0[2] * r[2]) / det
-    dy = -(c1[0] * r[0] + c1[1] * r[1] + c1[2] * r[2]) / det
-    dz = -(c2[0] * r[0] + c2[1] * r[1] + c2[2] * r[2]) / det
+    (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = j
+    r0, r1, r2 = r
+    dx = -((j11 * j22 - j12 * j21) * r0 + (j02 * j21 - j01 * j22) * r1
+           + (j01 * j12 - j02 * j11) * r2) / det
+    dy = -((j12 * j20 - j10 * j22) * r0 + (j00 * j22 - j02 * j20) * r1
+           + (j02 * j10 - j00 * j12) * r2) / det
+    dz = -((j10 * j21 - j11 * j20) * r0 + (j01 * j20 - j00 * j21) * r1
+           + (j00 * j11 - j01 * j10) * r2) / det
     th2 = dx * dx + dy * dy + dz * dz
     if th2 > max_step * max_step:
         sc = max_step / math.sqrt(th2)
         dx, dy, dz, th2 = dx * sc, dy * sc, dz * sc, max_step * max_step
-    e = matrix_from_rotvec_scalar(dx, dy, dz)
-    m = [e[3 * i] * m[k] + e[3 * i + 1] * m[3 + k] + e[3 * i + 2] * m[6 + k]
-         for i in range(3) for k in range(3)]
+    e0, e1, e2, e3, e4, e5, e6, e7, e8 = matrix_from_rotvec_scalar(dx, dy, dz)
+    m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
+    m = [e0 * m0 + e1 * m3 + e2 * m6, e0 * m1 + e1 * m4 + e2 * m7, e0 * m2 + e1 * m5 + e2 * m8,
+         e3 * m0 + e4 * m3 + e5 * m6, e3 * m1 + e4 * m4 + e5 * m7, e3 * m2 + e4 * m5 + e5 * m8,
+         e6 * m0 + e7 * m3 + e8 * m6, e6 * m1 + e7 * m4 + e8 * m7, e6 * m2 + e7 * m5 + e8 * m8]
     return m, th2

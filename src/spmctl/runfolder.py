@@ -30,6 +30,7 @@ tick's last sample, its NIS and status).
 from __future__ import annotations
 
 import csv
+import io
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -97,15 +98,49 @@ class RunFolder:
     """``t_host`` (N,) s, ``dir`` and ``text`` (lists of N strings)."""
 
 
+def _plain_table(text: str, columns: list[str]) -> dict[str, np.ndarray] | None:
+    """``_read_table`` of a plain file in whole arrays (the same ``float`` of each cell): no
+    quotes, one line end, every row as wide as the others and a number in every cell. None for
+    anything else (the row-by-row reading then reads it and names any fault)."""
+    if '"' in text:
+        return None
+    text = text.replace("\r\n", "\n")
+    if "\r" in text:
+        return None
+    lines = text.split("\n")
+    if lines and not lines[-1]:
+        lines.pop()
+    if not lines:
+        return None
+    head = [h.strip() for h in lines[0].split(",")]
+    if any(c not in head for c in columns):
+        return None
+    rows = lines[1:]
+    widths = {row.count(",") for row in rows}
+    if len(widths) > 1 or (widths and widths.pop() + 1 < len(head)):
+        return None
+    try:
+        flat = list(map(float, ",".join(rows).split(","))) if rows else []
+    except ValueError:  # a blank row, an empty cell, a word
+        return None
+    data = np.array(flat, dtype=float).reshape(len(rows), -1) if rows else None
+    return {c: (data[:, head.index(c)].copy() if rows else np.asarray([], dtype=float))
+            for c in columns}
+
+
 def _read_table(path: Path, columns: list[str]) -> dict[str, np.ndarray]:
     out: dict[str, list[float]] = {c: [] for c in columns}
     if not path.exists():
         return {c: np.empty(0) for c in columns}
     try:
         with path.open(newline="", encoding="utf-8-sig") as fh:
-            rows = list(csv.reader(fh))
+            text = fh.read()
     except OSError as exc:
         raise RunFolderError(f"cannot read {path}: {exc.strerror}") from None
+    plain = _plain_table(text, columns)
+    if plain is not None:
+        return plain
+    rows = list(csv.reader(io.StringIO(text, newline="")))
     if not rows:
         return {c: np.empty(0) for c in columns}
     head = [h.strip() for h in rows[0]]

@@ -438,3 +438,41 @@ def test_run_folder_and_reference_resolution(tmp_path):
     with pytest.raises(RunFolderError, match="meta.json"):
         read_run_folder(run)
     json.dumps(rf.meta)
+
+
+@pytest.mark.parametrize("text", [
+    "a,b,c\r\n1,2,3\r\n4.5,-6e-3,7\r\n",            # as the recorder writes it
+    "\ufeffa,b,c\n1,2,3\n4,5,6",                    # BOM, LF, no last line end
+    "c,a,b,extra\n1,2,3,x\n4,5,6,y\n",              # a word in a column not read
+    "a,b,c\n1,2,3\n\n4,5,6\n",                      # a blank row
+    "a,b,c\n1,2,3\n,,\n4,5,6\n",                    # a row of empty cells
+    'a,b,c\n"1",2,3\n4,5,6\n',                      # quotes
+    "a,b,c\n1,2,3,9\n4,5,6\n",                      # ragged rows
+    "a,b,c\n",                                      # a header alone
+    "a, b ,c\n 1,2 ,3\n",                           # spaces around cells
+    "a,b,c\n1,nan,inf\n",
+])
+def test_run_folder_tables_read_whole_as_row_by_row(tmp_path, monkeypatch, text):
+    """A run folder's numeric tables are read in whole arrays when plain, row by row otherwise:
+    the same numbers (bit for bit) or the same error either way."""
+    from spmctl import runfolder
+
+    path = tmp_path / "t.csv"
+    path.write_bytes(text.encode("utf-8"))
+
+    def read():
+        try:
+            return runfolder._read_table(path, ["a", "b", "c"])
+        except RunFolderError as exc:
+            return str(exc)
+
+    whole = read()
+    monkeypatch.setattr(runfolder, "_plain_table", lambda *a: None)
+    rows = read()
+    assert type(whole) is type(rows)
+    if isinstance(rows, str):
+        assert whole == rows
+    else:
+        for c in "abc":
+            assert whole[c].dtype == rows[c].dtype and whole[c].shape == rows[c].shape
+            np.testing.assert_array_equal(whole[c], rows[c])

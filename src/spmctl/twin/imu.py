@@ -96,12 +96,12 @@ class ImuModel:
         self._lsb6_f = self._lsb6.tolist()
 
     def sample_floats(self, m_prev: list[float], m: list[list[float]], omega_prev: list[float],
-                      dt: float) -> tuple[list[list[float]], list[list[float]],
-                                          list[list[float]]]:
+                      dt: float) -> tuple[list[list[float]], np.ndarray, np.ndarray]:
         """``true_signals`` then ``measure`` for a few samples on plain floats (a control
         tick's): m_prev the matrix (9 floats, row-major) before the first sample, m one per
-        sample, omega_prev (3 floats). Returns (omega_body, gyro, accel), 3 floats a sample;
-        the same formulas and random draws (products summed in order, as floats)."""
+        sample, omega_prev (3 floats). Returns (omega_body: 3 floats a sample, gyro (N, 3),
+        accel (N, 3)); the same formulas and random draws (products summed in order, as
+        floats), the rounding as ``measure`` does it."""
         g, (rx, ry, rz) = self.gravity, self._r3
         hg = 0.5 * g
         omegas, forces = [], []
@@ -159,23 +159,12 @@ class ImuModel:
         if n:
             self._walk = np.array((w0 + u0 * s0, w1 + u1 * s1, w2 + u2 * s2, w3 + u3 * s3,
                                    w4 + u4 * s4, w5 + u5 * s5))
+        y = np.array(ys).reshape(-1, 6)
         bits = self.settings.bits
-        if bits:
-            top, lsb = 2.0 ** (bits - 1), self._lsb6_f
-            lo, hi = -top, top - 1.0
-            out = []
-            for y in ys:
-                row = []
-                for v, q in zip(y, lsb):
-                    r = round(v / q)
-                    # as np.round: a zero keeps the sign of v
-                    row.append((lo if r < lo else hi if r > hi else r or math.copysign(0.0, v))
-                               * q)
-                out.append(row)
-            ys = out
-        gyros = [y[0:3] for y in ys]
-        accels = [y[3:6] for y in ys]
-        return omegas, gyros, accels
+        if bits:  # as ``measure``
+            top = 2.0 ** (bits - 1)
+            y = np.minimum(np.maximum(np.round(y / self._lsb6), -top), top - 1.0) * self._lsb6
+        return omegas, y[:, 0:3], y[:, 3:6]
 
     def true_signals(self, m_prev: np.ndarray, m: np.ndarray, omega_prev: np.ndarray,
                      dt: float) -> tuple[np.ndarray, np.ndarray]:

@@ -375,7 +375,6 @@ class DigitalTwin(LabView):
                 omega, gyro, accel = self.imu.sample_floats(
                     self._imu_prev_f, rows, self._imu_prev_omega, per)
                 self._imu_prev_omega = omega[-1]
-                gyro, accel = np.array((gyro, accel))
                 self._imu_prev_f = list(rows[-1])
             else:
                 if deferred:

@@ -363,6 +363,30 @@ def read_vicon_csv(path: str | Path, subject: str | None = None) -> MarkerTrajec
 _NUMBER_BYTES = b"0123456789.,+-eE"
 
 
+_BLOCK_ROWS = 20_000
+
+
+def _number_block(lines: list[str], width: int) -> np.ndarray | None:
+    """Rows of ``width`` comma-separated cells as floats (NaN for an empty cell); None where a
+    cell is not a plain number or the first cell of a row is empty."""
+    flat = ",".join(lines)
+    try:
+        if flat.encode("ascii").translate(None, _NUMBER_BYTES):
+            return None  # a cell that is not a plain number (or an empty one)
+    except UnicodeEncodeError:
+        return None
+    # an empty cell becomes "nan" (no cell holds letters, so every NaN below is an empty cell)
+    flat = flat.replace(",,", ",nan,").replace(",,", ",nan,")  # twice: runs of empty cells
+    if flat.startswith(","):
+        return None
+    if flat.endswith(","):
+        flat += "nan"
+    try:
+        return np.array(list(map(float, flat.split(",")))).reshape(len(lines), width)
+    except ValueError:
+        return None
+
+
 def _data_block(rows: _Rows, start: int, title_lines: list[int], n_cols: int,
                 first_columns: list[int]) -> tuple[np.ndarray, np.ndarray] | None:
     """The data rows from line ``start`` (to a blank line, the next section or the end) read
@@ -384,22 +408,18 @@ def _data_block(rows: _Rows, start: int, title_lines: list[int], n_cols: int,
     width = widths.pop() + 1
     if width < n_cols:
         return None
-    flat = ",".join(lines)
-    try:
-        if flat.encode("ascii").translate(None, _NUMBER_BYTES):
-            return None  # a cell that is not a plain number (or an empty one)
-    except UnicodeEncodeError:
+    # converted a bounded number of rows at a time (a Python float per cell costs ~60 bytes:
+    # a 50 MB file at once would take ~1.5 GB), each block's frames checked before the next
+    parts, last = [], -math.inf
+    for at in range(0, len(lines), _BLOCK_ROWS):
+        block = _number_block(lines[at:at + _BLOCK_ROWS], width)
+        if block is None or not block[0, 0] > last or np.any(np.diff(block[:, 0]) <= 0):
+            return None  # not plain, or frames not increasing: the row-by-row reading says why
+        last = block[-1, 0]
+        parts.append(block)
+    if not parts:
         return None
-    # an empty cell becomes "nan" (no cell holds letters, so every NaN below is an empty cell)
-    flat = flat.replace(",,", ",nan,").replace(",,", ",nan,")  # twice: runs of empty cells
-    if flat.startswith(","):
-        return None
-    if flat.endswith(","):
-        flat += "nan"
-    try:
-        cells = np.array(list(map(float, flat.split(",")))).reshape(len(lines), width)
-    except ValueError:
-        return None
+    cells = np.concatenate(parts) if len(parts) > 1 else parts[0]
     empty = np.isnan(cells)
     if width > n_cols and not empty[:, n_cols:].all():
         return None

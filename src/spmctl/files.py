@@ -24,7 +24,8 @@ from pathlib import Path
 from spmctl.errors import OutputError, SpmError
 
 __all__ = ["OutputError", "atomic_write", "write_text", "write_bytes", "save_figure",
-           "fresh_folder", "check_folder", "check_file_target", "format_csv_rows"]
+           "fresh_folder", "check_folder", "check_file_target", "format_csv_rows",
+           "float_rows"]
 
 
 def _why(exc: OSError) -> str:
@@ -166,3 +167,26 @@ def format_csv_rows(data, fmt: list[str]) -> str:
     if data.ndim != 2 or data.shape[1] != len(fmt):
         raise ValueError(f"data of shape {data.shape} for {len(fmt)} formats")
     return ((",".join(fmt) + "\n") * len(data)) % tuple(data.ravel().tolist())
+
+
+FLOAT_BLOCK_ROWS = 20_000
+"""Rows converted at a time by ``float_rows`` (and the Vicon reader's plain path): a Python
+float per cell costs ~60 bytes, so a 50 MB table converted at once would take ~1.5 GB."""
+
+
+def float_rows(rows: list[str], width: int):
+    """(len(rows), width) float64 array of comma-separated rows, each cell read by ``float``
+    (the row-by-row reading's value), converted FLOAT_BLOCK_ROWS rows at a time; None where a
+    cell is not a number (an empty cell, a word) or a row is not ``width`` cells wide."""
+    import numpy as np
+
+    out = np.empty((len(rows), width))
+    for at in range(0, len(rows), FLOAT_BLOCK_ROWS):
+        part = rows[at:at + FLOAT_BLOCK_ROWS]
+        try:
+            out[at:at + len(part)] = np.array(
+                list(map(float, ",".join(part).split(",")))).reshape(len(part), width)
+        except ValueError:
+            return None
+    return out
+

@@ -39,7 +39,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.errors import RunFolderError, TrajectoryError
-from spmctl.files import atomic_write
+from spmctl.files import atomic_write, float_rows
 from spmctl.trajectory import TRIALS, Trajectory, from_csv, trial
 
 __all__ = ["FILES", "META", "REFERENCE", "ESTIMATION", "LOST_STEPS", "DEVICE_FILES", "RunFolderError", "TelemetryTable", "RunFolder",
@@ -117,15 +117,12 @@ def _plain_table(text: str, columns: list[str]) -> dict[str, np.ndarray] | None:
         return None
     rows = lines[1:]
     widths = {row.count(",") for row in rows}
-    if len(widths) > 1 or (widths and widths.pop() + 1 < len(head)):
+    if len(widths) > 1 or (widths and next(iter(widths)) + 1 < len(head)):
         return None
-    try:
-        flat = list(map(float, ",".join(rows).split(","))) if rows else []
-    except ValueError:  # a blank row, an empty cell, a word
+    data = float_rows(rows, next(iter(widths)) + 1) if rows else np.empty((0, len(head)))
+    if data is None:  # a blank row, an empty cell, a word
         return None
-    data = np.array(flat, dtype=float).reshape(len(rows), -1) if rows else None
-    return {c: (data[:, head.index(c)].copy() if rows else np.asarray([], dtype=float))
-            for c in columns}
+    return {c: data[:, head.index(c)].copy() for c in columns}
 
 
 def _read_table(path: Path, columns: list[str]) -> dict[str, np.ndarray]:

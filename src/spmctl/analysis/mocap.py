@@ -33,6 +33,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from spmctl.errors import MocapFormatError
+from spmctl.files import FLOAT_BLOCK_ROWS
 
 __all__ = [
     "MocapFormatError",
@@ -363,9 +364,6 @@ def read_vicon_csv(path: str | Path, subject: str | None = None) -> MarkerTrajec
 _NUMBER_BYTES = b"0123456789.,+-eE"
 
 
-_BLOCK_ROWS = 20_000
-
-
 def _number_block(lines: list[str], width: int) -> np.ndarray | None:
     """Rows of ``width`` comma-separated cells as floats (NaN for an empty cell); None where a
     cell is not a plain number or the first cell of a row is empty."""
@@ -408,11 +406,11 @@ def _data_block(rows: _Rows, start: int, title_lines: list[int], n_cols: int,
     width = widths.pop() + 1
     if width < n_cols:
         return None
-    # converted a bounded number of rows at a time (a Python float per cell costs ~60 bytes:
-    # a 50 MB file at once would take ~1.5 GB), each block's frames checked before the next
+    # converted a bounded number of rows at a time (files.FLOAT_BLOCK_ROWS), each block's
+    # frames checked before the next
     parts, last = [], -math.inf
-    for at in range(0, len(lines), _BLOCK_ROWS):
-        block = _number_block(lines[at:at + _BLOCK_ROWS], width)
+    for at in range(0, len(lines), FLOAT_BLOCK_ROWS):
+        block = _number_block(lines[at:at + FLOAT_BLOCK_ROWS], width)
         if block is None or not block[0, 0] > last or np.any(np.diff(block[:, 0]) <= 0):
             return None  # not plain, or frames not increasing: the row-by-row reading says why
         last = block[-1, 0]

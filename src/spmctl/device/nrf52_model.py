@@ -14,6 +14,7 @@ EasyDMA reads them from there.
 from __future__ import annotations
 
 import struct
+from functools import partial
 
 from spmctl.errors import PeripheralError
 
@@ -83,21 +84,33 @@ class Gpio:
         self.dir = 0
 
     def write(self, name: str, value: int) -> None:
-        if name == "OUT":
-            self.out = value
-        elif name == "OUTSET":
-            self.out |= value
-        elif name == "OUTCLR":
-            self.out &= ~value
-        elif name == "DIR":
-            self.dir = value
-        elif name == "DIRSET":
-            self.dir |= value
-        else:
-            self.dir &= ~value
+        self.action(name)(value)
+
+    def action(self, name: str):
+        """What a write to register ``name`` does, as a function of the value."""
+        return {"OUT": self._out, "OUTSET": self._outset, "OUTCLR": self._outclr,
+                "DIR": self._dir, "DIRSET": self._dirset}.get(name, self._dirclr)
+
+    def _out(self, value: int) -> None:
+        self.out = value
+
+    def _outset(self, value: int) -> None:
+        self.out |= value
+
+    def _outclr(self, value: int) -> None:
+        self.out &= ~value
+
+    def _dir(self, value: int) -> None:
+        self.dir = value
+
+    def _dirset(self, value: int) -> None:
+        self.dir |= value
+
+    def _dirclr(self, value: int) -> None:
+        self.dir &= ~value
 
     def read(self, name: str) -> int:
-        return {"OUT": self.out, "DIR": self.dir}.get(name, 0)
+        return self.out if name == "OUT" else self.dir if name == "DIR" else 0
 
     def level(self, pin: int) -> bool:
         return bool(self.out >> pin & 1)
@@ -119,31 +132,54 @@ class Pwm:
         self.seqend_at: float | None = None
         self.running = False
         self.starts = 0
+        self._where = f"PWM{index} SEQSTART[0]"
 
     def psel(self) -> tuple[int, int] | None:
         v = self.reg["PSEL_OUT0"]
         return None if v >> 31 else (v >> 5 & 1, v & 0x1F)
 
     def write(self, name: str, value: int, ram: Ram) -> None:
+        self.action(name, ram)(value)
+
+    def action(self, name: str, ram: Ram):
+        """What a write to register ``name`` does, as a function of the value (a task, an
+        event cleared, a checked COUNTERTOP, or the value stored)."""
         if name == "TASKS_STOP":
-            if value:
-                self.running = False
-                self.seqend_at = None
-                self.reg["EVENTS_STOPPED"] = 1
-            return
+            return self._task_stop
         if name == "TASKS_SEQSTART0":
-            if value:
-                self._start(ram)
-            return
+            return partial(self._task_seqstart0, ram=ram)
         if name == "TASKS_SEQSTART1":
-            raise PeripheralError("SEQ[1] is not configured by this firmware")
-        if name.startswith("EVENTS_") and value != 0:
+            return self._task_seqstart1
+        if name.startswith("EVENTS_"):
+            return partial(self._clear_event, name)
+        if name == "COUNTERTOP":
+            return self._set_countertop
+        return partial(self.reg.__setitem__, name)
+
+    def _task_stop(self, value: int) -> None:
+        if value:
+            self.running = False
+            self.seqend_at = None
+            self.reg["EVENTS_STOPPED"] = 1
+
+    def _task_seqstart0(self, value: int, ram: Ram) -> None:
+        if value:
+            self._start(ram)
+
+    def _task_seqstart1(self, value: int) -> None:
+        raise PeripheralError("SEQ[1] is not configured by this firmware")
+
+    def _clear_event(self, name: str, value: int) -> None:
+        if value != 0:
             raise PeripheralError(f"PWM{self.index}.{name}: software may only clear an event")
         if name == "EVENTS_SEQEND0":
             self.seqend_at = None
-        if name == "COUNTERTOP" and value < 3:
-            raise PeripheralError(f"PWM{self.index}.COUNTERTOP = {value} (3 ... 32767)")
         self.reg[name] = value
+
+    def _set_countertop(self, value: int) -> None:
+        if value < 3:
+            raise PeripheralError(f"PWM{self.index}.COUNTERTOP = {value} (3 ... 32767)")
+        self.reg["COUNTERTOP"] = value
 
     def read(self, name: str) -> int:
         if name == "EVENTS_SEQEND0" and self.seqend_at is not None \
@@ -153,7 +189,7 @@ class Pwm:
 
     def _start(self, ram: Ram) -> None:
         r = self.reg
-        where = f"PWM{self.index} SEQSTART[0]"
+        where = self._where
         if r["ENABLE"] != 1:
             raise PeripheralError(f"{where} with ENABLE = 0")
         if self.psel() is None:
@@ -167,11 +203,16 @@ class Pwm:
             raise PeripheralError(f"{where} with SEQ[0].CNT = 0")
         values = ram.read_u16(r["SEQ0_PTR"], cnt)
         top = r["COUNTERTOP"]
-        compares = [v & 0x7FFF for v in values]
-        if any(c > top for c in compares):
-            raise PeripheralError(f"{where}: a COMPARE above COUNTERTOP {top}")
-        pulsing = [0 < c < top for c in compares]
-        if pulsing[-1]:
+        # each distinct value once (a sequence holds two: the pulse and the idle value), its
+        # occurrences counted in C: the same checks and count as value by value
+        pulses = 0
+        for v in set(values):
+            c = v & 0x7FFF
+            if c > top:
+                raise PeripheralError(f"{where}: a COMPARE above COUNTERTOP {top}")
+            if 0 < c < top:
+                pulses += values.count(v)
+        if 0 < values[-1] & 0x7FFF < top:
             raise PeripheralError(f"{where}: the last value pulses; the PWM repeats it after "
                                   f"the sequence, the motor would never stop")
         period = top * (1 << r["PRESCALER"]) / PWM_CLOCK_HZ
@@ -179,7 +220,7 @@ class Pwm:
         self.starts += 1
         self.seqend_at = self.clock() + (cnt - 1) * period
         self.reg["EVENTS_SEQEND0"] = 0
-        self.on_start(self.index, sum(pulsing), period)
+        self.on_start(self.index, pulses, period)
 
 
 class RegisterFile:
@@ -197,6 +238,14 @@ class RegisterFile:
         self._regs.update({base + off: (self.gpio[k], (name, 0xFFFFFFFF))
                            for k, base in enumerate(GPIO_BASES)
                            for off, name in _GPIO_REGS.items()})
+        # per address, the largest value and what a write does, and what a read returns
+        # (bound once: the firmware makes ~20 accesses per slot)
+        self._writers = {}
+        self._readers = {}
+        for address, (model, (name, largest)) in self._regs.items():
+            action = model.action(name) if model.__class__ is Gpio else model.action(name, ram)
+            self._writers[address] = (largest, action)
+            self._readers[address] = partial(model.read, name)
 
     def _find(self, address: int):
         if type(address) is int:  # an int subclass (bool) or another type: the checks below
@@ -220,17 +269,20 @@ class RegisterFile:
         raise PeripheralError(f"mem32[{address:#010x}]: no modelled register there")
 
     def __setitem__(self, address: int, value: int) -> None:
-        hit = self._regs.get(address) if type(address) is int else None
-        model, (name, largest) = hit if hit is not None else self._find(address)
-        if not isinstance(value, int) or not 0 <= value <= largest:
+        hit = self._writers.get(address) if type(address) is int else None
+        if hit is None:  # an int subclass (bool) or another type: ``_find`` checks it
+            self._find(address)
+            hit = self._writers[int(address)]
+        if not isinstance(value, int) or not 0 <= value <= hit[0]:
+            _, (name, largest) = self._find(address)
             raise PeripheralError(f"mem32[{address:#010x}] ({name}) = {value!r}: outside "
                                   f"0 ... {largest:#x}")
         self.writes += 1
-        if model.__class__ is Pwm:
-            model.write(name, value, self.ram)
-        else:
-            model.write(name, value)
+        hit[1](value)
 
     def __getitem__(self, address: int) -> int:
-        model, (name, _) = self._find(address)
-        return model.read(name)
+        read = self._readers.get(address) if type(address) is int else None
+        if read is None:  # an int subclass (bool) or another type: ``_find`` checks it
+            model, (name, _) = self._find(address)
+            return model.read(name)
+        return read()

@@ -10,7 +10,6 @@ raises ``ValueError`` naming the value.
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -270,14 +269,10 @@ def _printable(text: str) -> bool:
     return all(" " <= ch <= "~" for ch in text)
 
 
-_PLAIN = re.compile(r"[ -\[\]-~]*")
-"""Printable ASCII without the backslash: text that escapes to itself."""
-
-
 def escape_text(text: str) -> str:
     """Printable ASCII only: every other character as a backslash escape (error lines, logs)."""
-    if _PLAIN.fullmatch(text):
-        return text
+    if text.isascii() and text.isprintable() and "\\" not in text:
+        return text  # printable ASCII without a backslash escapes to itself
     out = []
     for ch in text:
         if " " <= ch <= "~" and ch != "\\":

@@ -132,14 +132,22 @@ class Field:
                 return float(value)
             return check_vector(value, self.count, self.scale, self.what)
         if self.enum is not None:
-            return self.enum(value)
+            # a member is its own value (what the enum's call returns for it, without the call)
+            return value if type(value) is self.enum else self.enum(value)
+        lo, hi = self.lo, self.hi
         if self.count == 1:
-            return check_int(value, self.lo, self.hi, self.what)
+            # a plain int in range is what check_int returns for it
+            if type(value) is int and lo <= value <= hi:
+                return value
+            return check_int(value, lo, hi, self.what)
         items = tuple(value)
         if len(items) != self.count:
             raise ValueError(f"{self.what} must have {self.count} components, got {value!r}")
-        return tuple(check_int(c, self.lo, self.hi, f"{self.what}[{i}]")
-                     for i, c in enumerate(items))
+        for c in items:  # plain ints in range come back as they are: no names to build
+            if type(c) is not int or not lo <= c <= hi:
+                return tuple(check_int(c, lo, hi, f"{self.what}[{i}]")
+                             for i, c in enumerate(items))
+        return items
 
     def to_wire(self, value) -> tuple:
         """The wire integers (or the null token, or the text) of a checked value."""

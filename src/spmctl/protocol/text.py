@@ -243,29 +243,39 @@ def _fast_patterns() -> dict[str, list[tuple]]:
             continue
         body = "".join(re.escape(tag) + r"([+-]?[0-9]+)" for _, _, tag, _ in spec.components())
         out.setdefault(spec.prefix, []).append(
-            (cls, re.compile(re.escape(spec.prefix) + body), spec.fields))
+            (cls, re.compile(re.escape(spec.prefix) + body), _int_fields(spec.fields)))
     return out
+
+
+def _int_fields(fields) -> tuple:
+    """(attr, first group, last group + 1, scale, lo, hi, count) per field of integers."""
+    out, k = [], 0
+    for f in fields:
+        out.append((f.attr, k, k + f.count, f.scale, f.lo, f.hi, f.count))
+        k += f.count
+    return tuple(out)
 
 
 def _checked(cls, kwargs: dict):
     """A message object from values its declaration's checks have been seen to pass (wire
-    integers in range, read back by ``Field.from_wire``): built without running them again.
-    Only for declarations without a ``_validate`` hook."""
+    integers in range, read back as ``Field.from_wire`` reads them): built without running
+    them again. Only for declarations without a ``_validate`` hook."""
     obj = object.__new__(cls)
-    for attr, value in kwargs.items():
-        object.__setattr__(obj, attr, value)
+    obj.__dict__.update(kwargs)  # what object.__setattr__ per attribute does, in one call
     return obj
 
 
 def _fast_build(cls: type[Command], fields, groups: tuple) -> Command | None:
     """The command of a tight-form match, or None when an integer is out of its range."""
-    kwargs, k = {}, 0
-    for f in fields:
-        items = tuple(map(int, groups[k:k + f.count]))
-        k += f.count
-        if not (f.lo <= min(items) and max(items) <= f.hi):
+    ints = list(map(int, groups))
+    kwargs = {}
+    for attr, a, b, scale, lo, hi, count in fields:
+        items = ints[a:b]
+        if not (lo <= min(items) and max(items) <= hi):
             return None
-        kwargs[f.attr] = f.from_wire(items)
+        if scale is not None:  # Field.from_wire
+            items = [v / scale for v in items]
+        kwargs[attr] = items[0] if count == 1 else tuple(items)
     return _checked(cls, kwargs)
 
 
@@ -345,7 +355,34 @@ def _layout(spec) -> tuple:
 _LAYOUTS: dict[str, tuple] = {}
 
 
+def _template(spec) -> tuple | None:
+    """For a message whose fields are all numbers that are always there: its text form as a
+    %-template (each tag, then the integer) and (attr, count, scale) per field; else None."""
+    if spec.name not in _TEMPLATES:
+        lay = _layout(spec)
+        plan = None
+        if not any(optional or f.text or f.null is not None for _, f, _, optional in lay):
+            template = "".join(tag.replace("%", "%%") + "%s" for _, _, tags, _ in lay
+                               for tag in tags)
+            plan = (template, tuple((attr, f.count, f.scale) for attr, f, _, _ in lay))
+        _TEMPLATES[spec.name] = plan
+    return _TEMPLATES[spec.name]
+
+
+_TEMPLATES: dict[str, tuple | None] = {}
+
+
 def _format(spec, obj) -> str:
+    plan = _template(spec)
+    if plan is not None:  # Field.to_wire of each field, filled into the text form at once
+        template, fields = plan
+        wire = []
+        for attr, count, scale in fields:
+            value = getattr(obj, attr)
+            values = (value,) if count == 1 else value
+            wire += [round(v * scale) for v in values] if scale is not None else \
+                [int(v) for v in values]
+        return template % tuple(wire)
     out = []
     for attr, f, tags, optional in _layout(spec):
         value = getattr(obj, attr)
@@ -416,8 +453,43 @@ def _reply_slices(cls) -> tuple:
     return tuple(out)
 
 
+def _numeric_plan(cls) -> tuple | None:
+    """(attr, first group, last group + 1, scale, lo, hi, enum members by value, count) per
+    field of a reply whose fields are all integers that are always there (their wire range as
+    ``_reply_slices`` says); None for the others."""
+    if "_validate" in vars(cls) or any(f.text or f.null is not None or f.optional
+                                       for f in cls.spec.fields):
+        return None
+    out = []
+    for attr, f, a, b, bounds in _reply_slices(cls):
+        members = None if f.enum is None else {int(m): m for m in f.enum}
+        lo, hi = bounds if bounds is not None else (None, None)
+        out.append((attr, a, b, f.scale, lo, hi, members, f.count))
+    return tuple(out)
+
+
 _REPLIES = {cls.spec.prefix: (cls, _reply_pattern(cls), _reply_slices(cls),
-                              "_validate" not in vars(cls)) for cls in REPLY_TYPES}
+                              "_validate" not in vars(cls), _numeric_plan(cls))
+            for cls in REPLY_TYPES}
+
+
+def _numeric_reply(cls, plan: tuple, groups: tuple) -> Reply | None:
+    """The reply of a numeric pattern's match when every value is one its checks pass (what
+    the general reading below gives then), else None."""
+    ints = list(map(int, groups))
+    kwargs = {}
+    for attr, a, b, scale, lo, hi, members, count in plan:
+        items = ints[a:b]
+        if members is not None:
+            items = [members.get(v) for v in items]
+            if None in items:
+                return None
+        elif not (lo <= min(items) and max(items) <= hi):
+            return None
+        elif scale is not None:
+            items = [v / scale for v in items]
+        kwargs[attr] = items[0] if count == 1 else tuple(items)
+    return _checked(cls, kwargs)
 
 
 def _in_range(items: tuple, f: Field, bounds) -> bool:
@@ -451,11 +523,15 @@ def parse_reply(line: bytes | bytearray | str) -> Reply:
     entry = _REPLIES.get(kind)
     if entry is None:
         return BadReply(text, "unknown reply")
-    cls, pattern, slices, plain = entry
+    cls, pattern, slices, plain, numeric = entry
     m = pattern.fullmatch(text)
     if m is None:
         return BadReply(text, f"malformed #{kind} reply")
     groups = m.groups()
+    if numeric is not None:
+        reply = _numeric_reply(cls, numeric, groups)
+        if reply is not None:
+            return reply
     try:
         kwargs = {}
         for attr, f, a, b, bounds in slices:

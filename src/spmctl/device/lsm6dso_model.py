@@ -42,6 +42,22 @@ def _tag_byte(sensor: int, cnt: int) -> int:
     return b | (bin(b).count("1") & 1)
 
 
+def _int16(x: np.ndarray) -> list[int]:
+    """Rounded (ties to even) and clipped to int16, flattened (np.clip's bounds, without its
+    per-call overhead)."""
+    return np.minimum(np.maximum(np.rint(x), -32768), 32767).astype("<i2").ravel().tolist()
+
+
+def _int16_floats(values: list[float], lsb: float) -> list[int]:
+    """``_int16(values / lsb)`` on finite floats (round and ``np.rint`` both tie to even);
+    ValueError or OverflowError for NaN or an infinity."""
+    out = []
+    for v in values:
+        k = round(v / lsb)
+        out.append(k if -32768 <= k <= 32767 else -32768 if k < 0 else 32767)
+    return out
+
+
 _GYRO_TAGS = [_tag_byte(TAG_GYRO, c) for c in range(4)]
 _ACCEL_TAGS = [_tag_byte(TAG_ACCEL, c) for c in range(4)]
 _WORD = struct.Struct("<Bhhh")
@@ -73,7 +89,7 @@ class Lsm6dsoModel:
         self.reg = bytearray(128)
         self.reg[0x0F] = 0x6C
         self.reg[0x12] = 0x04  # CTRL3_C reset value: IF_INC = 1 [DS 9.17]
-        self.fifo: list[bytes] = []
+        self.fifo = bytearray()  # the unread words, 7 bytes each, oldest first
         self.overrun = False
         self.cnt = 0
 
@@ -102,20 +118,24 @@ class Lsm6dsoModel:
         r = self.reg
         a_lsb = ACCEL_G_PER_LSB[(r[0x10] >> 2) & 3] * STANDARD_G
         g_lsb = math.radians(GYRO_DPS_PER_LSB[(r[0x11] >> 2) & 3])
-        # rounded and clipped to int16 (np.clip's bounds, without its per-call overhead), then
+        # rounded (ties to even) and clipped to int16, on floats: numpy's per-call cost
+        # dominates at a slot's ~4 samples; a NaN or infinite reading goes through numpy's
+        # rounding and clipping, as it always did
+        try:
+            gyro = _int16_floats(samples.gyro.ravel().tolist(), g_lsb)
+            accel = _int16_floats(samples.accel.ravel().tolist(), a_lsb)
+        except (ValueError, OverflowError):
+            gyro = _int16(samples.gyro / g_lsb)
+            accel = _int16(samples.accel / a_lsb)
         # each sample's words, gyroscope then accelerometer: tag byte, x, y, z little-endian
-        gyro = np.minimum(np.maximum(np.rint(samples.gyro / g_lsb), -32768), 32767) \
-            .astype("<i2").tolist()
-        accel = np.minimum(np.maximum(np.rint(samples.accel / a_lsb), -32768), 32767) \
-            .astype("<i2").tolist()
-        cnt, pack, append = self.cnt, _WORD.pack, self.fifo.append
-        for (gx, gy, gz), (ax, ay, az) in zip(gyro, accel):
-            append(pack(_GYRO_TAGS[cnt], gx, gy, gz))
-            append(pack(_ACCEL_TAGS[cnt], ax, ay, az))
+        cnt, pack, fifo = self.cnt, _WORD.pack, self.fifo
+        for k in range(0, len(gyro), 3):
+            fifo += pack(_GYRO_TAGS[cnt], gyro[k], gyro[k + 1], gyro[k + 2])
+            fifo += pack(_ACCEL_TAGS[cnt], accel[k], accel[k + 1], accel[k + 2])
             cnt = (cnt + 1) & 3
         self.cnt = cnt
-        if len(self.fifo) > FIFO_WORDS:
-            del self.fifo[:len(self.fifo) - FIFO_WORDS]
+        if len(fifo) > 7 * FIFO_WORDS:
+            del fifo[:len(fifo) - 7 * FIFO_WORDS]
             self.overrun = True
             self.overruns += 1
 
@@ -132,7 +152,7 @@ class Lsm6dsoModel:
     def read(self, reg: int, n: int) -> bytes:
         if reg == 0x3A:
             self._fill()
-            d = len(self.fifo)
+            d = len(self.fifo) // 7
             status2 = (d >> 8 & 0x03) | (0x40 if self.overrun else 0)
             self.overrun = False
             return bytes([d & 0xFF, status2])[:n]
@@ -141,11 +161,13 @@ class Lsm6dsoModel:
                 raise PeripheralError(f"FIFO burst of {n} bytes: words are 7 bytes [AN 9]")
             if n > 7 and not self.reg[0x12] & 0x04:
                 raise PeripheralError("FIFO burst without IF_INC (CTRL3_C bit 2) [DS 9.17]")
-            if n // 7 > len(self.fifo):
-                raise PeripheralError(f"FIFO burst of {n // 7} words, {len(self.fifo)} waiting")
-            words, self.fifo = self.fifo[:n // 7], self.fifo[n // 7:]
-            self.words_written += len(words)
-            return b"".join(words)
+            if n > len(self.fifo):
+                raise PeripheralError(f"FIFO burst of {n // 7} words, {len(self.fifo) // 7} "
+                                      f"waiting")
+            words = bytes(self.fifo[:n])
+            del self.fifo[:n]
+            self.words_written += n // 7
+            return words
         if reg + n > 0x80:
             raise PeripheralError(f"LSM6DSO read past the register map at {reg:#04x}")
         return bytes(self.reg[reg:reg + n])

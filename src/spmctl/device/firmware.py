@@ -549,11 +549,11 @@ class Firmware:
         if not isinstance(est, Mekf):  # only our filter fuses a whole pose
             return
         n = len(imu)
-        gyro, accel, log = imu.gyro, imu.accel, self.estimation_log
+        gyro, accel, log = imu.gyro.tolist(), imu.accel.tolist(), self.estimation_log
         for k, t in enumerate(imu.t_device.tolist()):
             if self._last_t is not None and t <= self._last_t:
                 continue
-            est.feed(t, gyro[k], accel[k])
+            est.feed(t, gyro[k], accel[k])  # rows of plain floats: no array per sample
             self._last_t = t
             if k == n - 1:
                 est.feed_pose(pose if pose is not None else self.calibration.model(

@@ -117,6 +117,8 @@ class EverySampleFeed:
         counts_at = getattr(fw.hw, "step_counts_at", None)
         est, m = fw.estimator, None
         times = t.tolist()  # the same floats as float(t[k])
+        # the samples as rows of plain floats: the filter takes them without an array each
+        g_rows, a_rows = gyro.tolist(), accel.tolist()
         last = len(times) - 1
         for k, tk in enumerate(times):
             yaw = None
@@ -126,27 +128,34 @@ class EverySampleFeed:
                     break
             if fw._last_t is not None and tk <= fw._last_t:
                 continue
-            m = est.feed(tk, gyro[k], accel[k], yaw)
+            m = est.feed(tk, g_rows[k], a_rows[k], yaw)
             fw._last_t = tk
-        if m is not None:  # the estimate of the last sample taken (a Rotation built once)
-            fw.estimate = est.rotation_of(m)
         if yaw is None and len(t):
+            if m is not None:
+                fw.estimate = est.rotation_of(m)
             return False
         fw._last_imu = (gyro[-1], accel[-1])
         # the filter's estimate is at the last sample: carry it to the tick
-        bias = getattr(fw.estimator, "bias", fw.gyro_bias)
         lag = t_now - times[-1]
         if lag > 0.0 and counts_at is not None:
             # a host plans slots ahead of the samples: carry the estimate over the lag by the
             # motion the kinematics give for the steps scheduled in between
             then = fw._pose_guess
             if fw._yaw_from_actuators(theta) is None:
+                if m is not None:
+                    fw.estimate = est.rotation_of(m)
                 return False
             x, y, z, w = quat_of(then)  # pose_guess * then^-1 * estimate, on plain floats
             carry = compose_quat_scalar(quat_of(fw._pose_guess), (-x, -y, -z, w))
+            # the last sample's estimate as its Rotation would hold it (none built for it)
+            q_est = quat_of(fw.estimate) if m is None else est.quat_of(m)
             fw.estimate = rotation_from_quat_scalar(compose_quat_scalar(
-                carry, quat_of(fw.estimate), normalize=False))
-        elif lag > 0.0:
+                carry, q_est, normalize=False))
+            return True
+        if m is not None:  # the estimate of the last sample taken (a Rotation built once)
+            fw.estimate = est.rotation_of(m)
+        if lag > 0.0:
+            bias = getattr(fw.estimator, "bias", fw.gyro_bias)
             fw.estimate = fw.estimate * Rotation.from_rotvec((gyro[-1] - bias) * lag)
         return True
 

@@ -17,11 +17,12 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.errors import ConfigError
-from spmctl.rotations import quat_xyzw_from_matrix_scalar
+from spmctl.rotations import normalize_quat_scalar, quat_xyzw_from_matrix_scalar
 from spmctl.rotations.fast import rotation_from_quat_scalar
 from spmctl.units import STANDARD_GRAVITY
 
-__all__ = ["Estimator", "build_settings", "check_batch", "STANDARD_GRAVITY"]
+__all__ = ["Estimator", "build_settings", "check_batch", "check_time", "check_yaw", "floats3",
+           "STANDARD_GRAVITY"]
 
 
 def build_settings(settings_type: type, settings: Any = None, **overrides) -> Any:
@@ -49,6 +50,38 @@ def _vec3(value, name: str) -> np.ndarray:
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         raise ValueError(f"{name} is not finite: {arr.tolist()}")
     return arr
+
+
+def floats3(value, name: str) -> list | tuple:
+    """``_vec3(value, name).tolist()`` without the array where the input already is a float
+    array (3,) or 3 plain floats (a per-sample loop: the array costs ~1 us a vector); the
+    same checks, the same messages."""
+    if type(value) is np.ndarray and value.shape == (3,) and value.dtype == np.float64:
+        v = value.tolist()
+    elif type(value) in (list, tuple) and len(value) == 3 and \
+            type(value[0]) is float and type(value[1]) is float and type(value[2]) is float:
+        v = value
+    else:
+        return _vec3(value, name).tolist()
+    if not (math.isfinite(v[0]) and math.isfinite(v[1]) and math.isfinite(v[2])):
+        raise ValueError(f"{name} is not finite: {list(v)}")
+    return v
+
+
+def check_time(t) -> float:
+    """A sample's time (s) as a finite float; ValueError otherwise."""
+    t = float(t)
+    if not math.isfinite(t):
+        raise ValueError(f"t must be finite, got {t!r}")
+    return t
+
+
+def check_yaw(yaw) -> float:
+    """A sample's yaw (rad) as a float, NaN for None; ValueError for an infinite one."""
+    yaw = math.nan if yaw is None else float(yaw)
+    if math.isinf(yaw):
+        raise ValueError("yaw is infinite (use None or NaN for 'no measurement')")
+    return yaw
 
 
 def _flat9(matrix) -> list | tuple:
@@ -125,6 +158,12 @@ class Estimator(ABC):
         floats, row-major)."""
         return rotation_from_quat_scalar(quat_xyzw_from_matrix_scalar(_flat9(matrix)))
 
+    @staticmethod
+    def quat_of(matrix) -> tuple[float, float, float, float]:
+        """The quaternion (x, y, z, w) that ``rotation_of(matrix)`` holds, bit for bit,
+        without building the ``Rotation`` (normalised once more, as it normalises)."""
+        return normalize_quat_scalar(quat_xyzw_from_matrix_scalar(_flat9(matrix)))
+
     def advance(self, t: float, gyro, accel, yaw: float | None = None) -> np.ndarray:
         """``update`` without building a ``Rotation`` (a caller feeding several samples per
         control tick wants only the last): returns the estimate's matrix (3, 3), body ->
@@ -140,17 +179,10 @@ class Estimator(ABC):
     def _checked(self, t, gyro, accel, yaw):
         """Check one sample's inputs and process it: the estimate's matrix as ``_step`` gives
         it (an array (3, 3) or 9 floats, row-major; not to be changed by the caller)."""
-        t = float(t)
-        if not math.isfinite(t):
-            raise ValueError(f"t must be finite, got {t!r}")
+        t = check_time(t)
         gyro = _vec3(gyro, "gyro")
         accel = _vec3(accel, "accel")
-        if yaw is None:
-            yaw = math.nan
-        yaw = float(yaw)
-        if math.isinf(yaw):
-            raise ValueError("yaw is infinite (use None or NaN for 'no measurement')")
-        return self._update_checked(t, gyro, accel, yaw)
+        return self._update_checked(t, gyro, accel, check_yaw(yaw))
 
     def run(self, t, gyro, accel, yaw=None, initial: Rotation | None = None) -> Rotation:
         """Reset (to ``initial`` if given), then update with every sample of a recording.
@@ -178,14 +210,17 @@ class Estimator(ABC):
         if self._t_prev is None:
             m = self._first(t, gyro, accel, yaw)
         else:
-            dt = t - self._t_prev
-            if not dt > 0.0:
-                raise ValueError(f"timestamps must increase: t = {t!r} s after "
-                                 f"{self._t_prev!r} s")
-            m = self._step(t, dt, gyro, accel, yaw)
+            m = self._step(t, self._dt_after(t), gyro, accel, yaw)
         self._t_prev = t
         self._matrix = m
         return m
+
+    def _dt_after(self, t: float) -> float:
+        """The interval (s) from the previous sample to ``t``; ValueError unless positive."""
+        dt = t - self._t_prev
+        if not dt > 0.0:
+            raise ValueError(f"timestamps must increase: t = {t!r} s after {self._t_prev!r} s")
+        return dt
 
     @abstractmethod
     def _reset(self, rotation: Rotation | None) -> None: ...

@@ -36,7 +36,7 @@ from scipy.spatial.transform import Rotation
 
 from spmctl.config import check_choice, check_number
 from spmctl.errors import ConfigError
-from spmctl.estimation.base import STANDARD_GRAVITY, Estimator
+from spmctl.estimation.base import STANDARD_GRAVITY, Estimator, check_time, check_yaw, floats3
 from spmctl.estimation.mekf_math import (
     accel_terms,
     cov_initial,
@@ -387,11 +387,28 @@ class Mekf(Estimator):
         if self.record:
             self.history.append(step)
 
+    def feed(self, t: float, gyro, accel, yaw: float | None = None):
+        """``Estimator.feed`` with the same checks and the same update, on plain floats (a
+        filter fed sample by sample spent ~4 us a sample on the checks' arrays): ``gyro`` and
+        ``accel`` may be float arrays (3,) or 3 plain floats each (e.g. rows of ``tolist``)."""
+        if self._t_prev is None:  # the first sample initialises: the general path
+            return super().feed(t, gyro, accel, yaw)
+        t = check_time(t)
+        gyro, accel = floats3(gyro, "gyro"), floats3(accel, "accel")
+        m = self._step_floats(t, self._dt_after(t), gyro, accel, check_yaw(yaw))
+        self._t_prev = t
+        self._matrix = m
+        return m
+
     def _step(self, t, dt, gyro, accel, yaw):
+        return self._step_floats(t, dt, gyro.tolist(), accel.tolist(), yaw)
+
+    def _step_floats(self, t: float, dt: float, gyro, accel, yaw: float):
+        """``_step`` of gyro and accel as 3 floats each."""
         s = self.settings
         g = self._g
-        gx, gy, gz = gyro.tolist()
-        ax, ay, az = accel.tolist()
+        gx, gy, gz = gyro
+        ax, ay, az = accel
         bx, by, bz = self._b
         # ---- predict: the rate over the interval that ends at this sample
         if self._interval:

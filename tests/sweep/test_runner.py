@@ -93,10 +93,18 @@ def test_in_process_table_complete_after_resume(baseline, plan):
     _check_complete(baseline, plan)
 
 
+def _profiler_enabled() -> bool:
+    import dask
+
+    return bool(dask.config.get("distributed.worker.profile.enabled"))
+
+
 def test_local_cluster_of_two_gives_the_same_table(baseline, plan, tmp_path):
     pages = []
 
     def open_dashboard(addr, dashboard, n, client, note):
+        # the workers run without the statistical profiler (runner.LOCAL_CLUSTER_CONFIG)
+        assert set(client.run(_profiler_enabled).values()) == {False}
         try:
             with urllib.request.urlopen(dashboard, timeout=20) as page:
                 pages.append((page.status, page.read()))

@@ -18,10 +18,27 @@ from spmctl.errors import ConfigError
 from spmctl.sweep.store import ResultStore
 from spmctl.sweep.tasks import run_calibration_task, run_session_task
 
-__all__ = ["SweepRun", "run_sweep", "local_workers"]
+__all__ = ["LOCAL_CLUSTER_CONFIG", "SweepRun", "local_workers", "run_sweep"]
 
 RETRIES = 3
 """Attempts Dask gives a task beyond the first (tasks themselves never raise)."""
+
+LOCAL_CLUSTER_CONFIG = {
+    # the workers' statistical profiler (the dashboard's profile page) walks the running
+    # task's stack every 10 ms: a session's stack is ~40 frames deep, and this cost it
+    # 9-18 % of its CPU (one 6 s YPRT session on a 1-worker cluster, on and off alternated)
+    "distributed.worker.profile.enabled": False,
+    # the scheduler's and nannies' housekeeping, in this process: 20 ms event-loop ticks, a
+    # 0.5 s system monitor (disk and network counters), 0.1 s memory polls of each worker;
+    # ~7 % of a core taken from the workers on a 2-core machine, ~1 % at these intervals
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.admin.system-monitor.disk": False,
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+"""Dask settings of the ``LocalCluster`` a sweep starts (a cluster started by hand keeps its
+own: set them there with ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False`` and so on).
+None of them changes what a task computes."""
 
 
 @dataclass
@@ -103,8 +120,11 @@ def _client(scheduler: str | None, workers: int):
         except (OSError, TimeoutError, ValueError) as exc:
             raise ConfigError(f"cannot reach the Dask scheduler at {scheduler}: "
                               f"{' '.join(str(exc).split())}") from None
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=":0", host="127.0.0.1")
+    import dask
+
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):  # read as the cluster's servers start
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", host="127.0.0.1")
     return Client(cluster), cluster
 
 

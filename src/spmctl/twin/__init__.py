@@ -20,7 +20,8 @@ from spmctl.twin.settings import (
     settings_from_dict,
 )
 from spmctl.twin.stepper import StepEvent
-from spmctl.twin.twin import DigitalTwin, Recording, TruthRecord, UpdateRecord
+from spmctl.twin.records import Recording, TruthRecord, UpdateRecord
+from spmctl.twin.twin import DigitalTwin
 
 __all__ = [
     "ClockSettings",

@@ -123,6 +123,53 @@ class Motion:
         return ph, rotor + self.slip(t_device)
 
 
+class TickMotion:
+    """``Motion`` of a chunk without holds or slips and at most one update, on plain floats (a
+    control tick's): segment starts (1 or 2 floats), the phase at each and its rate (3 floats
+    each), the cumulative slip (3 floats). ``at`` evaluates it as ``Motion.phase_and_rotor``
+    does, with the same operations; ``row`` packs it for ``rows_phase_and_rotor``."""
+
+    __slots__ = ("phases", "rates", "slip0", "starts")
+
+    def __init__(self, starts, phases, rates, slip0):
+        self.starts, self.phases, self.rates, self.slip0 = starts, phases, rates, slip0
+
+    def at(self, td: float) -> tuple[list[float], list[float]]:
+        """Phase and rotor (3 floats each) at device time ``td``."""
+        j = 1 if len(self.starts) == 2 and td >= self.starts[1] else 0
+        dt = td - self.starts[j]
+        p0, r0 = self.phases[j], self.rates[j]
+        ph = [p0[c] + r0[c] * max(dt, 0.0) for c in range(3)]
+        rotor = [(float(math.floor(ph[c] + 0.5)) if r0[c] == 0.0 or dt < 0.0 else ph[c])
+                 + self.slip0[c] for c in range(3)]
+        return ph, rotor
+
+    def row(self) -> tuple[float, ...]:
+        """d0, u (inf: no update), phases and rates of both segments, slip (17 floats)."""
+        s, p, r = self.starts, self.phases, self.rates
+        u, p1, r1 = (s[1], p[1], r[1]) if len(s) == 2 else (math.inf, p[0], r[0])
+        return (s[0], u, *p[0], *r[0], *p1, *r1, *self.slip0)
+
+    def motion(self) -> Motion:
+        empty = np.empty(0)
+        return Motion(np.array(self.starts), np.array(self.phases), np.array(self.rates), None,
+                      [empty] * 3, [empty] * 3, np.array(self.slip0))
+
+
+def rows_phase_and_rotor(rows: np.ndarray, td: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``TickMotion.at`` for many times at once: ``rows`` (N, 17) the ``row`` of each time's
+    chunk, ``td`` (N,) device times -> phase, rotor (N, 3); the same operations element by
+    element, so the same bits."""
+    seg1 = td >= rows[:, 1]
+    pick = seg1[:, None]
+    dt = td - np.where(seg1, rows[:, 1], rows[:, 0])
+    p0 = np.where(pick, rows[:, 8:11], rows[:, 2:5])
+    r0 = np.where(pick, rows[:, 11:14], rows[:, 5:8])
+    ph = p0 + r0 * np.maximum(dt, 0.0)[:, None]
+    silent = (r0 == 0.0) | (dt < 0.0)[:, None]
+    return ph, np.where(silent, np.floor(ph + 0.5), ph) + rows[:, 14:17]
+
+
 class StepperBank:
     """Three steppers driven by a step generator; holds their state between chunks."""
 
@@ -193,7 +240,9 @@ class StepperBank:
         then takes its full path)."""
         k = len(updates)
         if k <= 1:
-            return self._run_steady_tick(d0, updates, speeds, d_end, clock)
+            tm = self._steady_floats(d0, float(updates[0]) if k else None,
+                                     speeds[0].tolist() if k else None, d_end, clock)
+            return None if tm is None else tm.motion()
         starts = np.concatenate(([d0], updates))
         seg_len = np.maximum(np.concatenate((updates, [d_end])) - starts, 0.0)
         self.produced = self.effective_rate(speeds) if self.enabled and k else np.zeros((k, 3))
@@ -226,34 +275,41 @@ class StepperBank:
         self.stalled = np.zeros(3, dtype=bool)
         return motion
 
-    def _run_steady_tick(self, d0: float, updates: np.ndarray, speeds: np.ndarray,
-                         d_end: float, clock: McuClock) -> Motion | None:
-        """``_run_steady`` for a control tick's chunk (at most one update), on plain floats:
-        the same operations in the same order, per channel."""
-        k = len(updates)
+    def tick(self, d0: float, speed: list[float] | None, d_end: float,
+             clock: McuClock) -> TickMotion | None:
+        """``run`` of a control tick's chunk on plain floats: from ``d0`` to ``d_end``, with the
+        update to ``speed`` (3 floats, microsteps / device s) at ``d0`` or none. None, with the
+        bank untouched, where ``run``'s short path does not apply (a stall, a due fault, a
+        faulty generator's update, a slip): ``run`` then takes the chunk."""
+        has = speed is not None
+        if (self.generator.faulty and has and self.enabled) or self.stalled.any() or any(
+                f[0] < d_end and f not in self._done_faults for f in self.faults):
+            return None
+        return self._steady_floats(d0, d0 if has else None, speed, d_end, clock)
+
+    def _steady_floats(self, d0: float, u: float | None, speed, d_end: float,
+                       clock: McuClock) -> TickMotion | None:
+        """``_run_steady`` for at most one update (at ``u``, to ``speed``), on plain floats: the
+        same operations in the same order, per channel; None, with the bank untouched, where a
+        rate jump would slip the rotor."""
         ph = self.phase.tolist()
         r0 = self.rate.tolist()
-        if k:
-            u = float(updates[0])
+        if u is not None:
             starts = (d0, u)
             seg = (max(u - d0, 0.0), max(d_end - u, 0.0))
-            if self.enabled:
-                produced = self._effective_rate_floats(speeds[0].tolist())
-            else:
-                produced = [0.0, 0.0, 0.0]
+            produced = self._effective_rate_floats(speed) if self.enabled else [0.0, 0.0, 0.0]
             rates = (r0, produced)
-            ph1 = [ph[c] + r0[c] * seg[0] for c in range(3)]
-            phases = (ph, ph1)
+            phases = (ph, [ph[c] + r0[c] * seg[0] for c in range(3)])
         else:
             starts, seg, rates, phases = (d0,), (max(d_end - d0, 0.0),), (r0,), (ph,)
-        scale = (1.0 / (1.0 + clock.period_error(np.array(starts)))).tolist()
         amax = self.stepper.max_accel_steps_s2
         prev = self.rotor_rate.tolist()
         last = None
-        for j in range(k + 1):
+        for j in range(len(starts)):
             if not seg[j] > 0:
                 continue
-            tr = [rates[j][c] * scale[j] for c in range(3)]
+            sc = 1.0 / (1.0 + clock.period_error(starts[j]))  # device -> true rates
+            tr = [rates[j][c] * sc for c in range(3)]
             avail = max(seg[j], 1e-9)
             for c in range(3):
                 jump = abs(tr[c] - prev[c])
@@ -264,19 +320,19 @@ class StepperBank:
             prev = last = tr
         if last is not None:
             self.rotor_rate = np.array(last)
-        self.produced = np.array([produced]) if k else np.zeros((0, 3))
-        if k:
-            self._rng.random((k, 3))  # the draws of ``run``'s race, so that the stream is the same
-        empty = np.empty(0)
-        motion = Motion(np.array(starts), np.array(phases), np.array(rates), None, [empty] * 3,
-                        [empty] * 3, self.slip_total.copy())
+        if u is not None:
+            self.produced = np.array([produced])
+            self._rng.random((1, 3))  # the draws of ``run``'s race, so that the stream is the same
+        else:
+            self.produced = np.zeros((0, 3))
+        motion = TickMotion(starts, phases, rates, self.slip_total.tolist())
         dt = max(d_end - starts[-1], 0.0)
         rl = rates[-1]
         self.phase = np.array([phases[-1][c] + rl[c] * dt for c in range(3)])
         self.rate = np.array(rl)
-        if k:
+        if u is not None:
             self.halted = self.rate == 0.0
-        self.stalled = np.zeros(3, dtype=bool)
+        # ``stalled`` stays all False: no channel was stalled (the callers' condition)
         return motion
 
     def _effective_rate_floats(self, speed: list[float]) -> list[float]:

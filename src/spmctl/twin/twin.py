@@ -5,14 +5,14 @@ Time is processed in chunks: between speed updates the commands are constant, so
 motion over a chunk is computed in closed form (``StepperBank.run``), and the true pose is
 solved (batch, warm-started forward kinematics of the *built* geometry) only where something
 needs it: the truth record at ``physics_rate_hz``, IMU samples, mocap frames and the speed
-updates. One code path serves a chunk of one control tick (a closed-loop device) and a chunk of
-a whole open-loop schedule.
+updates. A control tick's chunk (a closed-loop device) runs on plain floats and computes only
+what the device senses; its records wait (``records.TickLog``) and are computed in one batch
+when read. The array path serves the rest (a whole open-loop schedule).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -26,52 +26,11 @@ from spmctl.twin.imu import ImuModel
 from spmctl.kinematics.general import TrueMechanism
 from spmctl.rotations import quat_xyzw_from_matrix
 from spmctl.twin.mocap import MocapFrames, MocapModel
+from spmctl.twin.records import Recording, TickLog, assemble, cat_frames
 from spmctl.twin.settings import TwinSettings, preset
-from spmctl.twin.stepper import StepEvent, StepperBank
+from spmctl.twin.stepper import StepperBank, TickMotion
 
-__all__ = ["DigitalTwin", "Recording", "TruthRecord", "UpdateRecord"]
-
-
-@dataclass(frozen=True)
-class TruthRecord:
-    """The twin's truth at ``physics_rate_hz``: t_true, t_device (N,) s; rotation (N);
-    theta (N, 3) true actuator angles (rad, nominal convention); counts (N, 3) int64 firmware
-    step counts; rotor (N, 3) rotor positions (microsteps from count 0)."""
-
-    t_true: np.ndarray
-    t_device: np.ndarray
-    rotation: Rotation
-    theta: np.ndarray
-    counts: np.ndarray
-    rotor: np.ndarray
-
-
-@dataclass(frozen=True)
-class UpdateRecord:
-    """Each speed update: t_device, t_true (K,) s; commanded (K, 3) and produced (K, 3) rates
-    (microsteps / device s); rotation (K): the true pose at the update; counts (K, 3)."""
-
-    t_device: np.ndarray
-    t_true: np.ndarray
-    commanded: np.ndarray
-    produced: np.ndarray
-    rotation: Rotation
-    counts: np.ndarray
-
-
-@dataclass(frozen=True)
-class Recording:
-    """Everything the twin recorded: truth, updates, IMU samples, mocap frames, step events."""
-
-    truth: TruthRecord
-    updates: UpdateRecord
-    imu: ImuSamples
-    mocap: MocapFrames
-    events: tuple[StepEvent, ...]
-
-
-def _rot(quat_xyzw: np.ndarray) -> Rotation:
-    return Rotation.from_quat(np.asarray(quat_xyzw).reshape(-1, 4))
+__all__ = ["DigitalTwin", "Recording"]
 
 
 class DigitalTwin(LabView):
@@ -130,6 +89,7 @@ class DigitalTwin(LabView):
         else:
             raise ValueError(f"start must be 'home', 'power_up' or a Rotation, got {start!r}")
         self._theta0 = np.asarray(theta0, dtype=float)
+        self._theta0_f = self._theta0.tolist()
         self._t = 0.0
         self._mcu_cache = (math.nan, 0.0)
         self._pose_m = self.mechanism.fpk_matrices(self._theta0[None])[0]
@@ -140,10 +100,10 @@ class DigitalTwin(LabView):
         self._pending: np.ndarray | None = None
         self._omega_base = (0.0, 0.0, 0.0)  # base-frame rate of the last chunk (rad/s, floats)
         # a control tick solves only the poses the device senses (IMU samples); the others (truth,
-        # updates, mocap) wait here as (kind, angles, times, predictor, extra) and are solved in
-        # one batch (``_solve_deferred``) when read, from the same predicted starts, to the
-        # same tolerance
-        self._deferred: list[tuple[str, np.ndarray, np.ndarray, tuple, tuple]] = []
+        # updates, mocap) wait here in blocks (``_solve_deferred``) and are solved in one batch
+        # when read, from the same predicted starts, to the same tolerance
+        self._deferred: list[tuple] = []
+        self._ticks = TickLog()  # the control ticks whose records wait (``_flush_ticks``)
         # IMU: samples at t0 + k * period on the sensor's own oscillator
         self._imu_t0 = float(rng_phase.random()) * self.imu.period_s
         self._imu_k = 0
@@ -222,7 +182,7 @@ class DigitalTwin(LabView):
 
     def read_mocap(self) -> MocapFrames:
         self._observe_mocap()
-        out = self._cat_frames(self._mocap_fifo)
+        out = cat_frames(self._mocap_fifo)
         self._mocap_fifo = []
         return out
 
@@ -269,16 +229,17 @@ class DigitalTwin(LabView):
 
     def _run_pending(self, d_end: float) -> None:
         d_now = self.mcu_time_s()
-        if self._pending is not None:
-            upd, spd = np.array([d_now]), self._pending[None]
-            self._pending = None
+        spd = self._pending
+        self._pending = None
+        if self._tick(d_now, d_end, spd):
+            return
+        if spd is not None:
+            self._chunk(np.array([d_now]), spd[None], d_end)
         else:
-            upd, spd = np.empty(0), np.empty((0, 3))
-        self._chunk(upd, spd, d_end)
+            self._chunk(np.empty(0), np.empty((0, 3)), d_end)
 
     # ------------------------------------------------------------------ the chunk
     def _chunk(self, updates: np.ndarray, speeds: np.ndarray, d_end: float) -> None:
-        s = self.settings
         t0 = self._t
         d0 = self.mcu_time_s()
         d_end = max(d_end, d0)
@@ -286,49 +247,99 @@ class DigitalTwin(LabView):
         if len(updates) == 0 and d_end == d0:
             return
         motion = self.steppers.run(d0, updates, speeds, d_end, self.clock)
+        self._samples(motion, updates, speeds, t0, t_end, self._sample_ranges(t_end))
 
-        # sample times (true) that need the pose
-        f = s.physics_rate_hz
+    def _sample_ranges(self, t_end: float) -> tuple[range, range, range]:
+        """The indices of the truth, IMU and mocap samples up to ``t_end`` not yet taken."""
+        f = self.settings.physics_rate_hz
         if self._record:
             k_hi = int(math.floor(t_end * f + 1e-9))
             phys_r = range(self._phys_k, k_hi + 1)
             self._phys_k = max(self._phys_k, k_hi + 1)
         else:
             phys_r = range(0)
-        per = self.imu.period_s
-        k_imu_hi = int(math.floor((t_end - self._imu_t0) / per + 1e-12))
+        k_imu_hi = int(math.floor((t_end - self._imu_t0) / self.imu.period_s + 1e-12))
         imu_r = range(self._imu_k, k_imu_hi + 1)
         self._imu_k = max(self._imu_k, k_imu_hi + 1)
-        rate = s.mocap.rate_hz
+        rate = self.settings.mocap.rate_hz
         k_mo_hi = int(math.floor(self.mocap_clock.clock_from_true(t_end) * rate + 1e-9))
-        mo_k = np.arange(self._mocap_k, k_mo_hi + 1)
+        mo_r = range(self._mocap_k, k_mo_hi + 1)
         self._mocap_k = max(self._mocap_k, k_mo_hi + 1)
+        return phys_r, imu_r, mo_r
+
+    def _tick(self, d0: float, d_end: float, speed: np.ndarray | None) -> bool:
+        """A control tick's chunk (the update, if any, now) on plain floats: the steppers
+        (``StepperBank.tick``), the IMU samples' times, angles and poses; the truth, update and
+        mocap samples wait in ``_ticks`` and are computed in one batch when read
+        (``_flush_ticks``), with the same operations. False, with nothing changed, where the
+        steppers need ``run``; a chunk of many samples, or whose float solve fails, continues
+        on the array path."""
+        d_end = max(d_end, d0)
+        if speed is None and d_end == d0:
+            return True
+        sp = None if speed is None else speed.tolist()
+        motion = self.steppers.tick(d0, sp, d_end, self.clock)
+        if motion is None:
+            return False
+        t0, t_end = self._t, self.clock.true_from_device(d_end)
+        ranges = phys_r, imu_r, mo_r = self._sample_ranges(t_end)
+        n_upd = 1 if sp is not None and self._record else 0
+        pred = None
+        if len(phys_r) + len(imu_r) + len(mo_r) + n_upd < 32 and len(imu_r) <= 8:
+            pred = self._tick_imu(motion, imu_r, t_end)
+        if pred is None:
+            if sp is not None:
+                self._samples(motion.motion(), np.array([d0]), speed[None], t0, t_end, ranges)
+            else:
+                self._samples(motion.motion(), np.empty(0), np.empty((0, 3)), t0, t_end, ranges)
+            return True
+        upd = (d0, self.clock.true_from_device(d0), sp, motion.rates[1]) if n_upd else None
+        self._ticks.add(motion.row(), phys_r, mo_r, upd, pred)
+        return True
+
+    def _tick_imu(self, motion: TickMotion, imu_r: range, t_end: float) -> tuple | None:
+        """``_tick``'s IMU samples and the state at ``t_end``; returns the predictor, or None
+        (nothing changed) where a pose's float solve fails."""
+        per, dev = self.imu.period_s, self.clock.device_from_true
+        th0, rps = self._theta0_f, self._rad_per_step
+        imu_t = [self._imu_t0 + k * per for k in imu_r]
+        td_i = [dev(t) for t in imu_t]
+        thetas = [[th0[c] + rps * rotor[c] for c in range(3)]
+                  for rotor in (motion.at(td)[1] for td in td_i + [dev(t_end)])]
+        pred, rows = self._tick_poses(imu_t, thetas[:-1])
+        if rows is None:
+            return None
+        self._pose_m, self._end_theta = None, thetas[-1]
+        self._t = t_end
+        self._mcu_cache = (t_end, dev(t_end))
+        if imu_t:
+            omega, gyro, accel = self.imu.sample_floats(
+                self._imu_prev_f, rows, self._imu_prev_omega, per)
+            self._imu_prev_omega = omega[-1]
+            self._imu_prev_f = list(rows[-1])
+            samples = ImuSamples(np.array(td_i), gyro, accel, np.array(imu_t))
+            self._imu_fifo.append(samples)
+            if self._record:
+                self._rec["imu"].append(samples)
+        return pred
+
+    def _samples(self, motion, updates: np.ndarray, speeds: np.ndarray, t0: float,
+                 t_end: float, ranges: tuple[range, range, range]) -> None:
+        """The array path of a chunk: the samples of ``ranges`` from the steppers' ``motion``."""
+        self._flush_ticks()  # the records stay in time order
+        s = self.settings
+        f, per, rate = s.physics_rate_hz, self.imu.period_s, s.mocap.rate_hz
+        phys_r, imu_r, mo_r = ranges
+        mo_k = np.arange(mo_r.start, mo_r.stop)
         n_upd = len(updates) if self._record else 0
-        if len(phys_r) + len(imu_r) + len(mo_k) + n_upd < 32:
-            # a control tick's few times on floats (the same formulas), then one array
-            t_i, mc = self._imu_t0, self.mocap_clock
-            if n_upd == 1:
-                upd_l = [self.clock.true_from_device(float(updates[0]))]
-            else:
-                upd_l = self.clock.true_from_device(updates).tolist() if n_upd else []
-            all_t = np.array([k / f for k in phys_r] + [t_i + k * per for k in imu_r]
-                             + [mc.true_from_clock(k / rate) for k in mo_k.tolist()] + upd_l
-                             + [t_end])
-            i0 = 0
-            parts = []
-            for n in (len(phys_r), len(imu_r), len(mo_k), n_upd):
-                parts.append(all_t[i0:i0 + n])
-                i0 += n
-            phys_t, imu_t, mo_t, upd_t = parts
+        phys_t = np.arange(phys_r.start, phys_r.stop) / f
+        imu_t = self._imu_t0 + np.arange(imu_r.start, imu_r.stop) * per
+        mo_t = self.mocap_clock.true_from_clock(mo_k / rate)
+        if n_upd == 1:  # one update: the float path
+            upd_t = np.array([self.clock.true_from_device(float(updates[0]))])
         else:
-            phys_t = np.arange(phys_r.start, phys_r.stop) / f
-            imu_t = self._imu_t0 + np.arange(imu_r.start, imu_r.stop) * per
-            mo_t = self.mocap_clock.true_from_clock(mo_k / rate)
-            if n_upd == 1:  # one update: the float path
-                upd_t = np.array([self.clock.true_from_device(float(updates[0]))])
-            else:
-                upd_t = self.clock.true_from_device(updates) if n_upd else np.empty(0)
-            all_t = np.concatenate([phys_t, imu_t, mo_t, upd_t, [t_end]])
+            upd_t = self.clock.true_from_device(updates) if n_upd else np.empty(0)
+        all_t = np.concatenate([phys_t, imu_t, mo_t, upd_t, [t_end]])
         parts = (("phys", phys_t), ("imu", imu_t), ("mo", mo_t), ("upd", upd_t))
         sl, i0 = {}, 0
         if len(all_t) <= 32:
@@ -358,7 +369,7 @@ class DigitalTwin(LabView):
         theta = self._theta0 + self._rad_per_step * rotor
         pred = rows = None
         if len(uniq) <= 32:
-            pred, rows = self._tick_poses(uniq, theta, sl["imu"])
+            pred, rows = self._tick_poses(uniq[sl["imu"]].tolist(), theta[sl["imu"]].tolist())
         deferred = rows is not None
         if not deferred:
             self._solve_deferred()  # the records stay in time order
@@ -389,19 +400,21 @@ class DigitalTwin(LabView):
             self._imu_fifo.append(samples)
             if self._record:
                 self._rec["imu"].append(samples)
-        # mocap
-        if len(mo_t):
-            if deferred:
-                im = sl["mo"]
-                self._deferred.append(("mo", theta[im], uniq[im], pred, (mo_k, mo_t)))
-            else:
-                self._mocap_todo.append((mo_k, mo_t, mats[sl["mo"]]))
+        if deferred:  # the poses of the mocap, truth and update samples wait, in that order
+            parts = [(sl["mo"], 0)] + ([(sl["phys"], 1), (sl["upd"], 2)] if self._record else [])
+            kinds = np.concatenate([np.full(len(uniq[i]), k, np.int8) for i, k in parts])
+            n = len(kinds)
+            self._deferred.append((
+                np.concatenate([theta[i] for i, _ in parts]),
+                np.concatenate([uniq[i] for i, _ in parts]), np.full(n, pred[0]),
+                np.full(n, pred[4]), np.broadcast_to(np.array(pred[1:4]), (n, 3, 9)), kinds,
+                mo_k, mo_t))
+        elif len(mo_t):
+            self._mocap_todo.append((mo_k, mo_t, mats[sl["mo"]]))
         if self._record:
             counts = np.floor(phase + 0.5).astype(np.int64)
             ip = sl["phys"]
             if len(phys_t):
-                if deferred:
-                    self._deferred.append(("rot", theta[ip], uniq[ip], pred, ()))
                 self._append_truth(phys_t, td[ip], None if deferred else mats[ip], theta[ip],
                                    counts[ip], rotor[ip])
             iu = sl["upd"]
@@ -411,15 +424,13 @@ class DigitalTwin(LabView):
                 r["u_t"].append(upd_t)
                 r["u_cmd"].append(np.asarray(speeds, dtype=float))
                 r["u_eff"].append(self.steppers.produced)
-                if deferred:
-                    self._deferred.append(("u_rot", theta[iu], uniq[iu], pred, ()))
-                else:
+                if not deferred:
                     self._mats["u_rot"].append(mats[iu])
                 r["u_counts"].append(counts[iu])
 
-    def _tick_poses(self, uniq: np.ndarray, theta: np.ndarray, imu: slice
+    def _tick_poses(self, times: list[float], thetas: list[list[float]]
                     ) -> tuple[tuple, list | None]:
-        """A control tick's poses. The predictor: the anchor A rotated by the Cayley map of
+        """A control tick's poses at the IMU samples' ``times`` (true s) and actuator angles. The predictor: the anchor A rotated by the Cayley map of
         (t - t_anchor) omega (a rotation; only a start), cay(s w) A = A + ka (s W A + s W W A
         / 2), ka = s / (1 + s^2 |w|^2 / 4), as (t_anchor, A, W A, W W A, |w|^2 / 4) (floats);
         and the IMU samples' poses (9 floats each) solved on floats from it (None where one
@@ -440,7 +451,7 @@ class DigitalTwin(LabView):
         solve = self.mechanism.newton_floats
         rows = []
         t_new = t_a
-        for t_new, th in zip(uniq[imu].tolist(), theta[imu].tolist()):
+        for t_new, th in zip(times, thetas):
             sd = t_new - t_a
             ka = sd / (1.0 + q * sd * sd)
             kb = 0.5 * ka * sd
@@ -495,37 +506,53 @@ class DigitalTwin(LabView):
         """The pose at ``_t`` (solved when first asked for after a control tick)."""
         if self._pose_m is None:
             self._pose_m = self.mechanism.fpk_matrices(
-                self._end_theta[None], guess=np.reshape(self._anchor_f, (3, 3)))[0]
+                np.array([self._end_theta], dtype=float),
+                guess=np.reshape(self._anchor_f, (3, 3)))[0]
         return self._pose_m
 
+    def _flush_ticks(self) -> None:
+        """The records of the control ticks in ``_ticks``, in one batch (``TickLog.flush``);
+        their poses join ``_deferred``."""
+        out = self._ticks.flush(self.clock, self.mocap_clock, self.settings, self._theta0,
+                                self._rad_per_step)
+        if out is None:
+            return
+        truth, upd, block = out
+        if truth is not None:
+            self._append_truth(*truth[:2], None, *truth[2:])
+        if upd is not None:
+            for key, x in zip(("u_td", "u_t", "u_cmd", "u_eff", "u_counts"), upd):
+                self._rec[key].append(x)
+        self._deferred.append(block)
+
     def _solve_deferred(self) -> None:
-        """The poses a control tick left (``_deferred``), in one batch, to their records."""
+        """The poses the control ticks left (``_deferred``: blocks of angles, times, the
+        predictor's anchor time, |w|^2 / 4 and (A, W A, W W A) per pose, kinds 0 mocap, 1 truth,
+        2 update, and the mocap frames), in one batch, to their records."""
+        self._flush_ticks()
         todo = self._deferred
         if not todo:
             return
         self._deferred = []
+        theta, times, t_a, q, start, kinds = (np.concatenate([x[i] for x in todo])
+                                              for i in range(6))
         # the predicted starts (``_tick_poses``), all at once
-        counts = [len(x[1]) for x in todo]
-        each = np.array([(x[3][0], x[3][4]) for x in todo])
-        t_a, q = (np.repeat(each[:, k], counts) for k in (0, 1))
-        sd = np.concatenate([x[2] for x in todo]) - t_a
+        sd = times - t_a
         ka = sd / (1.0 + q * sd * sd)
-        start = np.repeat(np.array([x[3][1:4] for x in todo]), counts, axis=0)  # (N, 3, 9)
         guess = start[:, 0] + ka[:, None] * start[:, 1] + (0.5 * ka * sd)[:, None] * start[:, 2]
         try:
-            mats = self.mechanism.solve_from(np.concatenate([x[1] for x in todo]),
-                                             guess.reshape(-1, 3, 3))
+            mats = self.mechanism.solve_from(theta, guess.reshape(-1, 3, 3))
         except KinematicsError as exc:
             raise KinematicsError(f"the actuators were driven out of the built mechanism's "
                                   f"workspace before t = {self._t:.4f} s: {exc}") from None
-        i = 0
-        for kind, th, _, _, extra in todo:
-            part = mats[i:i + len(th)]
-            i += len(th)
-            if kind == "mo":
-                self._mocap_todo.append((extra[0], extra[1], part))
-            else:
-                self._mats[kind].append(part)
+        mo = kinds == 0
+        if mo.any():
+            self._mocap_todo.append((np.concatenate([x[6] for x in todo]),
+                                     np.concatenate([x[7] for x in todo]), mats[mo]))
+        for code, key in ((1, "rot"), (2, "u_rot")):
+            sel = kinds == code
+            if sel.any():
+                self._mats[key].append(mats[sel])
 
     def _observe_mocap(self) -> None:
         """The frames of ``_mocap_todo`` through the mocap model, in one batch."""
@@ -553,34 +580,10 @@ class DigitalTwin(LabView):
         r["counts"].append(counts)
         r["rotor"].append(rotor)
 
-    @staticmethod
-    def _cat_frames(parts: list[MocapFrames]) -> MocapFrames:
-        if not parts:
-            return MocapFrames(np.empty(0, np.int64), np.empty(0), np.empty(0), (),
-                               np.empty((0, 0, 3)))
-        return MocapFrames(np.concatenate([p.frame for p in parts]),
-                           np.concatenate([p.t_mocap for p in parts]),
-                           np.concatenate([p.t_true for p in parts]), parts[0].names,
-                           np.concatenate([p.position for p in parts]))
-
     # ------------------------------------------------------------------ recording
     def recording(self) -> Recording:
         """Everything recorded so far (raises if the twin was built with ``record=False``)."""
         if not self._record:
             raise RuntimeError("this twin was built with record=False")
         self._observe_mocap()  # and the deferred poses
-        r = self._rec
-        for key, mats in self._mats.items():
-            if mats:
-                r[key].append(quat_xyzw_from_matrix(np.concatenate(mats)))
-                mats.clear()
-        cat = lambda key, shape: (np.concatenate(r[key]) if r[key]  # noqa: E731
-                                  else np.empty(shape))
-        truth = TruthRecord(cat("t", (0,)), cat("td", (0,)), _rot(cat("rot", (0, 4))),
-                            cat("theta", (0, 3)), cat("counts", (0, 3)).astype(np.int64),
-                            cat("rotor", (0, 3)))
-        updates = UpdateRecord(cat("u_td", (0,)), cat("u_t", (0,)), cat("u_cmd", (0, 3)),
-                               cat("u_eff", (0, 3)), _rot(cat("u_rot", (0, 4))),
-                               cat("u_counts", (0, 3)).astype(np.int64))
-        return Recording(truth, updates, ImuSamples.concatenate(r["imu"]),
-                         self._cat_frames(r["mocap"]), tuple(self.steppers.events))
+        return assemble(self._rec, self._mats, tuple(self.steppers.events))

@@ -4,10 +4,10 @@ yaw-pitch-roll.
 
 scipy's constructors cost ~15 µs for one rotation (array-API dispatch, checks); a control
 tick built several. ``rotation_from_quat_scalar`` normalises the quaternion as
-``Rotation.from_quat`` does and hands it to the ``Rotation`` through its pickling state
-(``__setstate__``), ~3 µs; it checks once, at import, that such a ``Rotation`` holds the same
-quaternion, matrix and rotation vector as ``Rotation.from_quat`` gives, and uses
-``Rotation.from_quat`` itself where it does not (another scipy).
+``Rotation.from_quat`` does and hands it to the ``Rotation`` as the attributes its pickling state
+(``__setstate__``) sets, ~2 µs; it checks once, at import, that such a ``Rotation`` holds the
+same quaternion, matrix and rotation vector as ``Rotation.from_quat`` gives, and goes through
+``__setstate__``, or uses ``Rotation.from_quat`` itself, where it does not (another scipy).
 """
 
 from __future__ import annotations
@@ -29,10 +29,26 @@ __all__ = [
 ]
 
 
-def _from_state(q) -> Rotation:
+def _from_setstate(q) -> Rotation:
     rot = Rotation.__new__(Rotation)
     rot.__setstate__((np.array((q,)), True))
     return rot
+
+
+_ONE = Rotation.from_quat((0.0, 0.0, 0.0, 1.0))
+_XP, _BACKEND = getattr(_ONE, "_xp", None), getattr(_ONE, "_backend", None)
+
+
+def _from_attrs(q) -> Rotation:
+    # what ``__setstate__`` sets, set directly: its array-namespace lookup and backend
+    # choice are the same for every quaternion of 4 floats (~2 µs against ~5 µs)
+    rot = Rotation.__new__(Rotation)
+    rot._quat = np.array(q, dtype=float).reshape(1, 4)
+    rot._xp, rot._backend, rot._single = _XP, _BACKEND, True
+    return rot
+
+
+_from_state = _from_attrs
 
 
 def _state_works() -> bool:
@@ -55,6 +71,8 @@ def _state_works() -> bool:
         return False
 
 
+if not _state_works():  # another scipy: through its pickling state
+    _from_state = _from_setstate
 _FAST = _state_works()
 
 

@@ -91,6 +91,26 @@ class Emulator:
             self._next_tick += TICK_S
         self._host_time = max(self._host_time, target)
 
+    def run_until_output(self, timeout: float, step_s: float) -> bytes:
+        """Run in steps of ``step_s`` s of lab time (``run_for``) until the device has printed
+        something or ``timeout`` s have passed; return what it printed. A step in which no
+        tick falls only moves the lab clock, to the time ``run_for`` would move it to."""
+        out = self.take_output()
+        end = self._host_time + max(0.0, timeout)
+        next_tick = None  # the next tick's lab time: fixed until a tick runs
+        while not out and self._host_time < end - _EPS_S:
+            dt = min(step_s, end - self._host_time)
+            target = self._host_time + dt
+            if next_tick is None:
+                next_tick = self._next_tick_true()
+            if next_tick <= target + _EPS_S:
+                self.run_for(dt)
+                next_tick = None
+                out = self.take_output()
+            else:  # nothing runs before the next tick, nothing can be printed
+                self._host_time = target
+        return out
+
     def _arm_faults(self) -> None:
         t0 = self.twin.true_time_s()
         self.trajectory_start = t0
@@ -172,16 +192,12 @@ class LoopbackLink:
 
     def read(self, timeout: float) -> bytes:
         self._check()
-        out = self.emulator.take_output()
-        end = self.emulator.true_time + max(0.0, timeout)
-        while not out and self.emulator.true_time < end - _EPS_S:
-            self.emulator.run_for(min(self.step_s, end - self.emulator.true_time))
-            out = self.emulator.take_output()
+        out = self.emulator.run_until_output(timeout, self.step_s)
         self.bytes_from_device += len(out)
         return out
 
     def now(self) -> float:
-        return self.emulator.true_time
+        return self.emulator._host_time  # true_time without the property (read very often)
 
     def sleep(self, seconds: float) -> None:
         self.emulator.run_for(max(0.0, seconds))

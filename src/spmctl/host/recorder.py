@@ -12,7 +12,6 @@ so an earlier recording is never truncated. ``meta.json`` is replaced whole at e
 
 from __future__ import annotations
 
-import csv
 import json
 from pathlib import Path
 
@@ -36,6 +35,20 @@ def _folder_for(folder: Path) -> Path:
     return fresh_folder(folder)
 
 
+def csv_row(fields) -> str:
+    """One row as ``csv.writer`` writes it (excel dialect: commas, a field quoted when it holds
+    a comma, a quote or a line break, quotes doubled, None empty, "\\r\\n" at the end)."""
+    out = []
+    for v in fields:
+        text = "" if v is None else v if type(v) is str else str(v)
+        if "," in text or '"' in text or "\r" in text or "\n" in text:
+            text = '"' + text.replace('"', '""') + '"'
+        out.append(text)
+    if len(out) == 1 and not out[0]:
+        out[0] = '""'  # a lone empty field is written quoted (else the row would read empty)
+    return ",".join(out) + "\r\n"
+
+
 class Recorder:
     """Writes a run folder; use as a context manager or call ``close``.
 
@@ -48,22 +61,24 @@ class Recorder:
         self.requested = Path(folder)
         self.folder = _folder_for(self.requested)
         self._files = {}
-        self._writers = {}
         for name, columns in FILES.items():
             self._open(name.removesuffix(".csv"), list(columns))
         self.meta = dict(meta or {})
         self.write_meta()
 
     def _open(self, name: str, header: list[str]) -> None:
-        fh = open(self.folder / f"{name}.csv", "x", newline="", buffering=1, encoding="utf-8")
+        # unbuffered: each row goes to the operating system in the one write that makes it
+        fh = open(self.folder / f"{name}.csv", "xb", buffering=0)
         self._files[name] = fh
-        self._writers[name] = csv.writer(fh)
-        self._writers[name].writerow(header)
-        fh.flush()
+        self._row(name, header)
 
     def _row(self, name: str, row) -> None:
-        self._writers[name].writerow(row)
-        self._files[name].flush()
+        data = csv_row(row).encode("utf-8")
+        fh = self._files[name]
+        written = fh.write(data)
+        while written < len(data):  # a raw write may take only part of it
+            data = data[written:]
+            written = fh.write(data)
 
     def line(self, t_host: float, direction: str, text: str | bytes) -> None:
         if isinstance(text, (bytes, bytearray)):

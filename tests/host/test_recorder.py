@@ -5,7 +5,8 @@ from __future__ import annotations
 import csv
 import io
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from spmctl import protocol as P
 from spmctl.host.recorder import Recorder, csv_row

@@ -32,11 +32,15 @@ def crc16(data: bytes) -> int:
     return binascii.crc_hqx(bytes(data), 0xFFFF)
 
 
+_TRAILER = struct.Struct(">HB")
+"""CRC_HI CRC_LO SYNC."""
+
+
 def encode_frame(seq: int, payload: bytes) -> bytes:
     if len(payload) > MAX_FRAME - MIN_FRAME:
         raise ValueError(f"payload of {len(payload)} bytes does not fit a frame")
-    head = bytes([len(payload) + MIN_FRAME, SEQ_MARK | (seq & 0x0F)]) + bytes(payload)
-    return head + struct.pack(">H", crc16(head)) + bytes([SYNC])
+    head = bytes((len(payload) + MIN_FRAME, SEQ_MARK | (seq & 0x0F))) + payload
+    return head + _TRAILER.pack(binascii.crc_hqx(head, 0xFFFF), SYNC)
 
 
 @lru_cache(maxsize=1)
@@ -159,7 +163,7 @@ def msg_resend(slot: int) -> bytes:
 
 
 def msg_slot(slot: int, steps) -> bytes:
-    n0, n1, n2 = (int(s) for s in steps)
+    n0, n1, n2 = map(int, steps)
     return _pack("SLOT", slot, n0, n1, n2)
 
 

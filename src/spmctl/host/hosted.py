@@ -156,15 +156,15 @@ class HostedDevice:
         folder.mkdir(parents=True, exist_ok=True)
         # created exclusively: an earlier recording is never truncated
         raw = open(folder / "link.bin", "xb")
-        fm = open(folder / "mcu.csv", "x", newline="")
-        fi = open(folder / "imu.csv", "x", newline="")
+        fm = open(folder / "mcu.csv", "xb")
+        fi = open(folder / "imu.csv", "xb")
         self._files = [raw, fm, fi]
-        self.mcu.raw_log = raw
+        self.mcu.raw_log = raw  # flushed by McuLink.poll at every read
         # rows written as csv.writer writes them (commas, "\r\n"; numbers only, nothing to
-        # quote), formatted in one go per report
+        # quote), formatted in one go per report, ASCII bytes
         self._mcu_csv, self._imu_csv = fm, fi
-        fm.write("t_host,slot,t_device,n0,n1,n2,flags,fault,queued,imu_words\r\n")
-        fi.write("t_device,gx,gy,gz,ax,ay,az\r\n")
+        fm.write(b"t_host,slot,t_device,n0,n1,n2,flags,fault,queued,imu_words\r\n")
+        fi.write(b"t_device,gx,gy,gz,ax,ay,az\r\n")
 
     # ------------------------------------------------------------------ board side
     def mcu_now(self) -> float:
@@ -243,16 +243,15 @@ class HostedDevice:
             self._imu.append(samples)
         if self._mcu_csv is not None:
             c0, c1, c2 = r.counts
-            self._mcu_csv.write(f"{now:.6f},{r.slot},{t_dev:.6f},{c0},{c1},{c2},{r.flags},"
-                                f"{r.fault},{r.queued},{n_words}\r\n")
+            self._mcu_csv.write(b"%.6f,%d,%.6f,%d,%d,%d,%d,%d,%d,%d\r\n" % (
+                now, r.slot, t_dev, c0, c1, c2, r.flags, r.fault, r.queued, n_words))
+            self._mcu_csv.flush()
             if len(samples):
-                self._imu_csv.write("".join(
-                    f"{t:.6f},{gx:.6g},{gy:.6g},{gz:.6g},{ax:.6g},{ay:.6g},{az:.6g}\r\n"
-                    for t, (gx, gy, gz), (ax, ay, az) in zip(
-                        samples.t_device.tolist(), samples.gyro.tolist(),
-                        samples.accel.tolist())))
-            for f in self._files:
-                f.flush()
+                self._imu_csv.write(b"".join(
+                    b"%.6f,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g\r\n" % (t, *g, *a)
+                    for t, g, a in zip(samples.t_device.tolist(), samples.gyro.tolist(),
+                                       samples.accel.tolist())))
+                self._imu_csv.flush()
 
     def _plan(self) -> None:
         """Run the control logic for every slot up to ``lead`` slots past the last report."""
@@ -280,7 +279,9 @@ class HostedDevice:
                     self._last_send = self.link.now()
                 self._armed = True
                 self._frac += self.speeds * self.slot_s
-                n = np.clip(np.rint(self._frac), -self.max_steps, self.max_steps)
+                n = np.rint(self._frac)
+                np.maximum(n, -self.max_steps, out=n)  # np.clip's bounds, without its
+                np.minimum(n, self.max_steps, out=n)   # per-call overhead
                 self._frac -= n
                 self.mcu.send(F.msg_slot(p, n))
                 self._history.append((self.planned_time, self.planned_counts.astype(float),
@@ -291,9 +292,10 @@ class HostedDevice:
 
     def service(self, timeout: float) -> None:
         """Talk to the board for up to ``timeout`` s (or until the logic printed something)."""
-        end = self.link.now() + max(0.0, timeout)
+        clock = self.link.now  # read at the same points as ever, without the lookups
+        end = clock() + max(0.0, timeout)
         while True:
-            now = self.link.now()
+            now = clock()
             if now >= self._next_query:
                 tag = self._next_tag
                 self._next_tag = tag % 0x3FFFFFFF + 1
@@ -306,16 +308,17 @@ class HostedDevice:
                 elif isinstance(msg, F.ClockTime):
                     sent = self._clock_tags.pop(msg.tag, None)
                     if sent is not None:
-                        self.clock_fit.add(sent, self.link.now(),
+                        self.clock_fit.add(sent, clock(),
                                            self.unwrap_clock(msg.ticks_us) * 1e-6)
                 elif isinstance(msg, F.Refused):
                     self.refused.append(msg)
                 elif isinstance(msg, F.Gone):
                     self._on_gone(msg)
-            for s in self.window.due(self.link.now()):
-                self.mcu.send(F.msg_resend(s))
+            if self.window.asked:
+                for s in self.window.due(clock()):
+                    self.mcu.send(F.msg_resend(s))
             self._plan()
-            if self.fw.out or self.link.now() >= end - 1e-9:
+            if self.fw.out or clock() >= end - 1e-9:
                 return
 
     def unwrap_clock(self, ticks: int) -> int:

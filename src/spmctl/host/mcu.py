@@ -168,9 +168,8 @@ class ImuTimeline:
         if self._offsets_period != self.period:
             offsets[:m] = r[:, 1] - self.period * r[:, 0]
             self._offsets_period = self.period
-        else:
-            k = (self._n_reads - 1) % len(ring)
-            offsets[k] = ring[k, 1] - self.period * ring[k, 0]
+        else:  # the new row's: ring[k, 1] - period * ring[k, 0], on the floats it holds
+            offsets[(self._n_reads - 1) % len(ring)] = t_read - self.period * (self.count - 1)
         if n == 0:
             return ImuSamples.empty()
         a, period = float(offsets[:m].min()), self.period

@@ -104,10 +104,18 @@ class ImuModel:
         floats), the rounding as ``measure`` does it."""
         g, (rx, ry, rz) = self.gravity, self._r3
         hg = 0.5 * g
-        omegas, forces = [], []
+        n = len(m)
+        noise = self._rng.standard_normal((n, 12)).tolist()
+        c0, c1, c2, c3, c4, c5 = self._m6_cols
+        e0, e1, e2, e3, e4, e5 = self._bias6_f
+        s0, s1, s2, s3, s4, s5 = self._walk_step_f
+        d0, d1, d2, d3, d4, d5 = self._noise6_f
+        v0, v1, v2, v3, v4, v5 = self._walk.tolist()
+        u0 = u1 = u2 = u3 = u4 = u5 = 0.0  # the walks' cumulative sums
+        omegas, ys = [], []
         wx0, wy0, wz0 = omega_prev
         p = m_prev
-        for b in m:
+        for b, nz in zip(m, noise):  # true signals, then the sensor, sample by sample
             a0, a1, a2, a3, a4, a5, a6, a7, a8 = p
             b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
             # rel = a^T b
@@ -131,34 +139,24 @@ class ImuModel:
             # g_body + alpha x r + w (w . r) - r |w|^2
             wr = wx * rx + wy * ry + wz * rz
             w2 = wx * wx + wy * wy + wz * wz
-            forces.append((hg * (b6 + a6) + (ay * rz - az * ry) + wx * wr - w2 * rx,
-                           hg * (b7 + a7) + (az * rx - ax * rz) + wy * wr - w2 * ry,
-                           hg * (b8 + a8) + (ax * ry - ay * rx) + wz * wr - w2 * rz))
+            fx = hg * (b6 + a6) + (ay * rz - az * ry) + wx * wr - w2 * rx
+            fy = hg * (b7 + a7) + (az * rx - ax * rz) + wy * wr - w2 * ry
+            fz = hg * (b8 + a8) + (ax * ry - ay * rx) + wz * wr - w2 * rz
             omegas.append([wx, wy, wz])
             wx0, wy0, wz0 = wx, wy, wz
             p = b
-        n = len(m)
-        noise = self._rng.standard_normal((n, 12)).tolist()
-        c0, c1, c2, c3, c4, c5 = self._m6_cols
-        b0, b1, b2, b3, b4, b5 = self._bias6_f
-        s0, s1, s2, s3, s4, s5 = self._walk_step_f
-        d0, d1, d2, d3, d4, d5 = self._noise6_f
-        w0, w1, w2, w3, w4, w5 = self._walk.tolist()
-        u0 = u1 = u2 = u3 = u4 = u5 = 0.0  # the walks' cumulative sums
-        ys = []
-        for (ox, oy, oz), (fx, fy, fz), nz in zip(omegas, forces, noise):
             u0, u1, u2 = u0 + nz[6], u1 + nz[7], u2 + nz[8]
             u3, u4, u5 = u3 + nz[9], u4 + nz[10], u5 + nz[11]
             ys.append((
-                ox * c0[0] + oy * c0[1] + oz * c0[2] + b0 + (w0 + u0 * s0) + nz[0] * d0,
-                ox * c1[0] + oy * c1[1] + oz * c1[2] + b1 + (w1 + u1 * s1) + nz[1] * d1,
-                ox * c2[0] + oy * c2[1] + oz * c2[2] + b2 + (w2 + u2 * s2) + nz[2] * d2,
-                fx * c3[0] + fy * c3[1] + fz * c3[2] + b3 + (w3 + u3 * s3) + nz[3] * d3,
-                fx * c4[0] + fy * c4[1] + fz * c4[2] + b4 + (w4 + u4 * s4) + nz[4] * d4,
-                fx * c5[0] + fy * c5[1] + fz * c5[2] + b5 + (w5 + u5 * s5) + nz[5] * d5))
+                wx * c0[0] + wy * c0[1] + wz * c0[2] + e0 + (v0 + u0 * s0) + nz[0] * d0,
+                wx * c1[0] + wy * c1[1] + wz * c1[2] + e1 + (v1 + u1 * s1) + nz[1] * d1,
+                wx * c2[0] + wy * c2[1] + wz * c2[2] + e2 + (v2 + u2 * s2) + nz[2] * d2,
+                fx * c3[0] + fy * c3[1] + fz * c3[2] + e3 + (v3 + u3 * s3) + nz[3] * d3,
+                fx * c4[0] + fy * c4[1] + fz * c4[2] + e4 + (v4 + u4 * s4) + nz[4] * d4,
+                fx * c5[0] + fy * c5[1] + fz * c5[2] + e5 + (v5 + u5 * s5) + nz[5] * d5))
         if n:
-            self._walk = np.array((w0 + u0 * s0, w1 + u1 * s1, w2 + u2 * s2, w3 + u3 * s3,
-                                   w4 + u4 * s4, w5 + u5 * s5))
+            self._walk = np.array((v0 + u0 * s0, v1 + u1 * s1, v2 + u2 * s2, v3 + u3 * s3,
+                                   v4 + u4 * s4, v5 + u5 * s5))
         y = np.array(ys).reshape(-1, 6)
         bits = self.settings.bits
         if bits:  # as ``measure``

@@ -126,23 +126,26 @@ class Motion:
 class TickMotion:
     """``Motion`` of a chunk without holds or slips and at most one update, on plain floats (a
     control tick's): segment starts (1 or 2 floats), the phase at each and its rate (3 floats
-    each), the cumulative slip (3 floats). ``at`` evaluates it as ``Motion.phase_and_rotor``
-    does, with the same operations; ``row`` packs it for ``rows_phase_and_rotor``."""
+    each), the cumulative slip (3 floats). ``rotor_at`` evaluates it as
+    ``Motion.phase_and_rotor`` does, with the same operations; ``row`` packs it for
+    ``rows_phase_and_rotor``."""
 
     __slots__ = ("phases", "rates", "slip0", "starts")
 
     def __init__(self, starts, phases, rates, slip0):
         self.starts, self.phases, self.rates, self.slip0 = starts, phases, rates, slip0
 
-    def at(self, td: float) -> tuple[list[float], list[float]]:
-        """Phase and rotor (3 floats each) at device time ``td``."""
-        j = 1 if len(self.starts) == 2 and td >= self.starts[1] else 0
-        dt = td - self.starts[j]
-        p0, r0 = self.phases[j], self.rates[j]
-        ph = [p0[c] + r0[c] * max(dt, 0.0) for c in range(3)]
-        rotor = [(float(math.floor(ph[c] + 0.5)) if r0[c] == 0.0 or dt < 0.0 else ph[c])
-                 + self.slip0[c] for c in range(3)]
-        return ph, rotor
+    def rotor_at(self, td: float) -> list[float]:
+        """The rotor (3 floats, microsteps from count 0) at device time ``td``."""
+        s = self.starts
+        j = 1 if len(s) == 2 and td >= s[1] else 0
+        dt = td - s[j]
+        d, late = max(dt, 0.0), dt < 0.0
+        out = []
+        for p, r, slip in zip(self.phases[j], self.rates[j], self.slip0):
+            ph = p + r * d
+            out.append((float(math.floor(ph + 0.5)) if r == 0.0 or late else ph) + slip)
+        return out
 
     def row(self) -> tuple[float, ...]:
         """d0, u (inf: no update), phases and rates of both segments, slip (17 floats)."""
@@ -157,7 +160,7 @@ class TickMotion:
 
 
 def rows_phase_and_rotor(rows: np.ndarray, td: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``TickMotion.at`` for many times at once: ``rows`` (N, 17) the ``row`` of each time's
+    """``TickMotion.rotor_at`` (and the phase) for many times at once: ``rows`` (N, 17) the ``row`` of each time's
     chunk, ``td`` (N,) device times -> phase, rotor (N, 3); the same operations element by
     element, so the same bits."""
     seg1 = td >= rows[:, 1]

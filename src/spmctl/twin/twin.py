@@ -97,7 +97,7 @@ class DigitalTwin(LabView):
         self._end_theta = self._theta0
         # the predictor's anchor: the latest solved pose (9 floats) and its time
         self._anchor_t, self._anchor_f = 0.0, self._pose_m.ravel().tolist()
-        self._pending: np.ndarray | None = None
+        self._pending: list[float] | None = None  # the speeds set (3 floats)
         self._omega_base = (0.0, 0.0, 0.0)  # base-frame rate of the last chunk (rad/s, floats)
         # a control tick solves only the poses the device senses (IMU samples); the others (truth,
         # updates, mocap) wait here in blocks (``_solve_deferred``) and are solved in one batch
@@ -152,16 +152,21 @@ class DigitalTwin(LabView):
 
     def set_speeds(self, steps_per_s) -> None:
         s = np.asarray(steps_per_s, dtype=float)
-        if s.shape != (3,) or not np.isfinite(s).all():
+        v = s.tolist() if s.shape == (3,) else None  # 3 floats: checked without numpy's cost
+        if v is None or not (math.isfinite(v[0]) and math.isfinite(v[1]) and math.isfinite(v[2])):
             raise ValueError(f"speeds must be 3 finite numbers (microsteps/s), got {s!r}")
-        self._pending = s.copy()
+        self._pending = v
 
     def step_counts(self) -> np.ndarray:
         return np.floor(self.steppers.phase + 0.5).astype(np.int64)
 
     def read_imu(self) -> ImuSamples:
-        out = ImuSamples.concatenate(self._imu_fifo)
-        self._imu_fifo = []
+        fifo, self._imu_fifo = self._imu_fifo, []
+        if len(fifo) != 1:
+            return ImuSamples.concatenate(fifo)
+        out = fifo[0]  # a control tick's samples as they are, read-only: the record holds them
+        for a in (out.t_device, out.gyro, out.accel, out.t_true):
+            a.flags.writeable = False
         return out
 
     def mcu_time_s(self) -> float:
@@ -223,7 +228,7 @@ class DigitalTwin(LabView):
         if len(t) and until_device_s < t[-1]:
             raise ValueError(f"until_device_s = {until_device_s} s is before the last update")
         if self._pending is not None:
-            self._chunk(np.array([d_now]), self._pending[None], d_now)
+            self._chunk(np.array([d_now]), np.array([self._pending]), d_now)
             self._pending = None
         self._chunk(np.maximum(t, d_now), s, max(float(until_device_s), d_now))
 
@@ -234,7 +239,7 @@ class DigitalTwin(LabView):
         if self._tick(d_now, d_end, spd):
             return
         if spd is not None:
-            self._chunk(np.array([d_now]), spd[None], d_end)
+            self._chunk(np.array([d_now]), np.array([spd]), d_end)
         else:
             self._chunk(np.empty(0), np.empty((0, 3)), d_end)
 
@@ -267,7 +272,7 @@ class DigitalTwin(LabView):
         self._mocap_k = max(self._mocap_k, k_mo_hi + 1)
         return phys_r, imu_r, mo_r
 
-    def _tick(self, d0: float, d_end: float, speed: np.ndarray | None) -> bool:
+    def _tick(self, d0: float, d_end: float, sp: list[float] | None) -> bool:
         """A control tick's chunk (the update, if any, now) on plain floats: the steppers
         (``StepperBank.tick``), the IMU samples' times, angles and poses; the truth, update and
         mocap samples wait in ``_ticks`` and are computed in one batch when read
@@ -275,9 +280,8 @@ class DigitalTwin(LabView):
         steppers need ``run``; a chunk of many samples, or whose float solve fails, continues
         on the array path."""
         d_end = max(d_end, d0)
-        if speed is None and d_end == d0:
+        if sp is None and d_end == d0:
             return True
-        sp = None if speed is None else speed.tolist()
         motion = self.steppers.tick(d0, sp, d_end, self.clock)
         if motion is None:
             return False
@@ -289,7 +293,7 @@ class DigitalTwin(LabView):
             pred = self._tick_imu(motion, imu_r, t_end)
         if pred is None:
             if sp is not None:
-                self._samples(motion.motion(), np.array([d0]), speed[None], t0, t_end, ranges)
+                self._samples(motion.motion(), np.array([d0]), np.array([sp]), t0, t_end, ranges)
             else:
                 self._samples(motion.motion(), np.empty(0), np.empty((0, 3)), t0, t_end, ranges)
             return True
@@ -304,14 +308,15 @@ class DigitalTwin(LabView):
         th0, rps = self._theta0_f, self._rad_per_step
         imu_t = [self._imu_t0 + k * per for k in imu_r]
         td_i = [dev(t) for t in imu_t]
-        thetas = [[th0[c] + rps * rotor[c] for c in range(3)]
-                  for rotor in (motion.at(td)[1] for td in td_i + [dev(t_end)])]
+        td_end = dev(t_end)
+        thetas = [[th0[0] + rps * r0, th0[1] + rps * r1, th0[2] + rps * r2]
+                  for r0, r1, r2 in map(motion.rotor_at, td_i + [td_end])]
         pred, rows = self._tick_poses(imu_t, thetas[:-1])
         if rows is None:
             return None
         self._pose_m, self._end_theta = None, thetas[-1]
         self._t = t_end
-        self._mcu_cache = (t_end, dev(t_end))
+        self._mcu_cache = (t_end, td_end)  # what ``mcu_time_s`` would compute
         if imu_t:
             omega, gyro, accel = self.imu.sample_floats(
                 self._imu_prev_f, rows, self._imu_prev_omega, per)

@@ -55,6 +55,9 @@ HOME_BIAS_SAMPLES = 200
 HOME_FILTER_UPDATES = 50
 TEST_MOTOR_STEPS_PER_S = 200.0
 TEST_MOTOR_S = 0.5
+# the states a tick compares with, read once (an enum member's lookup costs ~0.4 us a time)
+_HOME, _POSITION, _OPEN, _CLOSED, _TEST = (P.DeviceState[n] for n in (
+    "HOME", "POSITION", "OPEN_LOOP", "CLOSED_LOOP", "TEST"))
 
 
 def _pose_of_ypr(ypr) -> Rotation:
@@ -390,14 +393,13 @@ class Firmware:
             else:
                 got_line = isinstance(cmd, P.MoveTrajectory)
                 self.execute(cmd)
-        moving = self.state in (P.DeviceState.HOME, P.DeviceState.POSITION,
-                                P.DeviceState.OPEN_LOOP, P.DeviceState.CLOSED_LOOP)
+        moving = self.state in (_HOME, _POSITION, _OPEN, _CLOSED)
         if self.homing is not None and self.homing.phase in ("settle", "bias"):
             # homing measures the gyro bias at rest, before the filter runs
             self._home_step(t_now)
         else:
             if self.calibration is not None and self.homed and \
-                    self.state != P.DeviceState.HOME:
+                    self.state != _HOME:
                 # the calibrated model of the actuator angles is the pose; the filter rests
                 # (homing restarts it) and its samples are only taken off the sensor
                 ok = self._calibrated_estimate(t_now)
@@ -405,13 +407,13 @@ class Firmware:
                 ok = self._estimate(t_now)
             if not ok and moving and self.motors_on:
                 self.out_of_bounds("no pose for the actuator angles (or arms too close)")
-            elif self.state == P.DeviceState.HOME:
+            elif self.state == _HOME:
                 self._home_step(t_now)
-            elif self.state == P.DeviceState.POSITION:
+            elif self.state == _POSITION:
                 self._position_step()
-            elif self.state in (P.DeviceState.OPEN_LOOP, P.DeviceState.CLOSED_LOOP):
+            elif self.state in (_OPEN, _CLOSED):
                 self._trajectory_step(got_line)
-            elif self.state == P.DeviceState.TEST and t_now >= self.test_until:
+            elif self.state == _TEST and t_now >= self.test_until:
                 self.halt()
         if self.telemetry_period and self.ticks % self.telemetry_period == 0:
             self._telemetry()
@@ -573,7 +575,7 @@ class Firmware:
             self.halt()
             return
         rot_ff, omega_ff = self.variant.reference.reference(self, got_line)
-        if self.state == P.DeviceState.OPEN_LOOP:
+        if self.state == _OPEN:
             rates = self.open_loop.update(rot_ff, omega_ff)
         else:
             rates = self.closed_loop.update(self.ref_rot, omega_ff, self.estimate, TICK_S)

@@ -45,6 +45,7 @@ from spmctl.rotations import (
     quat_xyzw_from_matrix_scalar,
     rotation_from_matrix,
     wrap_angle,
+    wrap_angle_scalar,
 )
 from spmctl.rotations.fast import quat_of, rotation_from_quat_scalar
 
@@ -239,11 +240,11 @@ class CoaxialSPM:
         theta = ipk_scalar(*self._scalar, matrix_from_quat_scalar(quat_of(rot)))
         if theta is None:
             return None
-        theta = np.array(theta)
         if reference is None:
-            return theta
-        ref = np.asarray(reference, dtype=float).reshape(3)
-        return ref + wrap_angle(theta - ref)
+            return np.array(theta)
+        ref = np.asarray(reference, dtype=float).reshape(3).tolist()
+        # ``ref + wrap_angle(theta - ref)`` on floats (float % is numpy's remainder, bit for bit)
+        return np.array([r + wrap_angle_scalar(t - r) for t, r in zip(theta, ref)])
 
     def ipk_if_reachable(self, rot: Rotation, reference=None) -> np.ndarray | None:
         """``is_reachable`` and ``ipk`` in one solve: None where a limb cannot close."""

@@ -124,9 +124,10 @@ class TickLog:
             self._upd_tick.append(len(self._rows))
             self._upd.append(upd)
         self._rows.append(row)
+        t_a, a, w1, w2, q = pred
+        self._pred.append((t_a, q, *a, *w1, *w2))  # flat: one array of them costs little
         self._ranges.append((phys.start, phys.start + len(phys), mocap.start,
                              mocap.start + len(mocap)))
-        self._pred.append(pred)
 
     def flush(self, clock: McuClock, mocap_clock: LinearClock, settings: TwinSettings,
               theta0: np.ndarray, rad_per_step: float):
@@ -139,7 +140,7 @@ class TickLog:
         rows = np.array(self._rows)
         ranges = np.array(self._ranges, dtype=np.int64)
         upd, upd_tick = self._upd, np.array(self._upd_tick, dtype=np.intp)
-        pred = self._pred
+        pred = np.array(self._pred)  # (T, 29): t_anchor, |w|^2 / 4, A, W A, W W A
         self.__init__()
         # the samples kind by kind (each in time order): mocap, truth, updates
         mo_k, mo_tick = _ks(ranges[:, 2:4])
@@ -164,8 +165,6 @@ class TickLog:
         # the poses tick by tick (the order of a tick's own block), with its predictor
         order = np.argsort(tick * 3 + kinds, kind="stable")
         tick = tick[order]
-        t_q = np.array([(p[0], p[4]) for p in pred])[tick]
-        start = np.array([p[1:4] for p in pred])[tick]
-        block = (theta[order], times[order], t_q[:, 0], t_q[:, 1], start, kinds[order],
-                 mo_k, mo_t)
+        block = (theta[order], times[order], pred[tick, 0], pred[tick, 1],
+                 pred[:, 2:].reshape(-1, 3, 9)[tick], kinds[order], mo_k, mo_t)
         return truth, updates, block

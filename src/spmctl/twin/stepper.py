@@ -285,8 +285,9 @@ class StepperBank:
         bank untouched, where ``run``'s short path does not apply (a stall, a due fault, a
         faulty generator's update, a slip): ``run`` then takes the chunk."""
         has = speed is not None
-        if (self.generator.faulty and has and self.enabled) or self.stalled.any() or any(
-                f[0] < d_end and f not in self._done_faults for f in self.faults):
+        if (self.generator.faulty and has and self.enabled) or self.stalled.any() or (
+                self.faults and any(f[0] < d_end and f not in self._done_faults
+                                    for f in self.faults)):
             return None
         return self._steady_floats(d0, d0 if has else None, speed, d_end, clock)
 

@@ -539,8 +539,9 @@ class DigitalTwin(LabView):
         if not todo:
             return
         self._deferred = []
-        theta, times, t_a, q, start, kinds = (np.concatenate([x[i] for x in todo])
-                                              for i in range(6))
+        theta, times, t_a, q, start, kinds = (  # one block (a session read at its end) as it is
+            np.concatenate([x[i] for x in todo]) if len(todo) > 1 else todo[0][i]
+            for i in range(6))
         # the predicted starts (``_tick_poses``), all at once
         sd = times - t_a
         ka = sd / (1.0 + q * sd * sd)

@@ -110,9 +110,15 @@ def _coarse_offset(t_host: np.ndarray, m_model: np.ndarray, track: MocapTrack) -
 def initial_frames(m_mocap: np.ndarray, m_model: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """F, G minimising sum |log(M_k^T F P_k G)|^2 approximately (chordal, alternating)."""
     f, g = np.eye(3), np.eye(3)
+    # each sum over the samples as one (3, 3N) @ (3N, 3) product: a three-operand einsum
+    # loops over every index in Python's stead and took ~10x as long
+    n = len(m_mocap)
+    m_rows = np.ascontiguousarray(m_mocap.transpose(1, 0, 2)).reshape(3, 3 * n)  # [M_1 .. M_N]
+    p_stack = np.ascontiguousarray(m_model).reshape(3 * n, 3)  # [P_1; ..; P_N]
     for _ in range(50):
-        f_new = matrix_nearest(np.einsum("nij,kj,nlk->il", m_mocap, g, m_model))  # M G^T P^T
-        g_new = matrix_nearest(np.einsum("nji,kj,nkl->il", m_model, f_new, m_mocap))  # P^T F^T M
+        pg = (m_model @ g).transpose(1, 0, 2).reshape(3, 3 * n)  # [P_1 G .. P_N G]
+        f_new = matrix_nearest(m_rows @ pg.T)  # sum M G^T P^T
+        g_new = matrix_nearest(p_stack.T @ (f_new.T @ m_mocap).reshape(3 * n, 3))  # sum P^T F^T M
         done = np.abs(f_new - f).max() < 1e-12 and np.abs(g_new - g).max() < 1e-12
         f, g = f_new, g_new
         if done:

@@ -26,7 +26,13 @@ from spmctl.analysis.metrics import error_summary
 from spmctl.errors import ConfigError
 from spmctl.files import atomic_write, fresh_folder, write_text
 from spmctl.rotations import rotation_from_ypr
-from spmctl.runfolder import ESTIMATION, LOST_STEPS, read_run_folder
+from spmctl.runfolder import (
+    ESTIMATION,
+    LOST_STEPS,
+    check_run_folder,
+    read_serial,
+    read_telemetry,
+)
 from spmctl.trajectory import SEED_TRIALS, TRIALS, trial
 from spmctl.twin.recording import check_files, write_recording
 from spmctl.twin.settings import TwinSettings
@@ -153,9 +159,9 @@ def session_errors(folder: Path, traj_name, loop: str, truth, mocap_path: Path |
     Returns (errors, series, notes) keyed by mode.
     """
     errors, series, notes = {}, {}, {}
-    folder_data = read_run_folder(folder)
-    tel = folder_data.telemetry
-    sent = _sent_trajectory(folder_data.serial)
+    folder = check_run_folder(folder)
+    tel = read_telemetry(folder)  # the two files it needs, not the whole run folder
+    sent = _sent_trajectory(read_serial(folder))
     state_code = 4 if loop == "closed" else 3
     in_traj = np.flatnonzero(tel.state == state_code)
     if len(in_traj) == 0 or len(sent) == 0:

@@ -43,7 +43,8 @@ from spmctl.files import atomic_write, float_rows
 from spmctl.trajectory import TRIALS, Trajectory, from_csv, trial
 
 __all__ = ["FILES", "META", "REFERENCE", "ESTIMATION", "LOST_STEPS", "DEVICE_FILES", "RunFolderError", "TelemetryTable", "RunFolder",
-           "read_run_folder", "load_reference", "write_reference"]
+           "check_run_folder", "read_run_folder", "read_telemetry", "read_clock", "read_serial",
+           "load_reference", "write_reference"]
 
 FILES: dict[str, tuple[str, ...]] = {
     "serial.csv": ("t_host", "dir", "text"),
@@ -157,29 +158,20 @@ def _read_table(path: Path, columns: list[str]) -> dict[str, np.ndarray]:
     return {c: np.asarray(v, dtype=float) for c, v in out.items()}
 
 
-def read_run_folder(path: str | Path) -> RunFolder:
-    """Read a run folder; raises ``RunFolderError`` naming the file (and line) at fault."""
+def check_run_folder(path: str | Path) -> Path:
+    """``path`` as a Path if it is a host run folder (a folder with ``reference.csv``); else
+    ``RunFolderError``. Reads nothing."""
     path = Path(path)
     if not path.is_dir():
         raise RunFolderError(f"{path} is not a folder")
-    meta: dict = {}
-    meta_path = path / META
-    if meta_path.exists():
-        try:
-            meta = json.loads(meta_path.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise RunFolderError(f"{meta_path}: not readable JSON ({exc})") from None
-        if not isinstance(meta, dict):
-            raise RunFolderError(f"{meta_path}: expected a JSON object")
-    ref_path = path / REFERENCE[0]
-    if not ref_path.exists():
+    if not (path / REFERENCE[0]).exists():
         raise RunFolderError(f"{path} has no reference.csv: not a host run folder")
-    try:
-        ref = from_csv(ref_path)
-    except TrajectoryError as exc:
-        raise RunFolderError(str(exc)) from None
-    name = str(meta.get("trial") or path.name)
-    ref = Trajectory(name, ref.t, ref.ypr, ref.ypr_rate)
+    return path
+
+
+def read_telemetry(path: str | Path) -> TelemetryTable:
+    """The ``telemetry.csv`` of the run folder ``path`` (empty if it has none)."""
+    path = Path(path)
     tel = _read_table(path / "telemetry.csv", list(FILES["telemetry.csv"]))
     rot = None
     if len(tel["t_host"]):
@@ -190,12 +182,44 @@ def read_run_folder(path: str | Path) -> RunFolder:
             raise RunFolderError(f"{path / 'telemetry.csv'}: zero quaternion in data row "
                                  f"{bad[0] + 1}")
         rot = Rotation.from_quat(q / norm[:, None])
-    telemetry = TelemetryTable(
+    return TelemetryTable(
         tel["t_host"], tel["t_device"], tel["state"].astype(np.int64), rot,
         np.column_stack([tel["n0"], tel["n1"], tel["n2"]]).astype(np.int64),
         tel["fifo"].astype(np.int64))
-    clock = _read_table(path / "clock.csv", list(FILES["clock.csv"]))
-    return RunFolder(path, meta, ref, telemetry, clock, _read_serial(path / "serial.csv"))
+
+
+def read_clock(path: str | Path) -> dict[str, np.ndarray]:
+    """The ``clock.csv`` of the run folder ``path``: its columns as arrays (empty if none)."""
+    return _read_table(Path(path) / "clock.csv", list(FILES["clock.csv"]))
+
+
+def read_serial(path: str | Path) -> dict:
+    """The ``serial.csv`` of the run folder ``path``: ``t_host`` (N,) s, ``dir`` and ``text``
+    (lists of N strings)."""
+    return _read_serial(Path(path) / "serial.csv")
+
+
+def read_run_folder(path: str | Path) -> RunFolder:
+    """Read a run folder; raises ``RunFolderError`` naming the file (and line) at fault. (An
+    analysis that needs only some of its files reads them alone: ``read_telemetry``,
+    ``read_clock``, ``read_serial``.)"""
+    path = check_run_folder(path)
+    meta: dict = {}
+    meta_path = path / META
+    if meta_path.exists():
+        try:
+            meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise RunFolderError(f"{meta_path}: not readable JSON ({exc})") from None
+        if not isinstance(meta, dict):
+            raise RunFolderError(f"{meta_path}: expected a JSON object")
+    try:
+        ref = from_csv(path / REFERENCE[0])
+    except TrajectoryError as exc:
+        raise RunFolderError(str(exc)) from None
+    name = str(meta.get("trial") or path.name)
+    ref = Trajectory(name, ref.t, ref.ypr, ref.ypr_rate)
+    return RunFolder(path, meta, ref, read_telemetry(path), read_clock(path), read_serial(path))
 
 
 def _read_serial(path: Path) -> dict:

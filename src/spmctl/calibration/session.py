@@ -11,7 +11,7 @@ import numpy as np
 
 from spmctl.analysis.markers import orientation_from_markers
 from spmctl.analysis.mocap import is_vicon_csv, read_orientation_csv, read_vicon_csv
-from spmctl.runfolder import read_run_folder
+from spmctl.runfolder import check_run_folder, read_clock, read_telemetry
 from spmctl.calibration.settings import CalibrationSettings
 from spmctl.errors import CalibrationError
 
@@ -66,8 +66,8 @@ def read_session(run_dir: str | Path, mocap: str | Path,
         raise CalibrationError(f"{run_dir} has no telemetry.csv: not a host run folder")
     if not mocap.is_file():
         raise CalibrationError(f"motion-capture file {mocap} does not exist")
-    rf = read_run_folder(run_dir)
-    tel = rf.telemetry
+    check_run_folder(run_dir)
+    tel = read_telemetry(run_dir)  # and the clock queries: all the fit reads of the folder
     if len(tel) == 0:
         raise CalibrationError(f"{run_dir / 'telemetry.csv'} holds no rows")
     home = np.flatnonzero(tel.state == _HOME_STATE)
@@ -89,7 +89,7 @@ def read_session(run_dir: str | Path, mocap: str | Path,
     if not (np.all(np.isfinite(t_dev)) and np.all(np.isfinite(t_h))):
         raise CalibrationError(f"{run_dir / 'telemetry.csv'}: non-finite times")
     # device time -> host time
-    c = rf.clock
+    c = read_clock(run_dir)
     src = "telemetry t_host"
     if len(c.get("t_device", [])) >= 2:
         mid = 0.5 * (c["t_host_send"] + c["t_host_recv"])

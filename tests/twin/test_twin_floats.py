@@ -77,3 +77,19 @@ def test_control_ticks_record_the_same_truth_as_one_batch():
                                atol=1e-9)
     # the pose now, solved when asked for
     assert (tw.true_pose().inv() * a.truth.rotation[-1]).magnitude() < 0.02
+
+
+def test_tick_motion_on_floats_and_in_rows_is_motion_bit_for_bit():
+    from spmctl.twin.stepper import TickMotion, rows_phase_and_rotor
+
+    ph0, r0 = [10.2, -3.7, 5.0], [800.0, 0.0, -310.5]
+    cases = [TickMotion((1.0,), (ph0,), (r0,), [0.0, 16.0, -16.0]),
+             TickMotion((1.0, 1.0), (ph0, ph0), (r0, [0.0, 420.25, -77.0]), [3.0, 0.0, -1.0]),
+             TickMotion((1.0, 1.004), (ph0, [13.4, -3.7, 3.758]), (r0, [-5.5, 0.0, 12.0]),
+                        [0.0, 0.0, 0.0])]
+    for tm in cases:
+        for td in ([1.0, 1.003, 1.01, 1.0200001], [0.999, 1.002, 1.004, 1.017]):
+            ph, rotor = tm.motion().phase_and_rotor(np.array(td))
+            assert [tm.rotor_at(t) for t in td] == rotor.tolist()
+            ph_r, rotor_r = rows_phase_and_rotor(np.array([tm.row()] * len(td)), np.array(td))
+            assert np.array_equal(ph_r, ph) and np.array_equal(rotor_r, rotor)

@@ -137,17 +137,17 @@ class TickLog:
         mocap, truth and update samples tick by tick, in that order)."""
         if not self._rows:
             return None
-        rows = np.array(self._rows)
+        rows = np.array(self._rows, dtype=float)  # (T, 17); a dtype given: no type discovery
         ranges = np.array(self._ranges, dtype=np.int64)
         upd, upd_tick = self._upd, np.array(self._upd_tick, dtype=np.intp)
-        pred = np.array(self._pred)  # (T, 29): t_anchor, |w|^2 / 4, A, W A, W W A
+        pred = np.array(self._pred, dtype=float)  # (T, 29): t_anchor, |w|^2 / 4, A, W A, W W A
         self.__init__()
         # the samples kind by kind (each in time order): mocap, truth, updates
         mo_k, mo_tick = _ks(ranges[:, 2:4])
         ph_k, ph_tick = _ks(ranges[:, 0:2])
         mo_t = mocap_clock.true_from_clock(mo_k / settings.mocap.rate_hz)
         ph_t = ph_k / settings.physics_rate_hz
-        up_t = np.array([u[1] for u in upd])
+        up_t = np.array([u[1] for u in upd], dtype=float)
         times = np.concatenate([mo_t, ph_t, up_t])
         tick = np.concatenate([mo_tick, ph_tick, upd_tick])
         n_mo, n_ph = len(mo_t), len(ph_t)
@@ -160,8 +160,9 @@ class TickLog:
         truth = (ph_t, td[ip], theta[ip], counts[ip], rotor[ip]) if n_ph else None
         updates = None
         if upd:
-            updates = (np.array([u[0] for u in upd]), up_t, np.array([u[2] for u in upd]),
-                       np.array([u[3] for u in upd]), counts[iu])
+            updates = (np.array([u[0] for u in upd], dtype=float), up_t,
+                       np.array([u[2] for u in upd], dtype=float),
+                       np.array([u[3] for u in upd], dtype=float), counts[iu])
         # the poses tick by tick (the order of a tick's own block), with its predictor
         order = np.argsort(tick * 3 + kinds, kind="stable")
         tick = tick[order]

@@ -27,7 +27,15 @@ from spmctl.analysis.report import (
     plot_tracking,
     write_table,
 )
-from spmctl.runfolder import RunFolderError, load_reference, read_run_folder
+from spmctl.runfolder import (
+    RunFolderError,
+    check_run_folder,
+    load_reference,
+    read_clock,
+    read_run_folder,
+    read_serial,
+    read_telemetry,
+)
 
 # a non-symmetric, coplanar layout (m, platform frame), as on the seed's platform
 LAYOUT = {"Center": (0.0, 0.0, -0.004), "+Y": (0.0, 0.085, -0.004), "+X": (0.07, 0.0, -0.004),
@@ -427,6 +435,18 @@ def test_run_folder_and_reference_resolution(tmp_path):
     assert rf.telemetry.t_device[0] == pytest.approx(1.5)
     assert rf.telemetry.rotation[0].magnitude() == pytest.approx(0.2)
     assert rf.clock["tag"][0] == 7
+    # the readers of single files (what the session analysis and the calibration read) give
+    # the whole folder's parts
+    assert check_run_folder(run) == run
+    tel = read_telemetry(run)
+    for name in ("t_host", "t_device", "state", "counts", "fifo"):
+        np.testing.assert_array_equal(getattr(tel, name), getattr(rf.telemetry, name))
+    np.testing.assert_array_equal(tel.rotation.as_quat(), rf.telemetry.rotation.as_quat())
+    assert {k: v.tolist() for k, v in read_clock(run).items()} == {
+        k: v.tolist() for k, v in rf.clock.items()}
+    assert read_serial(run)["text"] == rf.serial["text"]
+    with pytest.raises(RunFolderError, match="reference.csv"):
+        check_run_folder(tmp_path)
     assert load_reference(run).name == "YPS"
     assert load_reference("yprt").name == "YPRT"
     assert load_reference(run / "reference.csv").name == "reference"

@@ -13,6 +13,7 @@ EasyDMA reads them from there.
 
 from __future__ import annotations
 
+import bisect
 import struct
 from functools import partial
 
@@ -50,6 +51,7 @@ class Ram:
     def __init__(self):
         self._next = RAM_BASE + 0x1000
         self._bufs: list[tuple[int, object]] = []
+        self._bases: list[int] = []  # their addresses, ascending (each placed after the last)
         self._ids: dict[int, int] = {}
 
     def addressof(self, buf) -> int:
@@ -58,13 +60,18 @@ class Ram:
             size = memoryview(buf).nbytes
             self._ids[key] = self._next
             self._bufs.append((self._next, buf))
+            self._bases.append(self._next)
             self._next += (size + 7) // 8 * 8
             if self._next > RAM_BASE + RAM_BYTES:
                 raise PeripheralError("out of data RAM")
         return self._ids[key]
 
     def read_u16(self, address: int, count: int) -> tuple[int, ...]:
-        for base, buf in self._bufs:
+        # the buffer placed last at or below the address (buffers lie one after the other in
+        # the order they were placed), else the first that holds it
+        k = bisect.bisect_right(self._bases, address) - 1
+        hits = self._bufs[k:k + 1] if k >= 0 else []
+        for base, buf in hits + self._bufs:
             raw = memoryview(buf).cast("B")
             if base <= address < base + len(raw):
                 off = address - base

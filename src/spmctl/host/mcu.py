@@ -119,6 +119,7 @@ class ImuTimeline:
         # for the period it was computed with: the same differences, only the new row's
         self._offsets = np.empty(window)
         self._offsets_period: float | None = None
+        self._offsets_min = math.inf  # their minimum (the earliest start)
 
     def _pair(self, raw: bytes) -> tuple[list, list]:
         """Each gyroscope word with the accelerometer word after it (across reports):
@@ -168,11 +169,20 @@ class ImuTimeline:
         if self._offsets_period != self.period:
             offsets[:m] = r[:, 1] - self.period * r[:, 0]
             self._offsets_period = self.period
+            self._offsets_min = float(offsets[:m].min())
         else:  # the new row's: ring[k, 1] - period * ring[k, 0], on the floats it holds
-            offsets[(self._n_reads - 1) % len(ring)] = t_read - self.period * (self.count - 1)
+            k = (self._n_reads - 1) % len(ring)
+            new = t_read - self.period * (self.count - 1)
+            gone = float(offsets[k]) if self._n_reads > len(ring) else math.inf
+            offsets[k] = new
+            # the minimum kept up to date: looked for again only when its row is overwritten
+            if not gone > self._offsets_min or math.isnan(new):
+                self._offsets_min = float(offsets[:m].min())
+            elif new < self._offsets_min:
+                self._offsets_min = new
         if n == 0:
             return ImuSamples.empty()
-        a, period = float(offsets[:m].min()), self.period
+        a, period = self._offsets_min, self.period
         # a + period * index on floats (numpy's per-call cost dominates at ~4 samples)
         t = np.array([a + period * k for k in range(first, first + n)])
         return ImuSamples(t, np.array(gyro, dtype=float) * self.g_scale,

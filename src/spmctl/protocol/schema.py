@@ -19,7 +19,7 @@ import dataclasses
 import math
 import operator
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, partial
 from enum import IntEnum
 from typing import Any
 
@@ -149,6 +149,24 @@ class Field:
                              for i, c in enumerate(items))
         return items
 
+    def checker(self):
+        """``check`` as a function of the value alone, without the branches that cannot apply
+        to this field (bound once per declaration: every message built runs it)."""
+        if self.text or self.null is not None or self.optional:
+            return self.check
+        if self.scale is not None:
+            if self.count == 1:
+                return self.check
+            return partial(check_vector, n=self.count, scale=self.scale, what=self.what)
+        if self.enum is not None:
+            enum = self.enum
+            return lambda value: value if type(value) is enum else enum(value)
+        if self.count == 1:
+            lo, hi, what = self.lo, self.hi, self.what
+            return lambda value: value if type(value) is int and lo <= value <= hi else \
+                check_int(value, lo, hi, what)
+        return self.check
+
     def to_wire(self, value) -> tuple:
         """The wire integers (or the null token, or the text) of a checked value."""
         if self.text or value is None:
@@ -232,9 +250,11 @@ def declare(spec: Message):
             cls.target_state = spec.target_state
         hook = cls.__dict__.get("_validate")
 
+        checks = tuple((f.attr, f.checker()) for f in spec.fields)
+
         def __post_init__(self):
-            for f in spec.fields:
-                object.__setattr__(self, f.attr, f.check(getattr(self, f.attr)))
+            for attr, check in checks:
+                object.__setattr__(self, attr, check(getattr(self, attr)))
             if hook is not None:
                 hook(self)
 

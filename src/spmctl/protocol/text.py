@@ -247,6 +247,14 @@ def _fast_patterns() -> dict[str, list[tuple]]:
     return out
 
 
+def _fast_byte_patterns() -> dict[bytes, list[tuple]]:
+    """``_FAST`` on bytes: a line of bytes in its tight form is ASCII tags and digits, what the
+    checks before the pattern (bytes, blanks, decoding) would pass unchanged."""
+    return {prefix.encode(): [(cls, re.compile(pattern.pattern.encode()), fields)
+                              for cls, pattern, fields in group]
+            for prefix, group in _fast_patterns().items()}
+
+
 def _int_fields(fields) -> tuple:
     """(attr, first group, last group + 1, scale, lo, hi, count) per field of integers."""
     out, k = [], 0
@@ -296,6 +304,16 @@ def parse_command(line: bytes | bytearray | str) -> Command | ErrorReply:
     parameters (``#E2`` malformed, ``#E3`` out of range). State validity is not checked here
     (see :func:`check_state`).
     """
+    if type(line) is bytes:  # the host's tight form first: no copy, no decoding
+        data = _strip_terminator(line)
+        fast = _FAST_BYTES.get(data[:1]) if len(data) <= MAX_LINE_BYTES else None
+        for cls, pattern, fields in fast or ():
+            m = pattern.fullmatch(data)
+            if m is not None:
+                cmd = _fast_build(cls, fields, m.groups())
+                if cmd is not None:
+                    return cmd
+                break  # out of range: the reading below words the error
     if isinstance(line, str):
         bad = next((ch for ch in line if ord(ch) > 0x7F), None)
         if bad is not None:
@@ -339,6 +357,7 @@ def parse_command(line: bytes | bytearray | str) -> Command | ErrorReply:
 
 
 _FAST = _fast_patterns()
+_FAST_BYTES = _fast_byte_patterns()
 
 
 def _layout(spec) -> tuple:

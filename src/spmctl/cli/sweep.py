@@ -58,7 +58,8 @@ def sweep_cmd(
     t0 = time.perf_counter()
     with store, Progress(TextColumn("{task.description}"), BarColumn(),
                          TextColumn("{task.completed}/{task.total} rows"),
-                         TimeElapsedColumn(), console=_err, transient=as_json) as bar:
+                         TimeElapsedColumn(), console=_err, transient=as_json,
+                         refresh_per_second=1) as bar:  # a session takes seconds
         task = bar.add_task("sessions", total=total, completed=len(store.done))
 
         def started(address, dashboard, n, client, note):

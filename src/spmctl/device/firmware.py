@@ -38,7 +38,7 @@ from spmctl.estimation.mekf import Mekf
 from spmctl.kinematics.lookup import YawTable, build_yaw_table
 from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.rotations import rotation_from_ypr, ypr_from_rotation
-from spmctl.rotations.fast import (omega_from_ypr_rate_scalar, quat_from_ypr_scalar,
+from spmctl.rotations.fast import (omega_from_ypr_rate_scalar, quat_from_ypr_scalar, quat_of,
                                    rotation_from_quat_scalar, ypr_floats)
 from spmctl.hardware import HardwareInterface
 from spmctl.units import STANDARD_GRAVITY, TICK_S
@@ -119,7 +119,7 @@ class Firmware:
         self.gyro_bias = np.zeros(3)
         self.estimator = None
         self.estimate: Rotation = Rotation.identity()
-        self._pose_guess: Rotation = Rotation.identity()
+        self._pose_guess = [0.0, 0.0, 0.0, 1.0]  # the last forward pose's quaternion (x, y, z, w)
         self._last_imu = (np.zeros(3), np.array([0.0, 0.0, STANDARD_GRAVITY]))
         self._last_t = None
         self.out_of_bounds_events = 0
@@ -218,7 +218,7 @@ class Firmware:
         self.estimator = make_estimator(v.estimator, **settings)
         self.estimator.reset(rot)
         self.estimate = rot
-        self._pose_guess = rot
+        self._pose_guess = quat_of(rot)
 
     def _estimate(self, t_now: float) -> bool:
         """Update the attitude estimate; False when the platform left the workspace."""
@@ -458,7 +458,7 @@ class Firmware:
             self.halt()
             counts = np.asarray(self.hw.step_counts(), dtype=np.int64)
             self.count_offset = counts.copy()
-            self._pose_guess = Rotation.identity()
+            self._pose_guess = [0.0, 0.0, 0.0, 1.0]
             ypr = ypr_from_rotation(self.estimate)
             self._reset_estimator_keep(rotation_from_ypr([0.0, ypr[1], ypr[2]]))
             self.print(P.Finished())

@@ -74,12 +74,12 @@ class ForwardKinematicsYaw:
     needs_table = False
 
     def yaw(self, fw, theta) -> float | None:
-        try:
-            pose = fw.spm.fpk(theta, guess=fw._pose_guess)
+        try:  # the pose as its quaternion's floats: only its yaw is needed here
+            pose = fw.spm.fpk_quat(theta, fw._pose_guess)
         except KinematicsError:
             return None
         fw._pose_guess = pose
-        return yaw_from_quat_scalar(quat_of(pose))
+        return yaw_from_quat_scalar(pose)
 
 
 # ------------------------------------------------------------------ estimator feed
@@ -145,8 +145,8 @@ class EverySampleFeed:
                 if m is not None:
                     fw.estimate = est.rotation_of(m)
                 return False
-            x, y, z, w = quat_of(then)  # pose_guess * then^-1 * estimate, on plain floats
-            carry = compose_quat_scalar(quat_of(fw._pose_guess), (-x, -y, -z, w))
+            x, y, z, w = then  # pose_guess * then^-1 * estimate, on plain floats
+            carry = compose_quat_scalar(fw._pose_guess, (-x, -y, -z, w))
             # the last sample's estimate as its Rotation would hold it (none built for it)
             q_est = quat_of(fw.estimate) if m is None else est.quat_of(m)
             fw.estimate = rotation_from_quat_scalar(compose_quat_scalar(

@@ -18,6 +18,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 __all__ = [
+    "held_quat_scalar",
     "omega_from_ypr_rate_scalar",
     "quat_from_rotvec_scalar",
     "quat_from_ypr_scalar",
@@ -116,6 +117,16 @@ def rotation_from_quat_scalar(q) -> Rotation:
     if not (_FAST and 0.0 < n < math.inf):
         return Rotation.from_quat((x, y, z, w))
     return _from_state((x / n, y / n, z / n, w / n))
+
+
+def held_quat_scalar(q) -> list[float]:
+    """The quaternion ``rotation_from_quat_scalar(q)`` holds (``quat_of`` of it), without
+    building the ``Rotation``: ``q`` normalised as scipy normalises it."""
+    x, y, z, w = q
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if not (_FAST and 0.0 < n < math.inf):
+        return quat_of(Rotation.from_quat((x, y, z, w)))
+    return [x / n, y / n, z / n, w / n]
 
 
 def rotvec_from_quat_scalar(q) -> tuple[float, float, float]:

@@ -182,12 +182,6 @@ def _warm_up() -> None:
     import spmctl.sweep.tasks  # noqa: F401
 
 
-# Dask runs the ready task of highest priority first: the calibrations, then the sessions
-# that wait on them (the longer ones), the uncalibrated sessions last, so that no calibrated
-# session is left waiting at the end while a worker idles, and the last tasks are short
-_FIRST, _NEXT, _LAST = 2, 1, 0
-
-
 def _on_cluster(client, store: ResultStore, sessions, progress, as_completed) -> int:
     digest = store.plan.spec.digest()
     cal_futures = {}
@@ -200,14 +194,13 @@ def _on_cluster(client, store: ResultStore, sessions, progress, as_completed) ->
             cal_futures[cal.key] = client.scatter(store.calibrations[cal.key], hash=False)
         else:
             fut = client.submit(run_calibration_task, cal, key=f"{digest}-{cal.key}",
-                                retries=RETRIES, pure=False, priority=_FIRST)
+                                retries=RETRIES, pure=False)
             cal_futures[cal.key] = fut
             futures.append(fut)
     for task in sessions:
         dep = cal_futures.get(task.calibration) if task.calibration else None
         futures.append(client.submit(run_session_task, task, dep, key=f"{digest}-{task.key}",
-                                     retries=RETRIES, pure=False,
-                                     priority=_NEXT if task.calibration else _LAST))
+                                     retries=RETRIES, pure=False))
     failed = 0
     for fut in as_completed(futures):
         res = fut.result()

@@ -128,6 +128,19 @@ def test_caller_mistakes_raise():
         fifo.push(b"E\r")
 
 
+def test_a_parsed_command_travels_with_its_line():
+    fifo = CommandFifo()
+    parsed = object()
+    fifo.push(b"MY0P0R0", parsed)
+    fifo.push(b"MY1P0R0")
+    assert fifo.peek() == b"MY0P0R0"
+    assert fifo.peek_entry() == (b"MY0P0R0", parsed)
+    first = fifo.pop()
+    assert first.line == b"MY0P0R0" and first.command is parsed
+    assert fifo.peek_entry() == (b"MY1P0R0", None)
+    assert fifo.pop().command is None and fifo.peek_entry() is None
+
+
 def test_clear_releases_flow_control():
     fifo = CommandFifo()
     for _ in range(20):

@@ -89,10 +89,12 @@ class PushResult:
 @dataclass(frozen=True)
 class PopResult:
     """Outcome of :meth:`CommandFifo.pop`: the next command line (None when the FIFO was empty,
-    without terminator) and the flow bytes to write now (b"" or XON)."""
+    without terminator), the flow bytes to write now (b"" or XON) and the parsed command pushed
+    with the line (None when it was pushed without one)."""
 
     line: bytes | None
     flow: bytes
+    command: object = None
 
 
 class CommandFifo:
@@ -109,7 +111,7 @@ class CommandFifo:
         self.settings = FifoSettings() if settings is None else settings
         if not isinstance(self.settings, FifoSettings):
             raise ConfigError(f"settings must be FifoSettings, got {type(settings).__name__}")
-        self._queue: deque[bytes] = deque()
+        self._queue: deque[tuple[bytes, object]] = deque()  # (line, its parsed command)
         self._size = 0
         self._halted = False
         self.peak_bytes = 0
@@ -156,8 +158,9 @@ class CommandFifo:
             return _XON
         return b""
 
-    def push(self, line: bytes) -> PushResult:
-        """Store one command line (bytes, without terminator).
+    def push(self, line: bytes, command=None) -> PushResult:
+        """Store one command line (bytes, without terminator), with ``command``, the caller's
+        parse of that line, if any (kept with it, so that no one parses it again).
 
         Rejects, with an error line and without storing: a line longer than
         ``max_command_bytes - 1`` (``#E4``), a line that does not fit (``#E9``). Raises
@@ -181,7 +184,7 @@ class CommandFifo:
             self.dropped += 1
             error = fifo_overflow_error(line, self._size, self.settings.capacity_bytes)
             return PushResult(False, self._flow(), error)
-        self._queue.append(line)
+        self._queue.append((line, command))
         self._size += need
         self.accepted += 1
         self.peak_bytes = max(self.peak_bytes, self._size)
@@ -191,12 +194,17 @@ class CommandFifo:
         """Take the oldest command (one per control tick) and the flow byte now due."""
         if not self._queue:
             return PopResult(None, self._flow())
-        line = self._queue.popleft()
+        line, command = self._queue.popleft()
         self._size -= len(line) + 1
-        return PopResult(line, self._flow())
+        return PopResult(line, self._flow(), command)
 
     def peek(self) -> bytes | None:
         """The oldest command without taking it (None when empty)."""
+        return self._queue[0][0] if self._queue else None
+
+    def peek_entry(self) -> tuple[bytes, object] | None:
+        """The oldest command line and the parsed command pushed with it (or None), without
+        taking them (None when empty)."""
         return self._queue[0] if self._queue else None
 
     def clear(self) -> tuple[int, bytes]:

@@ -100,7 +100,7 @@ class Firmware:
         self.state = P.DeviceState.IDLE
         self.motors_on = False
         self.fifo = CommandFifo()
-        self._peeked = (None, None, None)  # the line _next_reference parsed: (line, cmd, rot)
+        self._peeked = (None, None, None)  # the line _next_reference saw: (line, cmd, its pose)
         self.splitter = P.LineSplitter(strip_flow_control=False)
         self.out = bytearray()
         self.count_offset = np.zeros(3, dtype=np.int64)
@@ -169,7 +169,7 @@ class Firmware:
                 self.out += flow
                 self.execute(cmd)
                 continue
-            result = self.fifo.push(event.data)
+            result = self.fifo.push(event.data, cmd)  # its parse travels with the line
             self.out += result.flow
             if result.error is not None:
                 self.print(result.error)
@@ -385,8 +385,8 @@ class Firmware:
         self.out += popped.flow
         got_line = False
         if popped.line is not None:
-            line, cmd, _ = self._peeked
-            if line is not popped.line:  # the same queued line: parsed when it was peeked
+            cmd = popped.command  # parsed on reception
+            if cmd is None:  # a line queued without its parse
                 cmd = P.parse_command(popped.line)
             if isinstance(cmd, P.ErrorReply):
                 self.print(cmd)
@@ -583,11 +583,13 @@ class Firmware:
 
     def _next_reference(self) -> Rotation | None:
         """The pose of the next queued trajectory line, if the next command is one."""
-        line = self.fifo.peek()
-        if line is None:
+        entry = self.fifo.peek_entry()
+        if entry is None:
             return None
+        line, cmd = entry
         if line is not self._peeked[0]:
-            cmd = P.parse_command(line)
+            if cmd is None:  # a line queued without its parse
+                cmd = P.parse_command(line)
             rot = _pose_of_ypr(cmd.ypr) if isinstance(cmd, P.MoveTrajectory) else None
             self._peeked = (line, cmd, rot)
         return self._peeked[2]

@@ -372,9 +372,10 @@ class Firmware:
 
     def _telemetry(self) -> None:
         counts = np.asarray(self.hw.step_counts(), dtype=np.int64) - self.count_offset
-        self.print(P.Telemetry.from_rotation(int(self.hw.mcu_time_s() * 1e6), self.state,
-                                             self.estimate, counts.tolist(),
-                                             self.fifo.size_bytes))
+        # the estimate's quaternion as it holds it (quat_of, ~1 µs; as_quat ~5 µs)
+        self.print(P.Telemetry.from_quat(int(self.hw.mcu_time_s() * 1e6), self.state,
+                                         quat_of(self.estimate), counts.tolist(),
+                                         self.fifo.size_bytes))
 
     # ------------------------------------------------------------------ the 50 Hz loop
     def tick(self) -> None:

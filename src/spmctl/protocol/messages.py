@@ -406,7 +406,14 @@ class Telemetry(Reply):
     def from_rotation(cls, t_device_us: int, state: DeviceState, rotation: Rotation,
                       counts, fifo_bytes: int) -> Telemetry:
         """Build from a scipy ``Rotation`` (platform -> base); the sign is chosen with w >= 0."""
-        x, y, z, w = rotation.as_quat()
+        return cls.from_quat(t_device_us, state, rotation.as_quat(), counts, fifo_bytes)
+
+    @classmethod
+    def from_quat(cls, t_device_us: int, state: DeviceState, quat_xyzw, counts,
+                  fifo_bytes: int) -> Telemetry:
+        """``from_rotation`` of the ``Rotation`` that holds the unit quaternion ``quat_xyzw``
+        (x, y, z, w; 4 floats), without asking it (scipy's ``as_quat`` costs ~5 µs)."""
+        x, y, z, w = quat_xyzw
         if w < 0:
             x, y, z, w = -x, -y, -z, -w
         return cls(t_device_us, state, (w, x, y, z), tuple(counts), fifo_bytes)

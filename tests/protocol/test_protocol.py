@@ -563,6 +563,16 @@ def test_telemetry_from_rotation_keeps_the_orientation():
     assert err < 5e-6  # 1e-6 quantisation per component
 
 
+@given(st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4).filter(
+    lambda q: sum(x * x for x in q) > 1e-6))
+def test_telemetry_from_quat_is_from_rotation_of_its_rotation(q):
+    rot = Rotation.from_quat(q)
+    held = rot.as_quat(canonical=False).tolist()
+    a = Telemetry.from_rotation(7, DeviceState.CLOSED_LOOP, rot, (1, -2, 3), 64)
+    b = Telemetry.from_quat(7, DeviceState.CLOSED_LOOP, held, (1, -2, 3), 64)
+    assert a == b and p.format_reply(a) == p.format_reply(b)
+
+
 @given(st.sampled_from(list(ErrorCode)), st.text(max_size=300))
 def test_error_reply_round_trip_for_any_message(code, message):
     reply = ErrorReply.make(code, message)

@@ -16,8 +16,6 @@ import math
 import types
 from pathlib import Path
 
-import numpy as np
-
 from spmctl.device.lsm6dso_model import I2cBus, Lsm6dsoModel
 from spmctl.device.nrf52_model import Ram, RegisterFile
 from spmctl.errors import PeripheralError
@@ -121,7 +119,7 @@ class BoardDevice:
         self.modules = mods
         self.board = mods["spm_board"]
         self._out = bytearray()
-        self._steps = np.zeros(3)
+        self._steps = [0.0, 0.0, 0.0]  # this slot's pulses per actuator (plain floats: 3 a slot)
         self._driving = False
         self.fw = mods["spm_fw"].Firmware(self.mem, I2cBus(self.imu), self.ticks,
                                           self.ram.addressof, self._write)
@@ -143,11 +141,13 @@ class BoardDevice:
         return out
 
     def tick(self) -> None:
-        self._steps[:] = 0.0
+        steps = self._steps
+        steps[0] = steps[1] = steps[2] = 0.0
         self.fw.slot()
         self._sync_enable()
         if self.twin.motors_enabled:
-            self.twin.set_speeds(self._steps / (self.board.SLOT_US * 1e-6))
+            slot_s = self.board.SLOT_US * 1e-6
+            self.twin.set_speeds([steps[0] / slot_s, steps[1] / slot_s, steps[2] / slot_s])
 
     # ------------------------------------------------------------------ pins -> twin
     def _pin(self, port_pin) -> bool:
@@ -172,4 +172,4 @@ class BoardDevice:
             raise PeripheralError(f"PWM{index} drives P{pin} but STEP {index} is wired to "
                                f"P{self.board.STEP_PINS[index]}")
         forward = self._pin(self.board.DIR_PINS[index])
-        self._steps[index] = pulses if forward else -pulses
+        self._steps[index] = float(pulses if forward else -pulses)

@@ -151,6 +151,11 @@ class DigitalTwin(LabView):
         return self.steppers.enabled
 
     def set_speeds(self, steps_per_s) -> None:
+        v = steps_per_s
+        if type(v) is list and len(v) == 3 and all(  # a list of 3 finite floats: no array
+                type(x) is float and math.isfinite(x) for x in v):
+            self._pending = list(v)
+            return
         s = np.asarray(steps_per_s, dtype=float)
         v = s.tolist() if s.shape == (3,) else None  # 3 floats: checked without numpy's cost
         if v is None or not (math.isfinite(v[0]) and math.isfinite(v[1]) and math.isfinite(v[2])):

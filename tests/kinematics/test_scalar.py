@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -43,14 +43,17 @@ def _reachable(spm: CoaxialSPM, rot: Rotation) -> bool:
 
 @settings(max_examples=400, deadline=None)
 @given(_geometry, _rot)
+@example(CoaxialSPM.from_degrees(45, 90, 90), Rotation.from_quat((0.0, -0.3125, 0.625, -0.3125)))
 def test_single_pose_ipk_and_jacobian_match_the_array_path(spm, rot):
     got = spm.ipk_if_reachable(rot)
     m, _ = spm._matrices(_stack(rot))
     batch, disc = spm._ipk_matrices(m, raise_unreachable=False)  # the array path
     if np.all(disc > 1e-12):
         assert got is not None
-        assert np.allclose(got, batch[0], rtol=0.0, atol=1e-12)
-        assert np.allclose(spm.ipk(rot), batch[0], rtol=0.0, atol=1e-12)
+        # the same angles on the circle: at the branch cut (an atan2 of a signed zero) one path
+        # may give -pi where the other gives +pi, the same actuator angle
+        assert np.allclose(wrap_angle(got - batch[0]), 0.0, rtol=0.0, atol=1e-12)
+        assert np.allclose(wrap_angle(spm.ipk(rot) - batch[0]), 0.0, rtol=0.0, atol=1e-12)
         assert np.array_equal(spm.ipk(rot), got)
     elif np.any(disc < -1e-12):
         assert got is None and not np.all(spm.is_reachable(_stack(rot)))

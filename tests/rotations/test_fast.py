@@ -29,6 +29,8 @@ def test_the_state_trick_is_on_for_this_scipy():
     assert fast._FAST  # else every call pays scipy's constructor (correct, but slow)
 
 
+# at gimbal lock scipy warns on both sides alike; the angles are still compared bit for bit
+@pytest.mark.filterwarnings("ignore:Gimbal lock detected:UserWarning")
 @settings(max_examples=300, deadline=None)
 @given(_quat, _quat)
 def test_rotation_from_quat_scalar_is_from_quat_bit_for_bit(p, q):

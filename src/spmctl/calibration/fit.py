@@ -38,8 +38,66 @@ from spmctl.rotations import (
     rotvec_from_matrix,
 )
 
+# the geometry's columns among (a1, a2, beta, eta, zero) x 3 limbs: eta_0 is not fitted
+_GEO_COLUMNS = np.delete(np.arange(15), 9)
+
 __all__ = ["calibrate", "calibrate_session", "evaluate", "FitProblem", "MocapTrack",
            "initial_frames"]
+
+
+# Products of stacks of 3x3 matrices (N ~ 1000): matmul loops over the matrices one by one
+# (~0.5 us each), so these write them as three broadcast products, or as one BLAS product
+# where one factor is the same for every sample.
+def _mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a_k b_k for stacks (N, 3, 3)."""
+    return (a[:, :, 0, None] * b[:, None, 0, :] + a[:, :, 1, None] * b[:, None, 1, :]
+            + a[:, :, 2, None] * b[:, None, 2, :])
+
+
+def _mul_t(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a_k^T b_k for stacks (N, 3, 3)."""
+    return (a[:, 0, :, None] * b[:, 0, None, :] + a[:, 1, :, None] * b[:, 1, None, :]
+            + a[:, 2, :, None] * b[:, 2, None, :])
+
+
+def _left(c: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """c b_k for one matrix c (3, 3) and a stack b (N, 3, 3), as one (3, 3) @ (3, 3N) product."""
+    n = len(b)
+    return (c @ b.transpose(1, 0, 2).reshape(3, 3 * n)).reshape(3, n, 3).transpose(1, 0, 2)
+
+
+def _right(b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """b_k c for a stack b (N, 3, 3) and one matrix c (3, 3), as one (3N, 3) @ (3, 3) product."""
+    return (b.reshape(-1, 3) @ c).reshape(-1, 3, 3)
+
+
+def _inv(j: np.ndarray) -> np.ndarray:
+    """Inverses of a stack (N, 3, 3) from the adjugate (the rows' cross products over the
+    determinant): numpy's inv runs one LAPACK solve per matrix."""
+    adj = np.stack([np.cross(j[:, 1], j[:, 2]), np.cross(j[:, 2], j[:, 0]),
+                    np.cross(j[:, 0], j[:, 1])], -1)
+    return adj / np.einsum("ni,ni->n", j[:, 0], adj[:, :, 0])[:, None, None]
+
+
+def _log(m: np.ndarray) -> np.ndarray:
+    """``rotvec_from_matrix`` (N, 3, 3) -> (N, 3) of the fit's residual rotations, which are
+    small: from the axial vector (sin t u) and the trace (cos t), a quarter of the cost of the
+    quaternion and scipy's ``as_rotvec``; rotations beyond pi/2 (where the axial vector loses
+    the axis) go through ``rotvec_from_matrix``."""
+    ax = 0.5 * np.stack([m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0],
+                         m[:, 1, 0] - m[:, 0, 1]], -1)
+    c = 0.5 * (m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2] - 1.0)
+    s2 = np.einsum("ni,ni->n", ax, ax)
+    small = s2 < 1e-12
+    s = np.sqrt(np.where(small, 1.0, s2))
+    # t / sin t, with its series 1 + s^2 / 6 below |s| = 1e-6 (error below 1e-24)
+    scale = np.where(small, 1.0 + s2 / 6.0, np.arctan2(s, c) / s)
+    out = ax * scale[:, None]
+    big = c <= 0.0
+    if big.any():
+        out[big] = rotvec_from_matrix(m[big])
+    return out
+
 
 
 class MocapTrack:
@@ -56,7 +114,7 @@ class MocapTrack:
     def __call__(self, tq: np.ndarray):
         j = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, len(self.t) - 2)
         dt = np.asarray(tq, dtype=float) - self.t[j]
-        return self.m[j] @ matrix_from_rotvec(self.w[j] * dt[:, None]), self.w[j], self.h[j], j
+        return _mul(self.m[j], matrix_from_rotvec(self.w[j] * dt[:, None])), self.w[j], self.h[j], j
 
     def covered(self, tq: np.ndarray, max_gap_s: float, margin_s: float = 0.0) -> np.ndarray:
         j = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, len(self.t) - 2)
@@ -178,15 +236,18 @@ class FitProblem:
             a1, a2, b, eta, z = self.geometry(x)
             try:
                 mech = GeneralSPM(a1, a2, b, eta)
-                rb = mech.fpk_matrices(self.theta + z)
+                # from the last geometry's poses (a step of the fit moves them little): Newton
+                # then takes a few iterations, without fpk_matrices' coarse nominal solve
+                rb = (mech.fpk_matrices(self.theta + z) if self._fk is None
+                      else mech.solve_from(self.theta + z, self._fk[1][1]))
             except (KinematicsError, UnreachableError) as exc:
                 raise CalibrationError(f"the fit left the mechanism's workspace: {exc}") from None
             self._fk = (key, (mech, rb))
         f, g = self.frames(x)
         mk, wb, _, _ = self.track(self.times(x))
-        e_mat = np.swapaxes(mk, 1, 2) @ (f @ rb @ g)
-        e = rotvec_from_matrix(e_mat)
-        out = (mech, rb, f, g, mk, wb, e)
+        fmk = _left(f.T, mk)  # F^T M_k
+        e = _log(_mul_t(fmk, _right(rb, g)))  # log(M_k^T F P_k G)
+        out = (mech, rb, f, g, mk, fmk, wb, e)
         self._cache = (x.copy(), out)
         return out
 
@@ -200,19 +261,18 @@ class FitProblem:
         return np.concatenate([e.ravel(), self.prior(x)]) if self.prior_on else e.ravel()
 
     def jacobian(self, x):
-        mech, rb, f, g, mk, wb, e = self._evaluate(x)
+        mech, rb, _, _, mk, fmk, wb, e = self._evaluate(x)
         n = len(e)
         a1, a2, b, eta, z = self.geometry(x)
         phys = self.theta + z
         jli = left_jacobian_inv(e)  # (N, 3, 3)
-        mk_t = np.swapaxes(mk, 1, 2)
-        a_left = jli @ (mk_t @ f)  # J_l^-1 M^T F
-        cols = []
+        a_left = _mul(jli, np.swapaxes(fmk, 1, 2))  # J_l^-1 M^T F
+        jac = np.zeros((n, 3, self.n))  # [sample, component, parameter]
         if self.prior_on:
-            v = np.swapaxes(rb @ mech.v_home.T, 1, 2)  # (N, limb, 3)
+            v = np.swapaxes(_right(rb, mech.v_home.T), 1, 2)  # (N, limb, 3)
             w = mech.intermediate_axes(phys)
             mrows = np.cross(v, w)  # d r_i / d delta
-            kmat = -a_left @ np.linalg.inv(mrows)  # de = K[:, :, i] * (d r_i / d p)
+            kmat = -_mul(a_left, _inv(mrows))  # de = K[:, :, i] * (d r_i / d p)
             phi = _ETA - phys
             s1, c1 = np.sin(a1), np.cos(a1)
             dw_a1 = np.stack([c1 * np.cos(phi), c1 * np.sin(phi), np.broadcast_to(s1, phi.shape)],
@@ -221,26 +281,23 @@ class FitProblem:
             dv0_e = np.stack([-np.cos(eta) * np.sin(b), -np.sin(eta) * np.sin(b),
                               np.zeros(3)], -1)
             dw_z = np.stack([s1 * np.sin(phi), -s1 * np.cos(phi), np.zeros_like(phi)], -1)
-            dr = {
-                "a1": np.einsum("nki,nki->nk", dw_a1, v),
-                "a2": np.broadcast_to(np.sin(a2), (n, 3)),
-                "b": np.einsum("nki,nik->nk", w, rb @ dv0_b.T),
-                "eta": np.einsum("nki,nik->nk", w, rb @ dv0_e.T),
-                "z": np.einsum("nki,nki->nk", dw_z, v),
-            }
-            for key in ("a1", "a2", "b"):
-                cols += [kmat[:, :, i] * dr[key][:, i:i + 1] for i in range(3)]
-            cols += [kmat[:, :, i] * dr["eta"][:, i:i + 1] for i in (1, 2)]
-            cols += [kmat[:, :, i] * dr["z"][:, i:i + 1] for i in range(3)]
-        else:
-            cols += [np.zeros((n, 3))] * _N_GEOM
-        jf = jli @ (mk_t @ left_jacobian(x[14:17][None])[0])
-        cols += [jf[:, :, i] for i in range(3)]
-        jg = left_jacobian_inv(-e) @ left_jacobian(-x[17:20][None])[0]
-        cols += [jg[:, :, i] for i in range(3)]
+            dr = np.stack([  # d r_i / d p for p = alpha1_i, alpha2_i, beta_i, eta_i, zero_i
+                np.einsum("nki,nki->nk", dw_a1, v),
+                np.broadcast_to(np.sin(a2), (n, 3)),
+                np.einsum("nki,nik->nk", w, _right(rb, dv0_b.T)),
+                np.einsum("nki,nik->nk", w, _right(rb, dv0_e.T)),
+                np.einsum("nki,nki->nk", dw_z, v),
+            ], 1)
+            geo = (kmat[:, :, None, :] * dr[:, None, :, :]).reshape(n, 3, 15)
+            jac[:, :, :_N_GEOM] = geo[:, :, _GEO_COLUMNS]
+        jac[:, :, 14:17] = _mul(jli, np.swapaxes(_left(left_jacobian(x[14:17][None])[0].T, mk),
+                                                 1, 2))  # J_l^-1 M^T J_l(phi_F)
+        # J_l^-1(-e) = J_l^-1(e)^T
+        jac[:, :, 17:20] = _right(np.swapaxes(jli, 1, 2), left_jacobian(-x[17:20][None])[0])
         jt = -np.einsum("nij,nj->ni", jli, wb)
-        cols += [jt * (self.s ** k)[:, None] for k in range(self.degree + 1)]
-        jac = np.stack(cols, axis=-1).reshape(3 * n, self.n)
+        for k in range(self.degree + 1):
+            jac[:, :, 20 + k] = jt * (self.s ** k)[:, None]
+        jac = jac.reshape(3 * n, self.n)
         if self.prior_on:
             prior = np.zeros((_N_GEOM, self.n))
             prior[np.arange(_N_GEOM), np.arange(_N_GEOM)] = self.sigma_d / self.sigma_p

@@ -18,6 +18,7 @@ firmware's count is 0 (``GeneralSPM.zero_offset``), applied by the twin.
 from __future__ import annotations
 
 import math
+from functools import cached_property
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -76,12 +77,16 @@ class GeneralSPM:
         # ``newton_floats``'s constants
         self._floats = (self._s1.tolist(), self._c1.tolist(), self._c2.tolist(),
                         self.v_home.ravel().tolist(), _ETA.tolist())
-        # the nominal model with the mean link angles, for robust first guesses
-        self.nominal = CoaxialSPM(float(np.mean(self.alpha1)), float(np.mean(self.alpha2)),
-                                  float(np.mean(self.beta)))
         home = self.ipk(Rotation.identity())
         self._home_det_sign = float(np.sign(np.linalg.det(
             np.cross(self.intermediate_axes(home), self.v_home))))
+
+    @cached_property
+    def nominal(self) -> CoaxialSPM:
+        """The nominal model with the mean link angles, for robust first guesses (built when
+        first needed: a calibration fit builds a GeneralSPM per step and seldom needs it)."""
+        return CoaxialSPM(float(np.mean(self.alpha1)), float(np.mean(self.alpha2)),
+                          float(np.mean(self.beta)))
 
     @classmethod
     def from_nominal(cls, spm: CoaxialSPM) -> "GeneralSPM":

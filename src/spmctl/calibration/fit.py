@@ -31,15 +31,13 @@ from spmctl.errors import CalibrationError, KinematicsError, UnreachableError
 from spmctl.kinematics.general import GeneralSPM
 from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.rotations import (
+    hat,
     left_jacobian,
     left_jacobian_inv,
     matrix_from_rotvec,
     matrix_nearest,
     rotvec_from_matrix,
 )
-
-# the geometry's columns among (a1, a2, beta, eta, zero) x 3 limbs: eta_0 is not fitted
-_GEO_COLUMNS = np.delete(np.arange(15), 9)
 
 __all__ = ["calibrate", "calibrate_session", "evaluate", "FitProblem", "MocapTrack",
            "initial_frames"]
@@ -74,8 +72,7 @@ def _right(b: np.ndarray, c: np.ndarray) -> np.ndarray:
 def _inv(j: np.ndarray) -> np.ndarray:
     """Inverses of a stack (N, 3, 3) from the adjugate (the rows' cross products over the
     determinant): numpy's inv runs one LAPACK solve per matrix."""
-    adj = np.stack([np.cross(j[:, 1], j[:, 2]), np.cross(j[:, 2], j[:, 0]),
-                    np.cross(j[:, 0], j[:, 1])], -1)
+    adj = np.swapaxes(np.cross(j[:, [1, 2, 0]], j[:, [2, 0, 1]]), 1, 2)
     return adj / np.einsum("ni,ni->n", j[:, 0], adj[:, :, 0])[:, None, None]
 
 
@@ -110,11 +107,21 @@ class MocapTrack:
         self.h = np.diff(self.t)
         rel = np.einsum("nji,njk->nik", self.m[:-1], self.m[1:])
         self.w = rotvec_from_matrix(rel) / self.h[:, None]  # body rate per interval (rad/s)
+        # m exp(hat(w dt)) = m + sin(r dt) m K + (1 - cos(r dt)) m K^2 with r = |w|, K = hat(w / r):
+        # m K and m K^2 per interval here, so that a query (every step of the fit) multiplies
+        # no matrices
+        self._rate = np.linalg.norm(self.w, axis=1)
+        k = hat(self.w / np.where(self._rate > 0.0, self._rate, 1.0)[:, None])
+        self._m_k = self.m[:-1] @ k
+        self._m_k2 = self._m_k @ k
 
     def __call__(self, tq: np.ndarray):
         j = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, len(self.t) - 2)
-        dt = np.asarray(tq, dtype=float) - self.t[j]
-        return _mul(self.m[j], matrix_from_rotvec(self.w[j] * dt[:, None])), self.w[j], self.h[j], j
+        th = self._rate[j] * (np.asarray(tq, dtype=float) - self.t[j])
+        vers = 2.0 * np.sin(0.5 * th) ** 2  # 1 - cos, without its cancellation
+        m = (self.m[j] + np.sin(th)[:, None, None] * self._m_k[j]
+             + vers[:, None, None] * self._m_k2[j])
+        return m, self.w[j], self.h[j], j
 
     def covered(self, tq: np.ndarray, max_gap_s: float, margin_s: float = 0.0) -> np.ndarray:
         j = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, len(self.t) - 2)
@@ -196,6 +203,7 @@ class FitProblem:
                  free: np.ndarray):
         self.theta = theta_fw
         self.s = t_host - t_c
+        self._s_pow = [self.s ** k for k in range(degree + 1)]
         self.track = track
         self.base = base  # (alpha1, alpha2, beta, eta) arrays (3,) each, rad: x = 0 here
         self.f0, self.g0 = f0, g0
@@ -261,48 +269,50 @@ class FitProblem:
         return np.concatenate([e.ravel(), self.prior(x)]) if self.prior_on else e.ravel()
 
     def jacobian(self, x):
-        mech, rb, _, _, mk, fmk, wb, e = self._evaluate(x)
+        mech, rb, f, _, _, fmk, wb, e = self._evaluate(x)
         n = len(e)
-        a1, a2, b, eta, z = self.geometry(x)
-        phys = self.theta + z
         jli = left_jacobian_inv(e)  # (N, 3, 3)
         a_left = _mul(jli, np.swapaxes(fmk, 1, 2))  # J_l^-1 M^T F
-        jac = np.zeros((n, 3, self.n))  # [sample, component, parameter]
+        # the prior rows below the residuals' (3N) rows, viewed as [sample, component, parameter]
+        out = np.zeros((3 * n + (_N_GEOM if self.prior_on else 0), self.n))
+        jac = out[:3 * n].reshape(n, 3, self.n)
         if self.prior_on:
-            v = np.swapaxes(_right(rb, mech.v_home.T), 1, 2)  # (N, limb, 3)
-            w = mech.intermediate_axes(phys)
-            mrows = np.cross(v, w)  # d r_i / d delta
-            kmat = -_mul(a_left, _inv(mrows))  # de = K[:, :, i] * (d r_i / d p)
-            phi = _ETA - phys
-            s1, c1 = np.sin(a1), np.cos(a1)
-            dw_a1 = np.stack([c1 * np.cos(phi), c1 * np.sin(phi), np.broadcast_to(s1, phi.shape)],
-                             -1)
-            dv0_b = np.stack([-np.sin(eta) * np.cos(b), np.cos(eta) * np.cos(b), -np.sin(b)], -1)
-            dv0_e = np.stack([-np.cos(eta) * np.sin(b), -np.sin(eta) * np.sin(b),
-                              np.zeros(3)], -1)
-            dw_z = np.stack([s1 * np.sin(phi), -s1 * np.cos(phi), np.zeros_like(phi)], -1)
-            dr = np.stack([  # d r_i / d p for p = alpha1_i, alpha2_i, beta_i, eta_i, zero_i
-                np.einsum("nki,nki->nk", dw_a1, v),
-                np.broadcast_to(np.sin(a2), (n, 3)),
-                np.einsum("nki,nik->nk", w, _right(rb, dv0_b.T)),
-                np.einsum("nki,nik->nk", w, _right(rb, dv0_e.T)),
-                np.einsum("nki,nki->nk", dw_z, v),
-            ], 1)
-            geo = (kmat[:, :, None, :] * dr[:, None, :, :]).reshape(n, 3, 15)
-            jac[:, :, :_N_GEOM] = geo[:, :, _GEO_COLUMNS]
-        jac[:, :, 14:17] = _mul(jli, np.swapaxes(_left(left_jacobian(x[14:17][None])[0].T, mk),
-                                                 1, 2))  # J_l^-1 M^T J_l(phi_F)
+            self._geometry_columns(x, mech, rb, a_left, jac)
+        # J_l^-1 M^T J_l(phi_F) = (J_l^-1 M^T F) F^T J_l(phi_F)
+        jac[:, :, 14:17] = _right(a_left, f.T @ left_jacobian(x[14:17][None])[0])
         # J_l^-1(-e) = J_l^-1(e)^T
         jac[:, :, 17:20] = _right(np.swapaxes(jli, 1, 2), left_jacobian(-x[17:20][None])[0])
         jt = -np.einsum("nij,nj->ni", jli, wb)
         for k in range(self.degree + 1):
-            jac[:, :, 20 + k] = jt * (self.s ** k)[:, None]
-        jac = jac.reshape(3 * n, self.n)
+            jac[:, :, 20 + k] = jt * self._s_pow[k][:, None]
         if self.prior_on:
-            prior = np.zeros((_N_GEOM, self.n))
-            prior[np.arange(_N_GEOM), np.arange(_N_GEOM)] = self.sigma_d / self.sigma_p
-            jac = np.vstack([jac, prior])
-        return jac
+            out[3 * n + np.arange(_N_GEOM), np.arange(_N_GEOM)] = self.sigma_d / self.sigma_p
+        return out
+
+    def _geometry_columns(self, x, mech, rb, a_left, jac):
+        """The geometry's columns of ``jacobian``, into ``jac`` (N, 3, n): implicit
+        differentiation of the loop closures r_i = w_i . v_i - cos alpha2_i = 0."""
+        a1, a2, b, eta, z = self.geometry(x)
+        phys = self.theta + z
+        w = mech.intermediate_axes(phys)
+        phi = _ETA - phys
+        cos_phi, sin_phi = np.cos(phi), np.sin(phi)
+        # R v0 for the home joint vectors and their derivatives in beta and eta, one product
+        dv0_b = np.stack([-np.sin(eta) * np.cos(b), np.cos(eta) * np.cos(b), -np.sin(b)], -1)
+        dv0_e = np.stack([-np.cos(eta) * np.sin(b), -np.sin(eta) * np.sin(b), np.zeros(3)], -1)
+        v0 = np.concatenate([mech.v_home, dv0_b, dv0_e])  # (9, 3)
+        rv = (rb.reshape(-1, 3) @ v0.T).reshape(len(rb), 3, 9)  # [sample, component, kind x limb]
+        v = np.swapaxes(rv[:, :, 0:3], 1, 2)  # (N, limb, 3)
+        kmat = -_mul(a_left, _inv(np.cross(v, w)))  # de = K[:, :, i] * (d r_i / d p_i)
+        s1, c1 = np.sin(a1), np.cos(a1)
+        dw_a1 = np.stack([c1 * cos_phi, c1 * sin_phi, np.broadcast_to(s1, phi.shape)], -1)
+        dw_z = np.stack([s1 * sin_phi, -s1 * cos_phi, np.zeros_like(phi)], -1)
+        # d r_i / d p_i for p = alpha1, alpha2, beta, eta (limbs 1, 2), zero
+        jac[:, :, 0:3] = kmat * np.einsum("nki,nki->nk", dw_a1, v)[:, None, :]
+        jac[:, :, 3:6] = kmat * np.sin(a2)
+        jac[:, :, 6:9] = kmat * np.einsum("nki,nik->nk", w, rv[:, :, 3:6])[:, None, :]
+        jac[:, :, 9:11] = (kmat * np.einsum("nki,nik->nk", w, rv[:, :, 6:9])[:, None, :])[:, :, 1:]
+        jac[:, :, 11:14] = kmat * np.einsum("nki,nki->nk", dw_z, v)[:, None, :]
 
 
 @dataclass

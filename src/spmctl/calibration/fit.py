@@ -175,15 +175,14 @@ def _coarse_offset(t_host: np.ndarray, m_model: np.ndarray, track: MocapTrack) -
 def initial_frames(m_mocap: np.ndarray, m_model: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """F, G minimising sum |log(M_k^T F P_k G)|^2 approximately (chordal, alternating)."""
     f, g = np.eye(3), np.eye(3)
-    # each sum over the samples as one (3, 3N) @ (3N, 3) product: a three-operand einsum
-    # loops over every index in Python's stead and took ~10x as long
+    # both sums are linear in the other frame: sum_k M_k G^T P_k^T = C : G and
+    # sum_k P_k^T F^T M_k = C : F with C[i, a, j, b] = sum_k M_k[i, a] P_k[j, b], formed once
+    # (one (9, N) @ (N, 9) product), so that an iteration costs no pass over the samples
     n = len(m_mocap)
-    m_rows = np.ascontiguousarray(m_mocap.transpose(1, 0, 2)).reshape(3, 3 * n)  # [M_1 .. M_N]
-    p_stack = np.ascontiguousarray(m_model).reshape(3 * n, 3)  # [P_1; ..; P_N]
+    c = (np.reshape(m_mocap, (n, 9)).T @ np.reshape(m_model, (n, 9))).reshape(3, 3, 3, 3)
     for _ in range(50):
-        pg = (m_model @ g).transpose(1, 0, 2).reshape(3, 3 * n)  # [P_1 G .. P_N G]
-        f_new = matrix_nearest(m_rows @ pg.T)  # sum M G^T P^T
-        g_new = matrix_nearest(p_stack.T @ (f_new.T @ m_mocap).reshape(3 * n, 3))  # sum P^T F^T M
+        f_new = matrix_nearest(np.einsum("iajb,ba->ij", c, g))  # sum M G^T P^T
+        g_new = matrix_nearest(np.einsum("bjai,ba->ij", c, f_new))  # sum P^T F^T M
         done = np.abs(f_new - f).max() < 1e-12 and np.abs(g_new - g).max() < 1e-12
         f, g = f_new, g_new
         if done:
@@ -200,7 +199,7 @@ class FitProblem:
     """
 
     def __init__(self, theta_fw, t_host, track, base, f0, g0, t0, t_c, degree, sigma_p,
-                 free: np.ndarray):
+                 free: np.ndarray, start: np.ndarray | None = None):
         self.theta = theta_fw
         self.s = t_host - t_c
         self._s_pow = [self.s ** k for k in range(degree + 1)]
@@ -217,6 +216,7 @@ class FitProblem:
         self.n = _N_GEOM + 6 + degree + 1
         self._cache = None
         self._fk = None  # (geometry's bytes, (mechanism, poses)): the last forward kinematics
+        self._start = start  # (N, 3, 3) or None: the forward kinematics' starts (the last poses)
 
     def geometry(self, x):
         a1, a2, b, eta = self.base
@@ -244,13 +244,15 @@ class FitProblem:
             a1, a2, b, eta, z = self.geometry(x)
             try:
                 mech = GeneralSPM(a1, a2, b, eta)
-                # from the last geometry's poses (a step of the fit moves them little): Newton
-                # then takes a few iterations, without fpk_matrices' coarse nominal solve
-                rb = (mech.fpk_matrices(self.theta + z) if self._fk is None
-                      else mech.solve_from(self.theta + z, self._fk[1][1]))
+                # from the last geometry's poses (a step of the fit moves them little) or the
+                # starts given: Newton then takes a few iterations, without fpk_matrices'
+                # coarse solve through the nominal model
+                rb = (mech.fpk_matrices(self.theta + z) if self._start is None
+                      else mech.solve_from(self.theta + z, self._start))
             except (KinematicsError, UnreachableError) as exc:
                 raise CalibrationError(f"the fit left the mechanism's workspace: {exc}") from None
             self._fk = (key, (mech, rb))
+            self._start = rb
         f, g = self.frames(x)
         mk, wb, _, _ = self.track(self.times(x))
         fmk = _left(f.T, mk)  # F^T M_k
@@ -406,9 +408,11 @@ class _Fitter:
         mk, _, _, _ = self.track(self.t_h[self.used] + self.offset)
         return initial_frames(mk, self.m_start[self.used])
 
-    def run(self, base, f0, g0, x0, free):
+    def run(self, base, f0, g0, x0, free, start=None):
         """Robust fit from x0 over the ``free`` parameters; the pairs, the rejected outliers
-        and the loss scale are re-chosen at each solution (at most 6 passes)."""
+        and the loss scale are re-chosen at each solution (at most 6 passes). ``start``: platform
+        poses near the mechanism's at every tick (N, 3, 3), the forward kinematics' first
+        starts (None: solved from scratch)."""
         s = self.settings
         x = x0.copy()
         used = self.used
@@ -419,7 +423,7 @@ class _Fitter:
         for _ in range(6):
             prob = FitProblem(self.theta[used], self.t_h[used], self.track, base, f0, g0,
                             self.t_c + self.offset, self.t_c, s.time_degree, self.sigma_p,
-                            free)
+                            free, None if start is None else start[used])
             prob.sigma_d = sigma_d
             res = _solve(prob, np.clip(x, self.lower, self.upper), free,
                                        self.lower, self.upper, s.loss, f_scale, self.x_scale)
@@ -496,8 +500,9 @@ def calibrate(session: SessionData, nominal: CoaxialSPM | None = None,
     frames_only = free.copy()
     frames_only[:_N_GEOM] = False
     # frames and time alone (nominal geometry), then everything from there
-    fr = fitter.run(base, f0, g0, x0, frames_only)
-    full = fitter.run(base, f0, g0, fr.x, free)
+    # the nominal model's poses start the forward kinematics of every pass
+    fr = fitter.run(base, f0, g0, x0, frames_only, fitter.m_start)
+    full = fitter.run(base, f0, g0, fr.x, free, fitter.m_start)
     x, prob, e = full.x, full.problem, full.residual
     # the firmware's model as it is: nominal geometry, F = G = I (on the calibrated time map)
     mk, _, _, _ = fitter.track(prob.times(x))

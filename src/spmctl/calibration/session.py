@@ -13,7 +13,7 @@ from spmctl.analysis.markers import orientation_from_markers
 from spmctl.analysis.mocap import is_vicon_csv, read_orientation_csv, read_vicon_csv
 from spmctl.runfolder import check_run_folder, read_clock, read_telemetry
 from spmctl.calibration.settings import CalibrationSettings
-from spmctl.errors import CalibrationError
+from spmctl.errors import CalibrationError, MocapFormatError
 
 __all__ = ["SessionData", "read_session"]
 
@@ -109,8 +109,13 @@ def read_session(run_dir: str | Path, mocap: str | Path,
                                "the clock records are inconsistent")
     info["clock_source"] = src
     info["ticks_after_homing"] = len(t_dev)
-    if is_vicon_csv(mocap):
+    try:  # one read of the file on the usual path (is_vicon_csv reads and scans it too)
         markers = read_vicon_csv(mocap)
+    except MocapFormatError:
+        if is_vicon_csv(mocap):
+            raise
+        markers = None  # not a Nexus export: a CSV of time and orientation
+    if markers is not None:
         measured = orientation_from_markers(markers, center=s.center_marker,
                                             plus_y=s.plus_y_marker, reference=s.mocap_layout,
                                             vertical=s.mocap_vertical)

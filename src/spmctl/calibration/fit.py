@@ -34,7 +34,7 @@ from spmctl.rotations import (
     hat,
     left_jacobian,
     left_jacobian_inv,
-    matrix_from_rotvec,
+    matrix_from_rotvec_scalar,
     matrix_nearest,
     rotvec_from_matrix,
 )
@@ -78,7 +78,7 @@ def _inv(j: np.ndarray) -> np.ndarray:
 
 def _log(m: np.ndarray) -> np.ndarray:
     """``rotvec_from_matrix`` (N, 3, 3) -> (N, 3) of the fit's residual rotations, which are
-    small: from the axial vector (sin t u) and the trace (cos t), a quarter of the cost of the
+    small: from the axial vector (sin t u) and the trace (cos t), a fifth of the cost of the
     quaternion and scipy's ``as_rotvec``; rotations beyond pi/2 (where the axial vector loses
     the axis) go through ``rotvec_from_matrix``."""
     ax = 0.5 * np.stack([m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0],
@@ -94,7 +94,6 @@ def _log(m: np.ndarray) -> np.ndarray:
     if big.any():
         out[big] = rotvec_from_matrix(m[big])
     return out
-
 
 
 class MocapTrack:
@@ -224,7 +223,10 @@ class FitProblem:
                 eta + np.concatenate([[0.0], x[9:11]]), x[11:14].copy())
 
     def frames(self, x):
-        return matrix_from_rotvec(x[14:17][None])[0] @ self.f0, self.g0 @ matrix_from_rotvec(x[17:20][None])[0]
+        # exp on plain floats: numpy's batch form costs ~50 us for one vector
+        ef = np.reshape(matrix_from_rotvec_scalar(*x[14:17].tolist()), (3, 3))
+        eg = np.reshape(matrix_from_rotvec_scalar(*x[17:20].tolist()), (3, 3))
+        return ef @ self.f0, self.g0 @ eg
 
     def times(self, x, s=None):
         s = self.s if s is None else s

@@ -32,6 +32,10 @@ _ETA = 2.0 * np.pi * np.arange(3) / 3.0
 _U = np.array([0.0, 0.0, -1.0])
 _TOL = 1e-11  # |residual| at which Newton stops (quadratic: the pose is then good to ~1e-11 rad)
 _MAX_ITER = 20
+# ``newton_floats`` stops after a step of |d|^2 below this: the residual after it is at most
+# |d|^2 / 2 (|w_i| = |v_i| = 1, the Cayley step is exact to first order), 2e-12 < _TOL, so
+# the residual evaluation that would confirm it (and return the same matrix) is skipped
+_EARLY = 4e-12
 _COARSE = 16  # a long batch is first solved on every 16th sample, for warm starts
 _BLOCK = 1024  # Newton on at most this many poses at once: its rows (18 x 1024 floats) stay in cache
 # gathers for cross products on rows 3 a + i (component a of vector i), see ``_newton``
@@ -275,7 +279,9 @@ class GeneralSPM:
         floats), start (9 floats, row-major) -> the solved matrix (9 floats), or None where it
         does not converge (within 20 steps of at most 0.3 rad) to the device's assembly mode.
         The same iteration as ``_newton`` (Cayley steps, stop below the same residual), in
-        another order of the sums: the pose agrees to the tolerance (~1e-12 rad)."""
+        another order of the sums: the pose agrees to the tolerance (~1e-12 rad). A step under
+        ``_EARLY`` is the last (the check that would follow it passes); the mode checks then use
+        v and det of the iterate before it (1e-6 rad away)."""
         (s0, s1, s2), (c0, c1, c2), (k0, k1, k2), vh, eta = self._floats
         a0, b0, e0, a1, b1, e1, a2, b2, e2 = vh
         p0, p1, p2 = eta[0] - theta[0], eta[1] - theta[1], eta[2] - theta[2]
@@ -328,6 +334,8 @@ class GeneralSPM:
             m2 += ka * (cx + 0.5 * (dy * cz - dz * cy))
             m5 += ka * (cy + 0.5 * (dz * cx - dx * cz))
             m8 += ka * (cz + 0.5 * (dx * cy - dy * cx))
+            if th2 < _EARLY:  # converged: the residual check it would pass is skipped
+                break
         # the device's mode: platform up, B_i = w_y v_x - w_x v_y < 0, det A on the home side
         if not (m8 > 0.0 and uy * px - ux * py < 0.0 and vy * qx - vx * qy < 0.0
                 and wy * rx - wx * ry < 0.0 and math.copysign(1.0, -det) == self._home_det_sign

@@ -26,6 +26,8 @@ NEWTON_TOL = 1e-14
 NEWTON_MAX_ITER = 12
 # A converged pose must close every loop to this.
 RESIDUAL_ACCEPT = 1e-10
+# ``early``: |d|^2 of a last step; the residual after it is at most 2e-14, under the tolerance
+_EARLY = 4e-14
 
 _COS_ETA = tuple(math.cos(2.0 * math.pi * i / 3.0) for i in range(3))
 _SIN_ETA = tuple(math.sin(2.0 * math.pi * i / 3.0) for i in range(3))
@@ -92,8 +94,9 @@ def fpk_newton_scalar(s1, c1, c2, eta, vh, det_sign: float, theta, m,
     (3 floats); at most ``max_iter`` steps of at most ``max_step`` rad. Returns the solved
     matrix (9 floats) when it converged to the device's assembly mode (platform up, the
     working mode, det A on the home side), else None. ``early``: stop after a step under
-    1e-8 rad (quadratic convergence leaves a residual ~1e-16, so the residual evaluation that
-    would confirm it is skipped; the mode checks use v of that iterate)."""
+    2e-7 rad (the residual after a step d is at most |d|^2 / 2, as |w_i| = |v_i| = 1: below
+    the tolerance, so the residual evaluation that would confirm it, and return the same
+    matrix, is skipped; the mode checks use v and det of the iterate before the step)."""
     (s10, s11, s12), (c10, c11, c12), (k0, k1, k2) = s1, c1, c2
     p0, p1, p2 = eta[0] - theta[0], eta[1] - theta[1], eta[2] - theta[2]
     w0x, w0y, w0z = s10 * math.cos(p0), s10 * math.sin(p0), -c10
@@ -123,7 +126,7 @@ def fpk_newton_scalar(s1, c1, c2, eta, vh, det_sign: float, theta, m,
         if abs(det) < 1e-14:
             return None
         m, th2 = newton_update_scalar(j, r, det, m, max_step)
-        if early and th2 < 1e-16:
+        if early and th2 < _EARLY:
             r = (0.0, 0.0, 0.0)
             break
     else:

@@ -46,17 +46,26 @@ class McuClock:
 
     def device_from_true(self, t_true) -> np.ndarray:
         """MCU clock reading (s) at true time(s) ``t_true`` (s) (a float for a float)."""
-        scalar = isinstance(t_true, float)
-        t = t_true if scalar else np.asarray(t_true, dtype=float)
         e0, k, tau = self._e0, self._k, self._tau
+        if isinstance(t_true, float):  # a scalar (a few a control tick): the loop unrolled
+            t = t_true
+            td = t / (1.0 + e0)
+            if k == 0.0:
+                return td
+            x = -td / tau
+            td = td - (td + e0 * td + k * (td - tau * -math.expm1(x)) - t) / (
+                1.0 + (e0 + k * (1.0 - math.exp(x))))
+            x = -td / tau
+            return td - (td + e0 * td + k * (td - tau * -math.expm1(x)) - t) / (
+                1.0 + (e0 + k * (1.0 - math.exp(x))))
+        t = np.asarray(t_true, dtype=float)
         td = t / (1.0 + e0)
         if k == 0.0:
             return td
-        exp, expm1 = (math.exp, math.expm1) if scalar else (np.exp, np.expm1)
         for _ in range(2):  # Newton: the slope 1 + e barely changes, two steps reach rounding
             x = -td / tau
-            f = td + e0 * td + k * (td - tau * -expm1(x)) - t
-            td = td - f / (1.0 + (e0 + k * (1.0 - exp(x))))
+            f = td + e0 * td + k * (td - tau * -np.expm1(x)) - t
+            td = td - f / (1.0 + (e0 + k * (1.0 - np.exp(x))))
         return td
 
 

@@ -131,8 +131,14 @@ class ImuModel:
             vx, vy, vz = 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)
             cos = 0.5 * (r00 + r11 + r22 - 1.0)
             sin = math.sqrt(vx * vx + vy * vy + vz * vz)
-            ang = math.atan2(sin, min(max(cos, -1.0), 1.0))
-            factor = ang / max(sin, 1e-300) if sin > 1e-12 else 1.0
+            # the clip and the floor of ``true_signals`` as comparisons (no builtin calls): the
+            # same values, NaN included; ``max(sin, 1e-300)`` is ``sin`` where it is used
+            if cos > 1.0:
+                cos = 1.0
+            elif cos < -1.0:
+                cos = -1.0
+            ang = math.atan2(sin, cos)
+            factor = ang / sin if sin > 1e-12 else 1.0
             fd = factor / dt
             wx, wy, wz = vx * fd, vy * fd, vz * fd
             ax, ay, az = (wx - wx0) / dt, (wy - wy0) / dt, (wz - wz0) / dt
@@ -159,9 +165,9 @@ class ImuModel:
                                    v4 + u4 * s4, v5 + u5 * s5))
         y = np.array(ys).reshape(-1, 6)
         bits = self.settings.bits
-        if bits:  # as ``measure``
+        if bits:  # as ``measure`` (rint: what ``np.round`` calls for 0 decimals, without its wrapper)
             top = 2.0 ** (bits - 1)
-            y = np.minimum(np.maximum(np.round(y / self._lsb6), -top), top - 1.0) * self._lsb6
+            y = np.minimum(np.maximum(np.rint(y / self._lsb6), -top), top - 1.0) * self._lsb6
         return omegas, y[:, 0:3], y[:, 3:6]
 
     def true_signals(self, m_prev: np.ndarray, m: np.ndarray, omega_prev: np.ndarray,

@@ -147,6 +147,28 @@ class TickMotion:
             out.append((float(math.floor(ph + 0.5)) if r == 0.0 or late else ph) + slip)
         return out
 
+    def angles_at(self, times, theta0, rad_per_step: float) -> list[list[float]]:
+        """``theta0 + rad_per_step * rotor_at(td)`` (3 floats) for each device time of ``times``,
+        with ``rotor_at``'s operations, unrolled over the channels."""
+        s, (g0, g1, g2), (z0, z1, z2) = self.starts, theta0, self.slip0
+        u = s[1] if len(s) == 2 else math.inf
+        out = []
+        for td in times:
+            j = 1 if td >= u else 0
+            dt = td - s[j]
+            d, late = max(dt, 0.0), dt < 0.0
+            (p0, p1, p2), (r0, r1, r2) = self.phases[j], self.rates[j]
+            x0, x1, x2 = p0 + r0 * d, p1 + r1 * d, p2 + r2 * d
+            if late or r0 == 0.0:
+                x0 = float(math.floor(x0 + 0.5))
+            if late or r1 == 0.0:
+                x1 = float(math.floor(x1 + 0.5))
+            if late or r2 == 0.0:
+                x2 = float(math.floor(x2 + 0.5))
+            out.append([g0 + rad_per_step * (x0 + z0), g1 + rad_per_step * (x1 + z1),
+                        g2 + rad_per_step * (x2 + z2)])
+        return out
+
     def row(self) -> tuple[float, ...]:
         """d0, u (inf: no update), phases and rates of both segments, slip (17 floats)."""
         s, p, r = self.starts, self.phases, self.rates
@@ -285,7 +307,8 @@ class StepperBank:
         bank untouched, where ``run``'s short path does not apply (a stall, a due fault, a
         faulty generator's update, a slip): ``run`` then takes the chunk."""
         has = speed is not None
-        if (self.generator.faulty and has and self.enabled) or self.stalled.any() or (
+        # ``True in tolist()``: ``ndarray.any``'s wrapper costs ~2 µs a tick
+        if (self.generator.faulty and has and self.enabled) or True in self.stalled.tolist() or (
                 self.faults and any(f[0] < d_end and f not in self._done_faults
                                     for f in self.faults)):
             return None
@@ -296,32 +319,35 @@ class StepperBank:
         """``_run_steady`` for at most one update (at ``u``, to ``speed``), on plain floats: the
         same operations in the same order, per channel; None, with the bank untouched, where a
         rate jump would slip the rotor."""
+        # unrolled over the 3 channels (Python's per-operation cost dominates), same order
         ph = self.phase.tolist()
         r0 = self.rate.tolist()
         if u is not None:
             starts = (d0, u)
-            seg = (max(u - d0, 0.0), max(d_end - u, 0.0))
+            s0 = max(u - d0, 0.0)
+            seg = (s0, max(d_end - u, 0.0))
             produced = self._effective_rate_floats(speed) if self.enabled else [0.0, 0.0, 0.0]
             rates = (r0, produced)
-            phases = (ph, [ph[c] + r0[c] * seg[0] for c in range(3)])
+            phases = (ph, [ph[0] + r0[0] * s0, ph[1] + r0[1] * s0, ph[2] + r0[2] * s0])
         else:
             starts, seg, rates, phases = (d0,), (max(d_end - d0, 0.0),), (r0,), (ph,)
         amax = self.stepper.max_accel_steps_s2
-        prev = self.rotor_rate.tolist()
+        pullout = self.stepper.pullout_lag_microsteps
+        p0, p1, p2 = self.rotor_rate.tolist()
         last = None
-        for j in range(len(starts)):
-            if not seg[j] > 0:
+        for start, length, (a0, a1, a2) in zip(starts, seg, rates):
+            if not length > 0:
                 continue
-            sc = 1.0 / (1.0 + clock.period_error(starts[j]))  # device -> true rates
-            tr = [rates[j][c] * sc for c in range(3)]
-            avail = max(seg[j], 1e-9)
-            for c in range(3):
-                jump = abs(tr[c] - prev[c])
+            sc = 1.0 / (1.0 + clock.period_error(start))  # device -> true rates
+            t0, t1, t2 = a0 * sc, a1 * sc, a2 * sc
+            avail = max(length, 1e-9)
+            for jump in (abs(t0 - p0), abs(t1 - p1), abs(t2 - p2)):
                 lag = (jump * jump / (2.0 * amax) if jump / amax <= avail
                        else jump * avail - 0.5 * amax * avail * avail)
-                if lag > self.stepper.pullout_lag_microsteps:
+                if lag > pullout:
                     return None
-            prev = last = tr
+            p0, p1, p2 = t0, t1, t2
+            last = (t0, t1, t2)
         if last is not None:
             self.rotor_rate = np.array(last)
         if u is not None:
@@ -331,8 +357,8 @@ class StepperBank:
             self.produced = np.zeros((0, 3))
         motion = TickMotion(starts, phases, rates, self.slip_total.tolist())
         dt = max(d_end - starts[-1], 0.0)
-        rl = rates[-1]
-        self.phase = np.array([phases[-1][c] + rl[c] * dt for c in range(3)])
+        (q0, q1, q2), rl = phases[-1], rates[-1]
+        self.phase = np.array((q0 + rl[0] * dt, q1 + rl[1] * dt, q2 + rl[2] * dt))
         self.rate = np.array(rl)
         if u is not None:
             self.halted = self.rate == 0.0

@@ -310,12 +310,10 @@ class DigitalTwin(LabView):
         """``_tick``'s IMU samples and the state at ``t_end``; returns the predictor, or None
         (nothing changed) where a pose's float solve fails."""
         per, dev = self.imu.period_s, self.clock.device_from_true
-        th0, rps = self._theta0_f, self._rad_per_step
         imu_t = [self._imu_t0 + k * per for k in imu_r]
         td_i = [dev(t) for t in imu_t]
         td_end = dev(t_end)
-        thetas = [[th0[0] + rps * r0, th0[1] + rps * r1, th0[2] + rps * r2]
-                  for r0, r1, r2 in map(motion.rotor_at, td_i + [td_end])]
+        thetas = motion.angles_at(td_i + [td_end], self._theta0_f, self._rad_per_step)
         pred, rows = self._tick_poses(imu_t, thetas[:-1])
         if rows is None:
             return None

@@ -289,6 +289,7 @@ class GeneralSPM:
         vx, vy, vz = s1 * math.cos(p1), s1 * math.sin(p1), -c1  # w_1
         wx, wy, wz = s2 * math.cos(p2), s2 * math.sin(p2), -c2  # w_2
         m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
+        tol, early = _TOL, _EARLY  # locals; the tests below are chained comparisons, not abs()
         for it in range(_MAX_ITER + 1):
             # v_i = m vh_i, then the residuals w_i . v_i - cos alpha2_i
             px, py, pz = m0 * a0 + m1 * b0 + m2 * e0, m3 * a0 + m4 * b0 + m5 * e0, \
@@ -306,9 +307,9 @@ class GeneralSPM:
             j20, j21, j22 = ry * wz - rz * wy, rz * wx - rx * wz, rx * wy - ry * wx
             g0, g1, g2 = j11 * j22 - j12 * j21, j12 * j20 - j10 * j22, j10 * j21 - j11 * j20
             det = j00 * g0 + j01 * g1 + j02 * g2
-            if abs(f0) < _TOL and abs(f1) < _TOL and abs(f2) < _TOL:
+            if -tol < f0 < tol and -tol < f1 < tol and -tol < f2 < tol:
                 break
-            if it == _MAX_ITER or not abs(det) > 1e-300:
+            if it == _MAX_ITER or not (det > 1e-300 or det < -1e-300):
                 return None
             # delta = -J^-1 r (adjugate columns j_1 x j_2, j_2 x j_0, j_0 x j_1)
             h0, h1, h2 = j21 * j02 - j22 * j01, j22 * j00 - j20 * j02, j20 * j01 - j21 * j00
@@ -334,7 +335,7 @@ class GeneralSPM:
             m2 += ka * (cx + 0.5 * (dy * cz - dz * cy))
             m5 += ka * (cy + 0.5 * (dz * cx - dx * cz))
             m8 += ka * (cz + 0.5 * (dx * cy - dy * cx))
-            if th2 < _EARLY:  # converged: the residual check it would pass is skipped
+            if th2 < early:  # converged: the residual check it would pass is skipped
                 break
         # the device's mode: platform up, B_i = w_y v_x - w_x v_y < 0, det A on the home side
         if not (m8 > 0.0 and uy * px - ux * py < 0.0 and vy * qx - vx * qy < 0.0

@@ -88,8 +88,8 @@ class ImuModel:
         """True seconds between samples."""
         # the same constants as floats, for the few samples of a control tick
         self._r3 = self.lever_arm.tolist()
-        self._m6_cols = [self._m6[:3, j].tolist() for j in range(3)] + [
-            self._m6[3:, j].tolist() for j in range(3, 6)]
+        self._m6_cols = tuple(x for j in range(3) for x in self._m6[:3, j].tolist()) + tuple(
+            x for j in range(3, 6) for x in self._m6[3:, j].tolist())  # 18 floats, column by column
         self._bias6_f = self._bias6.tolist()
         self._walk_step_f = self._walk_step.tolist()
         self._noise6_f = self._noise6.tolist()
@@ -106,7 +106,9 @@ class ImuModel:
         hg = 0.5 * g
         n = len(m)
         noise = self._rng.standard_normal((n, 12)).tolist()
-        c0, c1, c2, c3, c4, c5 = self._m6_cols
+        # the constants and each sample's draws as locals (no subscripts in the loop)
+        c00, c01, c02, c10, c11, c12, c20, c21, c22, c30, c31, c32, c40, c41, c42, c50, c51, \
+            c52 = self._m6_cols
         e0, e1, e2, e3, e4, e5 = self._bias6_f
         s0, s1, s2, s3, s4, s5 = self._walk_step_f
         d0, d1, d2, d3, d4, d5 = self._noise6_f
@@ -115,7 +117,8 @@ class ImuModel:
         omegas, ys = [], []
         wx0, wy0, wz0 = omega_prev
         p = m_prev
-        for b, nz in zip(m, noise):  # true signals, then the sensor, sample by sample
+        for b, (n0, n1, n2, n3, n4, n5, n6, n7, n8, n9, n10, n11) in zip(m, noise):
+            # true signals, then the sensor, sample by sample
             a0, a1, a2, a3, a4, a5, a6, a7, a8 = p
             b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
             # rel = a^T b
@@ -151,15 +154,15 @@ class ImuModel:
             omegas.append([wx, wy, wz])
             wx0, wy0, wz0 = wx, wy, wz
             p = b
-            u0, u1, u2 = u0 + nz[6], u1 + nz[7], u2 + nz[8]
-            u3, u4, u5 = u3 + nz[9], u4 + nz[10], u5 + nz[11]
+            u0, u1, u2 = u0 + n6, u1 + n7, u2 + n8
+            u3, u4, u5 = u3 + n9, u4 + n10, u5 + n11
             ys.append((
-                wx * c0[0] + wy * c0[1] + wz * c0[2] + e0 + (v0 + u0 * s0) + nz[0] * d0,
-                wx * c1[0] + wy * c1[1] + wz * c1[2] + e1 + (v1 + u1 * s1) + nz[1] * d1,
-                wx * c2[0] + wy * c2[1] + wz * c2[2] + e2 + (v2 + u2 * s2) + nz[2] * d2,
-                fx * c3[0] + fy * c3[1] + fz * c3[2] + e3 + (v3 + u3 * s3) + nz[3] * d3,
-                fx * c4[0] + fy * c4[1] + fz * c4[2] + e4 + (v4 + u4 * s4) + nz[4] * d4,
-                fx * c5[0] + fy * c5[1] + fz * c5[2] + e5 + (v5 + u5 * s5) + nz[5] * d5))
+                wx * c00 + wy * c01 + wz * c02 + e0 + (v0 + u0 * s0) + n0 * d0,
+                wx * c10 + wy * c11 + wz * c12 + e1 + (v1 + u1 * s1) + n1 * d1,
+                wx * c20 + wy * c21 + wz * c22 + e2 + (v2 + u2 * s2) + n2 * d2,
+                fx * c30 + fy * c31 + fz * c32 + e3 + (v3 + u3 * s3) + n3 * d3,
+                fx * c40 + fy * c41 + fz * c42 + e4 + (v4 + u4 * s4) + n4 * d4,
+                fx * c50 + fy * c51 + fz * c52 + e5 + (v5 + u5 * s5) + n5 * d5))
         if n:
             self._walk = np.array((v0 + u0 * s0, v1 + u1 * s1, v2 + u2 * s2, v3 + u3 * s3,
                                    v4 + u4 * s4, v5 + u5 * s5))

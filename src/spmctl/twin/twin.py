@@ -457,13 +457,15 @@ class DigitalTwin(LabView):
         q = 0.25 * (ox * ox + oy * oy + oz * oz)
         pred = (t_a, a, w1, w2, q)
         solve = self.mechanism.newton_floats
-        rows = []
-        t_new = t_a
+        rows, t_new = [], t_a
+        c0, c1, c2, c3, c4, c5, c6, c7, c8 = w2
         for t_new, th in zip(times, thetas):
             sd = t_new - t_a
             ka = sd / (1.0 + q * sd * sd)
             kb = 0.5 * ka * sd
-            m = solve(th, [x + ka * y + kb * z for x, y, z in zip(a, w1, w2)])
+            m = solve(th, (a0 + ka * b0 + kb * c0, a1 + ka * b1 + kb * c1, a2 + ka * b2 + kb * c2,
+                           a3 + ka * b3 + kb * c3, a4 + ka * b4 + kb * c4, a5 + ka * b5 + kb * c5,
+                           a6 + ka * b6 + kb * c6, a7 + ka * b7 + kb * c7, a8 + ka * b8 + kb * c8))
             if m is None:
                 return pred, None
             rows.append(m)

@@ -96,14 +96,18 @@ class _Base:
             raise TypeError(f"limits must be ActuatorLimits, got {type(limits).__name__}")
         self.spm = spm
         self.limits = limits
-        self.last: ControlStep | None = None
-        """The latest ``ControlStep`` (None before the first update)."""
+        self._step: tuple | None = None  # the latest update's ControlStep fields
+
+    @property
+    def last(self) -> ControlStep | None:
+        """The latest ``ControlStep`` (None before the first update), built when read (a
+        control loop that never reads it spares the frozen dataclass, ~2 us a tick)."""
+        return None if self._step is None else ControlStep(*self._step)
 
     def _finish(self, rot_jac: Rotation, omega: np.ndarray, error: np.ndarray) -> np.ndarray:
         demand = self.spm.jacobian(rot_jac) @ omega
         rates, scale = saturate_rates(demand, self.limits.max_rate)
-        self.last = ControlStep(error=error, omega=omega, rates_demand=demand, rates=rates,
-                                scale=scale)
+        self._step = (error, omega, demand, rates, scale)
         return rates.copy()
 
 
@@ -160,7 +164,7 @@ class SetpointController:
 
     def reset(self) -> None:
         self.arrived = False
-        self._base.last = None
+        self._base._step = None
 
     def update(self, rot_ref: Rotation, rot_meas: Rotation) -> np.ndarray:
         """Actuator rates (rad/s, (3,)) that turn ``rot_meas`` toward ``rot_ref``."""
@@ -184,7 +188,7 @@ class OpenLoopController(_Base):
     """
 
     def reset(self) -> None:
-        self.last = None
+        self._step = None
 
     def update(self, rot_ref: Rotation, omega_ref, rot_meas: Rotation | None = None,
                dt: float | None = None) -> np.ndarray:
@@ -207,7 +211,7 @@ class _PIDBase(_Base):
     def reset(self) -> None:
         """Reset the PID loop(s)."""
         self.pid.reset()
-        self.last = None
+        self._step = None
 
     @staticmethod
     def _inputs(rot_ref, omega_ref, rot_meas, dt):

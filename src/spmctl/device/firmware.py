@@ -177,8 +177,13 @@ class Firmware:
     # ------------------------------------------------------------------ kinematics helpers
     def actuator_angles(self) -> np.ndarray:
         """Actuator angles (rad) the firmware believes in: origin + counts since homing."""
-        counts = np.asarray(self.hw.step_counts(), dtype=np.int64) - self.count_offset
-        return self.spm.actuator_origin + counts * self.step_angle
+        return np.array(self._angles_of(np.asarray(self.hw.step_counts(), dtype=np.int64)))
+
+    def _angles_of(self, counts: np.ndarray) -> list[float]:
+        """origin + (counts - count_offset) * step_angle (rad), on floats (numpy's cost)."""
+        o, step = self.spm.actuator_origin, self.step_angle
+        (c0, c1, c2), (f0, f1, f2) = counts.tolist(), self.count_offset.tolist()
+        return [o + (c0 - f0) * step, o + (c1 - f1) * step, o + (c2 - f2) * step]
 
     @staticmethod
     def arm_gaps(theta: np.ndarray) -> np.ndarray:
@@ -497,8 +502,7 @@ class Firmware:
         in force."""
         counts_at = getattr(self.hw, "step_counts_at", None)
         if counts_at is not None:
-            return self.spm.actuator_origin + (counts_at(t) - self.count_offset) * \
-                self.step_angle
+            return np.array(self._angles_of(np.asarray(counts_at(t))))
         return self.actuator_angles() - self.speeds * self.step_angle * (t_now - t)
 
     def _watch_steps(self, imu, t_now: float) -> None:

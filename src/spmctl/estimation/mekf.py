@@ -371,7 +371,11 @@ class Mekf(Estimator):
             y0, y1, y2 = y0 + dt * v0, y1 + dt * v1, y2 + dt * v2
             self._z1, self._z2 = (y0, y1, y2), (v0, v1, v2)
             return mat_tvec(rs, y0, y1, y2)
-        b0, b1, b2, a1, a2 = self._biquad(dt, hz)
+        bdt = self._biquad_dt  # ``_biquad``'s cache test inline: a call less a sample
+        if bdt is not None and abs(dt - bdt) <= 1e-9 * dt and hz == self._biquad_hz:
+            b0, b1, b2, a1, a2 = self._coef
+        else:
+            b0, b1, b2, a1, a2 = self._biquad(dt, hz)
         if self._z1 is None:  # start in steady state on the first sample
             self._z1 = ((1.0 - b0) * x0, (1.0 - b0) * x1, (1.0 - b0) * x2)
             self._z2 = ((b2 - a2) * x0, (b2 - a2) * x1, (b2 - a2) * x2)
@@ -391,11 +395,32 @@ class Mekf(Estimator):
         """``Estimator.feed`` with the same checks and the same update, on plain floats (a
         filter fed sample by sample spent ~4 us a sample on the checks' arrays): ``gyro`` and
         ``accel`` may be float arrays (3,) or 3 plain floats each (e.g. rows of ``tolist``)."""
-        if self._t_prev is None:  # the first sample initialises: the general path
+        t_prev = self._t_prev
+        if t_prev is None:  # the first sample initialises: the general path
             return super().feed(t, gyro, accel, yaw)
-        t = check_time(t)
-        gyro, accel = floats3(gyro, "gyro"), floats3(accel, "accel")
-        m = self._step_floats(t, self._dt_after(t), gyro, accel, check_yaw(yaw))
+        fin = math.isfinite
+        # rows of finite plain floats (a firmware's ``tolist``) pass the checks here, inline
+        # (~2 us less a sample); anything else takes the general checks and their messages
+        if type(t) is float and type(gyro) is list and type(accel) is list and \
+                len(gyro) == 3 and len(accel) == 3 and (yaw is None or type(yaw) is float):
+            gx, gy, gz = gyro
+            ax, ay, az = accel
+            plain = type(gx) is float and type(gy) is float and type(gz) is float and \
+                type(ax) is float and type(ay) is float and type(az) is float and \
+                fin(t) and fin(gx) and fin(gy) and fin(gz) and fin(ax) and fin(ay) and \
+                fin(az) and (yaw is None or not math.isinf(yaw))
+        else:
+            plain = False
+        if plain:
+            yaw = math.nan if yaw is None else yaw
+        else:
+            t = check_time(t)
+            gyro, accel = floats3(gyro, "gyro"), floats3(accel, "accel")
+            yaw = check_yaw(yaw)
+        dt = t - t_prev
+        if not dt > 0.0:
+            self._dt_after(t)  # raises, naming both times
+        m = self._step_floats(t, dt, gyro, accel, yaw)
         self._t_prev = t
         self._matrix = m
         return m
@@ -427,8 +452,9 @@ class Mekf(Estimator):
             w2q = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
         pc = predict(self._pc, phi, dt, (self._gn2 + self._grn2 * w2q) * dt, self._gbw2 * dt)
         b = self._b
-        # ---- rest: the gyro measures the bias directly (zero-rate update)
-        if self._still(gx, gy, gz, ax, ay, az):
+        # ---- rest: the gyro measures the bias directly (zero-rate update); ``_still`` inline
+        if gx * gx + gy * gy + gz * gz < self._still_g2 and \
+                abs(math.sqrt(ax * ax + ay * ay + az * az) - g) < s.rest_accel_threshold:
             if self._t_still is None:
                 self._t_still = t
         else:
@@ -531,5 +557,10 @@ class Mekf(Estimator):
         if self._steps % 64 == 0:
             r = orthonormalise(r)
         self._r, self._b, self._pc = r, b, pc
-        self._record(t, dt, innov, a_nis, sigma, a_status, y_innov, y_nis, y_status, at_rest)
+        # ``_record`` inline (one call and its arguments less a sample)
+        step = self.last = tuple.__new__(MekfStep, (
+            t, dt, innov, a_nis, sigma, a_status, y_innov, y_nis, y_status, at_rest, pc, b,
+            _NAN3, math.nan, "absent"))
+        if self.record:
+            self.history.append(step)
         return r

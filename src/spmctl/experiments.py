@@ -14,6 +14,7 @@ figures (the seed ran them as separate sessions; the device cannot tell the diff
 from __future__ import annotations
 
 import os
+import re
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -137,13 +138,34 @@ def _session_seed(seed: int, firmware: str, loop: str, name: str) -> int:
     return seed
 
 
+def _move_pattern():
+    """The tight form of a ``MoveTrajectory`` line (as the host writes it: tags and integers,
+    nothing else), built from its declaration, and its fields."""
+    from spmctl.protocol import MoveTrajectory
+
+    spec = MoveTrajectory.spec
+    body = "".join(re.escape(tag) + "([+-]?[0-9]+)" for _, _, tag, _ in spec.components())
+    return re.compile(re.escape(spec.prefix) + body), spec.fields
+
+
 def _sent_trajectory(serial: dict) -> np.ndarray:
     """The trajectory lines the host sent, in order: (K, 6) ypr (rad) and rates (rad/s)."""
     from spmctl import protocol as P
 
+    pattern, fields = _move_pattern()
+    # (lo, hi, scale) of each wire integer, as Field.from_wire reads them
+    limits = [(f.lo, f.hi, f.scale) for f in fields for _ in range(f.count)]
     rows = []
     for direction, text in zip(serial["dir"], serial["text"]):
         if direction == "tx" and text.startswith("M"):
+            # the host's tight form read here (a tenth of parse_command's cost on ~1000
+            # lines); anything else, or a value out of range, goes through parse_command
+            m = pattern.fullmatch(text) if len(text) <= P.MAX_LINE_BYTES else None
+            if m is not None:
+                wire = list(map(int, m.groups()))
+                if all(lo <= v <= hi for v, (lo, hi, _) in zip(wire, limits)):
+                    rows.append([v / scale for v, (_, _, scale) in zip(wire, limits)])
+                    continue
             cmd = P.parse_command(text)
             if isinstance(cmd, P.MoveTrajectory):
                 rows.append((*cmd.ypr, *cmd.ypr_rate))

@@ -223,7 +223,6 @@ def read_run_folder(path: str | Path) -> RunFolder:
 
 
 def _read_serial(path: Path) -> dict:
-    out: dict = {"t_host": [], "dir": [], "text": []}
     if not path.exists():
         return {"t_host": np.empty(0), "dir": [], "text": []}
     try:
@@ -234,17 +233,18 @@ def _read_serial(path: Path) -> dict:
     if rows and [h.strip() for h in rows[0]] != list(FILES["serial.csv"]):
         raise RunFolderError(f"{path}, line 1: expected the columns "
                              f"{', '.join(FILES['serial.csv'])}")
-    for n, row in enumerate(rows[1:], start=2):
-        if not row:
-            continue
-        try:
-            out["t_host"].append(float(row[0]))
-        except (ValueError, IndexError):
-            raise RunFolderError(f"{path}, line {n}: not a serial row: {row!r}") from None
-        out["dir"].append(row[1] if len(row) > 1 else "")
-        out["text"].append(row[2] if len(row) > 2 else "")
-    out["t_host"] = np.asarray(out["t_host"], dtype=float)
-    return out
+    body = [(n, row) for n, row in enumerate(rows[1:], start=2) if row]
+    try:  # every row at once; on a fault, the row that holds it is named below
+        t_host = np.array([float(row[0]) for _, row in body], dtype=float)
+    except ValueError:
+        for n, row in body:
+            try:
+                float(row[0])
+            except ValueError:
+                raise RunFolderError(f"{path}, line {n}: not a serial row: {row!r}") from None
+        raise
+    return {"t_host": t_host, "dir": [row[1] if len(row) > 1 else "" for _, row in body],
+            "text": [row[2] if len(row) > 2 else "" for _, row in body]}
 
 
 def write_reference(folder: str | Path, traj: Trajectory) -> Path:

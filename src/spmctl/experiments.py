@@ -41,7 +41,7 @@ from spmctl.units import TICK_S
 
 __all__ = ["MODES", "CALIBRATED", "CALIBRATION_TRIAL", "FIRMWARES", "FirmwareChoice",
            "SuiteSettings", "SessionJob", "SessionOutcome", "plan", "run_suite",
-           "run_twin_session", "calibrate_twin", "session_errors"]
+           "run_twin_session", "calibrate_twin", "session_errors", "sent_trajectory"]
 
 MODES = ("standalone", "external-open", "external-closed")
 """The seed's three test modes."""
@@ -148,7 +148,7 @@ def _move_pattern():
     return re.compile(re.escape(spec.prefix) + body), spec.fields
 
 
-def _sent_trajectory(serial: dict) -> np.ndarray:
+def sent_trajectory(serial: dict) -> np.ndarray:
     """The trajectory lines the host sent, in order: (K, 6) ypr (rad) and rates (rad/s)."""
     from spmctl import protocol as P
 
@@ -183,7 +183,7 @@ def session_errors(folder: Path, traj_name, loop: str, truth, mocap_path: Path |
     errors, series, notes = {}, {}, {}
     folder = check_run_folder(folder)
     tel = read_telemetry(folder)  # the two files it needs, not the whole run folder
-    sent = _sent_trajectory(read_serial(folder))
+    sent = sent_trajectory(read_serial(folder))
     state_code = 4 if loop == "closed" else 3
     in_traj = np.flatnonzero(tel.state == state_code)
     if len(in_traj) == 0 or len(sent) == 0:

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from spmctl import protocol as P
-from spmctl.experiments import _sent_trajectory
+from spmctl.experiments import sent_trajectory
 
 
 def _by_parse_command(serial: dict) -> np.ndarray:
@@ -51,7 +51,7 @@ def _line(draw):
 @given(st.lists(_line(), max_size=12))
 def test_sent_trajectory_reads_what_parse_command_reads(lines):
     serial = {"dir": [d for d, _ in lines], "text": [t for _, t in lines]}
-    got, want = _sent_trajectory(serial), _by_parse_command(serial)
+    got, want = sent_trajectory(serial), _by_parse_command(serial)
     assert got.shape == want.shape
     assert np.array_equal(got, want)  # the same bits
 
@@ -60,7 +60,7 @@ def test_sent_trajectory_of_a_recorded_shape():
     serial = {"dir": ["tx", "rx", "tx", "tx", "tx"],
               "text": ["MY0P0R0", "#S1,2", "MY0P0R0y789p526r526", "MY16P11R11y-789p526r5",
                        "MY99999999999P0R0y0p0r0"]}
-    got = _sent_trajectory(serial)
+    got = sent_trajectory(serial)
     np.testing.assert_array_equal(got, [[0, 0, 0, 0.789, 0.526, 0.526],
                                         [0.016, 0.011, 0.011, -0.789, 0.526, 0.005]])
     np.testing.assert_array_equal(got, _by_parse_command(serial))

@@ -51,6 +51,8 @@ __all__ = [
     "align_seed",
     "compare",
     "compare_rotations",
+    "ReferenceSpline",
+    "TimeFit",
     "METHODS",
 ]
 
@@ -287,7 +289,7 @@ def _rotvec_of_ref_inv_meas(q_ref, q_meas) -> np.ndarray:
     return np.stack([scale * x, scale * y, scale * z], axis=-1)
 
 
-class _ReferenceSpline:
+class ReferenceSpline:
     """The reference orientation at any time: a cubic spline of its (unwrapped) yaw-pitch-roll
     (the seed's references are 10 Hz-smoothed waves sampled at 50 Hz, which a cubic follows to
     well below a microstep); held at the ends."""
@@ -299,8 +301,64 @@ class _ReferenceSpline:
     def ypr(self, t) -> np.ndarray:
         return self.spline(np.clip(np.asarray(t, dtype=float), self.t[0], self.t[-1]))
 
+    def ypr_rate(self, t) -> np.ndarray:
+        """The time derivative of ``ypr`` (rad/s): 0 where it is held."""
+        t = np.asarray(t, dtype=float)
+        inside = (t >= self.t[0]) & (t <= self.t[-1])
+        return self.spline(np.clip(t, self.t[0], self.t[-1]), 1) * inside[:, None]
+
     def __call__(self, t) -> Rotation:
         return Rotation.from_euler("ZYX", self.ypr(t))
+
+
+def _reference_times(x, t, t_mc: float, half: float) -> np.ndarray:
+    """Reference times (s) of mocap times ``t`` (s) at the fit's point ``x`` (see align_time)."""
+    return x[0] + (1.0 + x[1] / half) * (t - t_mc)
+
+
+class TimeFit:
+    """One pass of ``align_time``'s fit: the residual ``log(ref(tau)^-1 meas)`` (raveled, 3N)
+    of the frames at mocap times ``t`` (s) (N,), measured as unit quaternion rows ``meas``
+    (x, y, z, w; (4, N)), and its Jacobian (3N, 2), at the point ``x`` = (reference time at
+    mocap time ``t_mc`` (s), the rate's time shift at ``half`` s from it (s)):
+    ``tau = x[0] + (1 + x[1] / half) (t - t_mc)``.
+
+    ``least_squares`` asks for the Jacobian at the point whose residual it has just had: the
+    terms of that point are kept for it (a Jacobian costs a third of a residual then, where
+    finite differences cost two residuals)."""
+
+    def __init__(self, ref: ReferenceSpline, t: np.ndarray, meas: np.ndarray, t_mc: float,
+                 half: float):
+        self.ref, self.t, self.meas, self.t_mc, self.half = ref, t, meas, t_mc, half
+        self._last = None  # (x, tau, ypr, rotation vectors) of the last residual
+
+    def residual(self, x) -> np.ndarray:
+        tau = _reference_times(x, self.t, self.t_mc, self.half)
+        ypr = self.ref.ypr(tau)
+        rv = _rotvec_of_ref_inv_meas(_quat_rows_from_ypr(ypr), self.meas)
+        self._last = (np.array(x, dtype=float), tau, ypr, rv)
+        return rv.ravel()
+
+    def jac(self, x) -> np.ndarray:
+        """d residual / dx (3N, 2): with e = log(E), E = ref(tau)^-1 meas and the reference's
+        body-frame angular velocity w, de/dtau = -J_l^-1(e) w (E moves as exp(-w dtau) E)."""
+        if self._last is None or not np.array_equal(self._last[0], x):
+            self.residual(x)
+        _, tau, ypr, e = self._last
+        rate = self.ref.ypr_rate(tau)
+        sp, cp = np.sin(ypr[:, 1]), np.cos(ypr[:, 1])
+        sr, cr = np.sin(ypr[:, 2]), np.cos(ypr[:, 2])
+        dy, dp, dr = rate.T
+        w = np.stack([dr - dy * sp, dp * cr + dy * cp * sr, dy * cp * cr - dp * sr], axis=-1)
+        th2 = np.einsum("ni,ni->n", e, e)
+        small = th2 < 1e-8
+        th = np.sqrt(np.where(small, 1.0, th2))
+        c = np.where(small, 1.0 / 12.0 + th2 / 720.0,
+                     1.0 / (th * th) - (1.0 + np.cos(th)) / (2.0 * th * np.sin(th)))
+        ew = np.cross(e, w)
+        de = -(w - 0.5 * ew + c[:, None] * np.cross(e, ew))  # J_l^-1(e) w = w - e x w / 2 + ...
+        dtau_dx1 = (self.t - self.t_mc) / self.half
+        return np.column_stack([de.ravel(), (de * dtau_dx1[:, None]).ravel()])
 
 
 def align_time(reference: Trajectory, measured: MeasuredOrientation, fit_rate: bool = True,
@@ -329,7 +387,7 @@ def align_time(reference: Trajectory, measured: MeasuredOrientation, fit_rate: b
         raise ValueError(f"max_rate_error must lie in (0, 0.5), got {max_rate_error!r}")
     coarse = coarse_offset(reference, measured) if coarse_offset_s is None \
         else float(coarse_offset_s)
-    ref = _ReferenceSpline(reference)
+    ref = ReferenceSpline(reference)
     t_m = measured.t_mocap
     r0, r1 = float(reference.t[0]), float(reference.t[-1])
     # frames that the coarse alignment puts inside the reference (any rate within bounds)
@@ -340,10 +398,6 @@ def align_time(reference: Trajectory, measured: MeasuredOrientation, fit_rate: b
     half = max(0.5 * (r1 - r0), 1e-3)
     # x = (reference time at mocap time t_mc (s), time shift at the span's ends from the rate (s))
     x = np.array([t_c, 0.0])
-
-    def ref_times(x, t):
-        return x[0] + (1.0 + x[1] / half) * (t - t_mc)
-
     bound = max_rate_error * half
     lower = np.array([-np.inf, -bound if fit_rate else -1e-12])
     upper = np.array([np.inf, bound if fit_rate else 1e-12])
@@ -351,21 +405,15 @@ def align_time(reference: Trajectory, measured: MeasuredOrientation, fit_rate: b
     q_meas = measured.rotation.as_quat(canonical=False).T
     for _ in range(2):  # the frames used are chosen at the start point, then again at the fit
         margin = 0.02 + (max_rate_error if result is None else 0.002) * np.abs(t_m - t_mc)
-        tau = ref_times(x, t_m)
+        tau = _reference_times(x, t_m, t_mc, half)
         used = (tau >= r0 + margin) & (tau <= r1 - margin)
         if used.sum() < 20:
             raise AlignmentError(f"only {int(used.sum())} frames fall inside the reference at "
                                  "the coarse alignment; does the recording hold this trial?")
-        tu = t_m[used]
-        meas = q_meas[:, used]
-
-        def residual(x, tu=tu, meas=meas):  # (ref(tau).inv() * meas).as_rotvec(), raveled
-            return _rotvec_of_ref_inv_meas(_quat_rows_from_ypr(ref.ypr(ref_times(x, tu))),
-                                           meas).ravel()
-
+        fit = TimeFit(ref, t_m[used], q_meas[:, used], t_mc, half)
         x0 = np.clip(x, lower + 1e-15, upper - 1e-15)
-        result = least_squares(residual, x0, bounds=(lower, upper), loss=loss,
-                               f_scale=f_scale_rad, x_scale=np.array([1e-3, 1e-3]),
+        result = least_squares(fit.residual, x0, jac=fit.jac, bounds=(lower, upper),
+                               loss=loss, f_scale=f_scale_rad, x_scale=np.array([1e-3, 1e-3]),
                                method="trf")
         x = result.x
     inv_rate = 1.0 + x[1] / half  # reference s per mocap s

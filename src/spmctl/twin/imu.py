@@ -166,7 +166,7 @@ class ImuModel:
         if n:
             self._walk = np.array((v0 + u0 * s0, v1 + u1 * s1, v2 + u2 * s2, v3 + u3 * s3,
                                    v4 + u4 * s4, v5 + u5 * s5))
-        y = np.array(ys).reshape(-1, 6)
+        y = np.array(ys, dtype=float).reshape(-1, 6)  # a dtype given: no type discovery
         bits = self.settings.bits
         if bits:  # as ``measure`` (rint: what ``np.round`` calls for 0 decimals, without its wrapper)
             top = 2.0 ** (bits - 1)

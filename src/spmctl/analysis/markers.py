@@ -14,6 +14,7 @@ frame, as it is before a session starts; the lab's own rotation about the vertic
 
 from __future__ import annotations
 
+import inspect
 import math
 from pathlib import Path
 
@@ -57,6 +58,64 @@ def read_mocap(path: str | Path, subject: str | None = None, **marker_options
 
 
 
+def _svd_rotation(h: np.ndarray) -> np.ndarray:
+    """V diag(1, 1, d) U^T of each h = U S V^T (N, 3, 3), d = det(V U^T) (1 where it is 0)."""
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(np.einsum("nji,nkj->nik", vt, u)))  # det(V U^T)
+    d = np.where(d == 0, 1.0, d)
+    fix = np.ones((len(h), 3))
+    fix[:, 2] = d
+    return np.einsum("nji,nj,nkj->nik", vt, fix, u)  # V diag(1, 1, d) U^T
+
+
+_NEXT, _AFTER = [1, 2, 0], [2, 0, 1]
+
+
+def _cofactor(m: np.ndarray) -> np.ndarray:
+    """Cofactor matrices of matrices stored component-first (3, 3, N): det(x) x^-T."""
+    a, b = m[_NEXT], m[_AFTER]
+    return a[:, _NEXT] * b[:, _AFTER] - a[:, _AFTER] * b[:, _NEXT]
+
+
+def _nearest_rotation(h: np.ndarray) -> np.ndarray:
+    """The rotation of the Kabsch fit, ``_svd_rotation(h)`` (N, 3, 3), by whole-stack
+    arithmetic where it is safe (a third of the SVD's cost on a few thousand frames).
+
+    With h = U S V^T and e = det(U) det(V), x = h^T and cof(x) = e V diag(s2 s3, s1 s3, s1 s2)
+    U^T, the orthogonal polar factor of y = x + cof(x) is V diag(1, 1, e) U^T, the fit's
+    rotation, for any proper fit (e = +1) and, for a reflection (e = -1), while s3 < s2 / s1
+    (|h|_F^2 = 3): markers near a plane, as on a platform. It is found by the scaled Newton
+    iteration y <- (y / g + g y^-T) / 2, g = |det y|^(1/3). Frames whose markers are near a
+    line, reflections with markers off a plane, and any frame not settled go to the SVD."""
+    x = h.transpose(2, 1, 0) + 0.0  # x[i, j, n]: the n-th h^T, components first
+    scale = np.sqrt((x * x).sum(axis=(0, 1)) / 3.0)
+    newton = scale > 0
+    x = x / np.where(newton, scale, 1.0)
+    cof = _cofactor(x)
+    det = (x[0] * cof[0]).sum(axis=0)
+    cof2 = (cof * cof).sum(axis=(0, 1))  # s1^2 s2^2 + ...: well above 0 off a line
+    # s3 < s2 / s1 / 2 for a reflection: 3 |det| |x|^2 < |cof|^2 / 2 implies it
+    newton &= (cof2 > 9e-6) & ((det > 0) | (9.0 * np.abs(det) < 0.5 * cof2))
+    out = np.empty_like(x)
+    todo = np.flatnonzero(newton)
+    y = x[:, :, todo] + cof[:, :, todo]
+    for _ in range(30):
+        cof_y = _cofactor(y)
+        det_y = (y[0] * cof_y[0]).sum(axis=0)
+        g = np.cbrt(np.abs(det_y))
+        new = 0.5 * (y / g + cof_y * (g / det_y))
+        done = np.abs(new - y).max(axis=(0, 1)) < 8e-15
+        out[:, :, todo[done]] = new[:, :, done]
+        todo, y = todo[~done], new[:, :, ~done]
+        if not len(todo):
+            break
+    newton[todo] = False  # not settled
+    out = out.transpose(2, 0, 1).copy()
+    if not newton.all():
+        out[~newton] = _svd_rotation(h[~newton])
+    return out
+
+
 def kabsch(layout, points, weights=None) -> tuple[Rotation, np.ndarray, np.ndarray]:
     """Least-squares rigid fit ``points ~ R (layout - c_layout) + c_points`` per frame.
 
@@ -67,6 +126,23 @@ def kabsch(layout, points, weights=None) -> tuple[Rotation, np.ndarray, np.ndarr
     ``points ~ R layout + t`` (N, 3) and the weighted RMS residual (N,) (units of the input).
     A frame with total weight 0 gets the identity and a NaN residual.
     """
+    r, trans, rms = _rigid_fit(layout, points, weights)
+    return _rotation(r), trans, rms
+
+
+def _rotation(m: np.ndarray) -> Rotation:
+    """``Rotation.from_matrix`` of rotation matrices (orthonormal to rounding, det +1, as the
+    fit makes them): its checks skipped where scipy offers it (they cost 20 times the
+    conversion, which is then the same bits)."""
+    return Rotation.from_matrix(m, **_ASSUME_VALID)
+
+
+_ASSUME_VALID = ({"assume_valid": True}
+                 if "assume_valid" in inspect.signature(Rotation.from_matrix).parameters else {})
+
+
+def _rigid_fit(layout, points, weights=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``kabsch`` with the rotations as matrices (N, 3, 3)."""
     pts = np.asarray(points, dtype=float)
     if pts.ndim == 2:
         pts = pts[None]
@@ -81,24 +157,19 @@ def kabsch(layout, points, weights=None) -> tuple[Rotation, np.ndarray, np.ndarr
     q = np.where(finite[..., None], lay, 0.0)
     wsum = w.sum(axis=1)
     safe = np.where(wsum > 0, wsum, 1.0)[:, None]
-    cp = np.einsum("nm,nmi->ni", w, p) / safe
-    cq = np.einsum("nm,nmi->ni", w, q) / safe
+    w3 = w[:, None, :]  # (N, 1, M): weighted sums over the markers as stacked products
+    cp = np.matmul(w3, p)[:, 0] / safe
+    cq = np.matmul(w3, q)[:, 0] / safe
     dp = p - cp[:, None]
     dq = q - cq[:, None]
-    h = np.einsum("nm,nmi,nmj->nij", w, dq, dp)  # sum w (q - cq)(p - cp)^T
-    u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(np.einsum("nji,nkj->nik", vt, u)))  # det(V U^T)
-    d = np.where(d == 0, 1.0, d)
-    fix = np.ones((len(h), 3))
-    fix[:, 2] = d
-    r = np.einsum("nji,nj,nkj->nik", vt, fix, u)  # V diag(1, 1, d) U^T
+    h = np.matmul(dq.transpose(0, 2, 1) * w3, dp)  # sum w (q - cq)(p - cp)^T
+    r = _nearest_rotation(h)
     r[wsum == 0] = np.eye(3)
-    rot = Rotation.from_matrix(r)
-    trans = cp - np.einsum("nij,nj->ni", r, cq)
-    res = np.einsum("nij,nmj->nmi", r, dq) - dp
-    rms = np.sqrt(np.einsum("nm,nmi,nmi->n", w, res, res) / safe[:, 0])
+    trans = cp - np.matmul(r, cq[..., None])[..., 0]
+    res = np.matmul(dq, r.transpose(0, 2, 1)) - dp
+    rms = np.sqrt(np.matmul(w3, (res * res).sum(axis=-1)[..., None])[:, 0, 0] / safe[:, 0])
     rms[wsum == 0] = np.nan
-    return rot, trans, rms
+    return r, trans, rms
 
 
 def _spread(layout: np.ndarray, vis: np.ndarray) -> np.ndarray:
@@ -183,9 +254,9 @@ def orientation_from_markers(markers: MarkerTrajectories, center: str = "Center"
                                    f"{', '.join(missing)}", src)
     layout = pos[r].copy()
     if reference == "median" and full.size > 1:
-        rot, trans, _ = kabsch(layout, pos[full])
+        r_full, trans, _ = _rigid_fit(layout, pos[full])
         # R^T (p - t): each frame's markers carried back onto the reference pose
-        back = np.einsum("nji,nmj->nmi", rot.as_matrix(), pos[full] - trans[:, None])
+        back = np.einsum("nji,nmj->nmi", r_full, pos[full] - trans[:, None])
         layout = np.median(back, axis=0)
     if static_window_s > 0:
         # the zero pose: the mean pose over the still frames that follow the reference frame
@@ -228,18 +299,17 @@ def orientation_from_markers(markers: MarkerTrajectories, center: str = "Center"
     lab_from_base = np.column_stack([x, y, z])
     # fit every frame
     n_vis = vis.sum(axis=1)
-    rot, _, rms = kabsch(layout, pos)
+    r_all, _, rms = _rigid_fit(layout, pos)
     spread = _spread(layout, vis)
     ok = (n_vis >= min_markers) & (spread >= min_spread_m)
     ok &= np.where(np.isfinite(rms), rms, np.inf) <= max_residual_m
     if ok.sum() < 2:
         raise MocapFormatError(f"only {int(ok.sum())} frames have {min_markers} or more "
                                "usable markers", src)
-    q = rot[np.flatnonzero(ok)].as_matrix()
     l_mat = lab_from_base
-    r_base = np.einsum("ji,njk,kl->nil", l_mat, q, l_mat)
+    r_base = np.matmul(np.matmul(l_mat.T, r_all[ok]), l_mat)  # L^T Q L
     return MeasuredOrientation(
-        markers.t_mocap[ok], Rotation.from_matrix(r_base), markers.frame[ok],
+        markers.t_mocap[ok], _rotation(r_base), markers.frame[ok],
         n_markers=n_vis[ok], rms_residual_m=rms[ok], dropped=markers.frame[~ok],
         reference_frame=int(markers.frame[r]), lab_from_base=Rotation.from_matrix(l_mat),
         source=markers.source, vertical=vertical, layout_off_plane_m=off_plane)

@@ -11,6 +11,8 @@ step rates, its ENABLE pin the twin's driver power, its FIFO the twin's IMU samp
 
 from __future__ import annotations
 
+import array
+import binascii
 import builtins
 import math
 import types
@@ -20,7 +22,8 @@ from spmctl.device.lsm6dso_model import I2cBus, Lsm6dsoModel
 from spmctl.device.nrf52_model import Ram, RegisterFile
 from spmctl.errors import PeripheralError
 
-__all__ = ["BOARD_DIR", "BOARD_MODULES", "board_files", "load_board", "BoardDevice"]
+__all__ = ["BOARD_DIR", "BOARD_MODULES", "board_files", "load_board", "native_link",
+           "BoardDevice"]
 
 BOARD_DIR = Path(__file__).with_name("board")
 """Where the firmware's MicroPython sources live (installed as package data)."""
@@ -102,6 +105,40 @@ def _code(path: Path):
     return code
 
 
+_CCITT_TABLE = array.array("H", [binascii.crc_hqx(bytes([i]), 0) for i in range(256)])
+"""CRC-16/CCITT-FALSE's table, from ``binascii``: the table-driven update with it is
+``binascii.crc_hqx``."""
+
+
+def native_link(link_module: types.ModuleType) -> None:
+    """Give ``spm_link``'s viper loops (``crc16``, ``copy``) C equivalents under CPython.
+
+    On the board viper compiles them to machine code; here they would run byte by byte as
+    bytecode (~7k CRCs per session). The replacements compute the same values with
+    ``binascii.crc_hqx`` and slice assignment, and hand every call they are not sure of (another
+    table, a range outside the buffers, an overlapping move up) to the firmware's own loop.
+    """
+    crc16, copy = link_module.crc16, link_module.copy
+    table, crc_hqx = _CCITT_TABLE, binascii.crc_hqx
+
+    def crc16_c(tab, buf, start, n):
+        end = start + n
+        if 0 <= start <= end <= len(buf) and tab == table:
+            return crc_hqx(buf[start:end], 0xFFFF)
+        return crc16(tab, buf, start, n)
+
+    def copy_c(dst, d, src, s, n):
+        if type(dst) is bytearray and type(src) in (bytearray, bytes) and 0 <= n and \
+                0 <= d and d + n <= len(dst) and 0 <= s and s + n <= len(src) and \
+                (dst is not src or d <= s):
+            dst[d:d + n] = src[s:s + n]  # n bytes for n: the buffer keeps its length
+        else:
+            copy(dst, d, src, s, n)
+
+    crc16_c.__doc__, copy_c.__doc__ = crc16.__doc__, copy.__doc__
+    link_module.crc16, link_module.copy = crc16_c, copy_c
+
+
 class BoardDevice:
     """The board firmware on a twin: ``receive``, ``tick`` (one slot), ``take_output``.
 
@@ -116,6 +153,7 @@ class BoardDevice:
         self.imu = Lsm6dsoModel(twin.read_imu, twin.settings.imu.odr_hz)
         self.ticks = ticks_module(lambda: self.clock())
         mods = load_board({"micropython": micropython_module(), "time": self.ticks})
+        native_link(mods["spm_link"])
         self.modules = mods
         self.board = mods["spm_board"]
         self._out = bytearray()

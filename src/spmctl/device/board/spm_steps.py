@@ -54,6 +54,8 @@ class StepEngine:
         self.busy = [False, False, False]
         self.t_start = [0, 0, 0]   # ticks_us when each motor's sequence started
         self.n_run = [0, 0, 0]     # its signed step count
+        self.fwd = [False, False, False]  # what DIR is set to
+        self.n_set = [0, 0, 0]     # the step count the PWM's registers are set for (0: none)
 
     def setup(self):
         """Configure the pins and the three PWMs; drivers disabled."""
@@ -87,6 +89,8 @@ class StepEngine:
             m[b + R.PWM_EVENTS_SEQEND0] = 0
             m[b + R.PWM_ENABLE] = 1
             self.busy[k] = False
+            self.fwd[k] = False   # DIR low (written above)
+            self.n_set[k] = 0     # the idle configuration is no step count's
 
     def enable(self):
         self.mem[self.en_port + R.GPIO_OUTCLR] = self.en_mask
@@ -125,15 +129,21 @@ class StepEngine:
             return
         self.t_start[k] = now
         self.n_run[k] = n
-        if n > 0:
-            m[self.dir_fwd[k]] = self.dir_mask[k]
-        else:
-            m[self.dir_rev[k]] = self.dir_mask[k]
+        fwd = n > 0
+        if fwd != self.fwd[k]:  # DIR and the PWM's registers hold: written when they change
+            if fwd:
+                m[self.dir_fwd[k]] = self.dir_mask[k]
+            else:
+                m[self.dir_rev[k]] = self.dir_mask[k]
+            self.fwd[k] = fwd
+        if not fwd:
             n = -n
-        m[self.pre[k]] = self.n_pre[n]
-        m[self.top[k]] = self.n_top[n]
-        m[self.ptr[k]] = self.n_ptr[n]
-        m[self.cnt[k]] = n + 1          # n pulses, then the idle value
+        if n != self.n_set[k]:
+            m[self.pre[k]] = self.n_pre[n]
+            m[self.top[k]] = self.n_top[n]
+            m[self.ptr[k]] = self.n_ptr[n]
+            m[self.cnt[k]] = n + 1      # n pulses, then the idle value
+            self.n_set[k] = n
         m[self.seqend[k]] = 0
         m[self.seqstart[k]] = 1
         self.busy[k] = True

@@ -201,3 +201,44 @@ def test_lsm6dso_refuses_other_rates_bad_bursts_and_reports_overrun():
         bus.readfrom_mem_into(0x6B, 0x0F, bytearray(1))    # nobody at 0x6B
     with pytest.raises(PeripheralError):
         bus.writeto_mem(0x6A, 0x0F, b"\x00")                # read-only
+
+
+def test_native_link_gives_the_firmwares_crc16_and_copy():
+    """The C equivalents of spm_link's viper loops against the loops themselves: the same CRC
+    over any range, the same copy (moves down inside one buffer too), the loop's own
+    IndexError outside the buffers, and a table that is not CCITT's left to the loop."""
+    from spmctl.device.board_runtime import native_link
+
+    own = load_board({"micropython": micropython_module(), "time": ticks_module(lambda: 0.0)},
+                     names=("spm_link",))["spm_link"]
+    fast = load_board({"micropython": micropython_module(), "time": ticks_module(lambda: 0.0)},
+                      names=("spm_link",))["spm_link"]
+    native_link(fast)
+    assert fast.crc16 is not own.crc16
+    rng = np.random.default_rng(1)
+    table = own.crc_table()
+    for _ in range(200):
+        buf = bytearray(rng.integers(0, 256, int(rng.integers(0, 40))).tolist())
+        start = int(rng.integers(0, len(buf) + 1))
+        n = int(rng.integers(0, len(buf) - start + 1))
+        assert fast.crc16(table, buf, start, n) == own.crc16(table, buf, start, n)
+        src = bytes(rng.integers(0, 256, 30).tolist())
+        d, s, n = (int(v) for v in rng.integers(0, 12, 3))
+        a, b = bytearray(buf), bytearray(buf)
+        try:
+            own.copy(a, d, src, s, n)
+        except IndexError:
+            with pytest.raises(IndexError):
+                fast.copy(b, d, src, s, n)
+        else:
+            fast.copy(b, d, src, s, n)
+        assert a == b
+        a, b = bytearray(src), bytearray(src)
+        own.copy(a, d, a, s, n)   # inside one buffer, either way (up: the loop's smear)
+        fast.copy(b, d, b, s, n)
+        assert a == b
+    other = array.array("H", table)
+    other[1] ^= 1
+    assert fast.crc16(other, b"\x01\x02", 0, 2) == own.crc16(other, b"\x01\x02", 0, 2)
+    with pytest.raises(IndexError):
+        fast.crc16(table, b"\x01\x02", 1, 5)

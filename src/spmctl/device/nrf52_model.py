@@ -67,6 +67,10 @@ class Ram:
         return self._ids[key]
 
     def read_u16(self, address: int, count: int) -> tuple[int, ...]:
+        return struct.unpack(f"<{count}H", self.read_bytes(address, 2 * count))
+
+    def read_bytes(self, address: int, nbytes: int) -> bytes:
+        """The ``nbytes`` bytes of 16-bit values EasyDMA reads from ``address``."""
         # the buffer placed last at or below the address (buffers lie one after the other in
         # the order they were placed), else the first that holds it
         k = bisect.bisect_right(self._bases, address) - 1
@@ -75,10 +79,11 @@ class Ram:
             raw = memoryview(buf).cast("B")
             if base <= address < base + len(raw):
                 off = address - base
-                if off % 2 or off + 2 * count > len(raw):
-                    raise PeripheralError(f"EasyDMA read of {count} values at {address:#x} runs "
-                                          f"past its buffer (or is not 16-bit aligned)")
-                return struct.unpack_from(f"<{count}H", raw, off)
+                if off % 2 or off + nbytes > len(raw):
+                    raise PeripheralError(f"EasyDMA read of {nbytes // 2} values at "
+                                          f"{address:#x} runs past its buffer (or is not "
+                                          f"16-bit aligned)")
+                return raw[off:off + nbytes].tobytes()
         raise PeripheralError(f"SEQ.PTR {address:#x} is not a buffer in data RAM [PS 6.17]")
 
 
@@ -140,6 +145,7 @@ class Pwm:
         self.running = False
         self.starts = 0
         self._where = f"PWM{index} SEQSTART[0]"
+        self._pulses: dict[tuple[bytes, int], int] = {}  # (sequence bytes, COUNTERTOP): pulses
 
     def psel(self) -> tuple[int, int] | None:
         v = self.reg["PSEL_OUT0"]
@@ -194,6 +200,24 @@ class Pwm:
             self.reg["EVENTS_SEQEND0"] = 1
         return self.reg[name]
 
+    def _pulses_of(self, values: tuple[int, ...], top: int) -> int:
+        """The pulses a sequence of ``values`` makes at COUNTERTOP ``top``; PeripheralError
+        for one the model refuses."""
+        # each distinct value once (a sequence holds two: the pulse and the idle value), its
+        # occurrences counted in C: the same checks and count as value by value
+        where = self._where
+        pulses = 0
+        for v in set(values):
+            c = v & 0x7FFF
+            if c > top:
+                raise PeripheralError(f"{where}: a COMPARE above COUNTERTOP {top}")
+            if 0 < c < top:
+                pulses += values.count(v)
+        if 0 < values[-1] & 0x7FFF < top:
+            raise PeripheralError(f"{where}: the last value pulses; the PWM repeats it after "
+                                  f"the sequence, the motor would never stop")
+        return pulses
+
     def _start(self, ram: Ram) -> None:
         r = self.reg
         where = self._where
@@ -208,20 +232,16 @@ class Pwm:
         cnt = r["SEQ0_CNT"]
         if cnt < 1:
             raise PeripheralError(f"{where} with SEQ[0].CNT = 0")
-        values = ram.read_u16(r["SEQ0_PTR"], cnt)
+        raw = ram.read_bytes(r["SEQ0_PTR"], 2 * cnt)
         top = r["COUNTERTOP"]
-        # each distinct value once (a sequence holds two: the pulse and the idle value), its
-        # occurrences counted in C: the same checks and count as value by value
-        pulses = 0
-        for v in set(values):
-            c = v & 0x7FFF
-            if c > top:
-                raise PeripheralError(f"{where}: a COMPARE above COUNTERTOP {top}")
-            if 0 < c < top:
-                pulses += values.count(v)
-        if 0 < values[-1] & 0x7FFF < top:
-            raise PeripheralError(f"{where}: the last value pulses; the PWM repeats it after "
-                                  f"the sequence, the motor would never stop")
+        # the pulses of a sequence are a function of its bytes and COUNTERTOP alone: looked up
+        # by both (the firmware plays a few dozen distinct sequences, thousands of times)
+        pulses = self._pulses.get((raw, top))
+        if pulses is None:
+            pulses = self._pulses_of(struct.unpack(f"<{cnt}H", raw), top)
+            if len(self._pulses) >= 4096:
+                self._pulses.clear()
+            self._pulses[raw, top] = pulses
         period = top * (1 << r["PRESCALER"]) / PWM_CLOCK_HZ
         self.running = True
         self.starts += 1

@@ -30,7 +30,8 @@ from spmctl.device.firmware import Firmware
 from spmctl.device.variants import FirmwareVariant, variant as get_variant
 from spmctl.host import frames as F
 from spmctl.errors import LinkLost
-from spmctl.host.mcu import ClockFit, ImuTimeline, LostReports, McuLink, ReportWindow, Unwrapper
+from spmctl.host.mcu import (ClockFit, ImuTimeline, LostReports, McuLink, ReportWindow,
+                             Unwrapper, write_all)
 from spmctl.hardware import HardwareInterface, ImuSamples
 
 __all__ = ["BoardHardware", "HostedDevice", "probe_board", "REALTIME_LEAD_SLOTS"]
@@ -45,6 +46,10 @@ FIRST_SLOT_MARGIN = 2
 knows it: reports that waited in the port's buffer (the host was busy building its logic, or
 descheduled) make the board's slot look older than it is, and a first slot in the past is
 refused (and stops the motors). Until then the logic's ticks run and nothing is stepped."""
+
+
+_IMU_ROW = b"%.6f,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g\r\n"
+"""One imu.csv row: MCU time (s), gyroscope (rad/s), accelerometer (m/s^2)."""
 
 
 class BoardHardware(HardwareInterface):
@@ -67,7 +72,7 @@ class BoardHardware(HardwareInterface):
         self.dev.speeds = np.asarray(steps_per_s, dtype=float).copy()
 
     def step_counts(self) -> np.ndarray:
-        return self.dev.planned_counts.copy()
+        return np.array(self.dev.planned_counts, dtype=np.int64)
 
     def read_imu(self) -> ImuSamples:
         return self.dev.take_imu()
@@ -121,13 +126,15 @@ class HostedDevice:
         self.timeline = ImuTimeline(i)
         self.enabled = False
         self.speeds = np.zeros(3)
-        self._frac = np.zeros(3)
-        self.planned_counts = np.zeros(3, dtype=np.int64)
+        # the slot plan on plain floats and ints (numpy's per-call cost dominates at 3)
+        self._frac = [0.0, 0.0, 0.0]  # steps asked for and not yet sent, per motor
+        self.planned_counts = [0, 0, 0]  # the counts after the slots planned
         self.planned_slot: int | None = None
         self.planned_time = 0.0
         self._anchor: tuple[int, float] | None = None
         self._imu: list[ImuSamples] = []
-        self._history: deque = deque(maxlen=64)  # (t_start, counts before, steps) per slot
+        # (t_start, counts before, steps) per slot, as floats
+        self._history: deque = deque(maxlen=64)
         self._clock_tags: dict[int, float] = {}
         self._next_tag = 1
         self._next_query = -math.inf
@@ -154,17 +161,18 @@ class HostedDevice:
     # ------------------------------------------------------------------ records
     def _open_records(self, folder: Path) -> None:
         folder.mkdir(parents=True, exist_ok=True)
-        # created exclusively: an earlier recording is never truncated
-        raw = open(folder / "link.bin", "xb")
-        fm = open(folder / "mcu.csv", "xb")
-        fi = open(folder / "imu.csv", "xb")
+        # created exclusively: an earlier recording is never truncated; unbuffered: each write
+        # goes to the operating system at once (what a flush after each write did)
+        raw = open(folder / "link.bin", "xb", buffering=0)
+        fm = open(folder / "mcu.csv", "xb", buffering=0)
+        fi = open(folder / "imu.csv", "xb", buffering=0)
         self._files = [raw, fm, fi]
-        self.mcu.raw_log = raw  # flushed by McuLink.poll at every read
+        self.mcu.raw_log = raw  # written by McuLink.poll at every read
         # rows written as csv.writer writes them (commas, "\r\n"; numbers only, nothing to
         # quote), formatted in one go per report, ASCII bytes
         self._mcu_csv, self._imu_csv = fm, fi
-        fm.write(b"t_host,slot,t_device,n0,n1,n2,flags,fault,queued,imu_words\r\n")
-        fi.write(b"t_device,gx,gy,gz,ax,ay,az\r\n")
+        write_all(fm, b"t_host,slot,t_device,n0,n1,n2,flags,fault,queued,imu_words\r\n")
+        write_all(fi, b"t_device,gx,gy,gz,ax,ay,az\r\n")
 
     # ------------------------------------------------------------------ board side
     def mcu_now(self) -> float:
@@ -176,15 +184,16 @@ class HostedDevice:
         if on != self.enabled:
             self._armed = False  # no slot sent since ENABLE: the board's queue is empty
         self.enabled = on
-        self._frac[:] = 0.0
+        self._frac = [0.0, 0.0, 0.0]
         self.speeds = np.zeros(3)
 
     def counts_at(self, t: float) -> np.ndarray:
         for t0, before, steps in reversed(self._history):
             if t >= t0:
-                return before + steps * min(1.0, (t - t0) / self.slot_s)
-        return self._history[0][1].astype(float) if self._history else \
-            self.planned_counts.astype(float)
+                w = min(1.0, (t - t0) / self.slot_s)
+                return np.array([b + s * w for b, s in zip(before, steps)])
+        return np.array(self._history[0][1] if self._history else self.planned_counts,
+                        dtype=float)
 
     def take_imu(self) -> ImuSamples:
         # one report per tick is the rule: its samples as they are (fresh arrays, held nowhere
@@ -243,15 +252,16 @@ class HostedDevice:
             self._imu.append(samples)
         if self._mcu_csv is not None:
             c0, c1, c2 = r.counts
-            self._mcu_csv.write(b"%.6f,%d,%.6f,%d,%d,%d,%d,%d,%d,%d\r\n" % (
+            write_all(self._mcu_csv, b"%.6f,%d,%.6f,%d,%d,%d,%d,%d,%d,%d\r\n" % (
                 now, r.slot, t_dev, c0, c1, c2, r.flags, r.fault, r.queued, n_words))
-            self._mcu_csv.flush()
             if len(samples):
-                self._imu_csv.write(b"".join(
-                    b"%.6f,%.6g,%.6g,%.6g,%.6g,%.6g,%.6g\r\n" % (t, *g, *a)
-                    for t, g, a in zip(samples.t_device.tolist(), samples.gyro.tolist(),
-                                       samples.accel.tolist())))
-                self._imu_csv.flush()
+                flat: list[float] = []  # every row's numbers, formatted by one %
+                for t, g, a in zip(samples.t_device.tolist(), samples.gyro.tolist(),
+                                   samples.accel.tolist()):
+                    flat.append(t)
+                    flat += g
+                    flat += a
+                write_all(self._imu_csv, _IMU_ROW * len(samples) % tuple(flat))
 
     def _plan(self) -> None:
         """Run the control logic for every slot up to ``lead`` slots past the last report."""
@@ -278,15 +288,17 @@ class HostedDevice:
                 else:
                     self._last_send = self.link.now()
                 self._armed = True
-                self._frac += self.speeds * self.slot_s
-                n = np.rint(self._frac)
-                np.maximum(n, -self.max_steps, out=n)  # np.clip's bounds, without its
-                np.minimum(n, self.max_steps, out=n)   # per-call overhead
-                self._frac -= n
+                slot_s, m = self.slot_s, self.max_steps
+                frac = [f + v * slot_s for f, v in zip(self._frac, self.speeds.tolist())]
+                # rounded ties to even (np.rint's rule) within np.clip's bounds; a NaN stays
+                # NaN (msg_slot refuses it)
+                n = [round(x) if x == x else x for x in (min(max(f, -m), m) for f in frac)]
+                self._frac = [f - k for f, k in zip(frac, n)]
                 self.mcu.send(F.msg_slot(p, n))
-                self._history.append((self.planned_time, self.planned_counts.astype(float),
-                                      n))
-                self.planned_counts += n.astype(np.int64)
+                counts = self.planned_counts
+                self._history.append((self.planned_time, [float(c) for c in counts],
+                                      [float(k) for k in n]))
+                self.planned_counts = [c + k for c, k in zip(counts, n)]
                 self.slots_sent += 1
             self.planned_slot = p + 1
 

@@ -29,7 +29,16 @@ from spmctl.host import frames as F
 from spmctl.host.link import LinkLost
 from spmctl.hardware import ImuSamples
 
-__all__ = ["McuLink", "ImuTimeline", "ClockFit", "Unwrapper", "ReportWindow", "LostReports"]
+__all__ = ["McuLink", "ImuTimeline", "ClockFit", "Unwrapper", "ReportWindow", "LostReports",
+           "write_all"]
+
+
+def write_all(fh, data: bytes) -> None:
+    """All of ``data`` to ``fh``, buffered or not (a raw write may take only part of it)."""
+    written = fh.write(data)
+    while written < len(data):
+        data = data[written:]
+        written = fh.write(data)
 
 
 class Unwrapper:
@@ -262,7 +271,7 @@ class McuLink:
         if data:
             self.last_rx = now
             if self.raw_log is not None:
-                self.raw_log.write(data)
+                write_all(self.raw_log, data)
                 self.raw_log.flush()
             for seq, payload in self.decoder.feed(data):
                 self._ack(seq, nak=not payload)

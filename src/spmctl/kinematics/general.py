@@ -33,6 +33,10 @@ _ETA = 2.0 * np.pi * np.arange(3) / 3.0
 _U = np.array([0.0, 0.0, -1.0])
 _TOL = 1e-11  # |residual| at which Newton stops (quadratic: the pose is then good to ~1e-11 rad)
 _MAX_ITER = 20
+# ``newton_floats`` stops after a step of |d|^2 below this: the residual after it is at most
+# |d|^2 / 2 (|w_i| = |v_i| = 1, the Cayley step is exact to first order), 2e-12 < _TOL, so
+# the residual evaluation that would confirm it (and return the same matrix) is skipped
+_EARLY = 4e-12
 _COARSE = 16  # a long batch is first solved on every 16th sample, for warm starts
 _BLOCK = 1024  # Newton on at most this many poses at once: its rows (18 x 1024 floats) stay in cache
 # gathers for cross products on rows 3 a + i (component a of vector i), see ``_newton``
@@ -280,7 +284,9 @@ class GeneralSPM:
         floats), start (9 floats, row-major) -> the solved matrix (9 floats), or None where it
         does not converge (within 20 steps of at most 0.3 rad) to the device's assembly mode.
         The same iteration as ``_newton`` (Cayley steps, stop below the same residual), in
-        another order of the sums: the pose agrees to the tolerance (~1e-12 rad)."""
+        another order of the sums: the pose agrees to the tolerance (~1e-12 rad). A step under
+        ``_EARLY`` is the last (the check that would follow it passes); the mode checks then use
+        v and det of the iterate before it (1e-6 rad away)."""
         (s0, s1, s2), (c0, c1, c2), (k0, k1, k2), vh, eta = self._floats
         a0, b0, e0, a1, b1, e1, a2, b2, e2 = vh
         p0, p1, p2 = eta[0] - theta[0], eta[1] - theta[1], eta[2] - theta[2]
@@ -288,6 +294,7 @@ class GeneralSPM:
         vx, vy, vz = s1 * math.cos(p1), s1 * math.sin(p1), -c1  # w_1
         wx, wy, wz = s2 * math.cos(p2), s2 * math.sin(p2), -c2  # w_2
         m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
+        tol, early = _TOL, _EARLY  # locals; the tests below are chained comparisons, not abs()
         for it in range(_MAX_ITER + 1):
             # v_i = m vh_i, then the residuals w_i . v_i - cos alpha2_i
             px, py, pz = m0 * a0 + m1 * b0 + m2 * e0, m3 * a0 + m4 * b0 + m5 * e0, \
@@ -305,9 +312,9 @@ class GeneralSPM:
             j20, j21, j22 = ry * wz - rz * wy, rz * wx - rx * wz, rx * wy - ry * wx
             g0, g1, g2 = j11 * j22 - j12 * j21, j12 * j20 - j10 * j22, j10 * j21 - j11 * j20
             det = j00 * g0 + j01 * g1 + j02 * g2
-            if abs(f0) < _TOL and abs(f1) < _TOL and abs(f2) < _TOL:
+            if -tol < f0 < tol and -tol < f1 < tol and -tol < f2 < tol:
                 break
-            if it == _MAX_ITER or not abs(det) > 1e-300:
+            if it == _MAX_ITER or not (det > 1e-300 or det < -1e-300):
                 return None
             # delta = -J^-1 r (adjugate columns j_1 x j_2, j_2 x j_0, j_0 x j_1)
             h0, h1, h2 = j21 * j02 - j22 * j01, j22 * j00 - j20 * j02, j20 * j01 - j21 * j00
@@ -333,6 +340,8 @@ class GeneralSPM:
             m2 += ka * (cx + 0.5 * (dy * cz - dz * cy))
             m5 += ka * (cy + 0.5 * (dz * cx - dx * cz))
             m8 += ka * (cz + 0.5 * (dx * cy - dy * cx))
+            if th2 < early:  # converged: the residual check it would pass is skipped
+                break
         # the device's mode: platform up, B_i = w_y v_x - w_x v_y < 0, det A on the home side
         if not (m8 > 0.0 and uy * px - ux * py < 0.0 and vy * qx - vx * qy < 0.0
                 and wy * rx - wx * ry < 0.0 and math.copysign(1.0, -det) == self._home_det_sign

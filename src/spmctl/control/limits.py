@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -40,7 +41,7 @@ class ActuatorLimits:
         """Actuator angle of one microstep (rad): 2π / (steps_per_rev·microsteps·pulley_ratio)."""
         return step_angle(self.steps_per_rev, self.microsteps, self.pulley_ratio)
 
-    @property
+    @cached_property  # read every control tick; the fields it comes from are frozen
     def max_rate(self) -> float:
         """Fastest actuator rate (rad/s): max_step_rate · step_angle (≈ 7.55 rad/s by default)."""
         return self.max_step_rate * self.step_angle

@@ -45,7 +45,6 @@ from spmctl.units import STANDARD_GRAVITY, TICK_S
 
 __all__ = ["Firmware", "TICK_S", "MIN_ARM_GAP", "cached_yaw_table"]
 
-"""Control period (s of device time)."""
 MIN_ARM_GAP = math.radians(25.0)
 """Closest two neighbouring actuator arms may come (rad), the seed's safety rule."""
 _TURN, _THIRD_TURN = 2.0 * np.pi, 2.0 * np.pi / 3.0
@@ -196,7 +195,8 @@ class Firmware:
         the modulo turns into a gap near 2π, so the sum then reads 4π."""
         a, b, c = theta.tolist() if isinstance(theta, np.ndarray) else theta
         # arm_gaps on plain floats (the same operations; numpy's per-call cost dominates at 3)
-        g0, g1, g2 = ((_THIRD_TURN + p - q) % _TURN for p, q in ((a, b), (b, c), (c, a)))
+        g0, g1, g2 = (_THIRD_TURN + a - b) % _TURN, (_THIRD_TURN + b - c) % _TURN, \
+            (_THIRD_TURN + c - a) % _TURN
         return min(g0, g1, g2) >= MIN_ARM_GAP and abs(g0 + g1 + g2 - _TURN) < 1e-6
 
     def _yaw_from_actuators(self, theta: np.ndarray) -> float | None:
@@ -376,11 +376,11 @@ class Firmware:
         self.print(P.TableValue(i, j, float(value) if math.isfinite(value) else None))
 
     def _telemetry(self) -> None:
-        counts = np.asarray(self.hw.step_counts(), dtype=np.int64) - self.count_offset
-        # the estimate's quaternion as it holds it (quat_of, ~1 µs; as_quat ~5 µs)
+        # counts since homing on plain ints; the quaternion as held (quat_of ~1 µs, as_quat ~5)
+        counts = [c - f for c, f in zip(np.asarray(self.hw.step_counts(), dtype=np.int64).tolist(),
+                                        self.count_offset.tolist())]
         self.print(P.Telemetry.from_quat(int(self.hw.mcu_time_s() * 1e6), self.state,
-                                         quat_of(self.estimate), counts.tolist(),
-                                         self.fifo.size_bytes))
+                                         quat_of(self.estimate), counts, self.fifo.size_bytes))
 
     # ------------------------------------------------------------------ the 50 Hz loop
     def tick(self) -> None:

@@ -45,7 +45,6 @@ from spmctl.units import STANDARD_GRAVITY, TICK_S
 
 __all__ = ["Firmware", "TICK_S", "MIN_ARM_GAP", "cached_yaw_table"]
 
-"""Control period (s of device time)."""
 MIN_ARM_GAP = math.radians(25.0)
 """Closest two neighbouring actuator arms may come (rad), the seed's safety rule."""
 _TURN, _THIRD_TURN = 2.0 * np.pi, 2.0 * np.pi / 3.0
@@ -177,8 +176,13 @@ class Firmware:
     # ------------------------------------------------------------------ kinematics helpers
     def actuator_angles(self) -> np.ndarray:
         """Actuator angles (rad) the firmware believes in: origin + counts since homing."""
-        counts = np.asarray(self.hw.step_counts(), dtype=np.int64) - self.count_offset
-        return self.spm.actuator_origin + counts * self.step_angle
+        return np.array(self._angles_of(np.asarray(self.hw.step_counts(), dtype=np.int64)))
+
+    def _angles_of(self, counts: np.ndarray) -> list[float]:
+        """origin + (counts - count_offset) * step_angle (rad), on floats (numpy's cost)."""
+        o, step = self.spm.actuator_origin, self.step_angle
+        (c0, c1, c2), (f0, f1, f2) = counts.tolist(), self.count_offset.tolist()
+        return [o + (c0 - f0) * step, o + (c1 - f1) * step, o + (c2 - f2) * step]
 
     @staticmethod
     def arm_gaps(theta: np.ndarray) -> np.ndarray:
@@ -191,7 +195,8 @@ class Firmware:
         the modulo turns into a gap near 2π, so the sum then reads 4π."""
         a, b, c = theta.tolist() if isinstance(theta, np.ndarray) else theta
         # arm_gaps on plain floats (the same operations; numpy's per-call cost dominates at 3)
-        g0, g1, g2 = ((_THIRD_TURN + p - q) % _TURN for p, q in ((a, b), (b, c), (c, a)))
+        g0, g1, g2 = (_THIRD_TURN + a - b) % _TURN, (_THIRD_TURN + b - c) % _TURN, \
+            (_THIRD_TURN + c - a) % _TURN
         return min(g0, g1, g2) >= MIN_ARM_GAP and abs(g0 + g1 + g2 - _TURN) < 1e-6
 
     def _yaw_from_actuators(self, theta: np.ndarray) -> float | None:
@@ -371,11 +376,11 @@ class Firmware:
         self.print(P.TableValue(i, j, float(value) if math.isfinite(value) else None))
 
     def _telemetry(self) -> None:
-        counts = np.asarray(self.hw.step_counts(), dtype=np.int64) - self.count_offset
-        # the estimate's quaternion as it holds it (quat_of, ~1 µs; as_quat ~5 µs)
+        # counts since homing on plain ints; the quaternion as held (quat_of ~1 µs, as_quat ~5)
+        counts = [c - f for c, f in zip(np.asarray(self.hw.step_counts(), dtype=np.int64).tolist(),
+                                        self.count_offset.tolist())]
         self.print(P.Telemetry.from_quat(int(self.hw.mcu_time_s() * 1e6), self.state,
-                                         quat_of(self.estimate), counts.tolist(),
-                                         self.fifo.size_bytes))
+                                         quat_of(self.estimate), counts, self.fifo.size_bytes))
 
     # ------------------------------------------------------------------ the 50 Hz loop
     def tick(self) -> None:
@@ -497,8 +502,7 @@ class Firmware:
         in force."""
         counts_at = getattr(self.hw, "step_counts_at", None)
         if counts_at is not None:
-            return self.spm.actuator_origin + (counts_at(t) - self.count_offset) * \
-                self.step_angle
+            return np.array(self._angles_of(np.asarray(counts_at(t))))
         return self.actuator_angles() - self.speeds * self.step_angle * (t_now - t)
 
     def _watch_steps(self, imu, t_now: float) -> None:

@@ -25,7 +25,7 @@ from spmctl.errors import OutputError, SpmError
 
 __all__ = ["OutputError", "atomic_write", "write_text", "write_bytes", "save_figure",
            "fresh_folder", "check_folder", "check_file_target", "format_csv_rows",
-           "float_rows"]
+           "float_rows", "number_cells"]
 
 
 def _why(exc: OSError) -> str:
@@ -177,16 +177,61 @@ float per cell costs ~60 bytes, so a 50 MB table converted at once would take ~1
 def float_rows(rows: list[str], width: int):
     """(len(rows), width) float64 array of comma-separated rows, each cell read by ``float``
     (the row-by-row reading's value), converted FLOAT_BLOCK_ROWS rows at a time; None where a
-    cell is not a number (an empty cell, a word) or a row is not ``width`` cells wide."""
+    cell is not a number (an empty cell, a word) or a row is not ``width`` cells wide (also,
+    to be read the slow way, where a cell holds anything but digits, ``.``, ``+``, ``-``,
+    ``e``, ``E``: spaces, ``nan``)."""
     import numpy as np
 
     out = np.empty((len(rows), width))
     for at in range(0, len(rows), FLOAT_BLOCK_ROWS):
         part = rows[at:at + FLOAT_BLOCK_ROWS]
-        try:
-            out[at:at + len(part)] = np.array(
-                list(map(float, ",".join(part).split(",")))).reshape(len(part), width)
-        except ValueError:
+        block = number_cells(part, width)
+        if block is None or np.isnan(block).any():  # (no cell holds "nan": an empty one)
             return None
+        out[at:at + len(part)] = block
     return out
 
+
+_NUMBER_BYTES = b"0123456789.,+-eE\n"
+
+
+def _exact_converter(version: str) -> dict:
+    """pandas' read_csv option for correctly rounded floats: before 3.1 the "round_trip"
+    converter; 3.1 has only that one and deprecates the option."""
+    try:
+        newer = tuple(int(v) for v in version.split(".")[:2]) >= (3, 1)
+    except ValueError:
+        newer = False
+    return {} if newer else {"float_precision": "round_trip"}
+
+
+def number_cells(rows: list[str], width: int):
+    """(len(rows), width) float64 array of comma-separated rows of decimal numbers, each cell
+    the ``float`` of its text (the same bits), an empty cell NaN; None where a cell holds
+    anything but digits, ``.``, ``+``, ``-``, ``e``, ``E``, is not a number, or a row is not
+    ``width`` cells wide. Read by pandas' C parser: a third of the cost of ``float`` per cell,
+    and its converter rounds correctly (``float_precision="round_trip"`` before pandas 3.1)."""
+    import io
+
+    import numpy as np
+    import pandas as pd
+
+    if not rows:
+        return np.empty((0, width))
+    text = "\n".join(rows)
+    try:
+        if text.encode("ascii").translate(None, _NUMBER_BYTES):
+            return None  # a cell that is not a plain number
+    except UnicodeEncodeError:
+        return None
+    # each row width cells: none longer than the first (pandas raises), the first width wide
+    # (the shape below), and the commas of width-wide rows in all
+    if text.count(",") != len(rows) * (width - 1):
+        return None
+    try:
+        cells = pd.read_csv(io.StringIO(text), header=None, dtype=np.float64, engine="c",
+                            skip_blank_lines=False, on_bad_lines="error",
+                            **_exact_converter(pd.__version__)).to_numpy()
+    except (ValueError, pd.errors.ParserError):
+        return None
+    return cells if cells.shape == (len(rows), width) else None

@@ -33,7 +33,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from spmctl.errors import MocapFormatError
-from spmctl.files import FLOAT_BLOCK_ROWS
+from spmctl.files import FLOAT_BLOCK_ROWS, number_cells
 
 __all__ = [
     "MocapFormatError",
@@ -174,7 +174,7 @@ class _Rows:
     back."""
 
     def __init__(self, text: str, path: Path):
-        self.text = text.replace("\r\n", "\n").replace("\r", "\n")
+        self.text = text.replace("\r\n", "\n").replace("\r", "\n") if "\r" in text else text
         self.path = path
         self.n = self.text.count("\n") + 1
         self._i = self._pos = 0
@@ -203,10 +203,26 @@ class _Rows:
         return self._pos
 
     def titles(self) -> list[tuple[int, str]]:
-        """(0-based line, section name) of every section title line, found without parsing."""
+        """(0-based line, section name) of every section title line, found without parsing:
+        each place a name occurs (a search for the word, where a pattern tried at every line
+        start would cost more than the rest of the reading) checked as a title line."""
         names = {n.lower(): n for n in SECTION_NAMES}
-        return [(self.text.count("\n", 0, m.start()), names[m.group(1).lower()])
-                for m in _TITLE_RE.finditer(self.text)]
+        lower = self.text.lower()
+        if len(lower) != len(self.text):  # a character whose lower case is longer
+            return [(self.text.count("\n", 0, m.start()), names[m.group(1).lower()])
+                    for m in _TITLE_RE.finditer(self.text)]
+        starts = set()
+        for name in names:
+            at = lower.find(name)
+            while at >= 0:
+                starts.add(lower.rfind("\n", 0, at) + 1)
+                at = lower.find(name, at + len(name))
+        found = []
+        for start in sorted(starts):
+            m = _TITLE_RE.match(self.text, start)
+            if m is not None:
+                found.append((self.text.count("\n", 0, start), names[m.group(1).lower()]))
+        return found
 
     def blank(self) -> bool:
         return not self.text.strip(" \t\n,")
@@ -361,28 +377,11 @@ def read_vicon_csv(path: str | Path, subject: str | None = None) -> MarkerTrajec
                     np.frombuffer(values, dtype=float).reshape(len(frames), len(columns), 3))
 
 
-_NUMBER_BYTES = b"0123456789.,+-eE"
-
-
 def _number_block(lines: list[str], width: int) -> np.ndarray | None:
     """Rows of ``width`` comma-separated cells as floats (NaN for an empty cell); None where a
     cell is not a plain number or the first cell of a row is empty."""
-    flat = ",".join(lines)
-    try:
-        if flat.encode("ascii").translate(None, _NUMBER_BYTES):
-            return None  # a cell that is not a plain number (or an empty one)
-    except UnicodeEncodeError:
-        return None
-    # an empty cell becomes "nan" (no cell holds letters, so every NaN below is an empty cell)
-    flat = flat.replace(",,", ",nan,").replace(",,", ",nan,")  # twice: runs of empty cells
-    if flat.startswith(","):
-        return None
-    if flat.endswith(","):
-        flat += "nan"
-    try:
-        return np.array(list(map(float, flat.split(",")))).reshape(len(lines), width)
-    except ValueError:
-        return None
+    block = number_cells(lines, width)
+    return None if block is None or np.isnan(block[:, 0]).any() else block
 
 
 def _data_block(rows: _Rows, start: int, title_lines: list[int], n_cols: int,

@@ -493,8 +493,8 @@ def calibrate(session: SessionData, nominal: CoaxialSPM | None = None,
     spm = CoaxialSPM.device() if nominal is None else nominal
     nom = spm.link_angles
     origin = float(spm.actuator_origin)
-    fitter = _Fitter(session, s, origin, step_rad,
-                     lambda th: spm.fpk(th).as_matrix().reshape(-1, 3, 3))
+    # the nominal model's poses through GeneralSPM's batch solve (half the cost of spm.fpk's)
+    fitter = _Fitter(session, s, origin, step_rad, GeneralSPM.from_nominal(spm).fpk_matrices)
     f0, g0 = fitter.initial_frames()
     base = _nominal_base(nom)
     x0 = np.zeros(fitter.n)

@@ -77,10 +77,10 @@ def _inv(j: np.ndarray) -> np.ndarray:
 
 
 def _log(m: np.ndarray) -> np.ndarray:
-    """``rotvec_from_matrix`` (N, 3, 3) -> (N, 3) of the fit's residual rotations, which are
-    small: from the axial vector (sin t u) and the trace (cos t), a fifth of the cost of the
-    quaternion and scipy's ``as_rotvec``; rotations beyond pi/2 (where the axial vector loses
-    the axis) go through ``rotvec_from_matrix``."""
+    """``rotvec_from_matrix`` (N, 3, 3) -> (N, 3) of the fit's rotations (residuals, motion
+    between samples), which are small: from the axial vector (sin t u) and the trace (cos t), a
+    fifth of the cost of the quaternion and scipy's ``as_rotvec``; rotations beyond pi/2 (where
+    the axial vector loses the axis) go through ``rotvec_from_matrix``."""
     ax = 0.5 * np.stack([m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0],
                          m[:, 1, 0] - m[:, 0, 1]], -1)
     c = 0.5 * (m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2] - 1.0)
@@ -104,8 +104,7 @@ class MocapTrack:
         self.t = np.asarray(t, dtype=float)
         self.m = rot.as_matrix().reshape(-1, 3, 3)
         self.h = np.diff(self.t)
-        rel = np.einsum("nji,njk->nik", self.m[:-1], self.m[1:])
-        self.w = rotvec_from_matrix(rel) / self.h[:, None]  # body rate per interval (rad/s)
+        self.w = _log(_mul_t(self.m[:-1], self.m[1:])) / self.h[:, None]  # body rate per interval (rad/s)
         # m exp(hat(w dt)) = m + sin(r dt) m K + (1 - cos(r dt)) m K^2 with r = |w|, K = hat(w / r):
         # m K and m K^2 per interval here, so that a query (every step of the fit) multiplies
         # no matrices
@@ -130,8 +129,8 @@ class MocapTrack:
 
 def _speed(m: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Angular speed (rad/s) between consecutive orientations, at the midpoints."""
-    rel = np.einsum("nji,njk->nik", m[:-1], m[1:])
-    return 0.5 * (t[1:] + t[:-1]), np.linalg.norm(rotvec_from_matrix(rel), axis=1) / np.diff(t)
+    return (0.5 * (t[1:] + t[:-1]),
+            np.linalg.norm(_log(_mul_t(m[:-1], m[1:])), axis=1) / np.diff(t))
 
 
 def _coarse_offset(t_host: np.ndarray, m_model: np.ndarray, track: MocapTrack) -> float:
@@ -153,7 +152,7 @@ def _coarse_offset(t_host: np.ndarray, m_model: np.ndarray, track: MocapTrack) -
         raise CalibrationError("the recording or the telemetry is too short to align")
     ma, _, _, _ = track(gm - 0.02)
     mb, _, _, _ = track(gm + 0.02)
-    sm = np.linalg.norm(rotvec_from_matrix(np.einsum("nji,njk->nik", ma, mb)), axis=1) / 0.04
+    sm = np.linalg.norm(_log(_mul_t(ma, mb)), axis=1) / 0.04
     # a running median over 0.11 s removes the spikes of single bad frames (and a tick's
     # quantisation) without moving the edges that fix the alignment
     sm, f = median_filter(sm, size=11, mode="nearest"), median_filter(f, size=11, mode="nearest")
@@ -508,7 +507,7 @@ def calibrate(session: SessionData, nominal: CoaxialSPM | None = None,
     x, prob, e = full.x, full.problem, full.residual
     # the firmware's model as it is: nominal geometry, F = G = I (on the calibrated time map)
     mk, _, _, _ = fitter.track(prob.times(x))
-    e_id = rotvec_from_matrix(np.swapaxes(mk, 1, 2) @ fitter.m_start[full.used])
+    e_id = _log(_mul_t(mk, fitter.m_start[full.used]))
     sigma = max(_robust_sigma(e), s.sigma_floor_rad)
     prob.sigma_d = sigma
     jac = prob.jacobian(x)
@@ -570,7 +569,7 @@ def evaluate(calibration: Calibration, session: SessionData,
     nom_base = _nominal_base(cal.nominal)
     mk, _, _, _ = fitter.track(run_cal.problem.times(run_cal.x))
     m_nom = nom_spm.fpk(fitter.theta[run_cal.used]).as_matrix().reshape(-1, 3, 3)
-    e_id = rotvec_from_matrix(np.swapaxes(mk, 1, 2) @ m_nom)
+    e_id = _log(_mul_t(mk, m_nom))
     f0, g0 = initial_frames(mk, m_nom)
     frames_time = time_only.copy()
     frames_time[_N_GEOM:_N_GEOM + 6] = True

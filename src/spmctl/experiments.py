@@ -139,37 +139,47 @@ def _session_seed(seed: int, firmware: str, loop: str, name: str) -> int:
 
 
 def _move_pattern():
-    """The tight form of a ``MoveTrajectory`` line (as the host writes it: tags and integers,
-    nothing else), built from its declaration, and its fields."""
+    """The tight form of a ``MoveTrajectory`` line (as the host writes it: tags and integers
+    of up to 18 digits, which an int64 holds, nothing else), built from its declaration, and
+    the lowest, highest values and scale of each of its wire integers."""
     from spmctl.protocol import MoveTrajectory
 
     spec = MoveTrajectory.spec
-    body = "".join(re.escape(tag) + "([+-]?[0-9]+)" for _, _, tag, _ in spec.components())
-    return re.compile(re.escape(spec.prefix) + body), spec.fields
+    body = "".join(re.escape(tag) + "([+-]?[0-9]{1,18})" for _, _, tag, _ in spec.components())
+    fields = [f for f in spec.fields for _ in range(f.count)]
+    return (re.compile(re.escape(spec.prefix) + body), np.array([f.lo for f in fields]),
+            np.array([f.hi for f in fields]), np.array([f.scale for f in fields]))
 
 
 def sent_trajectory(serial: dict) -> np.ndarray:
-    """The trajectory lines the host sent, in order: (K, 6) ypr (rad) and rates (rad/s)."""
+    """The trajectory lines the host sent, in order: (K, 6) ypr (rad) and rates (rad/s), as
+    ``protocol.parse_command`` reads them."""
     from spmctl import protocol as P
 
-    pattern, fields = _move_pattern()
-    # (lo, hi, scale) of each wire integer, as Field.from_wire reads them
-    limits = [(f.lo, f.hi, f.scale) for f in fields for _ in range(f.count)]
-    rows = []
-    for direction, text in zip(serial["dir"], serial["text"]):
-        if direction == "tx" and text.startswith("M"):
-            # the host's tight form read here (a tenth of parse_command's cost on ~1000
-            # lines); anything else, or a value out of range, goes through parse_command
-            m = pattern.fullmatch(text) if len(text) <= P.MAX_LINE_BYTES else None
-            if m is not None:
-                wire = list(map(int, m.groups()))
-                if all(lo <= v <= hi for v, (lo, hi, _) in zip(wire, limits)):
-                    rows.append([v / scale for v, (_, _, scale) in zip(wire, limits)])
-                    continue
-            cmd = P.parse_command(text)
-            if isinstance(cmd, P.MoveTrajectory):
-                rows.append((*cmd.ypr, *cmd.ypr_rate))
-    return np.array(rows).reshape(-1, 6)
+    lines = [text for direction, text in zip(serial["dir"], serial["text"])
+             if direction == "tx" and text.startswith("M")]
+    # the host's tight form read here in whole arrays (a tenth of parse_command's cost on
+    # ~1000 lines); any other line, or one with a value out of range, goes to parse_command
+    pattern, lo, hi, scale = _move_pattern()
+    hits = [pattern.fullmatch(text) if len(text) <= P.MAX_LINE_BYTES else None
+            for text in lines]
+    wire = np.array([m.groups() for m in hits if m is not None], dtype=np.int64)
+    wire = wire.reshape(-1, len(scale))
+    ok = np.all((wire >= lo) & (wire <= hi), axis=1)
+    values = wire / scale  # Field.from_wire: the integer over its scale
+    if len(wire) == len(lines) and ok.all():
+        return values
+    rows, k = [], 0
+    for text, m in zip(lines, hits):
+        if m is not None:
+            k += 1
+            if ok[k - 1]:
+                rows.append(values[k - 1])
+                continue
+        cmd = P.parse_command(text)
+        if isinstance(cmd, P.MoveTrajectory):
+            rows.append((*cmd.ypr, *cmd.ypr_rate))
+    return np.array(rows, dtype=float).reshape(-1, len(scale))
 
 
 def session_errors(folder: Path, traj_name, loop: str, truth, mocap_path: Path | None,
@@ -205,15 +215,18 @@ def session_errors(folder: Path, traj_name, loop: str, truth, mocap_path: Path |
     traj = trial(traj_name) if isinstance(traj_name, str) else traj_name
     t0_true = float(clock_true_from_device(t0_dev))
     ext = "external-closed" if loop == "closed" else "external-open"
+    external = mocap_path is not None and mocap_path.exists() and _has_external()
+    ref_rotation = traj.rotation if truth is not None or external else None  # (once)
     if truth is not None:
         t_true = t0_true + traj.t
         inside = t_true <= truth.t_true[-1]
         idx = np.searchsorted(truth.t_true, t_true[inside]).clip(0, len(truth.t_true) - 1)
-        errors["truth-" + ext] = error_summary(traj.rotation[inside], truth.rotation[idx])
-    if mocap_path is not None and mocap_path.exists() and _has_external():
+        errors["truth-" + ext] = error_summary(ref_rotation[inside], truth.rotation[idx])
+    if external:
         from spmctl.analysis.external import external_errors
 
-        summary, frame, info = external_errors(traj, mocap_path, t0_true)
+        summary, frame, info = external_errors(traj, mocap_path, t0_true,
+                                               reference_rotation=ref_rotation)
         errors[ext] = summary
         series[ext] = frame
         notes[ext] = info

@@ -46,3 +46,44 @@ def test_small_residual_branch_is_continuous():
     x = np.array([2.98, 0.0025])
     num = approx_derivative(fit.residual, x, method="3-point", abs_step=1e-6)
     np.testing.assert_allclose(fit.jac(x), num, atol=1e-6 * np.abs(num).max())
+
+
+def _recording(seed=4):
+    from spmctl.analysis.mocap import MeasuredOrientation
+
+    ref = trial("YPRT", duration_s=6.0)
+    t = np.arange(0.0, 7.0, 0.01)
+    spline = ReferenceSpline(ref)
+    rng = np.random.default_rng(seed)
+    rot = Rotation.from_euler("ZYX", spline.ypr((t - 0.4) * 1.0003)) * Rotation.from_rotvec(
+        rng.normal(0, 0.002, (len(t), 3)))
+    return ref, MeasuredOrientation(t, rot, np.arange(len(t)))
+
+
+def test_align_time_without_rms_is_the_same_fit():
+    from spmctl.analysis.align import align_time
+
+    ref, meas = _recording()
+    full, bare = align_time(ref, meas), align_time(ref, meas, rms=False)
+    assert (bare.offset_s, bare.rate, bare.offset_std_s) == (full.offset_s, full.rate,
+                                                             full.offset_std_s)
+    assert full.rms_rad > 0 and full.n_used > 0
+    assert bare.rms_rad is None and bare.n_used is None
+    assert "rms_rad" not in bare.to_dict()
+
+
+def test_compare_with_the_reference_rotation_given_is_the_same():
+    import pytest
+
+    from spmctl.analysis.align import align_time, compare
+
+    ref, meas = _recording(seed=5)
+    al = align_time(ref, meas)
+    plain = compare(ref, meas, al)
+    given = compare(ref, meas, al, reference_rotation=ref.rotation)
+    assert given.summary == plain.summary
+    np.testing.assert_array_equal(given.rot_ref.as_quat(), plain.rot_ref.as_quat())
+    # the geodesic errors are the fit's RMS
+    assert np.sqrt(np.mean(plain.errors["geodesic"] ** 2)) == al.rms_rad
+    with pytest.raises(ValueError, match="reference_rotation holds"):
+        compare(ref, meas, al, reference_rotation=ref.rotation[:-1])

@@ -364,7 +364,7 @@ class TimeFit:
 def align_time(reference: Trajectory, measured: MeasuredOrientation, fit_rate: bool = True,
                coarse_offset_s: float | None = None, f_scale_rad: float = 0.02,
                loss: str = "soft_l1", max_gap_s: float = 0.1,
-               max_rate_error: float = 0.05) -> TimeAlignment:
+               max_rate_error: float = 0.05, rms: bool = True) -> TimeAlignment:
     """Offset and clock-rate ratio of ``measured`` against ``reference`` (see module doc).
 
     The fit compares every measured frame with the reference at that frame's reference time
@@ -378,6 +378,8 @@ def align_time(reference: Trajectory, measured: MeasuredOrientation, fit_rate: b
         loss, a bad frame). loss: any ``least_squares`` loss ("linear" for plain least
         squares). max_gap_s: only used for the final RMS at the reference times.
     max_rate_error: the rate is sought within 1 ± this.
+    rms: also the RMS geodesic error at the reference times (``rms_rad``, ``n_used``); False
+        leaves them None (for a caller that ``compare``s next, which has them).
     Raises ``AlignmentError`` when fewer than 20 frames fall inside the reference.
     """
     _check_gap(max_gap_s)
@@ -435,9 +437,10 @@ def align_time(reference: Trajectory, measured: MeasuredOrientation, fit_rate: b
             offset_std = float(math.sqrt(sigma2 / max(float(jac[:, 0] @ jac[:, 0]), 1e-300)))
     except np.linalg.LinAlgError:
         pass
-    rms, n_used = _rms(reference, _Sampler(measured), offset, rate, max_gap_s)
+    rms_rad, n_used = _rms(reference, _Sampler(measured), offset, rate, max_gap_s) if rms \
+        else (None, None)
     return TimeAlignment(float(offset), float(rate), "offset+rate" if fit_rate else "offset",
-                         coarse_offset_s=coarse, rms_rad=rms, n_used=n_used,
+                         coarse_offset_s=coarse, rms_rad=rms_rad, n_used=n_used,
                          offset_std_s=offset_std, rate_std=rate_std)
 
 
@@ -539,10 +542,12 @@ def compare_rotations(name: str, t_ref, rot_ref: Rotation, rot_meas: Rotation,
 
 
 def compare(reference: Trajectory, measured: MeasuredOrientation, alignment: TimeAlignment,
-            label: str | None = None, max_gap_s: float = 0.1) -> Comparison:
+            label: str | None = None, max_gap_s: float = 0.1,
+            reference_rotation: Rotation | None = None) -> Comparison:
     """Errors of ``measured`` against ``reference`` at the reference's sample times mapped
     through ``alignment``; samples outside the recording or in gaps over ``max_gap_s`` are
-    left out. Raises ``AlignmentError`` when none is left."""
+    left out. Raises ``AlignmentError`` when none is left. ``reference_rotation``:
+    ``reference.rotation`` where the caller has it already (for several comparisons)."""
     _check_gap(max_gap_s)
     sampler = _Sampler(measured)
     t_m = alignment.mocap_time(reference.t)
@@ -550,6 +555,11 @@ def compare(reference: Trajectory, measured: MeasuredOrientation, alignment: Tim
     if not ok.any():
         raise AlignmentError(f"no reference sample of '{reference.name}' falls inside the "
                              f"recording at offset {alignment.offset_s:.3f} s")
-    return compare_rotations(reference.name, reference.t[ok], reference.rotation[ok],
+    if reference_rotation is None:
+        reference_rotation = reference.rotation
+    elif len(reference_rotation) != len(reference):
+        raise ValueError(f"reference_rotation holds {len(reference_rotation)} samples, the "
+                         f"reference {len(reference)}")
+    return compare_rotations(reference.name, reference.t[ok], reference_rotation[ok],
                              sampler(t_m[ok]), label=label, alignment=alignment,
                              n_reference=len(reference))

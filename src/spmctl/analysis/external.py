@@ -15,6 +15,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pandas as pd
+from scipy.spatial.transform import Rotation
 
 from spmctl.analysis.align import align_time, compare
 from spmctl.analysis.markers import orientation_from_markers
@@ -24,18 +25,23 @@ from spmctl.trajectory import Trajectory
 __all__ = ["external_errors"]
 
 
-def external_errors(traj: Trajectory, mocap_path: Path, t0_hint_true: float | None = None):
+def external_errors(traj: Trajectory, mocap_path: Path, t0_hint_true: float | None = None,
+                    reference_rotation: Rotation | None = None):
     """(error schema, per-sample DataFrame, alignment facts) of a mocap file against ``traj``.
 
     ``t0_hint_true`` is not used for the result (a lab does not know it); it is only reported
-    beside the fitted offset when given.
+    beside the fitted offset when given. ``reference_rotation``: ``traj.rotation`` where the
+    caller has it already.
     """
     measured = orientation_from_markers(read_vicon_csv(mocap_path), vertical="lab")
-    rate_fit = align_time(traj, measured, fit_rate=True)
+    # the fits' own RMS are left out: the comparisons below give the errors
+    rate_fit = align_time(traj, measured, fit_rate=True, rms=False)
     offset_fit = align_time(traj, measured, fit_rate=False,
-                            coarse_offset_s=rate_fit.offset_s)
-    comp = compare(traj, measured, offset_fit)
-    rate_comp = compare(traj, measured, rate_fit)
+                            coarse_offset_s=rate_fit.offset_s, rms=False)
+    if reference_rotation is None:
+        reference_rotation = traj.rotation
+    comp = compare(traj, measured, offset_fit, reference_rotation=reference_rotation)
+    rate_comp = compare(traj, measured, rate_fit, reference_rotation=reference_rotation)
     frame = comp.to_pandas()
     series = pd.DataFrame({
         "t": frame.t_ref, "ref_yaw": frame.yaw_ref, "ref_pitch": frame.pitch_ref,

@@ -51,3 +51,26 @@ def test_no_title_is_still_a_clear_error(tmp_path):
     path.write_text("Trajectories are below\n100\n1,2,3\n", encoding="utf-8")
     with pytest.raises(MocapFormatError, match="no 'Trajectories' section"):
         read_vicon_csv(path)
+
+
+@pytest.mark.parametrize("end", [[], [""], [" , ,\t", "junk that is not read"],
+                                 [",,,", "3,0,1,2,3,4,5,6,7,8,9"], ["Joints", "100"]])
+def test_the_data_end_at_a_blank_row_a_title_or_the_file_end(tmp_path, end):
+    m = read_vicon_csv(_file(tmp_path, after=end))
+    np.testing.assert_array_equal(m.frame, [1, 2])
+
+
+def test_rows_of_other_widths_read_the_same(tmp_path, monkeypatch):
+    from spmctl.analysis import mocap
+
+    lines = [ROWS[0] + ",", ROWS[1]]  # a trailing empty cell on one row only
+    path = tmp_path / "w.csv"
+    path.write_text("\n".join(["Trajectories", *[h.format(s="SPM") for h in HEAD], *lines])
+                    + "\n", encoding="utf-8")
+    whole = mocap._data_block
+    got = []
+    monkeypatch.setattr(mocap, "_data_block", lambda *a: got.append(whole(*a)) or got[-1])
+    m = read_vicon_csv(path)
+    assert got == [None]  # not the plain case: read row by row
+    np.testing.assert_array_equal(m.frame, [1, 2])
+    assert m.position.shape == (2, 3, 3)

@@ -104,7 +104,9 @@ def _nearest_rotation(h: np.ndarray) -> np.ndarray:
         det_y = (y[0] * cof_y[0]).sum(axis=0)
         g = np.cbrt(np.abs(det_y))
         new = 0.5 * (y / g + cof_y * (g / det_y))
-        done = np.abs(new - y).max(axis=(0, 1)) < 8e-15
+        # quadratic convergence: a step under 1e-8 leaves the new iterate ~1e-16 from the
+        # limit (one more step would only confirm it)
+        done = np.abs(new - y).max(axis=(0, 1)) < 1e-8
         out[:, :, todo[done]] = new[:, :, done]
         todo, y = todo[~done], new[:, :, ~done]
         if not len(todo):
@@ -173,7 +175,13 @@ def _rigid_fit(layout, points, weights=None) -> tuple[np.ndarray, np.ndarray, np
 
 
 def _spread(layout: np.ndarray, vis: np.ndarray) -> np.ndarray:
-    """Per frame, the RMS distance (m) of the visible layout markers from their best line."""
+    """Per frame, the RMS distance (m) of the visible layout markers from their best line
+    (computed once per set of visible markers: a recording has a few dozen at most)."""
+    sets, which = np.unique(vis, axis=0, return_inverse=True)
+    return _spread_of(layout, sets)[which.ravel()]
+
+
+def _spread_of(layout: np.ndarray, vis: np.ndarray) -> np.ndarray:
     w = vis.astype(float)
     n = np.maximum(w.sum(axis=1), 1.0)
     c = np.einsum("nm,mi->ni", w, layout) / n[:, None]

@@ -384,6 +384,11 @@ def _number_block(lines: list[str], width: int) -> np.ndarray | None:
     return None if block is None or np.isnan(block[:, 0]).any() else block
 
 
+_BLANK_LINE = re.compile(r"\n[ \t,]*(?=\n|\Z)")
+"""A line of nothing but blanks and commas, found from the line end before it (a pattern
+that starts with a literal is searched for fast)."""
+
+
 def _data_block(rows: _Rows, start: int, title_lines: list[int], n_cols: int,
                 first_columns: list[int]) -> tuple[np.ndarray, np.ndarray] | None:
     """The data rows from line ``start`` (to a blank line, the next section or the end) read
@@ -394,15 +399,15 @@ def _data_block(rows: _Rows, start: int, title_lines: list[int], n_cols: int,
     increasing frame numbers in range, finite values): the row-by-row reading then reads it
     and names any fault."""
     end = min([len(rows.text)] + [rows.offset(t) for t in title_lines if t > start])
-    lines = rows.text[rows.offset(start):end].split("\n")
-    for k, line in enumerate(lines):
-        if not line.strip(" \t,"):  # a blank row ends the section
-            del lines[k:]
-            break
-    widths = {line.count(",") for line in lines}
-    if len(widths) != 1:
+    text = rows.text[rows.offset(start):end]
+    blank = _BLANK_LINE.search("\n" + text)  # a blank row ends the section
+    lines = (text if blank is None else text[:max(blank.start() - 1, 0)]).split("\n")
+    if blank is not None and blank.start() == 0:
+        lines = []
+    if not lines:
         return None
-    width = widths.pop() + 1
+    # every row as wide as the first (number_cells checks it) and n_cols wide at least
+    width = lines[0].count(",") + 1
     if width < n_cols:
         return None
     # converted a bounded number of rows at a time (files.FLOAT_BLOCK_ROWS), each block's

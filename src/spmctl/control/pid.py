@@ -135,21 +135,31 @@ class PID:
     def update(self, error, dt):
         """One control tick: the error (float or (n,)) over ``dt`` seconds -> output."""
         dt = check_dt(dt)
-        e = np.asarray(error, dtype=float)
-        if e.shape != self._shape:
-            raise ValueError(f"error must have shape {self._shape or 'scalar'}, got {e.shape}")
-        el = e.tolist() if self.size is not None else [float(e)]
+        if type(error) is np.ndarray and error.shape == self._shape and \
+                error.dtype == np.float64:  # a controller's own error: no array made
+            el = error.tolist() if self.size is not None else [float(error)]
+        else:
+            e = np.asarray(error, dtype=float)
+            if e.shape != self._shape:
+                raise ValueError(f"error must have shape {self._shape or 'scalar'}, got "
+                                 f"{e.shape}")
+            el = e.tolist() if self.size is not None else [float(e)]
         if not all(map(math.isfinite, el)):
             raise ValueError(f"error must be finite, got {error!r}")
         s = self.settings
         if self._prev_error is not None:
             self._diffs.append([(x - p) / dt for x, p in zip(el, self._prev_error)])
         self._prev_error = el
+        diffs = self._diffs
         deriv = [0.0] * len(el)
-        if self._diffs:  # the mean of the window, summed in order as numpy's mean sums it
-            for d in self._diffs:
-                deriv = [a + b for a, b in zip(deriv, d)]
-            deriv = [a / len(self._diffs) for a in deriv]
+        if diffs:  # the mean of the window, summed in order as numpy's mean sums it
+            n = len(diffs)
+            deriv = []
+            for column in zip(*diffs):  # one loop's differences, oldest first
+                acc = 0.0
+                for d in column:
+                    acc += d
+                deriv.append(acc / n)
         self._derivative = deriv
         kp, ki, kd = s.kp, s.ki, s.kd
         lim_i, lim_o = s.integrator_limit, s.output_limit

@@ -31,15 +31,13 @@ from spmctl.errors import CalibrationError, KinematicsError, UnreachableError
 from spmctl.kinematics.general import GeneralSPM
 from spmctl.kinematics.spm import CoaxialSPM
 from spmctl.rotations import (
+    hat,
     left_jacobian,
     left_jacobian_inv,
-    matrix_from_rotvec,
+    matrix_from_rotvec_scalar,
     matrix_nearest,
     rotvec_from_matrix,
 )
-
-# the geometry's columns among (a1, a2, beta, eta, zero) x 3 limbs: eta_0 is not fitted
-_GEO_COLUMNS = np.delete(np.arange(15), 9)
 
 __all__ = ["calibrate", "calibrate_session", "evaluate", "FitProblem", "MocapTrack",
            "initial_frames"]
@@ -74,14 +72,13 @@ def _right(b: np.ndarray, c: np.ndarray) -> np.ndarray:
 def _inv(j: np.ndarray) -> np.ndarray:
     """Inverses of a stack (N, 3, 3) from the adjugate (the rows' cross products over the
     determinant): numpy's inv runs one LAPACK solve per matrix."""
-    adj = np.stack([np.cross(j[:, 1], j[:, 2]), np.cross(j[:, 2], j[:, 0]),
-                    np.cross(j[:, 0], j[:, 1])], -1)
+    adj = np.swapaxes(np.cross(j[:, [1, 2, 0]], j[:, [2, 0, 1]]), 1, 2)
     return adj / np.einsum("ni,ni->n", j[:, 0], adj[:, :, 0])[:, None, None]
 
 
 def _log(m: np.ndarray) -> np.ndarray:
     """``rotvec_from_matrix`` (N, 3, 3) -> (N, 3) of the fit's residual rotations, which are
-    small: from the axial vector (sin t u) and the trace (cos t), a quarter of the cost of the
+    small: from the axial vector (sin t u) and the trace (cos t), a fifth of the cost of the
     quaternion and scipy's ``as_rotvec``; rotations beyond pi/2 (where the axial vector loses
     the axis) go through ``rotvec_from_matrix``."""
     ax = 0.5 * np.stack([m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0],
@@ -99,7 +96,6 @@ def _log(m: np.ndarray) -> np.ndarray:
     return out
 
 
-
 class MocapTrack:
     """The measured orientation, interpolated on SO(3) (constant body rate between samples,
     i.e. Slerp), with the body rate and the gap length at each query."""
@@ -110,11 +106,21 @@ class MocapTrack:
         self.h = np.diff(self.t)
         rel = np.einsum("nji,njk->nik", self.m[:-1], self.m[1:])
         self.w = rotvec_from_matrix(rel) / self.h[:, None]  # body rate per interval (rad/s)
+        # m exp(hat(w dt)) = m + sin(r dt) m K + (1 - cos(r dt)) m K^2 with r = |w|, K = hat(w / r):
+        # m K and m K^2 per interval here, so that a query (every step of the fit) multiplies
+        # no matrices
+        self._rate = np.linalg.norm(self.w, axis=1)
+        k = hat(self.w / np.where(self._rate > 0.0, self._rate, 1.0)[:, None])
+        self._m_k = self.m[:-1] @ k
+        self._m_k2 = self._m_k @ k
 
     def __call__(self, tq: np.ndarray):
         j = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, len(self.t) - 2)
-        dt = np.asarray(tq, dtype=float) - self.t[j]
-        return _mul(self.m[j], matrix_from_rotvec(self.w[j] * dt[:, None])), self.w[j], self.h[j], j
+        th = self._rate[j] * (np.asarray(tq, dtype=float) - self.t[j])
+        vers = 2.0 * np.sin(0.5 * th) ** 2  # 1 - cos, without its cancellation
+        m = (self.m[j] + np.sin(th)[:, None, None] * self._m_k[j]
+             + vers[:, None, None] * self._m_k2[j])
+        return m, self.w[j], self.h[j], j
 
     def covered(self, tq: np.ndarray, max_gap_s: float, margin_s: float = 0.0) -> np.ndarray:
         j = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, len(self.t) - 2)
@@ -168,15 +174,14 @@ def _coarse_offset(t_host: np.ndarray, m_model: np.ndarray, track: MocapTrack) -
 def initial_frames(m_mocap: np.ndarray, m_model: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """F, G minimising sum |log(M_k^T F P_k G)|^2 approximately (chordal, alternating)."""
     f, g = np.eye(3), np.eye(3)
-    # each sum over the samples as one (3, 3N) @ (3N, 3) product: a three-operand einsum
-    # loops over every index in Python's stead and took ~10x as long
+    # both sums are linear in the other frame: sum_k M_k G^T P_k^T = C : G and
+    # sum_k P_k^T F^T M_k = C : F with C[i, a, j, b] = sum_k M_k[i, a] P_k[j, b], formed once
+    # (one (9, N) @ (N, 9) product), so that an iteration costs no pass over the samples
     n = len(m_mocap)
-    m_rows = np.ascontiguousarray(m_mocap.transpose(1, 0, 2)).reshape(3, 3 * n)  # [M_1 .. M_N]
-    p_stack = np.ascontiguousarray(m_model).reshape(3 * n, 3)  # [P_1; ..; P_N]
+    c = (np.reshape(m_mocap, (n, 9)).T @ np.reshape(m_model, (n, 9))).reshape(3, 3, 3, 3)
     for _ in range(50):
-        pg = (m_model @ g).transpose(1, 0, 2).reshape(3, 3 * n)  # [P_1 G .. P_N G]
-        f_new = matrix_nearest(m_rows @ pg.T)  # sum M G^T P^T
-        g_new = matrix_nearest(p_stack.T @ (f_new.T @ m_mocap).reshape(3 * n, 3))  # sum P^T F^T M
+        f_new = matrix_nearest(np.einsum("iajb,ba->ij", c, g))  # sum M G^T P^T
+        g_new = matrix_nearest(np.einsum("bjai,ba->ij", c, f_new))  # sum P^T F^T M
         done = np.abs(f_new - f).max() < 1e-12 and np.abs(g_new - g).max() < 1e-12
         f, g = f_new, g_new
         if done:
@@ -193,9 +198,10 @@ class FitProblem:
     """
 
     def __init__(self, theta_fw, t_host, track, base, f0, g0, t0, t_c, degree, sigma_p,
-                 free: np.ndarray):
+                 free: np.ndarray, start: np.ndarray | None = None):
         self.theta = theta_fw
         self.s = t_host - t_c
+        self._s_pow = [self.s ** k for k in range(degree + 1)]
         self.track = track
         self.base = base  # (alpha1, alpha2, beta, eta) arrays (3,) each, rad: x = 0 here
         self.f0, self.g0 = f0, g0
@@ -209,6 +215,7 @@ class FitProblem:
         self.n = _N_GEOM + 6 + degree + 1
         self._cache = None
         self._fk = None  # (geometry's bytes, (mechanism, poses)): the last forward kinematics
+        self._start = start  # (N, 3, 3) or None: the forward kinematics' starts (the last poses)
 
     def geometry(self, x):
         a1, a2, b, eta = self.base
@@ -216,7 +223,10 @@ class FitProblem:
                 eta + np.concatenate([[0.0], x[9:11]]), x[11:14].copy())
 
     def frames(self, x):
-        return matrix_from_rotvec(x[14:17][None])[0] @ self.f0, self.g0 @ matrix_from_rotvec(x[17:20][None])[0]
+        # exp on plain floats: numpy's batch form costs ~50 us for one vector
+        ef = np.reshape(matrix_from_rotvec_scalar(*x[14:17].tolist()), (3, 3))
+        eg = np.reshape(matrix_from_rotvec_scalar(*x[17:20].tolist()), (3, 3))
+        return ef @ self.f0, self.g0 @ eg
 
     def times(self, x, s=None):
         s = self.s if s is None else s
@@ -236,13 +246,15 @@ class FitProblem:
             a1, a2, b, eta, z = self.geometry(x)
             try:
                 mech = GeneralSPM(a1, a2, b, eta)
-                # from the last geometry's poses (a step of the fit moves them little): Newton
-                # then takes a few iterations, without fpk_matrices' coarse nominal solve
-                rb = (mech.fpk_matrices(self.theta + z) if self._fk is None
-                      else mech.solve_from(self.theta + z, self._fk[1][1]))
+                # from the last geometry's poses (a step of the fit moves them little) or the
+                # starts given: Newton then takes a few iterations, without fpk_matrices'
+                # coarse solve through the nominal model
+                rb = (mech.fpk_matrices(self.theta + z) if self._start is None
+                      else mech.solve_from(self.theta + z, self._start))
             except (KinematicsError, UnreachableError) as exc:
                 raise CalibrationError(f"the fit left the mechanism's workspace: {exc}") from None
             self._fk = (key, (mech, rb))
+            self._start = rb
         f, g = self.frames(x)
         mk, wb, _, _ = self.track(self.times(x))
         fmk = _left(f.T, mk)  # F^T M_k
@@ -261,48 +273,50 @@ class FitProblem:
         return np.concatenate([e.ravel(), self.prior(x)]) if self.prior_on else e.ravel()
 
     def jacobian(self, x):
-        mech, rb, _, _, mk, fmk, wb, e = self._evaluate(x)
+        mech, rb, f, _, _, fmk, wb, e = self._evaluate(x)
         n = len(e)
-        a1, a2, b, eta, z = self.geometry(x)
-        phys = self.theta + z
         jli = left_jacobian_inv(e)  # (N, 3, 3)
         a_left = _mul(jli, np.swapaxes(fmk, 1, 2))  # J_l^-1 M^T F
-        jac = np.zeros((n, 3, self.n))  # [sample, component, parameter]
+        # the prior rows below the residuals' (3N) rows, viewed as [sample, component, parameter]
+        out = np.zeros((3 * n + (_N_GEOM if self.prior_on else 0), self.n))
+        jac = out[:3 * n].reshape(n, 3, self.n)
         if self.prior_on:
-            v = np.swapaxes(_right(rb, mech.v_home.T), 1, 2)  # (N, limb, 3)
-            w = mech.intermediate_axes(phys)
-            mrows = np.cross(v, w)  # d r_i / d delta
-            kmat = -_mul(a_left, _inv(mrows))  # de = K[:, :, i] * (d r_i / d p)
-            phi = _ETA - phys
-            s1, c1 = np.sin(a1), np.cos(a1)
-            dw_a1 = np.stack([c1 * np.cos(phi), c1 * np.sin(phi), np.broadcast_to(s1, phi.shape)],
-                             -1)
-            dv0_b = np.stack([-np.sin(eta) * np.cos(b), np.cos(eta) * np.cos(b), -np.sin(b)], -1)
-            dv0_e = np.stack([-np.cos(eta) * np.sin(b), -np.sin(eta) * np.sin(b),
-                              np.zeros(3)], -1)
-            dw_z = np.stack([s1 * np.sin(phi), -s1 * np.cos(phi), np.zeros_like(phi)], -1)
-            dr = np.stack([  # d r_i / d p for p = alpha1_i, alpha2_i, beta_i, eta_i, zero_i
-                np.einsum("nki,nki->nk", dw_a1, v),
-                np.broadcast_to(np.sin(a2), (n, 3)),
-                np.einsum("nki,nik->nk", w, _right(rb, dv0_b.T)),
-                np.einsum("nki,nik->nk", w, _right(rb, dv0_e.T)),
-                np.einsum("nki,nki->nk", dw_z, v),
-            ], 1)
-            geo = (kmat[:, :, None, :] * dr[:, None, :, :]).reshape(n, 3, 15)
-            jac[:, :, :_N_GEOM] = geo[:, :, _GEO_COLUMNS]
-        jac[:, :, 14:17] = _mul(jli, np.swapaxes(_left(left_jacobian(x[14:17][None])[0].T, mk),
-                                                 1, 2))  # J_l^-1 M^T J_l(phi_F)
+            self._geometry_columns(x, mech, rb, a_left, jac)
+        # J_l^-1 M^T J_l(phi_F) = (J_l^-1 M^T F) F^T J_l(phi_F)
+        jac[:, :, 14:17] = _right(a_left, f.T @ left_jacobian(x[14:17][None])[0])
         # J_l^-1(-e) = J_l^-1(e)^T
         jac[:, :, 17:20] = _right(np.swapaxes(jli, 1, 2), left_jacobian(-x[17:20][None])[0])
         jt = -np.einsum("nij,nj->ni", jli, wb)
         for k in range(self.degree + 1):
-            jac[:, :, 20 + k] = jt * (self.s ** k)[:, None]
-        jac = jac.reshape(3 * n, self.n)
+            jac[:, :, 20 + k] = jt * self._s_pow[k][:, None]
         if self.prior_on:
-            prior = np.zeros((_N_GEOM, self.n))
-            prior[np.arange(_N_GEOM), np.arange(_N_GEOM)] = self.sigma_d / self.sigma_p
-            jac = np.vstack([jac, prior])
-        return jac
+            out[3 * n + np.arange(_N_GEOM), np.arange(_N_GEOM)] = self.sigma_d / self.sigma_p
+        return out
+
+    def _geometry_columns(self, x, mech, rb, a_left, jac):
+        """The geometry's columns of ``jacobian``, into ``jac`` (N, 3, n): implicit
+        differentiation of the loop closures r_i = w_i . v_i - cos alpha2_i = 0."""
+        a1, a2, b, eta, z = self.geometry(x)
+        phys = self.theta + z
+        w = mech.intermediate_axes(phys)
+        phi = _ETA - phys
+        cos_phi, sin_phi = np.cos(phi), np.sin(phi)
+        # R v0 for the home joint vectors and their derivatives in beta and eta, one product
+        dv0_b = np.stack([-np.sin(eta) * np.cos(b), np.cos(eta) * np.cos(b), -np.sin(b)], -1)
+        dv0_e = np.stack([-np.cos(eta) * np.sin(b), -np.sin(eta) * np.sin(b), np.zeros(3)], -1)
+        v0 = np.concatenate([mech.v_home, dv0_b, dv0_e])  # (9, 3)
+        rv = (rb.reshape(-1, 3) @ v0.T).reshape(len(rb), 3, 9)  # [sample, component, kind x limb]
+        v = np.swapaxes(rv[:, :, 0:3], 1, 2)  # (N, limb, 3)
+        kmat = -_mul(a_left, _inv(np.cross(v, w)))  # de = K[:, :, i] * (d r_i / d p_i)
+        s1, c1 = np.sin(a1), np.cos(a1)
+        dw_a1 = np.stack([c1 * cos_phi, c1 * sin_phi, np.broadcast_to(s1, phi.shape)], -1)
+        dw_z = np.stack([s1 * sin_phi, -s1 * cos_phi, np.zeros_like(phi)], -1)
+        # d r_i / d p_i for p = alpha1, alpha2, beta, eta (limbs 1, 2), zero
+        jac[:, :, 0:3] = kmat * np.einsum("nki,nki->nk", dw_a1, v)[:, None, :]
+        jac[:, :, 3:6] = kmat * np.sin(a2)
+        jac[:, :, 6:9] = kmat * np.einsum("nki,nik->nk", w, rv[:, :, 3:6])[:, None, :]
+        jac[:, :, 9:11] = (kmat * np.einsum("nki,nik->nk", w, rv[:, :, 6:9])[:, None, :])[:, :, 1:]
+        jac[:, :, 11:14] = kmat * np.einsum("nki,nki->nk", dw_z, v)[:, None, :]
 
 
 @dataclass
@@ -396,9 +410,11 @@ class _Fitter:
         mk, _, _, _ = self.track(self.t_h[self.used] + self.offset)
         return initial_frames(mk, self.m_start[self.used])
 
-    def run(self, base, f0, g0, x0, free):
+    def run(self, base, f0, g0, x0, free, start=None):
         """Robust fit from x0 over the ``free`` parameters; the pairs, the rejected outliers
-        and the loss scale are re-chosen at each solution (at most 6 passes)."""
+        and the loss scale are re-chosen at each solution (at most 6 passes). ``start``: platform
+        poses near the mechanism's at every tick (N, 3, 3), the forward kinematics' first
+        starts (None: solved from scratch)."""
         s = self.settings
         x = x0.copy()
         used = self.used
@@ -409,7 +425,7 @@ class _Fitter:
         for _ in range(6):
             prob = FitProblem(self.theta[used], self.t_h[used], self.track, base, f0, g0,
                             self.t_c + self.offset, self.t_c, s.time_degree, self.sigma_p,
-                            free)
+                            free, None if start is None else start[used])
             prob.sigma_d = sigma_d
             res = _solve(prob, np.clip(x, self.lower, self.upper), free,
                                        self.lower, self.upper, s.loss, f_scale, self.x_scale)
@@ -486,8 +502,9 @@ def calibrate(session: SessionData, nominal: CoaxialSPM | None = None,
     frames_only = free.copy()
     frames_only[:_N_GEOM] = False
     # frames and time alone (nominal geometry), then everything from there
-    fr = fitter.run(base, f0, g0, x0, frames_only)
-    full = fitter.run(base, f0, g0, fr.x, free)
+    # the nominal model's poses start the forward kinematics of every pass
+    fr = fitter.run(base, f0, g0, x0, frames_only, fitter.m_start)
+    full = fitter.run(base, f0, g0, fr.x, free, fitter.m_start)
     x, prob, e = full.x, full.problem, full.residual
     # the firmware's model as it is: nominal geometry, F = G = I (on the calibrated time map)
     mk, _, _, _ = fitter.track(prob.times(x))

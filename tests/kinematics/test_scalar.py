@@ -98,3 +98,21 @@ def test_jacobian_rows_are_the_jacobian():
     for r in rots:
         assert np.allclose(np.array(spm.jacobian_rows(quat_of(r))), spm.jacobian(_stack(r))[0],
                            rtol=1e-12, atol=1e-12)
+
+
+@settings(max_examples=300, deadline=None)
+@given(_geometry, st.floats(-math.pi, math.pi), st.floats(0.0, 2 * math.pi),
+       st.floats(0.0, math.radians(45.0)), st.floats(-0.05, 0.05))
+def test_the_early_stop_returns_the_bits_of_the_full_iteration(spm, yaw, azimuth, tilt, nudge):
+    """A step small enough that the residual after it is surely under the tolerance is the
+    last: the same matrix as the iteration that checks that residual."""
+    from spmctl.kinematics.scalar import fpk_newton_scalar
+    from spmctl.rotations import rotation_from_yaw_tilt
+    rot = rotation_from_yaw_tilt(np.array(yaw), np.array(azimuth), np.array(tilt))
+    if not _reachable(spm, rot):
+        return
+    theta = spm.ipk(rot).tolist()
+    m0 = matrix_from_quat_scalar(quat_of(rot * Rotation.from_rotvec([nudge, -nudge, nudge])))
+    s1, c1, c2, vh = spm._scalar
+    args = (s1, c1, c2, spm._eta_list, vh, spm._home_det_sign, theta, m0)
+    assert fpk_newton_scalar(*args, early=True) == fpk_newton_scalar(*args, early=False)

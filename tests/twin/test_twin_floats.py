@@ -91,5 +91,7 @@ def test_tick_motion_on_floats_and_in_rows_is_motion_bit_for_bit():
         for td in ([1.0, 1.003, 1.01, 1.0200001], [0.999, 1.002, 1.004, 1.017]):
             ph, rotor = tm.motion().phase_and_rotor(np.array(td))
             assert [tm.rotor_at(t) for t in td] == rotor.tolist()
+            th0, rps = [0.3, -1.1, 2.0], 0.000981747704
+            assert tm.angles_at(td, th0, rps) == (np.array(th0) + rps * rotor).tolist()
             ph_r, rotor_r = rows_phase_and_rotor(np.array([tm.row()] * len(td)), np.array(td))
             assert np.array_equal(ph_r, ph) and np.array_equal(rotor_r, rotor)

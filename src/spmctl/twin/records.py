@@ -153,7 +153,7 @@ class TickLog:
         n_mo, n_ph = len(mo_t), len(ph_t)
         kinds = np.repeat(np.array([0, 1, 2], np.int8), [n_mo, n_ph, len(up_t)])
         td = clock.device_from_true(times)
-        phase, rotor = rows_phase_and_rotor(rows[tick], td)
+        phase, rotor = rows_phase_and_rotor(rows, td, tick)
         theta = theta0 + rad_per_step * rotor
         counts = np.floor(phase + 0.5).astype(np.int64)
         ip, iu = slice(n_mo, n_mo + n_ph), slice(n_mo + n_ph, None)

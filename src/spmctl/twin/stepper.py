@@ -181,18 +181,25 @@ class TickMotion:
                       [empty] * 3, [empty] * 3, np.array(self.slip0))
 
 
-def rows_phase_and_rotor(rows: np.ndarray, td: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``TickMotion.rotor_at`` (and the phase) for many times at once: ``rows`` (N, 17) the ``row`` of each time's
-    chunk, ``td`` (N,) device times -> phase, rotor (N, 3); the same operations element by
-    element, so the same bits."""
-    seg1 = td >= rows[:, 1]
-    pick = seg1[:, None]
-    dt = td - np.where(seg1, rows[:, 1], rows[:, 0])
-    p0 = np.where(pick, rows[:, 8:11], rows[:, 2:5])
-    r0 = np.where(pick, rows[:, 11:14], rows[:, 5:8])
-    ph = p0 + r0 * np.maximum(dt, 0.0)[:, None]
+_SEG0 = [0, 2, 3, 4, 5, 6, 7]  # a row's first segment: start, phases, rates
+_SEG1 = [1, 8, 9, 10, 11, 12, 13]  # its second
+
+
+def rows_phase_and_rotor(rows: np.ndarray, td: np.ndarray,
+                         tick: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``TickMotion.rotor_at`` (and the phase) for many times at once: ``rows`` (T, 17) the
+    ``row`` of each chunk, ``td`` (N,) device times, ``tick`` (N,) the chunk of each time (None:
+    T = N, one row per time) -> phase, rotor (N, 3); the same operations element by element, so
+    the same bits. Each time gathers only its segment's start, phases and rates (7 columns)."""
+    if tick is None:
+        tick = np.arange(len(td))
+    seg1 = td >= rows[tick, 1]
+    g = np.concatenate((rows[:, _SEG0], rows[:, _SEG1]))[tick + len(rows) * seg1]  # (N, 7)
+    dt = td - g[:, 0]
+    r0 = g[:, 4:7]
+    ph = g[:, 1:4] + r0 * np.maximum(dt, 0.0)[:, None]
     silent = (r0 == 0.0) | (dt < 0.0)[:, None]
-    return ph, np.where(silent, np.floor(ph + 0.5), ph) + rows[:, 14:17]
+    return ph, np.where(silent, np.floor(ph + 0.5), ph) + rows[tick, 14:17]
 
 
 class StepperBank:

@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 from scipy.spatial.transform import Rotation
 
-from spmctl.analysis.metrics import error_summary
+from spmctl.analysis.metrics import error_summary, geodesic_series
 from spmctl.errors import ConfigError
 from spmctl.files import atomic_write, fresh_folder, write_text
 from spmctl.rotations import rotation_from_ypr
@@ -247,7 +247,7 @@ def _frame(t, ref: Rotation, meas: Rotation) -> pd.DataFrame:
     r, m = ypr_from_rotation(ref), ypr_from_rotation(meas)
     return pd.DataFrame({"t": t, "ref_yaw": r[:, 0], "ref_pitch": r[:, 1], "ref_roll": r[:, 2],
                          "yaw": m[:, 0], "pitch": m[:, 1], "roll": m[:, 2],
-                         "geodesic": (ref.inv() * meas).magnitude()})
+                         "geodesic": geodesic_series(ref, meas)})
 
 
 @dataclass(frozen=True)

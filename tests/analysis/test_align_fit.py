@@ -87,3 +87,15 @@ def test_compare_with_the_reference_rotation_given_is_the_same():
     assert np.sqrt(np.mean(plain.errors["geodesic"] ** 2)) == al.rms_rad
     with pytest.raises(ValueError, match="reference_rotation holds"):
         compare(ref, meas, al, reference_rotation=ref.rotation[:-1])
+
+
+def test_geodesic_series_is_scipys_to_the_bit():
+    from spmctl.analysis.metrics import geodesic_series
+    from spmctl.rotations import geodesic_error
+
+    rng = np.random.default_rng(11)
+    for k in range(8):
+        a = Rotation.random(3000, random_state=k)
+        b = a * Rotation.from_rotvec(rng.normal(0, 10.0 ** -k, (3000, 3)))
+        got, want = geodesic_series(a, b), geodesic_error(a, b)
+        assert np.array_equal(got.view(np.int64), want.view(np.int64))

@@ -34,7 +34,7 @@ from scipy.interpolate import CubicSpline
 from scipy.signal import correlate
 from scipy.spatial.transform import Rotation
 
-from spmctl.analysis.metrics import error_series, stats
+from spmctl.analysis.metrics import compose_rows, error_series, geodesic_series, stats
 from spmctl.analysis.mocap import MeasuredOrientation
 from spmctl.errors import AlignmentError
 from spmctl.files import save_figure
@@ -248,17 +248,8 @@ def _rms(reference, sampler, offset, rate, max_gap_s) -> tuple[float | None, int
     ok = sampler.covered(t_m, max_gap_s)
     if not ok.any():
         return None, 0
-    g = (reference.rotation[ok].inv() * sampler(t_m[ok])).magnitude()
+    g = geodesic_series(reference.rotation[ok], sampler(t_m[ok]))
     return float(np.sqrt(np.mean(g * g))), int(ok.sum())
-
-
-def _compose(p, q):
-    """Quaternion products p q of (x, y, z, w) rows (4, N), before normalisation: the
-    arithmetic of scipy's ``Rotation.__mul__``, in the same order (the same bits)."""
-    p0, p1, p2, p3 = p
-    q0, q1, q2, q3 = q
-    return (p3 * q0 + q3 * p0 + (p1 * q2 - p2 * q1), p3 * q1 + q3 * p1 + (p2 * q0 - p0 * q2),
-            p3 * q2 + q3 * p2 + (p0 * q1 - p1 * q0), p3 * q3 - p0 * q0 - p1 * q1 - p2 * q2)
 
 
 def _quat_rows_from_ypr(ypr: np.ndarray):
@@ -268,7 +259,7 @@ def _quat_rows_from_ypr(ypr: np.ndarray):
     c, s = np.cos(half), np.sin(half)
     zero = np.zeros_like(c[0])
     qz = (zero, zero, s[0], c[0])
-    return _compose(_compose(qz, (zero, s[1], zero, c[1])), (s[2], zero, zero, c[2]))
+    return compose_rows(compose_rows(qz, (zero, s[1], zero, c[1])), (s[2], zero, zero, c[2]))
 
 
 def _rotvec_of_ref_inv_meas(q_ref, q_meas) -> np.ndarray:
@@ -276,7 +267,7 @@ def _rotvec_of_ref_inv_meas(q_ref, q_meas) -> np.ndarray:
     for unit quaternion rows (4, N) as ``Rotation`` holds them: scipy's composition,
     normalisation and logarithm written out on whole rows (the same bits)."""
     r0, r1, r2, r3 = q_ref
-    x, y, z, w = _compose((-r0, -r1, -r2, r3), q_meas)
+    x, y, z, w = compose_rows((-r0, -r1, -r2, r3), q_meas)
     n = np.sqrt(x * x + y * y + z * z + w * w)
     x, y, z, w = x / n, y / n, z / n, w / n
     sign = np.where(w < 0, -1.0, 1.0)  # the rotation vector of the quaternion with w >= 0

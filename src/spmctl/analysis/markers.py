@@ -177,8 +177,11 @@ def _rigid_fit(layout, points, weights=None) -> tuple[np.ndarray, np.ndarray, np
 def _spread(layout: np.ndarray, vis: np.ndarray) -> np.ndarray:
     """Per frame, the RMS distance (m) of the visible layout markers from their best line
     (computed once per set of visible markers: a recording has a few dozen at most)."""
-    sets, which = np.unique(vis, axis=0, return_inverse=True)
-    return _spread_of(layout, sets)[which.ravel()]
+    if vis.shape[1] > 62:
+        return _spread_of(layout, vis)
+    code = vis.astype(np.int64) @ (np.int64(1) << np.arange(vis.shape[1], dtype=np.int64))
+    _, first, which = np.unique(code, return_index=True, return_inverse=True)
+    return _spread_of(layout, vis[first])[which]
 
 
 def _spread_of(layout: np.ndarray, vis: np.ndarray) -> np.ndarray:

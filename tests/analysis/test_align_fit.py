@@ -99,3 +99,13 @@ def test_geodesic_series_is_scipys_to_the_bit():
         b = a * Rotation.from_rotvec(rng.normal(0, 10.0 ** -k, (3000, 3)))
         got, want = geodesic_series(a, b), geodesic_error(a, b)
         assert np.array_equal(got.view(np.int64), want.view(np.int64))
+
+
+def test_compare_samples_the_recording_as_scipys_slerp_to_the_bit():
+    from spmctl.analysis.align import align_time, compare
+
+    ref, meas = _recording(seed=6)
+    comp = compare(ref, meas, align_time(ref, meas))
+    want = meas.slerp(comp.alignment.mocap_time(comp.t_ref)).as_quat(canonical=False)
+    got = comp.rot_meas.as_quat(canonical=False)
+    assert np.array_equal(got.view(np.int64), want.view(np.int64))

@@ -106,14 +106,31 @@ class TimeAlignment:
 
 
 class _Sampler:
-    """Slerp of a measured orientation; knows which times a recording covers."""
+    """Slerp of a measured orientation; knows which times a recording covers.
+
+    scipy's ``Slerp`` written out on quaternion rows, its arithmetic in its order (the same
+    bits; its stacked products cost 15 times as much): frame k's quaternion times
+    exp(alpha log(q_k^-1 q_k+1)), alpha the fraction of the way to frame k + 1."""
 
     def __init__(self, measured: MeasuredOrientation):
         self.t = measured.t_mocap
-        self.slerp = measured.slerp
+        self.dt = np.diff(self.t)
+        self.q = measured.rotation.as_quat(canonical=False).T
+        self.rotvec = _rotvec_of_ref_inv_meas(self.q[:, :-1], self.q[:, 1:])
 
     def __call__(self, t) -> Rotation:
-        return self.slerp(np.clip(np.asarray(t, dtype=float), self.t[0], self.t[-1]))
+        t = np.clip(np.asarray(t, dtype=float), self.t[0], self.t[-1])
+        k = np.searchsorted(self.t, t) - 1
+        k[t == self.t[0]] = 0
+        alpha = (t - self.t[k]) / self.dt[k]
+        v = self.rotvec[k] * alpha[:, None]  # Rotation.from_rotvec(v)
+        angle = np.sqrt(np.einsum("ni,ni->n", v, v))
+        a2 = angle * angle
+        with np.errstate(invalid="ignore", divide="ignore"):
+            big = np.sin(angle / 2) / angle
+        scale = np.where(angle <= 1e-3, 0.5 - a2 / 48 + a2 * a2 / 3840, big)
+        step = (v[:, 0] * scale, v[:, 1] * scale, v[:, 2] * scale, np.cos(angle / 2))
+        return Rotation.from_quat(np.stack(compose_rows(self.q[:, k], step), axis=-1))
 
     def covered(self, t, max_gap_s: float, margin_s=0.0) -> np.ndarray:
         """True where ``t`` (s) lies inside the recording, ``margin_s`` from its ends, between

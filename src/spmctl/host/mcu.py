@@ -126,7 +126,7 @@ class ImuTimeline:
         self._since_fit = 0
         # read time - period x index of each read in the ring (for the earliest start), kept
         # for the period it was computed with: the same differences, only the new row's
-        self._offsets = np.empty(window)
+        self._offsets = [math.nan] * window
         self._offsets_period: float | None = None
         self._offsets_min = math.inf  # their minimum (the earliest start)
 
@@ -159,43 +159,49 @@ class ImuTimeline:
         n = len(gyro)
         first = self.count
         self.count += n
-        self.reads.append((self.count - 1, t_read))
+        last = self.count - 1
+        self.reads.append((last, t_read))
         ring = self._ring
-        ring[self._n_reads % len(ring)] = (self.count - 1, t_read)
+        size = len(ring)
+        k = self._n_reads % size
+        ring[k, 0] = last  # two scalar stores: a row from a tuple costs three times as much
+        ring[k, 1] = t_read
         self._n_reads += 1
         self._since_fit += 1
         early = len(self.reads) < 60
-        m = min(self._n_reads, len(ring))
-        r = ring[:m]
+        m = min(self._n_reads, size)
         if (self._since_fit >= 25 or early) and len(self.reads) >= 5 and \
                 self.reads[-1][0] - self.reads[0][0] > 10:
             # least-squares slope of read time on sample count (the ring holds the same reads
             # as ``reads``, in another order, which a least-squares fit does not see)
+            r = ring[:m]
             x = r[:, 0] - r[:, 0].mean()
             self.period = float(x @ (r[:, 1] - r[:, 1].mean()) / (x @ x))
             self._since_fit = 0
-        offsets = self._offsets
+        offsets = self._offsets  # a list: one value read and one written per report
         if self._offsets_period != self.period:
-            offsets[:m] = r[:, 1] - self.period * r[:, 0]
+            r = ring[:m]
+            diffs = r[:, 1] - self.period * r[:, 0]
+            offsets[:m] = diffs.tolist()
             self._offsets_period = self.period
-            self._offsets_min = float(offsets[:m].min())
+            self._offsets_min = float(diffs.min())
         else:  # the new row's: ring[k, 1] - period * ring[k, 0], on the floats it holds
-            k = (self._n_reads - 1) % len(ring)
-            new = t_read - self.period * (self.count - 1)
-            gone = float(offsets[k]) if self._n_reads > len(ring) else math.inf
+            new = t_read - self.period * last
+            gone = offsets[k] if self._n_reads > size else math.inf
             offsets[k] = new
             # the minimum kept up to date: looked for again only when its row is overwritten
+            # (numpy's minimum: a NaN is the minimum)
             if not gone > self._offsets_min or math.isnan(new):
-                self._offsets_min = float(offsets[:m].min())
+                self._offsets_min = float(np.min(offsets[:m]))
             elif new < self._offsets_min:
                 self._offsets_min = new
         if n == 0:
             return ImuSamples.empty()
         a, period = self._offsets_min, self.period
         # a + period * index on floats (numpy's per-call cost dominates at ~4 samples)
-        t = np.array([a + period * k for k in range(first, first + n)])
+        t = np.array([a + period * i for i in range(first, first + n)])
         return ImuSamples(t, np.array(gyro, dtype=float) * self.g_scale,
-                          np.array(accel, dtype=float) * self.a_scale, np.full(n, np.nan))
+                          np.array(accel, dtype=float) * self.a_scale, np.array([math.nan] * n))
 
     def skip(self, words: int) -> None:
         """``words`` FIFO words the host never got (reports lost for good): the samples after

@@ -22,6 +22,9 @@ from spmctl.runfolder import FILES, META, REFERENCE
 __all__ = ["Recorder"]
 
 
+_PLAIN_DIRECTIONS = frozenset(("tx", "rx", "note", "xon", "xoff"))
+"""The directions ``Session`` writes: words that need no quotes in a csv field."""
+
 RECORDING_FILES = (*FILES, META, REFERENCE[0])
 """A folder holding any of these holds a session's recording: it is never written into."""
 
@@ -73,7 +76,9 @@ class Recorder:
         self._row(name, header)
 
     def _row(self, name: str, row) -> None:
-        data = csv_row(row).encode("utf-8")
+        self._write(name, csv_row(row).encode("utf-8"))
+
+    def _write(self, name: str, data: bytes) -> None:
         fh = self._files[name]
         written = fh.write(data)
         while written < len(data):  # a raw write may take only part of it
@@ -83,12 +88,22 @@ class Recorder:
     def line(self, t_host: float, direction: str, text: str | bytes) -> None:
         if isinstance(text, (bytes, bytearray)):
             text = bytes(text).decode("latin-1")
-        self._row("serial", [f"{t_host:.6f}", direction, escape_text(text)])
+        text = escape_text(text)
+        if direction in _PLAIN_DIRECTIONS:  # csv_row of the three fields, in one go: the
+            # time and the direction need no quotes, the escaped text has no line break
+            if "," in text or '"' in text:
+                text = '"' + text.replace('"', '""') + '"'
+            self._write("serial", f"{t_host:.6f},{direction},{text}\r\n".encode())
+        else:
+            self._row("serial", [f"{t_host:.6f}", direction, text])
 
     def telemetry(self, t_host: float, reply) -> None:
         w, x, y, z = reply.quat_wxyz
-        self._row("telemetry", [f"{t_host:.6f}", f"{reply.t_device_us * 1e-6:.6f}",
-                                int(reply.state), w, x, y, z, *reply.counts, reply.fifo_bytes])
+        n0, n1, n2 = reply.counts
+        # csv_row's text of these numbers (str of each: nothing to quote), in one format
+        self._write("telemetry", (
+            f"{t_host:.6f},{reply.t_device_us * 1e-6:.6f},{int(reply.state)},{w!s},{x!s},{y!s},"
+            f"{z!s},{n0!s},{n1!s},{n2!s},{reply.fifo_bytes!s}\r\n").encode())
 
     def clock(self, t_send: float, t_recv: float, tag: int, t_device: float) -> None:
         self._row("clock", [f"{t_send:.6f}", f"{t_recv:.6f}", tag, f"{t_device:.6f}"])

@@ -51,16 +51,16 @@ def _int16(x: np.ndarray) -> list[int]:
 def _int16_floats(values: list[float], lsb: float) -> list[int]:
     """``_int16(values / lsb)`` on finite floats (round and ``np.rint`` both tie to even);
     ValueError or OverflowError for NaN or an infinity."""
-    out = []
-    for v in values:
-        k = round(v / lsb)
-        out.append(k if -32768 <= k <= 32767 else -32768 if k < 0 else 32767)
+    out = [round(v / lsb) for v in values]
+    if out and (min(out) < -32768 or max(out) > 32767):
+        out = [min(max(k, -32768), 32767) for k in out]
     return out
 
 
 _GYRO_TAGS = [_tag_byte(TAG_GYRO, c) for c in range(4)]
 _ACCEL_TAGS = [_tag_byte(TAG_ACCEL, c) for c in range(4)]
-_WORD = struct.Struct("<Bhhh")
+_WORDS = struct.Struct("<BhhhBhhh")
+"""A sample's two words: the gyroscope's, then the accelerometer's."""
 
 
 def decode_fifo_words(raw: bytes) -> list[tuple[int, int, tuple[int, int, int]]]:
@@ -128,12 +128,14 @@ class Lsm6dsoModel:
             gyro = _int16(samples.gyro / g_lsb)
             accel = _int16(samples.accel / a_lsb)
         # each sample's words, gyroscope then accelerometer: tag byte, x, y, z little-endian
-        cnt, pack, fifo = self.cnt, _WORD.pack, self.fifo
+        cnt, pack, words = self.cnt, _WORDS.pack, []
         for k in range(0, len(gyro), 3):
-            fifo += pack(_GYRO_TAGS[cnt], gyro[k], gyro[k + 1], gyro[k + 2])
-            fifo += pack(_ACCEL_TAGS[cnt], accel[k], accel[k + 1], accel[k + 2])
+            words.append(pack(_GYRO_TAGS[cnt], gyro[k], gyro[k + 1], gyro[k + 2],
+                              _ACCEL_TAGS[cnt], accel[k], accel[k + 1], accel[k + 2]))
             cnt = (cnt + 1) & 3
         self.cnt = cnt
+        fifo = self.fifo
+        fifo += b"".join(words)
         if len(fifo) > 7 * FIFO_WORDS:
             del fifo[:len(fifo) - 7 * FIFO_WORDS]
             self.overrun = True

@@ -353,21 +353,30 @@ class TimeFit:
         if self._last is None or not np.array_equal(self._last[0], x):
             self.residual(x)
         _, tau, ypr, e = self._last
-        rate = self.ref.ypr_rate(tau)
+        dy, dp, dr = self.ref.ypr_rate(tau).T
         sp, cp = np.sin(ypr[:, 1]), np.cos(ypr[:, 1])
         sr, cr = np.sin(ypr[:, 2]), np.cos(ypr[:, 2])
-        dy, dp, dr = rate.T
-        w = np.stack([dr - dy * sp, dp * cr + dy * cp * sr, dy * cp * cr - dp * sr], axis=-1)
-        th2 = np.einsum("ni,ni->n", e, e)
+        w = (dr - dy * sp, dp * cr + dy * cp * sr, dy * cp * cr - dp * sr)
+        ex, ey, ez = e.T
+        th2 = ex * ex + ey * ey + ez * ez
         small = th2 < 1e-8
         th = np.sqrt(np.where(small, 1.0, th2))
         c = np.where(small, 1.0 / 12.0 + th2 / 720.0,
                      1.0 / (th * th) - (1.0 + np.cos(th)) / (2.0 * th * np.sin(th)))
-        ew = np.cross(e, w)
-        de = -(w - 0.5 * ew + c[:, None] * np.cross(e, ew))  # J_l^-1(e) w = w - e x w / 2 + ...
+        # J_l^-1(e) w = w - e x w / 2 + c e x (e x w), by components (np.cross costs more)
+        a = _cross((ex, ey, ez), w)
+        b = _cross((ex, ey, ez), a)
         dtau_dx1 = (self.t - self.t_mc) / self.half
-        return np.column_stack([de.ravel(), (de * dtau_dx1[:, None]).ravel()])
+        out = np.empty((len(tau), 3, 2))
+        for k in range(3):
+            out[:, k, 0] = -(w[k] - 0.5 * a[k] + c * b[k])
+            out[:, k, 1] = out[:, k, 0] * dtau_dx1
+        return out.reshape(-1, 2)
 
+
+def _cross(a, b):
+    """Rows of a x b from component rows (3 arrays each), as np.cross computes them."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 def align_time(reference: Trajectory, measured: MeasuredOrientation, fit_rate: bool = True,
                coarse_offset_s: float | None = None, f_scale_rad: float = 0.02,

@@ -34,7 +34,7 @@ from scipy.interpolate import CubicSpline
 from scipy.signal import correlate
 from scipy.spatial.transform import Rotation
 
-from spmctl.analysis.metrics import error_series, stats
+from spmctl.analysis.metrics import compose_rows, error_series, geodesic_series, stats
 from spmctl.analysis.mocap import MeasuredOrientation
 from spmctl.errors import AlignmentError
 from spmctl.files import save_figure
@@ -106,14 +106,31 @@ class TimeAlignment:
 
 
 class _Sampler:
-    """Slerp of a measured orientation; knows which times a recording covers."""
+    """Slerp of a measured orientation; knows which times a recording covers.
+
+    scipy's ``Slerp`` written out on quaternion rows, its arithmetic in its order (the same
+    bits; its stacked products cost 15 times as much): frame k's quaternion times
+    exp(alpha log(q_k^-1 q_k+1)), alpha the fraction of the way to frame k + 1."""
 
     def __init__(self, measured: MeasuredOrientation):
         self.t = measured.t_mocap
-        self.slerp = measured.slerp
+        self.dt = np.diff(self.t)
+        self.q = measured.rotation.as_quat(canonical=False).T
+        self.rotvec = _rotvec_of_ref_inv_meas(self.q[:, :-1], self.q[:, 1:])
 
     def __call__(self, t) -> Rotation:
-        return self.slerp(np.clip(np.asarray(t, dtype=float), self.t[0], self.t[-1]))
+        t = np.clip(np.asarray(t, dtype=float), self.t[0], self.t[-1])
+        k = np.searchsorted(self.t, t) - 1
+        k[t == self.t[0]] = 0
+        alpha = (t - self.t[k]) / self.dt[k]
+        v = self.rotvec[k] * alpha[:, None]  # Rotation.from_rotvec(v)
+        angle = np.sqrt(np.einsum("ni,ni->n", v, v))
+        a2 = angle * angle
+        with np.errstate(invalid="ignore", divide="ignore"):
+            big = np.sin(angle / 2) / angle
+        scale = np.where(angle <= 1e-3, 0.5 - a2 / 48 + a2 * a2 / 3840, big)
+        step = (v[:, 0] * scale, v[:, 1] * scale, v[:, 2] * scale, np.cos(angle / 2))
+        return Rotation.from_quat(np.stack(compose_rows(self.q[:, k], step), axis=-1))
 
     def covered(self, t, max_gap_s: float, margin_s=0.0) -> np.ndarray:
         """True where ``t`` (s) lies inside the recording, ``margin_s`` from its ends, between
@@ -248,17 +265,8 @@ def _rms(reference, sampler, offset, rate, max_gap_s) -> tuple[float | None, int
     ok = sampler.covered(t_m, max_gap_s)
     if not ok.any():
         return None, 0
-    g = (reference.rotation[ok].inv() * sampler(t_m[ok])).magnitude()
+    g = geodesic_series(reference.rotation[ok], sampler(t_m[ok]))
     return float(np.sqrt(np.mean(g * g))), int(ok.sum())
-
-
-def _compose(p, q):
-    """Quaternion products p q of (x, y, z, w) rows (4, N), before normalisation: the
-    arithmetic of scipy's ``Rotation.__mul__``, in the same order (the same bits)."""
-    p0, p1, p2, p3 = p
-    q0, q1, q2, q3 = q
-    return (p3 * q0 + q3 * p0 + (p1 * q2 - p2 * q1), p3 * q1 + q3 * p1 + (p2 * q0 - p0 * q2),
-            p3 * q2 + q3 * p2 + (p0 * q1 - p1 * q0), p3 * q3 - p0 * q0 - p1 * q1 - p2 * q2)
 
 
 def _quat_rows_from_ypr(ypr: np.ndarray):
@@ -268,7 +276,7 @@ def _quat_rows_from_ypr(ypr: np.ndarray):
     c, s = np.cos(half), np.sin(half)
     zero = np.zeros_like(c[0])
     qz = (zero, zero, s[0], c[0])
-    return _compose(_compose(qz, (zero, s[1], zero, c[1])), (s[2], zero, zero, c[2]))
+    return compose_rows(compose_rows(qz, (zero, s[1], zero, c[1])), (s[2], zero, zero, c[2]))
 
 
 def _rotvec_of_ref_inv_meas(q_ref, q_meas) -> np.ndarray:
@@ -276,7 +284,7 @@ def _rotvec_of_ref_inv_meas(q_ref, q_meas) -> np.ndarray:
     for unit quaternion rows (4, N) as ``Rotation`` holds them: scipy's composition,
     normalisation and logarithm written out on whole rows (the same bits)."""
     r0, r1, r2, r3 = q_ref
-    x, y, z, w = _compose((-r0, -r1, -r2, r3), q_meas)
+    x, y, z, w = compose_rows((-r0, -r1, -r2, r3), q_meas)
     n = np.sqrt(x * x + y * y + z * z + w * w)
     x, y, z, w = x / n, y / n, z / n, w / n
     sign = np.where(w < 0, -1.0, 1.0)  # the rotation vector of the quaternion with w >= 0
@@ -345,26 +353,35 @@ class TimeFit:
         if self._last is None or not np.array_equal(self._last[0], x):
             self.residual(x)
         _, tau, ypr, e = self._last
-        rate = self.ref.ypr_rate(tau)
+        dy, dp, dr = self.ref.ypr_rate(tau).T
         sp, cp = np.sin(ypr[:, 1]), np.cos(ypr[:, 1])
         sr, cr = np.sin(ypr[:, 2]), np.cos(ypr[:, 2])
-        dy, dp, dr = rate.T
-        w = np.stack([dr - dy * sp, dp * cr + dy * cp * sr, dy * cp * cr - dp * sr], axis=-1)
-        th2 = np.einsum("ni,ni->n", e, e)
+        w = (dr - dy * sp, dp * cr + dy * cp * sr, dy * cp * cr - dp * sr)
+        ex, ey, ez = e.T
+        th2 = ex * ex + ey * ey + ez * ez
         small = th2 < 1e-8
         th = np.sqrt(np.where(small, 1.0, th2))
         c = np.where(small, 1.0 / 12.0 + th2 / 720.0,
                      1.0 / (th * th) - (1.0 + np.cos(th)) / (2.0 * th * np.sin(th)))
-        ew = np.cross(e, w)
-        de = -(w - 0.5 * ew + c[:, None] * np.cross(e, ew))  # J_l^-1(e) w = w - e x w / 2 + ...
+        # J_l^-1(e) w = w - e x w / 2 + c e x (e x w), by components (np.cross costs more)
+        a = _cross((ex, ey, ez), w)
+        b = _cross((ex, ey, ez), a)
         dtau_dx1 = (self.t - self.t_mc) / self.half
-        return np.column_stack([de.ravel(), (de * dtau_dx1[:, None]).ravel()])
+        out = np.empty((len(tau), 3, 2))
+        for k in range(3):
+            out[:, k, 0] = -(w[k] - 0.5 * a[k] + c * b[k])
+            out[:, k, 1] = out[:, k, 0] * dtau_dx1
+        return out.reshape(-1, 2)
 
+
+def _cross(a, b):
+    """Rows of a x b from component rows (3 arrays each), as np.cross computes them."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 def align_time(reference: Trajectory, measured: MeasuredOrientation, fit_rate: bool = True,
                coarse_offset_s: float | None = None, f_scale_rad: float = 0.02,
                loss: str = "soft_l1", max_gap_s: float = 0.1,
-               max_rate_error: float = 0.05) -> TimeAlignment:
+               max_rate_error: float = 0.05, rms: bool = True) -> TimeAlignment:
     """Offset and clock-rate ratio of ``measured`` against ``reference`` (see module doc).
 
     The fit compares every measured frame with the reference at that frame's reference time
@@ -378,6 +395,8 @@ def align_time(reference: Trajectory, measured: MeasuredOrientation, fit_rate: b
         loss, a bad frame). loss: any ``least_squares`` loss ("linear" for plain least
         squares). max_gap_s: only used for the final RMS at the reference times.
     max_rate_error: the rate is sought within 1 ± this.
+    rms: also the RMS geodesic error at the reference times (``rms_rad``, ``n_used``); False
+        leaves them None (for a caller that ``compare``s next, which has them).
     Raises ``AlignmentError`` when fewer than 20 frames fall inside the reference.
     """
     _check_gap(max_gap_s)
@@ -435,9 +454,10 @@ def align_time(reference: Trajectory, measured: MeasuredOrientation, fit_rate: b
             offset_std = float(math.sqrt(sigma2 / max(float(jac[:, 0] @ jac[:, 0]), 1e-300)))
     except np.linalg.LinAlgError:
         pass
-    rms, n_used = _rms(reference, _Sampler(measured), offset, rate, max_gap_s)
+    rms_rad, n_used = _rms(reference, _Sampler(measured), offset, rate, max_gap_s) if rms \
+        else (None, None)
     return TimeAlignment(float(offset), float(rate), "offset+rate" if fit_rate else "offset",
-                         coarse_offset_s=coarse, rms_rad=rms, n_used=n_used,
+                         coarse_offset_s=coarse, rms_rad=rms_rad, n_used=n_used,
                          offset_std_s=offset_std, rate_std=rate_std)
 
 
@@ -539,10 +559,12 @@ def compare_rotations(name: str, t_ref, rot_ref: Rotation, rot_meas: Rotation,
 
 
 def compare(reference: Trajectory, measured: MeasuredOrientation, alignment: TimeAlignment,
-            label: str | None = None, max_gap_s: float = 0.1) -> Comparison:
+            label: str | None = None, max_gap_s: float = 0.1,
+            reference_rotation: Rotation | None = None) -> Comparison:
     """Errors of ``measured`` against ``reference`` at the reference's sample times mapped
     through ``alignment``; samples outside the recording or in gaps over ``max_gap_s`` are
-    left out. Raises ``AlignmentError`` when none is left."""
+    left out. Raises ``AlignmentError`` when none is left. ``reference_rotation``:
+    ``reference.rotation`` where the caller has it already (for several comparisons)."""
     _check_gap(max_gap_s)
     sampler = _Sampler(measured)
     t_m = alignment.mocap_time(reference.t)
@@ -550,6 +572,11 @@ def compare(reference: Trajectory, measured: MeasuredOrientation, alignment: Tim
     if not ok.any():
         raise AlignmentError(f"no reference sample of '{reference.name}' falls inside the "
                              f"recording at offset {alignment.offset_s:.3f} s")
-    return compare_rotations(reference.name, reference.t[ok], reference.rotation[ok],
+    if reference_rotation is None:
+        reference_rotation = reference.rotation
+    elif len(reference_rotation) != len(reference):
+        raise ValueError(f"reference_rotation holds {len(reference_rotation)} samples, the "
+                         f"reference {len(reference)}")
+    return compare_rotations(reference.name, reference.t[ok], reference_rotation[ok],
                              sampler(t_m[ok]), label=label, alignment=alignment,
                              n_reference=len(reference))

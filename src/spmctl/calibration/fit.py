@@ -39,6 +39,8 @@ from spmctl.rotations import (
     rotvec_from_matrix,
 )
 
+_FRAMES_FTOL = 1e-6  # least_squares' ftol for the frames-only fit (see calibrate)
+
 __all__ = ["calibrate", "calibrate_session", "evaluate", "FitProblem", "MocapTrack",
            "initial_frames"]
 
@@ -330,7 +332,7 @@ class _Solution:
 
 def _solve(prob: "FitProblem", x0: np.ndarray, free: np.ndarray, lower: np.ndarray,
            upper: np.ndarray, loss: str, f_scale: float, x_scale: np.ndarray,
-           max_iter: int = 100) -> _Solution:
+           max_iter: int = 100, ftol: float = 1e-8) -> _Solution:
     """``scipy.optimize.least_squares`` (trust-region reflective, box bounds, the analytic
     Jacobian, ``x_scale``, the robust ``loss`` at ``f_scale``) over the ``free`` entries of x.
 
@@ -352,7 +354,7 @@ def _solve(prob: "FitProblem", x0: np.ndarray, free: np.ndarray, lower: np.ndarr
     res = least_squares(lambda xf: prob.residual(full(xf)), x0f,
                         jac=lambda xf: prob.jacobian(full(xf))[:, free], bounds=(lo, hi),
                         method="trf", loss=loss, f_scale=f_scale, x_scale=x_scale[free],
-                        max_nfev=4 * max_iter)
+                        max_nfev=4 * max_iter, ftol=ftol)
     return _Solution(full(res.x), float(res.cost), int(res.nfev), int(res.nfev),
                      bool(res.success), str(res.message))
 
@@ -409,11 +411,12 @@ class _Fitter:
         mk, _, _, _ = self.track(self.t_h[self.used] + self.offset)
         return initial_frames(mk, self.m_start[self.used])
 
-    def run(self, base, f0, g0, x0, free, start=None):
+    def run(self, base, f0, g0, x0, free, start=None, ftol=1e-8):
         """Robust fit from x0 over the ``free`` parameters; the pairs, the rejected outliers
         and the loss scale are re-chosen at each solution (at most 6 passes). ``start``: platform
         poses near the mechanism's at every tick (N, 3, 3), the forward kinematics' first
-        starts (None: solved from scratch)."""
+        starts (None: solved from scratch); ``ftol``: ``least_squares``' relative tolerance on
+        the cost."""
         s = self.settings
         x = x0.copy()
         used = self.used
@@ -426,8 +429,8 @@ class _Fitter:
                             self.t_c + self.offset, self.t_c, s.time_degree, self.sigma_p,
                             free, None if start is None else start[used])
             prob.sigma_d = sigma_d
-            res = _solve(prob, np.clip(x, self.lower, self.upper), free,
-                                       self.lower, self.upper, s.loss, f_scale, self.x_scale)
+            res = _solve(prob, np.clip(x, self.lower, self.upper), free, self.lower,
+                         self.upper, s.loss, f_scale, self.x_scale, ftol=ftol)
             x = res.x
             e = prob._evaluate(x)[-1]
             sigma_d = max(_robust_sigma(e), s.sigma_floor_rad)
@@ -502,7 +505,11 @@ def calibrate(session: SessionData, nominal: CoaxialSPM | None = None,
     frames_only[:_N_GEOM] = False
     # frames and time alone (nominal geometry), then everything from there
     # the nominal model's poses start the forward kinematics of every pass
-    fr = fitter.run(base, f0, g0, x0, frames_only, fitter.m_start)
+    # the frames alone cannot fit a built device (their residual is ~10x the calibrated one,
+    # with kinks where the time map crosses mocap frames): from a 1e-6 relative decrease of the
+    # cost their solver only crawls, ~30 % of the fit's evaluations, and the full fit from
+    # there reaches the same solution (builds 1-11: within 1e-12 rad)
+    fr = fitter.run(base, f0, g0, x0, frames_only, fitter.m_start, ftol=_FRAMES_FTOL)
     full = fitter.run(base, f0, g0, fr.x, free, fitter.m_start)
     x, prob, e = full.x, full.problem, full.residual
     # the firmware's model as it is: nominal geometry, F = G = I (on the calibrated time map)

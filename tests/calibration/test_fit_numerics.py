@@ -1,12 +1,21 @@
-"""The fit's fast numerics (spmctl.calibration.fit) against independent references: scipy's
-Rotation and Slerp, numpy's matmul and inv, and the forward kinematics solved from scratch."""
+"""The calibration fit's fast numerics (spmctl.calibration.stacks, the mocap track, the warm
+forward kinematics) against independent references: scipy's Rotation and Slerp, numpy's matmul
+and inv, and the forward kinematics solved from scratch."""
 
 from __future__ import annotations
 
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from spmctl.calibration.fit import MocapTrack, _inv, _left, _log, _mul, _mul_t, _right
+from spmctl.calibration.fit import MocapTrack
+from spmctl.calibration.stacks import (
+    const_left,
+    const_right,
+    rotvec_from_small_matrix,
+    stack_inv,
+    stack_mul,
+    stack_mul_t,
+)
 from spmctl.kinematics.general import GeneralSPM
 from spmctl.kinematics.spm import CoaxialSPM
 
@@ -20,7 +29,7 @@ def test_log_matches_scipy_at_every_angle():
                              np.linspace(1.0, 3.14159, 197)])
     v = axes * angles[:, None]
     m = Rotation.from_rotvec(v).as_matrix()
-    out = _log(m)
+    out = rotvec_from_small_matrix(m)
     assert np.abs(out - Rotation.from_matrix(m).as_rotvec()).max() < 1e-12
     assert np.abs(out - v).max() < 1e-12
 
@@ -29,14 +38,14 @@ def test_products_and_inverse_match_numpy():
     rng = np.random.default_rng(2)
     a, b = rng.standard_normal((2, 50, 3, 3))
     c = rng.standard_normal((3, 3))
-    assert np.allclose(_mul(a, b), a @ b, rtol=0, atol=1e-14)
-    assert np.allclose(_mul_t(a, b), np.swapaxes(a, 1, 2) @ b, rtol=0, atol=1e-14)
-    assert np.allclose(_mul(a, np.swapaxes(b, 1, 2)), a @ np.swapaxes(b, 1, 2), rtol=0,
+    assert np.allclose(stack_mul(a, b), a @ b, rtol=0, atol=1e-14)
+    assert np.allclose(stack_mul_t(a, b), np.swapaxes(a, 1, 2) @ b, rtol=0, atol=1e-14)
+    assert np.allclose(stack_mul(a, np.swapaxes(b, 1, 2)), a @ np.swapaxes(b, 1, 2), rtol=0,
                        atol=1e-14)
-    assert np.allclose(_left(c, a), c @ a, rtol=0, atol=1e-14)
-    assert np.allclose(_right(a, c), a @ c, rtol=0, atol=1e-14)
-    assert np.allclose(_inv(a) @ a, np.eye(3), rtol=0, atol=1e-9)
-    assert np.allclose(_inv(a), np.linalg.inv(a), rtol=1e-9, atol=1e-12)
+    assert np.allclose(const_left(c, a), c @ a, rtol=0, atol=1e-14)
+    assert np.allclose(const_right(a, c), a @ c, rtol=0, atol=1e-14)
+    assert np.allclose(stack_inv(a) @ a, np.eye(3), rtol=0, atol=1e-9)
+    assert np.allclose(stack_inv(a), np.linalg.inv(a), rtol=1e-9, atol=1e-12)
 
 
 def test_mocap_track_is_slerp():

@@ -27,6 +27,14 @@ from spmctl.analysis.align import ncc_peak
 from spmctl.calibration.model import _ETA, _N_GEOM, STEP_RAD, Calibration, theta_from_counts
 from spmctl.calibration.session import SessionData, read_session
 from spmctl.calibration.settings import CalibrationSettings
+from spmctl.calibration.stacks import (
+    const_left,
+    const_right,
+    rotvec_from_small_matrix,
+    stack_inv,
+    stack_mul,
+    stack_mul_t,
+)
 from spmctl.errors import CalibrationError, KinematicsError, UnreachableError
 from spmctl.kinematics.general import GeneralSPM
 from spmctl.kinematics.spm import CoaxialSPM
@@ -36,66 +44,12 @@ from spmctl.rotations import (
     left_jacobian_inv,
     matrix_from_rotvec_scalar,
     matrix_nearest,
-    rotvec_from_matrix,
 )
 
 _FRAMES_FTOL = 1e-6  # least_squares' ftol for the frames-only fit (see calibrate)
 
 __all__ = ["calibrate", "calibrate_session", "evaluate", "FitProblem", "MocapTrack",
            "initial_frames"]
-
-
-# Products of stacks of 3x3 matrices (N ~ 1000): matmul loops over the matrices one by one
-# (~0.5 us each), so these write them as three broadcast products, or as one BLAS product
-# where one factor is the same for every sample.
-def _mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a_k b_k for stacks (N, 3, 3)."""
-    return (a[:, :, 0, None] * b[:, None, 0, :] + a[:, :, 1, None] * b[:, None, 1, :]
-            + a[:, :, 2, None] * b[:, None, 2, :])
-
-
-def _mul_t(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a_k^T b_k for stacks (N, 3, 3)."""
-    return (a[:, 0, :, None] * b[:, 0, None, :] + a[:, 1, :, None] * b[:, 1, None, :]
-            + a[:, 2, :, None] * b[:, 2, None, :])
-
-
-def _left(c: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """c b_k for one matrix c (3, 3) and a stack b (N, 3, 3), as one (3, 3) @ (3, 3N) product."""
-    n = len(b)
-    return (c @ b.transpose(1, 0, 2).reshape(3, 3 * n)).reshape(3, n, 3).transpose(1, 0, 2)
-
-
-def _right(b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """b_k c for a stack b (N, 3, 3) and one matrix c (3, 3), as one (3N, 3) @ (3, 3) product."""
-    return (b.reshape(-1, 3) @ c).reshape(-1, 3, 3)
-
-
-def _inv(j: np.ndarray) -> np.ndarray:
-    """Inverses of a stack (N, 3, 3) from the adjugate (the rows' cross products over the
-    determinant): numpy's inv runs one LAPACK solve per matrix."""
-    adj = np.swapaxes(np.cross(j[:, [1, 2, 0]], j[:, [2, 0, 1]]), 1, 2)
-    return adj / np.einsum("ni,ni->n", j[:, 0], adj[:, :, 0])[:, None, None]
-
-
-def _log(m: np.ndarray) -> np.ndarray:
-    """``rotvec_from_matrix`` (N, 3, 3) -> (N, 3) of the fit's rotations (residuals, motion
-    between samples), which are small: from the axial vector (sin t u) and the trace (cos t), a
-    fifth of the cost of the quaternion and scipy's ``as_rotvec``; rotations beyond pi/2 (where
-    the axial vector loses the axis) go through ``rotvec_from_matrix``."""
-    ax = 0.5 * np.stack([m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0],
-                         m[:, 1, 0] - m[:, 0, 1]], -1)
-    c = 0.5 * (m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2] - 1.0)
-    s2 = np.einsum("ni,ni->n", ax, ax)
-    small = s2 < 1e-12
-    s = np.sqrt(np.where(small, 1.0, s2))
-    # t / sin t, with its series 1 + s^2 / 6 below |s| = 1e-6 (error below 1e-24)
-    scale = np.where(small, 1.0 + s2 / 6.0, np.arctan2(s, c) / s)
-    out = ax * scale[:, None]
-    big = c <= 0.0
-    if big.any():
-        out[big] = rotvec_from_matrix(m[big])
-    return out
 
 
 class MocapTrack:
@@ -106,7 +60,7 @@ class MocapTrack:
         self.t = np.asarray(t, dtype=float)
         self.m = rot.as_matrix().reshape(-1, 3, 3)
         self.h = np.diff(self.t)
-        self.w = _log(_mul_t(self.m[:-1], self.m[1:])) / self.h[:, None]  # body rate per interval (rad/s)
+        self.w = rotvec_from_small_matrix(stack_mul_t(self.m[:-1], self.m[1:])) / self.h[:, None]  # body rate per interval (rad/s)
         # m exp(hat(w dt)) = m + sin(r dt) m K + (1 - cos(r dt)) m K^2 with r = |w|, K = hat(w / r):
         # m K and m K^2 per interval here, so that a query (every step of the fit) multiplies
         # no matrices
@@ -132,7 +86,7 @@ class MocapTrack:
 def _speed(m: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Angular speed (rad/s) between consecutive orientations, at the midpoints."""
     return (0.5 * (t[1:] + t[:-1]),
-            np.linalg.norm(_log(_mul_t(m[:-1], m[1:])), axis=1) / np.diff(t))
+            np.linalg.norm(rotvec_from_small_matrix(stack_mul_t(m[:-1], m[1:])), axis=1) / np.diff(t))
 
 
 def _coarse_offset(t_host: np.ndarray, m_model: np.ndarray, track: MocapTrack) -> float:
@@ -154,7 +108,7 @@ def _coarse_offset(t_host: np.ndarray, m_model: np.ndarray, track: MocapTrack) -
         raise CalibrationError("the recording or the telemetry is too short to align")
     ma, _, _, _ = track(gm - 0.02)
     mb, _, _, _ = track(gm + 0.02)
-    sm = np.linalg.norm(_log(_mul_t(ma, mb)), axis=1) / 0.04
+    sm = np.linalg.norm(rotvec_from_small_matrix(stack_mul_t(ma, mb)), axis=1) / 0.04
     # a running median over 0.11 s removes the spikes of single bad frames (and a tick's
     # quantisation) without moving the edges that fix the alignment
     sm, f = median_filter(sm, size=11, mode="nearest"), median_filter(f, size=11, mode="nearest")
@@ -258,8 +212,8 @@ class FitProblem:
             self._start = rb
         f, g = self.frames(x)
         mk, wb, _, _ = self.track(self.times(x))
-        fmk = _left(f.T, mk)  # F^T M_k
-        e = _log(_mul_t(fmk, _right(rb, g)))  # log(M_k^T F P_k G)
+        fmk = const_left(f.T, mk)  # F^T M_k
+        e = rotvec_from_small_matrix(stack_mul_t(fmk, const_right(rb, g)))  # log(M_k^T F P_k G)
         out = (mech, rb, f, g, mk, fmk, wb, e)
         self._cache = (x.copy(), out)
         return out
@@ -277,16 +231,16 @@ class FitProblem:
         mech, rb, f, _, _, fmk, wb, e = self._evaluate(x)
         n = len(e)
         jli = left_jacobian_inv(e)  # (N, 3, 3)
-        a_left = _mul(jli, np.swapaxes(fmk, 1, 2))  # J_l^-1 M^T F
+        a_left = stack_mul(jli, np.swapaxes(fmk, 1, 2))  # J_l^-1 M^T F
         # the prior rows below the residuals' (3N) rows, viewed as [sample, component, parameter]
         out = np.zeros((3 * n + (_N_GEOM if self.prior_on else 0), self.n))
         jac = out[:3 * n].reshape(n, 3, self.n)
         if self.prior_on:
             self._geometry_columns(x, mech, rb, a_left, jac)
         # J_l^-1 M^T J_l(phi_F) = (J_l^-1 M^T F) F^T J_l(phi_F)
-        jac[:, :, 14:17] = _right(a_left, f.T @ left_jacobian(x[14:17][None])[0])
+        jac[:, :, 14:17] = const_right(a_left, f.T @ left_jacobian(x[14:17][None])[0])
         # J_l^-1(-e) = J_l^-1(e)^T
-        jac[:, :, 17:20] = _right(np.swapaxes(jli, 1, 2), left_jacobian(-x[17:20][None])[0])
+        jac[:, :, 17:20] = const_right(np.swapaxes(jli, 1, 2), left_jacobian(-x[17:20][None])[0])
         jt = -np.einsum("nij,nj->ni", jli, wb)
         for k in range(self.degree + 1):
             jac[:, :, 20 + k] = jt * self._s_pow[k][:, None]
@@ -308,7 +262,7 @@ class FitProblem:
         v0 = np.concatenate([mech.v_home, dv0_b, dv0_e])  # (9, 3)
         rv = (rb.reshape(-1, 3) @ v0.T).reshape(len(rb), 3, 9)  # [sample, component, kind x limb]
         v = np.swapaxes(rv[:, :, 0:3], 1, 2)  # (N, limb, 3)
-        kmat = -_mul(a_left, _inv(np.cross(v, w)))  # de = K[:, :, i] * (d r_i / d p_i)
+        kmat = -stack_mul(a_left, stack_inv(np.cross(v, w)))  # de = K[:, :, i] * (d r_i / d p_i)
         s1, c1 = np.sin(a1), np.cos(a1)
         dw_a1 = np.stack([c1 * cos_phi, c1 * sin_phi, np.broadcast_to(s1, phi.shape)], -1)
         dw_z = np.stack([s1 * sin_phi, -s1 * cos_phi, np.zeros_like(phi)], -1)
@@ -514,7 +468,7 @@ def calibrate(session: SessionData, nominal: CoaxialSPM | None = None,
     x, prob, e = full.x, full.problem, full.residual
     # the firmware's model as it is: nominal geometry, F = G = I (on the calibrated time map)
     mk, _, _, _ = fitter.track(prob.times(x))
-    e_id = _log(_mul_t(mk, fitter.m_start[full.used]))
+    e_id = rotvec_from_small_matrix(stack_mul_t(mk, fitter.m_start[full.used]))
     sigma = max(_robust_sigma(e), s.sigma_floor_rad)
     prob.sigma_d = sigma
     jac = prob.jacobian(x)
@@ -576,7 +530,7 @@ def evaluate(calibration: Calibration, session: SessionData,
     nom_base = _nominal_base(cal.nominal)
     mk, _, _, _ = fitter.track(run_cal.problem.times(run_cal.x))
     m_nom = nom_spm.fpk(fitter.theta[run_cal.used]).as_matrix().reshape(-1, 3, 3)
-    e_id = _log(_mul_t(mk, m_nom))
+    e_id = rotvec_from_small_matrix(stack_mul_t(mk, m_nom))
     f0, g0 = initial_frames(mk, m_nom)
     frames_time = time_only.copy()
     frames_time[_N_GEOM:_N_GEOM + 6] = True

@@ -209,8 +209,7 @@ def session_errors(folder: Path, traj_name, loop: str, truth, mocap_path: Path |
     ok = np.abs(tel_t[idx] - t_dev_lines) < 1e-3
     est = tel.rotation[idx[ok]]
     own = "standalone" if loop == "closed" else "standalone-open"
-    errors[own] = error_summary(ref_lines[ok], est)
-    series[own] = _frame(t_dev_lines[ok] - t0_dev, ref_lines[ok], est)
+    errors[own], series[own] = _own_errors(t_dev_lines[ok] - t0_dev, ref_lines[ok], est)
     # the reference in host (= lab) time: sample j at t_j = j/50 s after the first line ran
     traj = trial(traj_name) if isinstance(traj_name, str) else traj_name
     t0_true = float(clock_true_from_device(t0_dev))
@@ -241,13 +240,22 @@ def _has_external() -> bool:
     return True
 
 
-def _frame(t, ref: Rotation, meas: Rotation) -> pd.DataFrame:
-    from spmctl.rotations import ypr_from_rotation
+def _own_errors(t, ref: Rotation, meas: Rotation) -> tuple[dict, pd.DataFrame]:
+    """``error_summary(ref, meas)`` and the per-sample frame, each rotation's yaw-pitch-roll
+    and the geodesic error computed once for both (as ``metrics.error_series`` computes
+    them)."""
+    from spmctl.analysis.metrics import stats
+    from spmctl.rotations import wrap_angle, ypr_from_rotation
 
     r, m = ypr_from_rotation(ref), ypr_from_rotation(meas)
-    return pd.DataFrame({"t": t, "ref_yaw": r[:, 0], "ref_pitch": r[:, 1], "ref_roll": r[:, 2],
-                         "yaw": m[:, 0], "pitch": m[:, 1], "roll": m[:, 2],
-                         "geodesic": geodesic_series(ref, meas)})
+    geodesic = geodesic_series(ref, meas)
+    e = wrap_angle(m - r)  # rotations.ypr_error
+    summary = {axis: stats(v) for axis, v in
+               (("geodesic", geodesic), ("yaw", e[:, 0]), ("pitch", e[:, 1]), ("roll", e[:, 2]))}
+    frame = pd.DataFrame({"t": t, "ref_yaw": r[:, 0], "ref_pitch": r[:, 1], "ref_roll": r[:, 2],
+                          "yaw": m[:, 0], "pitch": m[:, 1], "roll": m[:, 2],
+                          "geodesic": geodesic})
+    return summary, frame
 
 
 @dataclass(frozen=True)

@@ -89,9 +89,11 @@ def _loss_weights(r: np.ndarray, loss: str, f_scale: float) -> tuple[np.ndarray,
 
 def levenberg_marquardt(prob, x0: np.ndarray, free: np.ndarray,
                          lower: np.ndarray, upper: np.ndarray, loss: str, f_scale: float,
-                         x_scale: np.ndarray, max_iter: int = 100) -> _Solution:
+                         x_scale: np.ndarray, max_iter: int = 100,
+                         ftol: float = 1e-8) -> _Solution:
     """Robust Levenberg-Marquardt (iteratively reweighted normal equations, Marquardt's
-    diagonal scaling, box bounds by projection) over the ``free`` entries of x.
+    diagonal scaling, box bounds by projection) over the ``free`` entries of x (``ftol``, the
+    fit's tolerance for least_squares, is not used: this solver has its own stopping rule).
 
     The normal equations are only (n x n) with n ~ 25, so no factorisation of the tall
     Jacobian is needed (scipy's trust-region solvers take an SVD of it every iteration, which
@@ -148,7 +150,7 @@ def _scipy_solver(tr_solver):
 
     from spmctl.calibration.fit import _Solution
 
-    def solve(prob, x0, free, lower, upper, loss, f_scale, x_scale, max_iter=100):
+    def solve(prob, x0, free, lower, upper, loss, f_scale, x_scale, max_iter=100, ftol=1e-8):
         x = np.clip(x0.astype(float), lower, upper)
 
         def fun(xf):
@@ -167,7 +169,7 @@ def _scipy_solver(tr_solver):
         x0f = np.where(x0f <= lo, lo + 1e-9 * span, np.where(x0f >= hi, hi - 1e-9 * span, x0f))
         res = least_squares(fun, x0f, jac=jac, bounds=(lo, hi), method="trf", loss=loss,
                             f_scale=f_scale, x_scale=x_scale[free], max_nfev=max_iter * 4,
-                            tr_solver=tr_solver)
+                            tr_solver=tr_solver, ftol=ftol)
         out = x.copy()
         out[free] = res.x
         return _Solution(out, float(res.cost), int(res.nfev), int(res.nfev), res.success,

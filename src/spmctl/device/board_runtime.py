@@ -159,6 +159,11 @@ class BoardDevice:
         self._out = bytearray()
         self._steps = [0.0, 0.0, 0.0]  # this slot's pulses per actuator (plain floats: 3 a slot)
         self._driving = False
+        # the pins as (port model, pin): the firmware's wiring constants, looked up once
+        gpio, b = self.mem.gpio, self.board
+        self._enable = (gpio[b.ENABLE_PIN[0]], b.ENABLE_PIN[1])
+        self._dir = [(gpio[p], n) for p, n in b.DIR_PINS]
+        self._step_pins = [tuple(pin) for pin in b.STEP_PINS]
         self.fw = mods["spm_fw"].Firmware(self.mem, I2cBus(self.imu), self.ticks,
                                           self.ram.addressof, self._write)
         self.fw.start()
@@ -174,6 +179,8 @@ class BoardDevice:
             self._sync_enable()
 
     def take_output(self) -> bytes:
+        if not self._out:  # most reads between slots: nothing sent
+            return b""
         out = bytes(self._out)
         self._out.clear()
         return out
@@ -188,13 +195,9 @@ class BoardDevice:
             self.twin.set_speeds([steps[0] / slot_s, steps[1] / slot_s, steps[2] / slot_s])
 
     # ------------------------------------------------------------------ pins -> twin
-    def _pin(self, port_pin) -> bool:
-        port, pin = port_pin
-        return self.mem.gpio[port].level(pin)
-
     def _sync_enable(self) -> None:
-        on = not self._pin(self.board.ENABLE_PIN) and bool(
-            self.mem.gpio[self.board.ENABLE_PIN[0]].dir >> self.board.ENABLE_PIN[1] & 1)
+        port, pin = self._enable  # ENABLE is active low: an output driven low
+        on = not port.out >> pin & 1 and bool(port.dir >> pin & 1)
         if on and not self.twin.motors_enabled:
             self.twin.enable_motors()
         elif not on and self.twin.motors_enabled:
@@ -206,8 +209,9 @@ class BoardDevice:
         if index > 2:
             return
         pin = self.mem.pwm[index].psel()
-        if pin != tuple(self.board.STEP_PINS[index]):
+        if pin != self._step_pins[index]:
             raise PeripheralError(f"PWM{index} drives P{pin} but STEP {index} is wired to "
                                f"P{self.board.STEP_PINS[index]}")
-        forward = self._pin(self.board.DIR_PINS[index])
+        port, dir_pin = self._dir[index]
+        forward = port.out >> dir_pin & 1
         self._steps[index] = float(pulses if forward else -pulses)

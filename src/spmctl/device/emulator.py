@@ -95,7 +95,8 @@ class Emulator:
         """Run in steps of ``step_s`` s of lab time (``run_for``) until the device has printed
         something or ``timeout`` s have passed; return what it printed. A step in which no
         tick falls only moves the lab clock, to the time ``run_for`` would move it to."""
-        out = self.take_output()
+        take = self.firmware.take_output
+        out = take()
         end = self._host_time + max(0.0, timeout)
         next_tick = None  # the next tick's lab time: fixed until a tick runs
         while not out and self._host_time < end - _EPS_S:
@@ -106,7 +107,7 @@ class Emulator:
             if next_tick <= target + _EPS_S:
                 self.run_for(dt)
                 next_tick = None
-                out = self.take_output()
+                out = take()
             else:  # nothing runs before the next tick, nothing can be printed
                 self._host_time = target
         return out

@@ -416,6 +416,10 @@ class Telemetry(Reply):
         x, y, z, w = quat_xyzw
         if w < 0:
             x, y, z, w = -x, -y, -z, -w
+        # an integer array's counts as plain ints (what the check makes of numpy integers,
+        # without its per-item path)
+        if hasattr(counts, "dtype") and counts.dtype.kind in "iu":
+            counts = counts.tolist()
         return cls(t_device_us, state, (w, x, y, z), tuple(counts), fifo_bytes)
 
     @property

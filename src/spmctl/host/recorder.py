@@ -38,15 +38,18 @@ def _folder_for(folder: Path) -> Path:
     return fresh_folder(folder)
 
 
+def csv_field(text: str) -> str:
+    """One field as ``csv.writer`` writes it: quoted, its quotes doubled, when it holds a comma,
+    a quote or a line break."""
+    if "," in text or '"' in text or "\r" in text or "\n" in text:
+        return '"' + text.replace('"', '""') + '"'
+    return text
+
+
 def csv_row(fields) -> str:
     """One row as ``csv.writer`` writes it (excel dialect: commas, a field quoted when it holds
     a comma, a quote or a line break, quotes doubled, None empty, "\\r\\n" at the end)."""
-    out = []
-    for v in fields:
-        text = "" if v is None else v if type(v) is str else str(v)
-        if "," in text or '"' in text or "\r" in text or "\n" in text:
-            text = '"' + text.replace('"', '""') + '"'
-        out.append(text)
+    out = [csv_field("" if v is None else v if type(v) is str else str(v)) for v in fields]
     if len(out) == 1 and not out[0]:
         out[0] = '""'  # a lone empty field is written quoted (else the row would read empty)
     return ",".join(out) + "\r\n"
@@ -90,10 +93,8 @@ class Recorder:
             text = bytes(text).decode("latin-1")
         text = escape_text(text)
         if direction in _PLAIN_DIRECTIONS:  # csv_row of the three fields, in one go: the
-            # time and the direction need no quotes, the escaped text has no line break
-            if "," in text or '"' in text:
-                text = '"' + text.replace('"', '""') + '"'
-            self._write("serial", f"{t_host:.6f},{direction},{text}\r\n".encode())
+            # time and the direction need no quotes
+            self._write("serial", f"{t_host:.6f},{direction},{csv_field(text)}\r\n".encode())
         else:
             self._row("serial", [f"{t_host:.6f}", direction, text])
 

@@ -25,7 +25,7 @@ from spmctl.errors import OutputError, SpmError
 
 __all__ = ["OutputError", "atomic_write", "write_text", "write_bytes", "save_figure",
            "fresh_folder", "check_folder", "check_file_target", "format_csv_rows",
-           "float_rows", "number_cells"]
+           "float_rows", "number_cells", "write_all"]
 
 
 def _why(exc: OSError) -> str:
@@ -235,3 +235,11 @@ def number_cells(rows: list[str], width: int):
     except (ValueError, pd.errors.ParserError):
         return None
     return cells if cells.shape == (len(rows), width) else None
+
+
+def write_all(fh, data: bytes) -> None:
+    """All of ``data`` to ``fh``, buffered or not (a raw write may take only part of it)."""
+    written = fh.write(data)
+    while written < len(data):
+        data = data[written:]
+        written = fh.write(data)

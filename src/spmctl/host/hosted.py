@@ -30,8 +30,8 @@ from spmctl.device.firmware import Firmware
 from spmctl.device.variants import FirmwareVariant, variant as get_variant
 from spmctl.host import frames as F
 from spmctl.errors import LinkLost
-from spmctl.host.mcu import (ClockFit, ImuTimeline, LostReports, McuLink, ReportWindow,
-                             Unwrapper, write_all)
+from spmctl.files import write_all
+from spmctl.host.mcu import ClockFit, ImuTimeline, LostReports, McuLink, ReportWindow, Unwrapper
 from spmctl.hardware import HardwareInterface, ImuSamples
 
 __all__ = ["BoardHardware", "HostedDevice", "probe_board", "REALTIME_LEAD_SLOTS"]

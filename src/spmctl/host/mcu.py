@@ -25,20 +25,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from spmctl.files import write_all
 from spmctl.host import frames as F
 from spmctl.host.link import LinkLost
 from spmctl.hardware import ImuSamples
 
-__all__ = ["McuLink", "ImuTimeline", "ClockFit", "Unwrapper", "ReportWindow", "LostReports",
-           "write_all"]
-
-
-def write_all(fh, data: bytes) -> None:
-    """All of ``data`` to ``fh``, buffered or not (a raw write may take only part of it)."""
-    written = fh.write(data)
-    while written < len(data):
-        data = data[written:]
-        written = fh.write(data)
+__all__ = ["McuLink", "ImuTimeline", "ClockFit", "Unwrapper", "ReportWindow", "LostReports"]
 
 
 class Unwrapper:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from spmctl.files import check_folder, fresh_folder, write_text
+from spmctl.files import check_folder, fresh_folder, write_all, write_text
 from spmctl.protocol import escape_text
 from spmctl.runfolder import FILES, META, REFERENCE
 
@@ -82,11 +82,7 @@ class Recorder:
         self._write(name, csv_row(row).encode("utf-8"))
 
     def _write(self, name: str, data: bytes) -> None:
-        fh = self._files[name]
-        written = fh.write(data)
-        while written < len(data):  # a raw write may take only part of it
-            data = data[written:]
-            written = fh.write(data)
+        write_all(self._files[name], data)
 
     def line(self, t_host: float, direction: str, text: str | bytes) -> None:
         if isinstance(text, (bytes, bytearray)):

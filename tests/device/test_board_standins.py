@@ -242,3 +242,41 @@ def test_native_link_gives_the_firmwares_crc16_and_copy():
     assert fast.crc16(other, b"\x01\x02", 0, 2) == own.crc16(other, b"\x01\x02", 0, 2)
     with pytest.raises(IndexError):
         fast.crc16(table, b"\x01\x02", 1, 5)
+
+
+def test_lsm6dso_words_round_half_even_and_clip_to_int16_in_every_batch():
+    """Each batch's words against numpy's rounding (ties to even) and int16 clipping of the
+    readings over the sensitivity, the TAG_CNT running on across batches: in-range batches,
+    ones with a reading beyond int16 and ones with NaN or an infinity (numpy's cast of those)."""
+    _, bus, queue = _imu()
+    _setup_imu(bus)
+    g_lsb, a_lsb = math.radians(17.5e-3), 0.122e-3 * 9.80665
+    rng = np.random.default_rng(7)
+    cnt = None
+    for batch in range(40):
+        n = int(rng.integers(1, 6))
+        gyro = rng.normal(0.0, 0.2, (n, 3))
+        accel = rng.normal(0.0, 5.0, (n, 3))
+        gyro[0, 0] = g_lsb * (int(rng.integers(-50, 50)) + 0.5)   # an exact tie
+        if batch % 4 == 1:
+            accel[-1, 1] = 1e3            # beyond ±4 g: clipped
+            gyro[0, 2] = -1e3
+        if batch % 4 == 2:
+            gyro[-1, 0] = np.nan
+            accel[0, 2] = np.inf
+        queue.append(ImuSamples(np.zeros(n), gyro, accel, np.zeros(n)))
+        st = bytearray(2)
+        with np.errstate(invalid="ignore"):
+            bus.readfrom_mem_into(0x6A, 0x3A, st)
+            want_g = np.clip(np.rint(gyro / g_lsb), -32768, 32767).astype("<i2").tolist()
+            want_a = np.clip(np.rint(accel / a_lsb), -32768, 32767).astype("<i2").tolist()
+        assert st[0] == 2 * n
+        raw = bytearray(14 * n)
+        bus.readfrom_mem_into(0x6A, 0x78, raw)
+        words = decode_fifo_words(bytes(raw))
+        assert [w[2] for w in words[0::2]] == [tuple(v) for v in want_g]
+        assert [w[2] for w in words[1::2]] == [tuple(v) for v in want_a]
+        tags = [(w[0], w[1]) for w in words]
+        first = tags[0][1] if cnt is None else cnt
+        assert tags == [(s, (first + k) & 3) for k in range(n) for s in (1, 2)]
+        cnt = (first + n) & 3

@@ -112,34 +112,55 @@ class Lsm6dsoModel:
         samples = self.source()
         if self.reg[0x0A] & 0x7 != 0x6:  # not continuous mode: nothing is batched
             return
-        if len(samples) == 0:
+        gyro, accel = samples.gyro.tolist(), samples.accel.tolist()
+        if not gyro:
             return
         self._check_config()
         r = self.reg
         a_lsb = ACCEL_G_PER_LSB[(r[0x10] >> 2) & 3] * STANDARD_G
         g_lsb = math.radians(GYRO_DPS_PER_LSB[(r[0x11] >> 2) & 3])
-        # rounded (ties to even) and clipped to int16, on floats: numpy's per-call cost
-        # dominates at a slot's ~4 samples; a NaN or infinite reading goes through numpy's
-        # rounding and clipping, as it always did
+        fifo = self.fifo
+        end = len(fifo)
+        try:
+            self._append_words(gyro, accel, g_lsb, a_lsb)
+        except (struct.error, ValueError, OverflowError):
+            del fifo[end:]  # a reading beyond int16, NaN or infinite: the clipping path
+            self._append_clipped(samples, g_lsb, a_lsb)
+        if len(fifo) > 7 * FIFO_WORDS:
+            del fifo[:len(fifo) - 7 * FIFO_WORDS]
+            self.overrun = True
+            self.overruns += 1
+
+    def _append_words(self, gyro: list, accel: list, g_lsb: float, a_lsb: float) -> None:
+        """Append each sample's two words (gyroscope, then accelerometer: tag byte, x, y, z
+        int16 little-endian) for (N, 3) lists of finite readings within int16 once rounded
+        (ties to even). struct.error for a reading beyond int16, ValueError or OverflowError
+        for NaN or an infinity."""
+        # rounded and packed sample by sample: numpy's per-call cost dominates at a slot's ~4
+        # samples, and struct's range check is int16's
+        fifo, cnt, pack = self.fifo, self.cnt, _WORDS.pack
+        for (gx, gy, gz), (ax, ay, az) in zip(gyro, accel):
+            fifo += pack(_GYRO_TAGS[cnt], round(gx / g_lsb), round(gy / g_lsb),
+                         round(gz / g_lsb), _ACCEL_TAGS[cnt], round(ax / a_lsb),
+                         round(ay / a_lsb), round(az / a_lsb))
+            cnt = (cnt + 1) & 3
+        self.cnt = cnt
+
+    def _append_clipped(self, samples, g_lsb: float, a_lsb: float) -> None:
+        """``_append_words`` for any readings: rounded and clipped to int16 (a NaN or infinite
+        one through numpy's rounding and clipping)."""
         try:
             gyro = _int16_floats(samples.gyro.ravel().tolist(), g_lsb)
             accel = _int16_floats(samples.accel.ravel().tolist(), a_lsb)
         except (ValueError, OverflowError):
             gyro = _int16(samples.gyro / g_lsb)
             accel = _int16(samples.accel / a_lsb)
-        # each sample's words, gyroscope then accelerometer: tag byte, x, y, z little-endian
-        cnt, pack, words = self.cnt, _WORDS.pack, []
+        cnt, pack, fifo = self.cnt, _WORDS.pack, self.fifo
         for k in range(0, len(gyro), 3):
-            words.append(pack(_GYRO_TAGS[cnt], gyro[k], gyro[k + 1], gyro[k + 2],
-                              _ACCEL_TAGS[cnt], accel[k], accel[k + 1], accel[k + 2]))
+            fifo += pack(_GYRO_TAGS[cnt], gyro[k], gyro[k + 1], gyro[k + 2],
+                         _ACCEL_TAGS[cnt], accel[k], accel[k + 1], accel[k + 2])
             cnt = (cnt + 1) & 3
         self.cnt = cnt
-        fifo = self.fifo
-        fifo += b"".join(words)
-        if len(fifo) > 7 * FIFO_WORDS:
-            del fifo[:len(fifo) - 7 * FIFO_WORDS]
-            self.overrun = True
-            self.overruns += 1
 
     def write(self, reg: int, data: bytes) -> None:
         if len(data) != 1:

@@ -74,8 +74,13 @@ class Ram:
         # the buffer placed last at or below the address (buffers lie one after the other in
         # the order they were placed), else the first that holds it
         k = bisect.bisect_right(self._bases, address) - 1
-        hits = self._bufs[k:k + 1] if k >= 0 else []
-        for base, buf in hits + self._bufs:
+        if k >= 0:
+            base, buf = self._bufs[k]
+            raw = memoryview(buf).cast("B")
+            off = address - base
+            if off < len(raw) and not off % 2 and off + nbytes <= len(raw):
+                return raw[off:off + nbytes].tobytes()
+        for base, buf in self._bufs:
             raw = memoryview(buf).cast("B")
             if base <= address < base + len(raw):
                 off = address - base
@@ -160,9 +165,16 @@ class Pwm:
         if name == "TASKS_STOP":
             return self._task_stop
         if name == "TASKS_SEQSTART0":
-            return partial(self._task_seqstart0, ram=ram)
+            start = self._start
+
+            def seqstart0(value: int) -> None:  # a closure: ~3000 starts per session
+                if value:
+                    start(ram)
+            return seqstart0
         if name == "TASKS_SEQSTART1":
             return self._task_seqstart1
+        if name == "EVENTS_SEQEND0":
+            return self._clear_seqend0
         if name.startswith("EVENTS_"):
             return partial(self._clear_event, name)
         if name == "COUNTERTOP":
@@ -175,12 +187,15 @@ class Pwm:
             self.seqend_at = None
             self.reg["EVENTS_STOPPED"] = 1
 
-    def _task_seqstart0(self, value: int, ram: Ram) -> None:
-        if value:
-            self._start(ram)
-
     def _task_seqstart1(self, value: int) -> None:
         raise PeripheralError("SEQ[1] is not configured by this firmware")
+
+    def _clear_seqend0(self, value: int) -> None:
+        if value != 0:
+            raise PeripheralError(f"PWM{self.index}.EVENTS_SEQEND0: software may only clear "
+                                  f"an event")
+        self.seqend_at = None
+        self.reg["EVENTS_SEQEND0"] = 0
 
     def _clear_event(self, name: str, value: int) -> None:
         if value != 0:
@@ -195,10 +210,18 @@ class Pwm:
         self.reg["COUNTERTOP"] = value
 
     def read(self, name: str) -> int:
-        if name == "EVENTS_SEQEND0" and self.seqend_at is not None \
-                and self.clock() >= self.seqend_at - 1e-9:
+        return self.reader(name)()
+
+    def reader(self, name: str):
+        """What a read of register ``name`` returns, as a function of nothing."""
+        if name == "EVENTS_SEQEND0":
+            return self._read_seqend0
+        return partial(self.reg.__getitem__, name)
+
+    def _read_seqend0(self) -> int:
+        if self.seqend_at is not None and self.clock() >= self.seqend_at - 1e-9:
             self.reg["EVENTS_SEQEND0"] = 1
-        return self.reg[name]
+        return self.reg["EVENTS_SEQEND0"]
 
     def _pulses_of(self, values: tuple[int, ...], top: int) -> int:
         """The pulses a sequence of ``values`` makes at COUNTERTOP ``top``; PeripheralError
@@ -218,7 +241,8 @@ class Pwm:
                                   f"the sequence, the motor would never stop")
         return pulses
 
-    def _start(self, ram: Ram) -> None:
+    def _refuse_start(self) -> None:
+        """PeripheralError for the first reason the model refuses a start (if any)."""
         r = self.reg
         where = self._where
         if r["ENABLE"] != 1:
@@ -229,9 +253,16 @@ class Pwm:
                 or r["SEQ0_ENDDELAY"] != 0 or r["SHORTS"] != 0:
             raise PeripheralError(f"{where}: the model knows Up mode, Common/RefreshCount "
                                   f"decoding, no loop, refresh, end delay or shortcuts only")
-        cnt = r["SEQ0_CNT"]
-        if cnt < 1:
+        if r["SEQ0_CNT"] < 1:
             raise PeripheralError(f"{where} with SEQ[0].CNT = 0")
+
+    def _start(self, ram: Ram) -> None:
+        r = self.reg
+        cnt = r["SEQ0_CNT"]
+        # every condition of ``_refuse_start`` in one test (the firmware's starts pass)
+        if r["ENABLE"] != 1 or r["PSEL_OUT0"] >> 31 or r["MODE"] or r["DECODER"] or \
+                r["LOOP"] or r["SEQ0_REFRESH"] or r["SEQ0_ENDDELAY"] or r["SHORTS"] or cnt < 1:
+            self._refuse_start()
         raw = ram.read_bytes(r["SEQ0_PTR"], 2 * cnt)
         top = r["COUNTERTOP"]
         # the pulses of a sequence are a function of its bytes and COUNTERTOP alone: looked up
@@ -246,7 +277,7 @@ class Pwm:
         self.running = True
         self.starts += 1
         self.seqend_at = self.clock() + (cnt - 1) * period
-        self.reg["EVENTS_SEQEND0"] = 0
+        r["EVENTS_SEQEND0"] = 0
         self.on_start(self.index, pulses, period)
 
 
@@ -272,7 +303,8 @@ class RegisterFile:
         for address, (model, (name, largest)) in self._regs.items():
             action = model.action(name) if model.__class__ is Gpio else model.action(name, ram)
             self._writers[address] = (largest, action)
-            self._readers[address] = partial(model.read, name)
+            self._readers[address] = model.reader(name) if model.__class__ is Pwm else \
+                partial(model.read, name)
 
     def _find(self, address: int):
         if type(address) is int:  # an int subclass (bool) or another type: the checks below
@@ -300,12 +332,13 @@ class RegisterFile:
         if hit is None:  # an int subclass (bool) or another type: ``_find`` checks it
             self._find(address)
             hit = self._writers[int(address)]
-        if not isinstance(value, int) or not 0 <= value <= hit[0]:
+        largest, action = hit
+        if not (isinstance(value, int) and 0 <= value <= largest):
             _, (name, largest) = self._find(address)
             raise PeripheralError(f"mem32[{address:#010x}] ({name}) = {value!r}: outside "
                                   f"0 ... {largest:#x}")
         self.writes += 1
-        hit[1](value)
+        action(value)
 
     def __getitem__(self, address: int) -> int:
         read = self._readers.get(address) if type(address) is int else None

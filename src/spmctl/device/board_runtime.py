@@ -52,10 +52,16 @@ def micropython_module() -> types.ModuleType:
     return m
 
 
+def _ticks_us(clock):
+    """``time.ticks_us`` on ``clock()`` (device seconds)."""
+    floor = math.floor
+    return lambda: floor(clock() * 1e6 + 1e-6) % TICKS_PERIOD
+
+
 def ticks_module(clock) -> types.ModuleType:
     """MicroPython's ticks on ``clock()`` (device seconds)."""
     t = types.ModuleType("time")
-    t.ticks_us = lambda: int(math.floor(clock() * 1e6 + 1e-6)) % TICKS_PERIOD
+    t.ticks_us = _ticks_us(clock)
     t.ticks_add = lambda a, b: (a + b) % TICKS_PERIOD
     t.ticks_diff = lambda a, b: ((a - b + TICKS_PERIOD // 2) % TICKS_PERIOD) - TICKS_PERIOD // 2
     t.sleep_ms = lambda ms: None
@@ -119,11 +125,13 @@ def native_link(link_module: types.ModuleType) -> None:
     table, a range outside the buffers, an overlapping move up) to the firmware's own loop.
     """
     crc16, copy = link_module.crc16, link_module.copy
-    table, crc_hqx = _CCITT_TABLE, binascii.crc_hqx
+    table, crc_hqx = _CCITT_TABLE.tobytes(), binascii.crc_hqx
 
     def crc16_c(tab, buf, start, n):
         end = start + n
-        if 0 <= start <= end <= len(buf) and tab == table:
+        # the table's bytes compared in one go (``==`` on arrays compares value by value)
+        if 0 <= start <= end <= len(buf) and type(tab) is array.array and \
+                tab.tobytes() == table:
             return crc_hqx(buf[start:end], 0xFFFF)
         return crc16(tab, buf, start, n)
 
@@ -147,11 +155,11 @@ class BoardDevice:
 
     def __init__(self, twin):
         self.twin = twin
-        self.clock = twin.mcu_time_s
+        self._clock = twin.mcu_time_s
         self.ram = Ram()
-        self.mem = RegisterFile(lambda: self.clock(), self._pwm_started, self.ram)
+        self.mem = RegisterFile(twin.mcu_time_s, self._pwm_started, self.ram)
         self.imu = Lsm6dsoModel(twin.read_imu, twin.settings.imu.odr_hz)
-        self.ticks = ticks_module(lambda: self.clock())
+        self.ticks = ticks_module(twin.mcu_time_s)
         mods = load_board({"micropython": micropython_module(), "time": self.ticks})
         native_link(mods["spm_link"])
         self.modules = mods
@@ -164,15 +172,34 @@ class BoardDevice:
         self._enable = (gpio[b.ENABLE_PIN[0]], b.ENABLE_PIN[1])
         self._dir = [(gpio[p], n) for p, n in b.DIR_PINS]
         self._step_pins = [tuple(pin) for pin in b.STEP_PINS]
+        # per STEP pin, its PWM's registers and the PSEL.OUT[0] bits that connect it there
+        self._psel = [(self.mem.pwm[k].reg, n | p << 5) for k, (p, n) in enumerate(b.STEP_PINS)]
+        self._slot_s = b.SLOT_US * 1e-6
         self.fw = mods["spm_fw"].Firmware(self.mem, I2cBus(self.imu), self.ticks,
                                           self.ram.addressof, self._write)
         self.fw.start()
+
+    @property
+    def clock(self):
+        return self._clock
+
+    @clock.setter
+    def clock(self, clock) -> None:
+        # handed to the ticks and the PWMs themselves: no indirection per read (~10k a session)
+        self._clock = clock
+        self.ticks.ticks_us = _ticks_us(clock)
+        for pwm in self.mem.pwm:
+            pwm.clock = clock
 
     # ------------------------------------------------------------------ emulator interface
     def _write(self, view) -> None:
         self._out += bytes(view)
 
     def receive(self, data: bytes) -> None:
+        if 0 < len(data) <= 128:  # most host writes: one frame
+            self.fw.feed(data, len(data))
+            self._sync_enable()
+            return
         for k in range(0, len(data), 128):
             chunk = data[k:k + 128]
             self.fw.feed(chunk, len(chunk))
@@ -191,7 +218,7 @@ class BoardDevice:
         self.fw.slot()
         self._sync_enable()
         if self.twin.motors_enabled:
-            slot_s = self.board.SLOT_US * 1e-6
+            slot_s = self._slot_s
             self.twin.set_speeds([steps[0] / slot_s, steps[1] / slot_s, steps[2] / slot_s])
 
     # ------------------------------------------------------------------ pins -> twin
@@ -208,8 +235,9 @@ class BoardDevice:
     def _pwm_started(self, index: int, pulses: int, period_s: float) -> None:
         if index > 2:
             return
-        pin = self.mem.pwm[index].psel()
-        if pin != self._step_pins[index]:
+        reg, connected = self._psel[index]
+        if reg["PSEL_OUT0"] & 0x8000003F != connected:  # CONNECT, PORT, PIN: not P<step pin>
+            pin = self.mem.pwm[index].psel()
             raise PeripheralError(f"PWM{index} drives P{pin} but STEP {index} is wired to "
                                f"P{self.board.STEP_PINS[index]}")
         port, dir_pin = self._dir[index]

@@ -4,13 +4,26 @@ twin session per task, on a Dask cluster (a ``LocalCluster`` of this machine by 
 ``spec`` reads and checks SPEC.toml; ``plan`` turns it into tasks with their seeds; ``tasks``
 is what a worker runs; ``runner`` drives Dask; ``store`` keeps the rows (resumable);
 ``report`` turns the table into yield curves, sensitivity tables and figures.
+
+The names below are imported when first used: a worker imports only ``spmctl.sweep.tasks``
+and what a session needs, not the report's matplotlib and pandas (~1.5 CPU s per worker).
 """
 
-from spmctl.sweep.plan import Plan, plan_sweep
-from spmctl.sweep.report import write_sweep_report
-from spmctl.sweep.runner import SweepRun, run_sweep
-from spmctl.sweep.spec import SweepSpec, load_spec, spec_from_dict
-from spmctl.sweep.store import ResultStore, read_results
+from importlib import import_module
 
 __all__ = ["SweepSpec", "load_spec", "spec_from_dict", "Plan", "plan_sweep", "ResultStore",
            "read_results", "SweepRun", "run_sweep", "write_sweep_report"]
+
+_HOME = {"Plan": "plan", "plan_sweep": "plan", "write_sweep_report": "report",
+         "SweepRun": "runner", "run_sweep": "runner", "SweepSpec": "spec", "load_spec": "spec",
+         "spec_from_dict": "spec", "ResultStore": "store", "read_results": "store"}
+
+
+def __getattr__(name: str):
+    if name in _HOME:
+        return getattr(import_module(f"spmctl.sweep.{_HOME[name]}"), name)
+    raise AttributeError(f"module 'spmctl.sweep' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

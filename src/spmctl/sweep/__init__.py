@@ -11,8 +11,8 @@ and what a session needs, not the report's matplotlib and pandas (~1.5 CPU s per
 
 from importlib import import_module
 
-__all__ = ["SweepSpec", "load_spec", "spec_from_dict", "Plan", "plan_sweep", "ResultStore",
-           "read_results", "SweepRun", "run_sweep", "write_sweep_report"]
+__all__ = ["Plan", "ResultStore", "SweepRun", "SweepSpec", "load_spec", "plan_sweep",
+           "read_results", "run_sweep", "spec_from_dict", "write_sweep_report"]
 
 _HOME = {"Plan": "plan", "plan_sweep": "plan", "write_sweep_report": "report",
          "SweepRun": "runner", "run_sweep": "runner", "SweepSpec": "spec", "load_spec": "spec",

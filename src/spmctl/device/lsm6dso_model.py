@@ -81,6 +81,8 @@ class Lsm6dsoModel:
         self.source = source
         self.nominal_odr_hz = float(nominal_odr_hz)
         self._config_ok: tuple | None = None  # the last (FIFO_CTRL3, ODR_XL, ODR_G, rate) passed
+        self._scales_of: tuple | None = None  # (FIFO_CTRL3, CTRL1_XL, CTRL2_G, rate) of _lsb
+        self._lsb = (0.0, 0.0)
         self.reset()
         self.words_written = 0
         self.overruns = 0
@@ -108,6 +110,15 @@ class Lsm6dsoModel:
                                       f"runs at {self.nominal_odr_hz:g} Hz")
         self._config_ok = key
 
+    def _set_scales(self) -> None:
+        """Check the rates and set ``_lsb``: (gyroscope rad/s, accelerometer m/s^2) per LSB of
+        the configured full scales."""
+        self._check_config()
+        r = self.reg
+        self._lsb = (math.radians(GYRO_DPS_PER_LSB[(r[0x11] >> 2) & 3]),
+                     ACCEL_G_PER_LSB[(r[0x10] >> 2) & 3] * STANDARD_G)
+        self._scales_of = (r[0x09], r[0x10], r[0x11], self.nominal_odr_hz)
+
     def _fill(self) -> None:
         samples = self.source()
         if self.reg[0x0A] & 0x7 != 0x6:  # not continuous mode: nothing is batched
@@ -115,10 +126,10 @@ class Lsm6dsoModel:
         gyro, accel = samples.gyro.tolist(), samples.accel.tolist()
         if not gyro:
             return
-        self._check_config()
         r = self.reg
-        a_lsb = ACCEL_G_PER_LSB[(r[0x10] >> 2) & 3] * STANDARD_G
-        g_lsb = math.radians(GYRO_DPS_PER_LSB[(r[0x11] >> 2) & 3])
+        if (r[0x09], r[0x10], r[0x11], self.nominal_odr_hz) != self._scales_of:
+            self._set_scales()  # checked and computed once per configuration
+        g_lsb, a_lsb = self._lsb
         fifo = self.fifo
         end = len(fifo)
         try:
@@ -208,7 +219,8 @@ class I2cBus:
             raise OSError(19, f"no I2C device at {addr:#04x} (ENODEV)")
 
     def readfrom_mem_into(self, addr: int, memaddr: int, buf) -> None:
-        self._check(addr)
+        if addr != self.address:  # (the test inline: two reads a slot)
+            self._check(addr)
         view = memoryview(buf).cast("B")
         view[:] = self.device.read(memaddr, len(view))
 

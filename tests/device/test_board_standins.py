@@ -280,3 +280,18 @@ def test_lsm6dso_words_round_half_even_and_clip_to_int16_in_every_batch():
         first = tags[0][1] if cnt is None else cnt
         assert tags == [(s, (first + k) & 3) for k in range(n) for s in (1, 2)]
         cnt = (first + n) & 3
+
+
+def test_native_link_table_is_the_firmwares():
+    """The start-up CRC table ``native_link`` gives: the firmware's own, value for value, as an
+    array of the same type, a fresh one per call."""
+    from spmctl.device.board_runtime import native_link
+
+    own = load_board({"micropython": micropython_module(), "time": ticks_module(lambda: 0.0)},
+                     names=("spm_link",))["spm_link"]
+    fast = load_board({"micropython": micropython_module(), "time": ticks_module(lambda: 0.0)},
+                      names=("spm_link",))["spm_link"]
+    native_link(fast)
+    want, got = own.crc_table(), fast.crc_table()
+    assert got.typecode == want.typecode and got == want
+    assert fast.crc_table() is not got

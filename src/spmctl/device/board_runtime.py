@@ -117,14 +117,16 @@ _CCITT_TABLE = array.array("H", [binascii.crc_hqx(bytes([i]), 0) for i in range(
 
 
 def native_link(link_module: types.ModuleType) -> None:
-    """Give ``spm_link``'s viper loops (``crc16``, ``copy``) C equivalents under CPython.
+    """Give ``spm_link``'s viper loops (``crc16``, ``copy``) C equivalents under CPython, and
+    its start-up table (``crc_table``) a copy of the one ``binascii`` gives.
 
     On the board viper compiles them to machine code; here they would run byte by byte as
-    bytecode (~7k CRCs per session). The replacements compute the same values with
-    ``binascii.crc_hqx`` and slice assignment, and hand every call they are not sure of (another
-    table, a range outside the buffers, an overlapping move up) to the firmware's own loop.
+    bytecode (~7k CRCs per session; 2048 table steps per board). The replacements compute the
+    same values with ``binascii.crc_hqx`` and slice assignment, and hand every call they are
+    not sure of (another table, a range outside the buffers, an overlapping move up) to the
+    firmware's own loop.
     """
-    crc16, copy = link_module.crc16, link_module.copy
+    crc16, copy, crc_table = link_module.crc16, link_module.copy, link_module.crc_table
     table, crc_hqx = _CCITT_TABLE.tobytes(), binascii.crc_hqx
 
     def crc16_c(tab, buf, start, n):
@@ -143,8 +145,12 @@ def native_link(link_module: types.ModuleType) -> None:
         else:
             copy(dst, d, src, s, n)
 
+    def crc_table_c():
+        return array.array("H", _CCITT_TABLE)
+
     crc16_c.__doc__, copy_c.__doc__ = crc16.__doc__, copy.__doc__
-    link_module.crc16, link_module.copy = crc16_c, copy_c
+    crc_table_c.__doc__ = crc_table.__doc__
+    link_module.crc16, link_module.copy, link_module.crc_table = crc16_c, copy_c, crc_table_c
 
 
 class BoardDevice:

@@ -88,6 +88,7 @@ def main():
     costs = sorted(costs[:n])
     print(json.dumps({
         'slots': n, 'slot_instructions_median': costs[n // 2] * 1000 if n else None,
+        'slot_instructions_mean': sum(costs) * 1000 // n if n else None,
         'slot_instructions_max': costs[-1] * 1000 if n else None,
         'heap_bytes_per_slot': (after - before) / max(1, n), 'heap_error': heap_error,
         'fault': fw.fault, 'enabled': fw.enabled, 'counts': fw.counts,

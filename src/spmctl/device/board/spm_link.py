@@ -114,7 +114,8 @@ class Link:
                     self.handler(rx, i + 2, ln - MIN_FRAME)
             i = end
         if i:
-            copy(rx, 0, rx, i, n - i)
+            if i < n:  # a partial frame waits: moved to the front (usually all was taken)
+                copy(rx, 0, rx, i, n - i)
             self.rxn = n - i
 
     def reject(self):

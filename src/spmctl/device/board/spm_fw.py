@@ -94,6 +94,8 @@ class Firmware:
     def __init__(self, mem, i2c, clock, addressof, write):
         self.clock = clock
         self.link = spm_link.Link(self.on_frame, write)
+        # feed(data, n): received bytes to the link (its own method: no call layer per byte)
+        self.feed = self.link.feed
         self.engine = spm_steps.StepEngine(mem, addressof)
         self.imu = spm_imu.Lsm6dso(i2c)
         self.ident = identity_text(clock.ticks_add(0, -1) + 1).encode()
@@ -127,9 +129,6 @@ class Firmware:
         return self.imu_ok
 
     # ------------------------------------------------------------------ link input
-    def feed(self, data, n):
-        self.link.feed(data, n)
-
     @micropython.native
     def on_frame(self, buf, i, n):
         self.last_rx = self.clock.ticks_us()

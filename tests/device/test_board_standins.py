@@ -295,3 +295,28 @@ def test_native_link_table_is_the_firmwares():
     want, got = own.crc_table(), fast.crc_table()
     assert got.typecode == want.typecode and got == want
     assert fast.crc_table() is not got
+
+
+def test_step_engine_registers_hold_each_counts_prescaler_in_any_order():
+    """Step counts in random order (idle slots and re-setups between): after every start the
+    PWM's PRESCALER is the smallest that fits the slot's period in COUNTERTOP's 15 bits, and
+    the sequence gives the slot's pulses, whichever registers the engine rewrote."""
+    eng, mem, clock, starts, board = _engine()
+    ticks_per_slot = 16 * board.SLOT_US
+    rng = np.random.default_rng(3)
+    for j in range(400):
+        k = int(rng.integers(0, 3))
+        n = int(rng.integers(-board.MAX_STEPS_PER_SLOT, board.MAX_STEPS_PER_SLOT + 1))
+        if j % 97 == 96:
+            eng.setup()
+        del starts[:]
+        eng.start(k, n, 0)
+        clock.t += board.SLOT_US * 1e-6
+        if n == 0:
+            assert starts == []
+            continue
+        p = next(p for p in range(8) if (ticks_per_slot >> p) // abs(n) <= 32767)
+        reg = mem.pwm[k].reg
+        assert reg["PRESCALER"] == p
+        assert reg["COUNTERTOP"] == (ticks_per_slot >> p) // abs(n)
+        assert starts == [(k, abs(n), pytest.approx(reg["COUNTERTOP"] * 2 ** p / 16e6))]

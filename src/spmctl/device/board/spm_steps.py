@@ -50,7 +50,9 @@ class StepEngine:
             self.n_pre[n] = p
             self.n_top[n] = (R.PWM_CLOCK_HZ // 1000000 * B.SLOT_US >> p) // n
             self.n_ptr[n] = addressof(self.tables[p]) + 2 * (_MAXN - n)
-        self.n_ptr[0] = addressof(self.tables[0]) + 2 * _MAXN  # the idle value alone
+        # N = 0: the idle configuration (the idle value alone, at one step's prescaler)
+        self.n_pre[0] = self.n_pre[1]
+        self.n_ptr[0] = addressof(self.tables[0]) + 2 * _MAXN
         self.busy = [False, False, False]
         self.t_start = [0, 0, 0]   # ticks_us when each motor's sequence started
         self.n_run = [0, 0, 0]     # its signed step count
@@ -82,7 +84,7 @@ class StepEngine:
             m[b + R.PWM_PSEL_OUT1] = R.PSEL_DISCONNECTED
             m[b + R.PWM_PSEL_OUT2] = R.PSEL_DISCONNECTED
             m[b + R.PWM_PSEL_OUT3] = R.PSEL_DISCONNECTED
-            m[b + R.PWM_PRESCALER] = self.n_pre[1]      # a valid idle configuration
+            m[b + R.PWM_PRESCALER] = self.n_pre[0]      # a valid idle configuration
             m[b + R.PWM_COUNTERTOP] = self.n_top[1]
             m[b + R.PWM_SEQ0_PTR] = self.n_ptr[0]
             m[b + R.PWM_SEQ0_CNT] = 1
@@ -139,7 +141,9 @@ class StepEngine:
         if not fwd:
             n = -n
         if n != self.n_set[k]:
-            m[self.pre[k]] = self.n_pre[n]
+            p = self.n_pre[n]
+            if p != self.n_pre[self.n_set[k]]:  # written when it changes (10 ... 100 steps: 0)
+                m[self.pre[k]] = p
             m[self.top[k]] = self.n_top[n]
             m[self.ptr[k]] = self.n_ptr[n]
             m[self.cnt[k]] = n + 1      # n pulses, then the idle value

@@ -53,6 +53,28 @@ def _error_matrix(rng: np.random.Generator, scale_sigma: float, mis_sigma: float
     return np.diag(1.0 + scale_sigma * d[[0, 4, 8]]) @ m
 
 
+class NormalDraws:
+    """The standard normals of ``rng`` in the order it draws them, drawn ``block`` at a time: a
+    control tick takes a dozen or two, and one generator call costs more than the draws.
+    ``floats(n)`` gives the next ``n``: the same values as ``rng.standard_normal(n)`` would
+    give there (the generator fills an array element by element, so the grouping of the calls
+    does not change the values). Whoever draws from ``rng`` must draw through here."""
+
+    def __init__(self, rng: np.random.Generator, block: int = 1536):
+        self.rng = rng
+        self.block = block
+        self._buf: list[float] = []
+        self._pos = 0
+
+    def floats(self, n: int) -> list[float]:
+        pos, end = self._pos, self._pos + n
+        if end > len(self._buf):
+            self._buf = self._buf[pos:] + self.rng.standard_normal(max(self.block, n)).tolist()
+            pos, end = 0, n
+        self._pos = end
+        return self._buf[pos:end]
+
+
 class ImuModel:
     """Turns true platform motion into IMU samples; holds the bias walk state between chunks."""
 
@@ -72,7 +94,8 @@ class ImuModel:
         self.lever_arm = np.asarray(s.lever_arm_m, dtype=float)
         rx, ry, rz = self.lever_arm
         self._skew_r = np.array([[0.0, -rz, ry], [rz, 0.0, -rx], [-ry, rx, 0.0]])
-        self._walk = np.zeros(6)  # bias random walks, gyro then accelerometer
+        self._walk = [0.0] * 6  # bias random walks, gyro then accelerometer (6 floats)
+        self._normals = NormalDraws(rng)  # the noise, after the part's errors above
         self._c_t = self.errors.mount.inv().as_matrix()  # platform -> sensor
         # per-part constants of ``measure`` on (N, 6) rows (gyro | accel)
         self._m6 = np.zeros((6, 6))
@@ -105,19 +128,19 @@ class ImuModel:
         g, (rx, ry, rz) = self.gravity, self._r3
         hg = 0.5 * g
         n = len(m)
-        noise = self._rng.standard_normal((n, 12)).tolist()
+        noise = iter(self._normals.floats(12 * n))  # 12 a sample
         # the constants and each sample's draws as locals (no subscripts in the loop)
         c00, c01, c02, c10, c11, c12, c20, c21, c22, c30, c31, c32, c40, c41, c42, c50, c51, \
             c52 = self._m6_cols
         e0, e1, e2, e3, e4, e5 = self._bias6_f
         s0, s1, s2, s3, s4, s5 = self._walk_step_f
         d0, d1, d2, d3, d4, d5 = self._noise6_f
-        v0, v1, v2, v3, v4, v5 = self._walk.tolist()
+        v0, v1, v2, v3, v4, v5 = self._walk
         u0 = u1 = u2 = u3 = u4 = u5 = 0.0  # the walks' cumulative sums
         omegas, ys = [], []
         wx0, wy0, wz0 = omega_prev
         p = m_prev
-        for b, (n0, n1, n2, n3, n4, n5, n6, n7, n8, n9, n10, n11) in zip(m, noise):
+        for b, (n0, n1, n2, n3, n4, n5, n6, n7, n8, n9, n10, n11) in zip(m, zip(*[noise] * 12)):
             # true signals, then the sensor, sample by sample
             a0, a1, a2, a3, a4, a5, a6, a7, a8 = p
             b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
@@ -164,8 +187,8 @@ class ImuModel:
                 fx * c40 + fy * c41 + fz * c42 + e4 + (v4 + u4 * s4) + n4 * d4,
                 fx * c50 + fy * c51 + fz * c52 + e5 + (v5 + u5 * s5) + n5 * d5))
         if n:
-            self._walk = np.array((v0 + u0 * s0, v1 + u1 * s1, v2 + u2 * s2, v3 + u3 * s3,
-                                   v4 + u4 * s4, v5 + u5 * s5))
+            self._walk = [v0 + u0 * s0, v1 + u1 * s1, v2 + u2 * s2, v3 + u3 * s3,
+                          v4 + u4 * s4, v5 + u5 * s5]
         y = np.array(ys, dtype=float).reshape(-1, 6)  # a dtype given: no type discovery
         bits = self.settings.bits
         if bits:  # as ``measure`` (rint: what ``np.round`` calls for 0 decimals, without its wrapper)
@@ -201,10 +224,10 @@ class ImuModel:
                                                                                 np.ndarray]:
         """Sensor outputs (gyro rad/s, accel m/s^2, sensor frame) for true signals (N, 3)."""
         # gyro and accelerometer side by side, (N, 6): one product, one walk, one rounding
-        noise = self._rng.standard_normal((len(omega_body), 12))
-        walk = self._walk + np.cumsum(noise[:, 6:12], axis=0) * self._walk_step
+        noise = np.array(self._normals.floats(12 * len(omega_body))).reshape(-1, 12)
+        walk = np.array(self._walk) + np.cumsum(noise[:, 6:12], axis=0) * self._walk_step
         if len(walk):
-            self._walk = walk[-1].copy()
+            self._walk = walk[-1].tolist()
         y = (np.concatenate((omega_body, force_body), axis=1) @ self._m6 + self._bias6 + walk
              + noise[:, 0:6] * self._noise6)
         bits = self.settings.bits

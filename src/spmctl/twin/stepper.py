@@ -210,17 +210,22 @@ class StepperBank:
         self.stepper = stepper
         self.generator = generator
         self._rng = rng
-        self.phase = np.zeros(3)          # microsteps
-        self.rate = np.zeros(3)           # effective, microsteps / device s
-        self.halted = np.ones(3, dtype=bool)
-        self.stalled = np.zeros(3, dtype=bool)
-        self.rotor_rate = np.zeros(3)     # microsteps / true s at the end of the last chunk
-        self.slip_total = np.zeros(3)     # microsteps
+        # the race's draws not yet taken from ``_rng`` (``_race_draws``): a control tick's 3 are
+        # taken with the next that are used (the same stream, fewer generator calls)
+        self._owed_draws = 0
+        # the state, per channel, as lists of 3 plain floats (bools): a control tick reads and
+        # writes it without numpy (``run``'s array path converts)
+        self.phase = [0.0, 0.0, 0.0]      # microsteps
+        self.rate = [0.0, 0.0, 0.0]       # effective, microsteps / device s
+        self.halted = [True, True, True]
+        self.stalled = [False, False, False]
+        self.rotor_rate = [0.0, 0.0, 0.0]  # microsteps / true s at the end of the last chunk
+        self.slip_total = [0.0, 0.0, 0.0]  # microsteps
         self.enabled = False
         self.events: list[StepEvent] = []
         self.faults: list[tuple] = []  # (t_device, motor, microsteps, kind, event size)
         self._done_faults: list[tuple] = []
-        self.produced = np.zeros((0, 3))  # the rates the last chunk's updates produced (K, 3)
+        self._produced: list | np.ndarray = []  # ``produced``, as rows
 
     def inject(self, t_device: float, motor: int, microsteps: int, kind: str = "loss",
                duration_s: float = 0.0) -> None:
@@ -246,10 +251,21 @@ class StepperBank:
             self.faults.append((float(t), int(motor), amount, kind, n if j == 0 else 0))
 
     # ------------------------------------------------------------------ helpers
+    @property
+    def produced(self) -> np.ndarray:
+        """The rates (microsteps / device s) the last chunk's updates produced (K, 3)."""
+        return np.array(self._produced, dtype=float).reshape(-1, 3)
+
+    def _race_draws(self, k: int) -> np.ndarray:
+        """The race's uniform draws of ``k`` updates (k, 3), after the ones owed."""
+        owed, self._owed_draws = self._owed_draws, 0
+        return self._rng.random(owed + 3 * k)[owed:].reshape(k, 3)
+
     def rotor_now(self) -> np.ndarray:
         """Rotor positions (microsteps from count 0) at the end of the last chunk (3,)."""
-        silent = (self.rate == 0.0) | self.stalled | ~self.enabled
-        return np.where(silent, np.floor(self.phase + 0.5), self.phase) + self.slip_total
+        phase = np.array(self.phase)
+        silent = (np.array(self.rate) == 0.0) | np.array(self.stalled) | ~self.enabled
+        return np.where(silent, np.floor(phase + 0.5), phase) + np.array(self.slip_total)
 
     def effective_rate(self, speed: np.ndarray) -> np.ndarray:
         """The rate (microsteps/device s) the timer produces for commanded speeds (..., 3)."""
@@ -277,34 +293,35 @@ class StepperBank:
             return None if tm is None else tm.motion()
         starts = np.concatenate(([d0], updates))
         seg_len = np.maximum(np.concatenate((updates, [d_end])) - starts, 0.0)
-        self.produced = self.effective_rate(speeds) if self.enabled and k else np.zeros((k, 3))
-        rate = np.concatenate((self.rate[None], self.produced))
+        produced = self.effective_rate(speeds) if self.enabled and k else np.zeros((k, 3))
+        self._produced = produced
+        rate = np.concatenate((np.array(self.rate)[None], produced))
         phase0 = np.empty((k + 1, 3))
         phase0[0] = self.phase
         if k:
-            phase0[1:] = self.phase + np.cumsum(rate[:-1] * seg_len[:-1, None], axis=0)
+            phase0[1:] = np.array(self.phase) + np.cumsum(rate[:-1] * seg_len[:-1, None], axis=0)
         true_rate = rate * (1.0 / (1.0 + clock.period_error(starts)))[:, None]
         nz = (seg_len > 0).nonzero()[0]
         if len(nz):
             # the rotor's rate jumps at the segment starts: a lag past pull-out slips it
             amax = self.stepper.max_accel_steps_s2
-            jump = np.abs(true_rate[nz] - np.concatenate((self.rotor_rate[None],
+            jump = np.abs(true_rate[nz] - np.concatenate((np.array(self.rotor_rate)[None],
                                                           true_rate[nz[:-1]])))
             avail = np.maximum(seg_len[nz], 1e-9)[:, None]
             lag = np.where(jump / amax <= avail, jump * jump / (2.0 * amax),
                            jump * avail - 0.5 * amax * avail * avail)
             if lag.max() > self.stepper.pullout_lag_microsteps:
                 return None
-            self.rotor_rate = true_rate[nz[-1]].copy()
-        self._rng.random((k, 3))  # the draws of ``run``'s race, so that the stream is the same
+            self.rotor_rate = true_rate[nz[-1]].tolist()
+        self._owed_draws += 3 * k  # the draws of ``run``'s race, so that the stream is the same
         empty = np.empty(0)
         motion = Motion(starts, phase0, rate, None, [empty] * 3, [empty] * 3,
-                        self.slip_total.copy())
-        self.phase = phase0[-1] + rate[-1] * max(d_end - starts[-1], 0.0)
-        self.rate = rate[-1].copy()
+                        np.array(self.slip_total))
+        self.phase = (phase0[-1] + rate[-1] * max(d_end - starts[-1], 0.0)).tolist()
+        self.rate = rate[-1].tolist()
         if k:
-            self.halted = rate[-1] == 0.0
-        self.stalled = np.zeros(3, dtype=bool)
+            self.halted = (rate[-1] == 0.0).tolist()
+        self.stalled = [False, False, False]
         return motion
 
     def tick(self, d0: float, speed: list[float] | None, d_end: float,
@@ -314,8 +331,7 @@ class StepperBank:
         bank untouched, where ``run``'s short path does not apply (a stall, a due fault, a
         faulty generator's update, a slip): ``run`` then takes the chunk."""
         has = speed is not None
-        # ``True in tolist()``: ``ndarray.any``'s wrapper costs ~2 µs a tick
-        if (self.generator.faulty and has and self.enabled) or True in self.stalled.tolist() or (
+        if (self.generator.faulty and has and self.enabled) or True in self.stalled or (
                 self.faults and any(f[0] < d_end and f not in self._done_faults
                                     for f in self.faults)):
             return None
@@ -327,8 +343,7 @@ class StepperBank:
         same operations in the same order, per channel; None, with the bank untouched, where a
         rate jump would slip the rotor."""
         # unrolled over the 3 channels (Python's per-operation cost dominates), same order
-        ph = self.phase.tolist()
-        r0 = self.rate.tolist()
+        ph, r0 = self.phase, self.rate
         if u is not None:
             starts = (d0, u)
             s0 = max(u - d0, 0.0)
@@ -340,7 +355,7 @@ class StepperBank:
             starts, seg, rates, phases = (d0,), (max(d_end - d0, 0.0),), (r0,), (ph,)
         amax = self.stepper.max_accel_steps_s2
         pullout = self.stepper.pullout_lag_microsteps
-        p0, p1, p2 = self.rotor_rate.tolist()
+        p0, p1, p2 = self.rotor_rate
         last = None
         for start, length, (a0, a1, a2) in zip(starts, seg, rates):
             if not length > 0:
@@ -356,19 +371,19 @@ class StepperBank:
             p0, p1, p2 = t0, t1, t2
             last = (t0, t1, t2)
         if last is not None:
-            self.rotor_rate = np.array(last)
+            self.rotor_rate = list(last)
         if u is not None:
-            self.produced = np.array([produced])
-            self._rng.random((1, 3))  # the draws of ``run``'s race, so that the stream is the same
+            self._produced = [produced]
+            self._owed_draws += 3  # the draws of ``run``'s race, so that the stream is the same
         else:
-            self.produced = np.zeros((0, 3))
-        motion = TickMotion(starts, phases, rates, self.slip_total.tolist())
+            self._produced = []
+        motion = TickMotion(starts, phases, rates, self.slip_total)
         dt = max(d_end - starts[-1], 0.0)
         (q0, q1, q2), rl = phases[-1], rates[-1]
-        self.phase = np.array((q0 + rl[0] * dt, q1 + rl[1] * dt, q2 + rl[2] * dt))
-        self.rate = np.array(rl)
+        self.phase = [q0 + rl[0] * dt, q1 + rl[1] * dt, q2 + rl[2] * dt]
+        self.rate = rl
         if u is not None:
-            self.halted = self.rate == 0.0
+            self.halted = [rl[0] == 0.0, rl[1] == 0.0, rl[2] == 0.0]
         # ``stalled`` stays all False: no channel was stalled (the callers' condition)
         return motion
 
@@ -394,11 +409,13 @@ class StepperBank:
         ``updates`` (K,) (d0 <= u < ... <= d_end) to commanded ``speeds`` (K, 3) microsteps per
         device second. Returns the chunk's ``Motion``; the bank's state moves to ``d_end``."""
         g = self.generator
-        if not ((g.faulty and len(updates) and self.enabled) or self.stalled.any()
+        if not ((g.faulty and len(updates) and self.enabled) or True in self.stalled
                 or any(f[0] < d_end and f not in self._done_faults for f in self.faults)):
             motion = self._run_steady(d0, updates, speeds, d_end, clock)
             if motion is not None:
                 return motion
+        # the state as arrays
+        stalled, rotor_rate = np.array(self.stalled), np.array(self.rotor_rate)
         k = len(updates)
         starts = np.concatenate([[d0], updates])
         ends = np.concatenate([updates, [d_end]])
@@ -408,13 +425,13 @@ class StepperBank:
             new_rate = self.effective_rate(speeds) if k else np.zeros((0, 3))
         else:
             new_rate = np.zeros((k, 3))
-        self.produced = new_rate
-        rate = np.vstack([self.rate[None], new_rate])
+        self._produced = new_rate
+        rate = np.vstack([np.array(self.rate)[None], new_rate])
         hold = np.zeros((n_seg, 3))
         # a channel that was stalled before this chunk stays silent until its first update
-        hold[0] = np.where(self.stalled, seg_len[0], 0.0)
+        hold[0] = np.where(stalled, seg_len[0], 0.0)
         wrap = (2.0 ** g.timer_bits) / g.timer_hz if g.timer_hz > 0 else math.inf
-        u_draw = self._rng.random((k, 3))  # drawn always, so the stream does not depend on faults
+        u_draw = self._race_draws(k)  # drawn always, so the stream does not depend on faults
 
         def phases_from(j0: int, ph0: np.ndarray) -> np.ndarray:
             """Phase at segment starts j0..n_seg-1 given the phase at start j0."""
@@ -422,20 +439,20 @@ class StepperBank:
             return ph0 + np.vstack([np.zeros((1, 3)), np.cumsum(adv[:-1], axis=0)])
 
         phase0 = np.empty((n_seg, 3))
-        phase0[:] = phases_from(0, self.phase)
+        phase0[:] = phases_from(0, np.array(self.phase))
         stall_set = np.zeros((n_seg, 3), dtype=bool)
-        stall_set[0] = self.stalled
+        stall_set[0] = stalled
 
         def silent_end() -> np.ndarray:
             """Whether each channel is silent at the end of each segment (n_seg, 3)."""
             out = stall_set & (hold >= seg_len[:, None])
-            out[0] = self.stalled
+            out[0] = stalled
             return out
 
         if g.faulty and k and self.enabled:
             tps = g.toggles_per_step
             p_tick = g.race_window_s * g.timer_hz if g.timer_hz > 0 else 0.0
-            halted = np.vstack([self.halted[None], np.abs(new_rate) == 0.0])
+            halted = np.vstack([np.array(self.halted)[None], np.abs(new_rate) == 0.0])
             j = 1
             while j < n_seg:
                 # race outcome at updates j.. : vectorised under "no further stall"
@@ -474,10 +491,10 @@ class StepperBank:
         scale = 1.0 / (1.0 + clock.period_error(starts))  # device -> true rates
         true_rate = rate * scale[:, None]
         start_rate = np.where((hold > 0) | (stall_set & (seg_len[:, None] == 0)), 0.0, true_rate)
-        start_rate[0] = np.where(self.stalled, 0.0, start_rate[0])
+        start_rate[0] = np.where(stalled, 0.0, start_rate[0])
         end_rate = np.where(silent, 0.0, true_rate)
         nz = np.flatnonzero(seg_len > 0)
-        prev_end = np.vstack([self.rotor_rate[None], end_rate[nz[:-1]]])
+        prev_end = np.vstack([rotor_rate[None], end_rate[nz[:-1]]])
         dv0 = start_rate[nz] - prev_end
         run_after = np.where(hold[nz] > 0, hold[nz], seg_len[nz, None])
         # rate discontinuities: at each segment start, and where a stalled channel resumes
@@ -504,7 +521,8 @@ class StepperBank:
         over = lag > st.pullout_lag_microsteps
         slip_t = [np.empty(0)] * 3
         slip_v = [np.empty(0)] * 3
-        slip0 = self.slip_total.copy()
+        slip0 = np.array(self.slip_total)
+        slip_total = list(self.slip_total)
         n_cyc = np.ceil((lag[over] - st.pullout_lag_microsteps) / st.slip_microsteps)
         te = list(t_all[over] + np.minimum(t_acc[over], av_all[over]))
         amount = list(-np.sign(dv_all[over]) * n_cyc * st.slip_microsteps)
@@ -532,15 +550,16 @@ class StepperBank:
                                       np.asarray(kinds, dtype=object)[sel][order]):
                     if kk:
                         self.events.append(StepEvent(kk, float(tt), mtr, float(aa), 0.0))
-                self.slip_total[mtr] = slip_v[mtr][-1]
+                slip_total[mtr] = float(slip_v[mtr][-1])
 
         motion = Motion(starts, phase0, rate, hold, slip_t, slip_v, slip0)
         # ---------------------------------------------------------- state at d_end
-        self.phase = motion.phase(np.array([d_end]))[0]
-        self.rate = rate[-1].copy()
+        self.slip_total = slip_total
+        self.phase = motion.phase(np.array([d_end]))[0].tolist()
+        self.rate = rate[-1].tolist()
         if k:
-            self.halted = np.abs(new_rate[-1]) == 0.0
-        self.stalled = silent[-1].copy()
+            self.halted = (np.abs(new_rate[-1]) == 0.0).tolist()
+        self.stalled = silent[-1].tolist()
         if len(nz):
-            self.rotor_rate = end_rate[nz[-1]].copy()
+            self.rotor_rate = end_rate[nz[-1]].tolist()
         return motion

@@ -133,17 +133,13 @@ class DigitalTwin(LabView):
         st = self.steppers
         if not st.enabled:
             st.enabled = True
-            st.rate[:] = 0.0
-            st.halted[:] = True
-            st.stalled[:] = False
+            st.rate, st.halted, st.stalled = [0.0] * 3, [True] * 3, [False] * 3
 
     def disable_motors(self) -> None:
         st = self.steppers
         st.enabled = False
-        st.rate[:] = 0.0
-        st.halted[:] = True
-        st.stalled[:] = False
-        st.rotor_rate[:] = 0.0  # unpowered: the rotor stops on its detent, no pull-out to model
+        st.rate, st.halted, st.stalled = [0.0] * 3, [True] * 3, [False] * 3
+        st.rotor_rate = [0.0] * 3  # unpowered: the rotor stops on its detent, no pull-out to model
         self._pending = None
 
     @property
@@ -163,7 +159,7 @@ class DigitalTwin(LabView):
         self._pending = v
 
     def step_counts(self) -> np.ndarray:
-        return np.floor(self.steppers.phase + 0.5).astype(np.int64)
+        return np.floor(np.array(self.steppers.phase) + 0.5).astype(np.int64)
 
     def read_imu(self) -> ImuSamples:
         fifo, self._imu_fifo = self._imu_fifo, []

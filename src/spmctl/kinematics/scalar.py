@@ -46,9 +46,15 @@ def _limb(s1: float, c1: float, c2: float, vh, m):
 def ipk_scalar(s1, c1, c2, vh, m) -> list[float] | None:
     """Working-mode actuator angles (rad, in [-pi, pi]) of pose ``m``, as ``CoaxialSPM.ipk``
     computes them (one atan2 per limb); None where a limb cannot close."""
+    m0, m1, m2, m3, m4, m5, _, _, _ = m
     out = []
     for i in range(3):
-        vx, vy, _, k, disc = _limb(s1[i], c1[i], c2[i], vh[i], m)
+        # ``_limb`` inlined (a call costs more than its arithmetic); v_z is not needed here
+        a, b, c = vh[i]
+        vx, vy = m0 * a + m1 * b + m2 * c, m3 * a + m4 * b + m5 * c
+        sa = s1[i]
+        k = (m[6] * a + m[7] * b + m[8] * c) * (c1[i] / sa) + c2[i] / sa
+        disc = vx * vx + vy * vy - k * k
         if disc < 0.0:
             return None
         sq = math.sqrt(disc)
@@ -121,9 +127,10 @@ def fpk_newton_scalar(s1, c1, c2, eta, vh, det_sign: float, theta, m,
         (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = j
         det = (j00 * (j11 * j22 - j12 * j21) - j01 * (j10 * j22 - j12 * j20)
                + j02 * (j10 * j21 - j11 * j20))
-        if max(abs(r[0]), abs(r[1]), abs(r[2])) < tol:
+        # chained comparisons, not max(abs()): builtin calls cost more than the tests
+        if -tol < r[0] < tol and -tol < r[1] < tol and -tol < r[2] < tol:
             break
-        if abs(det) < 1e-14:
+        if -1e-14 < det < 1e-14:
             return None
         m, th2 = newton_update_scalar(j, r, det, m, max_step)
         if early and th2 < _EARLY:
@@ -131,7 +138,8 @@ def fpk_newton_scalar(s1, c1, c2, eta, vh, det_sign: float, theta, m,
             break
     else:
         return None
-    if max(abs(r[0]), abs(r[1]), abs(r[2])) > RESIDUAL_ACCEPT or m[8] <= 0.0:
+    acc = RESIDUAL_ACCEPT
+    if not (-acc <= r[0] <= acc and -acc <= r[1] <= acc and -acc <= r[2] <= acc) or m[8] <= 0.0:
         return None
     # working mode: B_i = (u x w_i) . v_i = w_y v_x - w_x v_y < 0
     if w0y * v0x - w0x * v0y >= 0.0 or w1y * v1x - w1x * v1y >= 0.0 or \

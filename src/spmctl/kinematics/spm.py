@@ -46,7 +46,6 @@ from spmctl.rotations import (
     quat_xyzw_from_matrix_scalar,
     rotation_from_matrix,
     wrap_angle,
-    wrap_angle_scalar,
 )
 from spmctl.rotations.fast import held_quat_scalar, quat_of, rotation_from_quat_scalar
 
@@ -125,6 +124,8 @@ class CoaxialSPM:
             np.eye(3)[None], home[None])[0])))
         if self._home_det_sign == 0.0:
             raise GeometryError("geometry is singular at the home pose (det A = 0); change beta")
+        s1, c1, c2, vh = self._scalar  # ``fpk_newton_scalar``'s geometry, in its order
+        self._newton_consts = (s1, c1, c2, self._eta_list, vh, self._home_det_sign)
         # Basis for the global solve: home triad [v0, v1, v0 x v1] and its inverse.
         h = np.stack([self.v_home[0], self.v_home[1],
                       np.cross(self.v_home[0], self.v_home[1])], axis=-1)
@@ -240,9 +241,16 @@ class CoaxialSPM:
             return None
         if reference is None:
             return np.array(theta)
-        ref = np.asarray(reference, dtype=float).reshape(3).tolist()
-        # ``ref + wrap_angle(theta - ref)`` on floats (float % is numpy's remainder, bit for bit)
-        return np.array([r + wrap_angle_scalar(t - r) for t, r in zip(theta, ref)])
+        if type(reference) is np.ndarray and reference.shape == (3,):
+            r0, r1, r2 = reference.tolist()
+        else:
+            r0, r1, r2 = np.asarray(reference, dtype=float).reshape(3).tolist()
+        t0, t1, t2 = theta
+        # ``ref + wrap_angle(theta - ref)`` on floats (float % is numpy's remainder, bit for
+        # bit), ``wrap_angle_scalar`` written out
+        pi, tau = math.pi, 2.0 * math.pi
+        return np.array((r0 + ((t0 - r0 + pi) % tau - pi), r1 + ((t1 - r1 + pi) % tau - pi),
+                         r2 + ((t2 - r2 + pi) % tau - pi)))
 
     def ipk_if_reachable(self, rot: Rotation, reference=None) -> np.ndarray | None:
         """``is_reachable`` and ``ipk`` in one solve: None where a limb cannot close."""
@@ -385,8 +393,7 @@ class CoaxialSPM:
         (3, 3)) -> the solved matrix (9 floats) in the device's assembly mode, or None."""
         if isinstance(m0, np.ndarray):
             m0 = m0.ravel().tolist()
-        s1, c1, c2, vh = self._scalar
-        return fpk_newton_scalar(s1, c1, c2, self._eta_list, vh, self._home_det_sign, theta, m0)
+        return fpk_newton_scalar(*self._newton_consts, theta, m0)
 
     def device_mode(self, m: np.ndarray, theta: np.ndarray) -> np.ndarray:
         """Which solved poses are the device's assembly mode: (N,) bool.
@@ -444,6 +451,12 @@ class CoaxialSPM:
         (no ``Rotation`` built or read on the warm path, ~25 µs less): ``theta`` shape (3,),
         ``guess`` the previous pose's quaternion (x, y, z, w) as a ``Rotation`` holds it. The
         same Newton, global fallback and errors as ``fpk``."""
+        if type(theta) is np.ndarray and theta.shape == (3,) and theta.dtype == float:
+            t3 = theta.tolist()  # the warm path: no (1, 3) view, one conversion
+            if math.isfinite(t3[0]) and math.isfinite(t3[1]) and math.isfinite(t3[2]):
+                m1 = self._newton_single(t3, matrix_from_quat_scalar(guess))
+                if m1 is not None:  # the quaternion rotation_from_quat_scalar would hold
+                    return held_quat_scalar(quat_xyzw_from_matrix_scalar(m1))
         t, single = self._check_theta(theta)
         if not single:
             raise ValueError("fpk_quat takes one set of actuator angles, shape (3,)")

@@ -68,15 +68,15 @@ def quat_xyzw_from_matrix_scalar(m) -> list[float]:
     tr = m00 + m11 + m22
     big = max(m00, m11, m22, tr)
     if big == m00:  # on ties the first largest, as numpy's argmax
-        q = [1.0 + 2 * m00 - tr, m01 + m10, m02 + m20, m21 - m12]
+        x, y, z, w = 1.0 + 2 * m00 - tr, m01 + m10, m02 + m20, m21 - m12
     elif big == m11:
-        q = [m01 + m10, 1.0 + 2 * m11 - tr, m12 + m21, m02 - m20]
+        x, y, z, w = m01 + m10, 1.0 + 2 * m11 - tr, m12 + m21, m02 - m20
     elif big == m22:
-        q = [m02 + m20, m12 + m21, 1.0 + 2 * m22 - tr, m10 - m01]
+        x, y, z, w = m02 + m20, m12 + m21, 1.0 + 2 * m22 - tr, m10 - m01
     else:
-        q = [m21 - m12, m02 - m20, m10 - m01, 1.0 + tr]
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    return [x / n for x in q]
+        x, y, z, w = m21 - m12, m02 - m20, m10 - m01, 1.0 + tr
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    return [x / n, y / n, z / n, w / n]
 
 
 def rotation_from_matrix(m) -> Rotation:

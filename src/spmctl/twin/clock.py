@@ -46,18 +46,9 @@ class McuClock:
 
     def device_from_true(self, t_true) -> np.ndarray:
         """MCU clock reading (s) at true time(s) ``t_true`` (s) (a float for a float)."""
+        if isinstance(t_true, float):  # a scalar: the float path
+            return self.device_from_true_floats((t_true,))[0]
         e0, k, tau = self._e0, self._k, self._tau
-        if isinstance(t_true, float):  # a scalar (a few a control tick): the loop unrolled
-            t = t_true
-            td = t / (1.0 + e0)
-            if k == 0.0:
-                return td
-            x = -td / tau
-            td = td - (td + e0 * td + k * (td - tau * -math.expm1(x)) - t) / (
-                1.0 + (e0 + k * (1.0 - math.exp(x))))
-            x = -td / tau
-            return td - (td + e0 * td + k * (td - tau * -math.expm1(x)) - t) / (
-                1.0 + (e0 + k * (1.0 - math.exp(x))))
         t = np.asarray(t_true, dtype=float)
         td = t / (1.0 + e0)
         if k == 0.0:
@@ -67,6 +58,26 @@ class McuClock:
             f = td + e0 * td + k * (td - tau * -np.expm1(x)) - t
             td = td - f / (1.0 + (e0 + k * (1.0 - np.exp(x))))
         return td
+
+
+    def device_from_true_floats(self, times) -> list[float]:
+        """``device_from_true`` of plain floats (a control tick's few), the same operations
+        with the Newton loop unrolled: one call for them all."""
+        e0, k, tau = self._e0, self._k, self._tau
+        a = 1.0 + e0
+        if k == 0.0:
+            return [t / a for t in times]
+        expm1, exp = math.expm1, math.exp
+        out = []
+        for t in times:
+            td = t / a
+            x = -td / tau
+            td = td - (td + e0 * td + k * (td - tau * -expm1(x)) - t) / (
+                1.0 + (e0 + k * (1.0 - exp(x))))
+            x = -td / tau
+            out.append(td - (td + e0 * td + k * (td - tau * -expm1(x)) - t) / (
+                1.0 + (e0 + k * (1.0 - exp(x)))))
+        return out
 
 
 class LinearClock:

@@ -148,10 +148,12 @@ class DigitalTwin(LabView):
 
     def set_speeds(self, steps_per_s) -> None:
         v = steps_per_s
-        if type(v) is list and len(v) == 3 and all(  # a list of 3 finite floats: no array
-                type(x) is float and math.isfinite(x) for x in v):
-            self._pending = list(v)
-            return
+        if type(v) is list and len(v) == 3:  # a list of 3 finite floats: no array
+            x, y, z = v
+            if (type(x) is float and type(y) is float and type(z) is float
+                    and math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+                self._pending = [x, y, z]
+                return
         s = np.asarray(steps_per_s, dtype=float)
         v = s.tolist() if s.shape == (3,) else None  # 3 floats: checked without numpy's cost
         if v is None or not (math.isfinite(v[0]) and math.isfinite(v[1]) and math.isfinite(v[2])):
@@ -305,11 +307,11 @@ class DigitalTwin(LabView):
     def _tick_imu(self, motion: TickMotion, imu_r: range, t_end: float) -> tuple | None:
         """``_tick``'s IMU samples and the state at ``t_end``; returns the predictor, or None
         (nothing changed) where a pose's float solve fails."""
-        per, dev = self.imu.period_s, self.clock.device_from_true
-        imu_t = [self._imu_t0 + k * per for k in imu_r]
-        td_i = [dev(t) for t in imu_t]
-        td_end = dev(t_end)
-        thetas = motion.angles_at(td_i + [td_end], self._theta0_f, self._rad_per_step)
+        per, t0 = self.imu.period_s, self._imu_t0
+        imu_t = [t0 + k * per for k in imu_r]
+        td = self.clock.device_from_true_floats(imu_t + [t_end])
+        td_i, td_end = td[:-1], td[-1]
+        thetas = motion.angles_at(td, self._theta0_f, self._rad_per_step)
         pred, rows = self._tick_poses(imu_t, thetas[:-1])
         if rows is None:
             return None

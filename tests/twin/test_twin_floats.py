@@ -95,3 +95,19 @@ def test_tick_motion_on_floats_and_in_rows_is_motion_bit_for_bit():
             assert tm.angles_at(td, th0, rps) == (np.array(th0) + rps * rotor).tolist()
             ph_r, rotor_r = rows_phase_and_rotor(np.array([tm.row()] * len(td)), np.array(td))
             assert np.array_equal(ph_r, ph) and np.array_equal(rotor_r, rotor)
+
+
+def test_imu_sample_floats_clips_as_measure():
+    # turns of ~0.4 rad per sample: the gyro words saturate, and clip as ``measure`` clips them
+    s = preset("realistic")
+    base = ImuModel(s.imu, s.gravity, np.random.default_rng(6))
+    rots = Rotation.from_rotvec(np.cumsum(np.random.default_rng(2).normal(0, 0.4, (6, 3)), 0))
+    m = rots.as_matrix()
+    a, b = copy.deepcopy(base), copy.deepcopy(base)
+    omega, force = a.true_signals(m[:5], m[1:], np.zeros(3), base.period_s)
+    gyro, accel = a.measure(omega, force)
+    assert np.any(np.abs(gyro) >= s.imu.gyro_full_scale * (1 - 2.0 ** -14))
+    _, gy_f, ac_f = b.sample_floats(m[0].ravel().tolist(), m[1:].reshape(-1, 9).tolist(),
+                                    [0.0, 0.0, 0.0], base.period_s)
+    np.testing.assert_array_equal(gy_f, gyro)
+    np.testing.assert_array_equal(ac_f, accel)

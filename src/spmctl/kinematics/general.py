@@ -79,8 +79,8 @@ class GeneralSPM:
         self.v_home = np.stack([-np.sin(self.eta) * np.sin(self.beta),
                                 np.cos(self.eta) * np.sin(self.beta), np.cos(self.beta)], -1)
         # ``newton_floats``'s constants
-        self._floats = (self._s1.tolist(), self._c1.tolist(), self._c2.tolist(),
-                        self.v_home.ravel().tolist(), _ETA.tolist())
+        self._floats = tuple(self._s1.tolist() + self._c1.tolist() + self._c2.tolist()
+                             + self.v_home.ravel().tolist() + _ETA.tolist())  # 21 floats, flat
         home = self.ipk(Rotation.identity())
         self._home_det_sign = float(np.sign(np.linalg.det(
             np.cross(self.intermediate_axes(home), self.v_home))))
@@ -287,9 +287,10 @@ class GeneralSPM:
         another order of the sums: the pose agrees to the tolerance (~1e-12 rad). A step under
         ``_EARLY`` is the last (the check that would follow it passes); the mode checks then use
         v and det of the iterate before it (1e-6 rad away)."""
-        (s0, s1, s2), (c0, c1, c2), (k0, k1, k2), vh, eta = self._floats
-        a0, b0, e0, a1, b1, e1, a2, b2, e2 = vh
-        p0, p1, p2 = eta[0] - theta[0], eta[1] - theta[1], eta[2] - theta[2]
+        s0, s1, s2, c0, c1, c2, k0, k1, k2, a0, b0, e0, a1, b1, e1, a2, b2, e2, et0, et1, et2 = \
+            self._floats  # one unpacking of a flat tuple
+        t0, t1, t2 = theta
+        p0, p1, p2 = et0 - t0, et1 - t1, et2 - t2
         ux, uy, uz = s0 * math.cos(p0), s0 * math.sin(p0), -c0  # w_0
         vx, vy, vz = s1 * math.cos(p1), s1 * math.sin(p1), -c1  # w_1
         wx, wy, wz = s2 * math.cos(p2), s2 * math.sin(p2), -c2  # w_2

@@ -44,7 +44,7 @@ def _from_attrs(q) -> Rotation:
     # what ``__setstate__`` sets, set directly: its array-namespace lookup and backend
     # choice are the same for every quaternion of 4 floats (~2 µs against ~5 µs)
     rot = Rotation.__new__(Rotation)
-    rot._quat = np.array(q, dtype=float).reshape(1, 4)
+    rot._quat = np.array((q,), dtype=float)  # (1, 4)
     rot._xp, rot._backend, rot._single = _XP, _BACKEND, True
     return rot
 

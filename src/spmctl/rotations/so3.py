@@ -63,16 +63,19 @@ def matrix_from_rotvec(v) -> np.ndarray:
 def matrix_from_rotvec_scalar(x: float, y: float, z: float) -> tuple[float, ...]:
     """exp(hat((x, y, z))) as 9 floats, row-major: the scalar fast path of
     ``matrix_from_rotvec``."""
-    th2 = x * x + y * y + z * z
+    xx, yy, zz = x * x, y * y, z * z  # each square once (the same products)
+    th2 = xx + yy + zz
     if th2 < _SMALL:
         a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
     else:
         th = math.sqrt(th2)
         a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
-    xy, xz, yz = b * x * y, b * x * z, b * y * z
-    return (1.0 - b * (y * y + z * z), xy - a * z, xz + a * y,
-            xy + a * z, 1.0 - b * (x * x + z * z), yz - a * x,
-            xz - a * y, yz + a * x, 1.0 - b * (x * x + y * y))
+    bx = b * x
+    xy, xz, yz = bx * y, bx * z, b * y * z
+    ax, ay, az = a * x, a * y, a * z
+    return (1.0 - b * (yy + zz), xy - az, xz + ay,
+            xy + az, 1.0 - b * (xx + zz), yz - ax,
+            xz - ay, yz + ax, 1.0 - b * (xx + yy))
 
 
 def rotvec_from_matrix(m) -> np.ndarray:

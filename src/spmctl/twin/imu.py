@@ -138,6 +138,11 @@ class ImuModel:
         v0, v1, v2, v3, v4, v5 = self._walk
         u0 = u1 = u2 = u3 = u4 = u5 = 0.0  # the walks' cumulative sums
         omegas, ys = [], []
+        # quantisation: the divisors (1: none) and the bound under which no word clips
+        bits = self.settings.bits
+        top = 2.0 ** (bits - 1)
+        l0, l1, l2, l3, l4, l5 = self._lsb6_f if bits else (1.0,) * 6
+        hi, clip = top - 2.0 if bits else math.inf, False
         wx0, wy0, wz0 = omega_prev
         p = m_prev
         for b, (n0, n1, n2, n3, n4, n5, n6, n7, n8, n9, n10, n11) in zip(m, zip(*[noise] * 12)):
@@ -179,21 +184,26 @@ class ImuModel:
             p = b
             u0, u1, u2 = u0 + n6, u1 + n7, u2 + n8
             u3, u4, u5 = u3 + n9, u4 + n10, u5 + n11
-            ys.append((
-                wx * c00 + wy * c01 + wz * c02 + e0 + (v0 + u0 * s0) + n0 * d0,
-                wx * c10 + wy * c11 + wz * c12 + e1 + (v1 + u1 * s1) + n1 * d1,
-                wx * c20 + wy * c21 + wz * c22 + e2 + (v2 + u2 * s2) + n2 * d2,
-                fx * c30 + fy * c31 + fz * c32 + e3 + (v3 + u3 * s3) + n3 * d3,
-                fx * c40 + fy * c41 + fz * c42 + e4 + (v4 + u4 * s4) + n4 * d4,
-                fx * c50 + fy * c51 + fz * c52 + e5 + (v5 + u5 * s5) + n5 * d5))
+            # the outputs in LSB (y / lsb, as ``measure`` divides), and whether any may clip
+            y0 = (wx * c00 + wy * c01 + wz * c02 + e0 + (v0 + u0 * s0) + n0 * d0) / l0
+            y1 = (wx * c10 + wy * c11 + wz * c12 + e1 + (v1 + u1 * s1) + n1 * d1) / l1
+            y2 = (wx * c20 + wy * c21 + wz * c22 + e2 + (v2 + u2 * s2) + n2 * d2) / l2
+            y3 = (fx * c30 + fy * c31 + fz * c32 + e3 + (v3 + u3 * s3) + n3 * d3) / l3
+            y4 = (fx * c40 + fy * c41 + fz * c42 + e4 + (v4 + u4 * s4) + n4 * d4) / l4
+            y5 = (fx * c50 + fy * c51 + fz * c52 + e5 + (v5 + u5 * s5) + n5 * d5) / l5
+            if not (-hi < y0 < hi and -hi < y1 < hi and -hi < y2 < hi and -hi < y3 < hi
+                    and -hi < y4 < hi and -hi < y5 < hi):
+                clip = True
+            ys.append((y0, y1, y2, y3, y4, y5))
         if n:
             self._walk = [v0 + u0 * s0, v1 + u1 * s1, v2 + u2 * s2, v3 + u3 * s3,
                           v4 + u4 * s4, v5 + u5 * s5]
         y = np.array(ys, dtype=float).reshape(-1, 6)  # a dtype given: no type discovery
-        bits = self.settings.bits
         if bits:  # as ``measure`` (rint: what ``np.round`` calls for 0 decimals, without its wrapper)
-            top = 2.0 ** (bits - 1)
-            y = np.minimum(np.maximum(np.rint(y / self._lsb6), -top), top - 1.0) * self._lsb6
+            np.rint(y, out=y)
+            if clip:  # words within top - 2 of zero are left as they are by the clip
+                np.minimum(np.maximum(y, -top, out=y), top - 1.0, out=y)
+            y *= self._lsb6
         return omegas, y[:, 0:3], y[:, 3:6]
 
     def true_signals(self, m_prev: np.ndarray, m: np.ndarray, omega_prev: np.ndarray,

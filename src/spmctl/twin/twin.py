@@ -168,8 +168,8 @@ class DigitalTwin(LabView):
         if len(fifo) != 1:
             return ImuSamples.concatenate(fifo)
         out = fifo[0]  # a control tick's samples as they are, read-only: the record holds them
-        for a in (out.t_device, out.gyro, out.accel, out.t_true):
-            a.flags.writeable = False
+        out.t_device.flags.writeable = out.gyro.flags.writeable = False
+        out.accel.flags.writeable = out.t_true.flags.writeable = False
         return out
 
     def mcu_time_s(self) -> float:

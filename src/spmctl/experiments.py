@@ -25,14 +25,14 @@ from scipy.spatial.transform import Rotation
 
 from spmctl.analysis.metrics import error_summary, geodesic_series
 from spmctl.errors import ConfigError
-from spmctl.files import atomic_write, fresh_folder, write_text
+from spmctl.files import fresh_folder, write_text
 from spmctl.rotations import rotation_from_ypr
 from spmctl.runfolder import (
-    ESTIMATION,
     LOST_STEPS,
     check_run_folder,
     read_serial,
     read_telemetry,
+    write_estimation,
 )
 from spmctl.trajectory import SEED_TRIALS, TRIALS, trial
 from spmctl.twin.recording import check_files, write_recording
@@ -387,8 +387,7 @@ def _fault_report(emu, fw, res, faults, folder: Path) -> dict:
     write_text(folder / LOST_STEPS, json.dumps(
         [e.to_dict() for e in fw.lost_step_events], indent=2))
     if fw.estimation_log:
-        with atomic_write(folder / ESTIMATION[0], "w", newline="") as fh:
-            pd.DataFrame(fw.estimation_log, columns=list(ESTIMATION[1])).to_csv(fh, index=False)
+        write_estimation(folder, fw.estimation_log)
     return {"injected": [{"t_s": f.t_s, "actuator": f.actuator, "microsteps": f.microsteps}
                          for f in faults],
             "detected": detected, "repaired": repaired,

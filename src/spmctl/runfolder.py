@@ -32,6 +32,8 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -44,7 +46,7 @@ from spmctl.trajectory import TRIALS, Trajectory, from_csv, trial
 
 __all__ = ["FILES", "META", "REFERENCE", "ESTIMATION", "LOST_STEPS", "DEVICE_FILES", "RunFolderError", "TelemetryTable", "RunFolder",
            "check_run_folder", "read_run_folder", "read_telemetry", "read_clock", "read_serial",
-           "load_reference", "write_reference"]
+           "load_reference", "write_reference", "write_estimation"]
 
 FILES: dict[str, tuple[str, ...]] = {
     "serial.csv": ("t_host", "dir", "text"),
@@ -255,6 +257,46 @@ def write_reference(folder: str | Path, traj: Trajectory) -> Path:
         np.savetxt(fh, np.column_stack([traj.t, traj.ypr, traj.ypr_rate]), delimiter=",",
                    header=",".join(REFERENCE[1]), comments="", fmt="%.9g")
     return path
+
+
+def write_estimation(folder: str | Path, log: list[tuple]) -> Path:
+    """Write the fused filter's log (rows of ``ESTIMATION``'s columns: floats, NaN where a
+    value is absent, and status words) into the run folder's ``device/estimation.csv``, whole
+    or not at all: the text ``pandas.DataFrame(log).to_csv(index=False)`` writes (a float
+    column's cells as ``repr`` writes them, which is what numpy's ``astype(str)`` in pandas
+    gives, NaN empty), without the frame (less than half its cost). Rows of any other kind
+    (an int, a word that needs quotes) go through pandas itself."""
+    path = Path(folder) / ESTIMATION[0]
+    columns = list(ESTIMATION[1])
+    text = _estimation_cells(log, len(columns))
+    with atomic_write(path, "w", newline="") as fh:
+        if text is None:
+            import pandas as pd
+
+            pd.DataFrame(log, columns=columns).to_csv(fh, index=False)
+        else:
+            fh.write(os.linesep.join(map(",".join, [columns, *zip(*text)])) + os.linesep)
+    return path
+
+
+def _estimation_cells(log: list[tuple], width: int) -> list[list[str]] | None:
+    """The cells of ``write_estimation``'s rows column by column, or None where pandas must
+    write them."""
+    if not log or {len(row) for row in log} != {width}:
+        return None
+    text = []
+    for col in zip(*log):
+        try:  # float.__repr__ refuses anything but a float (an int, a word): pandas then
+            cells = [c if c != "nan" else "" for c in map(float.__repr__, col)]
+        except TypeError:
+            if not all(type(v) is str and not _NEEDS_QUOTES.search(v) for v in col):
+                return None
+            cells = list(col)
+        text.append(cells)
+    return text
+
+
+_NEEDS_QUOTES = re.compile('[,"\r\n]')
 
 
 def load_reference(spec: str | Path) -> Trajectory:

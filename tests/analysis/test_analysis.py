@@ -496,3 +496,34 @@ def test_run_folder_tables_read_whole_as_row_by_row(tmp_path, monkeypatch, text)
         for c in "abc":
             assert whole[c].dtype == rows[c].dtype and whole[c].shape == rows[c].shape
             np.testing.assert_array_equal(whole[c], rows[c])
+
+
+def test_write_estimation_is_pandas_text(tmp_path):
+    """``runfolder.write_estimation`` writes what ``DataFrame.to_csv`` writes, bit for bit:
+    floats of every magnitude, NaN, infinities, status words; an int or a word that needs
+    quotes goes through pandas itself."""
+    import io
+    import math
+
+    import pandas as pd
+
+    from spmctl.runfolder import ESTIMATION, write_estimation
+
+    rng = np.random.default_rng(5)
+    special = [0.0, -0.0, 1.0, 1e16, 1e-5, 1e-4, 9.999999999999999e15, 5e-324, math.inf,
+               -math.inf, math.nan, 1.7976931348623157e308, 123456789.123]
+
+    def value():
+        k = rng.random()
+        if k < 0.3:
+            return special[rng.integers(len(special))]
+        return float(rng.uniform(-1, 1) * 10.0 ** rng.integers(-30, 30))
+
+    logs = [[(value(), value(), value(), value(), "accepted", value(), value(), value(),
+              value(), ["absent", "chi2-gate"][i % 2]) for i in range(200)],
+            [(1.0, 2.0, 3.0, 4.0, "initial", 5, 6.0, 7.0, 8.0, "absent")],
+            [(1.0, 2.0, 3.0, 4.0, 'a "b", c', 5.0, 6.0, 7.0, 8.0, "absent")]]
+    for log in logs:
+        want = io.StringIO()
+        pd.DataFrame(log, columns=list(ESTIMATION[1])).to_csv(want, index=False)
+        assert write_estimation(tmp_path, log).read_text() == want.getvalue()

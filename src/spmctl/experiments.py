@@ -183,12 +183,15 @@ def sent_trajectory(serial: dict) -> np.ndarray:
 
 
 def session_errors(folder: Path, traj_name, loop: str, truth, mocap_path: Path | None,
-                   clock_true_from_device) -> tuple[dict, dict, dict]:
+                   clock_true_from_device, modes: tuple[str, ...] | None = None
+                   ) -> tuple[dict, dict, dict]:
     """Errors of one recorded session: standalone (device estimate vs the lines it executed, on
     the device clock), external (motion capture vs the reference on the host clock), and the
     twin's truth (only a twin has it) for checking the mocap analysis.
 
-    Returns (errors, series, notes) keyed by mode.
+    ``modes``: the keys wanted ("standalone" or "standalone-open", "external-closed" or
+    "external-open", "truth-external-..."); the others are not computed (a sweep keeps one).
+    Default all. Returns (errors, series, notes) keyed by mode.
     """
     errors, series, notes = {}, {}, {}
     folder = check_run_folder(folder)
@@ -198,23 +201,27 @@ def session_errors(folder: Path, traj_name, loop: str, truth, mocap_path: Path |
     in_traj = np.flatnonzero(tel.state == state_code)
     if len(in_traj) == 0 or len(sent) == 0:
         return errors, series, {"error": "the trajectory never ran"}
+    own = "standalone" if loop == "closed" else "standalone-open"
+    ext = "external-closed" if loop == "closed" else "external-open"
+    wanted = {own, ext, "truth-" + ext} if modes is None else set(modes)
     # line k runs on the k-th tick after the one that took C/O
     t0_dev = float(tel.t_device[in_traj[0]]) + TICK_S
-    k = np.arange(len(sent))
-    t_dev_lines = t0_dev + k * TICK_S
-    ref_lines = rotation_from_ypr(sent[:, :3])
-    # the device's own view, in either loop (in open loop: the seed's Figure 15)
-    tel_t = tel.t_device
-    idx = np.searchsorted(tel_t, t_dev_lines - 1e-6).clip(0, len(tel) - 1)
-    ok = np.abs(tel_t[idx] - t_dev_lines) < 1e-3
-    est = tel.rotation[idx[ok]]
-    own = "standalone" if loop == "closed" else "standalone-open"
-    errors[own], series[own] = _own_errors(t_dev_lines[ok] - t0_dev, ref_lines[ok], est)
+    if own in wanted:
+        # the device's own view, in either loop (in open loop: the seed's Figure 15)
+        k = np.arange(len(sent))
+        t_dev_lines = t0_dev + k * TICK_S
+        ref_lines = rotation_from_ypr(sent[:, :3])
+        tel_t = tel.t_device
+        idx = np.searchsorted(tel_t, t_dev_lines - 1e-6).clip(0, len(tel) - 1)
+        ok = np.abs(tel_t[idx] - t_dev_lines) < 1e-3
+        est = tel.rotation[idx[ok]]
+        errors[own], series[own] = _own_errors(t_dev_lines[ok] - t0_dev, ref_lines[ok], est)
     # the reference in host (= lab) time: sample j at t_j = j/50 s after the first line ran
     traj = trial(traj_name) if isinstance(traj_name, str) else traj_name
     t0_true = float(clock_true_from_device(t0_dev))
-    ext = "external-closed" if loop == "closed" else "external-open"
-    external = mocap_path is not None and mocap_path.exists() and _has_external()
+    external = (ext in wanted and mocap_path is not None and mocap_path.exists()
+                and _has_external())
+    truth = truth if "truth-" + ext in wanted else None
     ref_rotation = traj.rotation if truth is not None or external else None  # (once)
     if truth is not None:
         t_true = t0_true + traj.t
@@ -294,7 +301,8 @@ def _run_job(job: SessionJob) -> SessionOutcome:
 def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, folder,
                      calibration=None, duration_s: float | None = None, *,
                      faults=None, control: dict | None = None,
-                     twin_files: tuple[str, ...] | None = None) -> SessionOutcome:
+                     twin_files: tuple[str, ...] | None = None,
+                     modes: tuple[str, ...] | None = None) -> SessionOutcome:
     """One session of the suite, exactly as ``spmctl run`` runs it: ``firmware`` (a variant,
     or ``spmctl+cal`` with ``calibration``, a ``Calibration`` or its JSON path) on the twin of
     ``hardware`` (a preset name or ``TwinSettings``) built from ``seed``, in ``loop`` ("open"
@@ -305,7 +313,7 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
     (``device.variants.with_control``: PID gains, feedforward), for the device's firmware or
     the host's control alike. ``twin_files``: which files of the twin's recording go under
     ``twin/`` (``twin.recording.TWIN_FILES``; default all; the errors are read from
-    ``mocap.csv``)."""
+    ``mocap.csv``). ``modes``: the errors computed (``session_errors``; default all)."""
     from spmctl.device.emulator import LoopbackLink, make_emulator
     from spmctl.device.variants import variant, with_control
     from spmctl.host.session import SessionSettings, run_session
@@ -355,7 +363,7 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
     else:
         errors, series, notes = session_errors(folder, traj, loop, rec.truth,
                                                folder / "twin" / "mocap.csv",
-                                               emu.twin.clock.true_from_device)
+                                               emu.twin.clock.true_from_device, modes)
     stalls = [e for e in rec.events if e.kind == "stall"]
     slips = [e for e in rec.events if e.kind == "slip"]
     notes["steps"] = {"stalls": len(stalls), "stalled_microsteps": float(sum(

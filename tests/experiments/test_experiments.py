@@ -68,6 +68,13 @@ def test_a_session_writing_only_the_motion_capture_gives_the_same_errors(tmp_pat
                                                                         "settings.json"]
     mocap = "twin/mocap.csv"
     assert (some.folder / mocap).read_bytes() == (full.folder / mocap).read_bytes()
+    # a sweep asks for the modes it keeps: those alone are computed, the same numbers
+    one = run_twin_session("thesis", "spmctl", "closed", "YT", 2, tmp_path / "one",
+                           duration_s=3.0, twin_files=("mocap.csv",),
+                           modes=("external-closed",))
+    assert set(one.errors) == {"external-closed"} and set(one.series) == {"external-closed"}
+    assert one.errors["external-closed"] == full.errors["external-closed"]
+    assert one.notes["external-closed"] == full.notes["external-closed"]
     with pytest.raises(ValueError, match="unknown recording file"):
         run_twin_session("thesis", "spmctl", "closed", "YT", 2, tmp_path / "bad",
                          duration_s=1.0, twin_files=("truth.txt",))

@@ -174,8 +174,10 @@ class DigitalTwin(LabView):
 
     def mcu_time_s(self) -> float:
         # the firmware and the emulator ask many times per tick: remember the last answer
-        if self._mcu_cache[0] != self._t:
-            self._mcu_cache = (self._t, float(self.clock.device_from_true(self._t)))
+        t, d = self._mcu_cache
+        if t == self._t:  # (NaN at the start: never equal)
+            return d
+        self._mcu_cache = (self._t, float(self.clock.device_from_true(self._t)))
         return self._mcu_cache[1]
 
     # ------------------------------------------------------------------ lab side

@@ -362,7 +362,7 @@ class StepperBank:
                 continue
             sc = 1.0 / (1.0 + clock.period_error(start))  # device -> true rates
             t0, t1, t2 = a0 * sc, a1 * sc, a2 * sc
-            avail = 1e-9 if 1e-9 > length else length  # max(length, 1e-9) without the call
+            avail = max(length, 1e-9)
             for jump in (abs(t0 - p0), abs(t1 - p1), abs(t2 - p2)):
                 lag = (jump * jump / (2.0 * amax) if jump / amax <= avail
                        else jump * avail - 0.5 * amax * avail * avail)
@@ -399,8 +399,7 @@ class StepperBank:
             if a < _HALT:
                 out.append(0.0)
             else:
-                ticks = float(round(f / (tps * a)))
-                ticks = 1.0 if 1.0 > ticks else ticks  # max(ticks, 1.0) without the call
+                ticks = max(float(round(f / (tps * a))), 1.0)
                 out.append(math.copysign(1.0, s) * f / (tps * ticks))
         return out
 

@@ -97,10 +97,16 @@ class Emulator:
         tick falls only moves the lab clock, to the time ``run_for`` would move it to."""
         take = self.firmware.take_output
         out = take()
+        if out:
+            return out
         end = self._host_time + max(0.0, timeout)
         next_tick = None  # the next tick's lab time: fixed until a tick runs
+        # min(step_s, end - now) without the call (a host polls ~5000 times a session, most
+        # of them with nothing due)
         while not out and self._host_time < end - _EPS_S:
-            dt = min(step_s, end - self._host_time)
+            dt = end - self._host_time
+            if not dt < step_s:
+                dt = step_s
             target = self._host_time + dt
             if next_tick is None:
                 next_tick = self._next_tick_true()
@@ -192,7 +198,8 @@ class LoopbackLink:
         self.emulator.receive(bytes(data))
 
     def read(self, timeout: float) -> bytes:
-        self._check()
+        if not self._open:
+            self._check()
         out = self.emulator.run_until_output(timeout, self.step_s)
         self.bytes_from_device += len(out)
         return out

@@ -265,17 +265,18 @@ class HostedDevice:
 
     def _plan(self) -> None:
         """Run the control logic for every slot up to ``lead`` slots past the last report."""
-        if self.last_report is None:
+        report = self.last_report
+        if report is None:
             return
         s0, t0 = self._anchor
         # the slot the board is in: its last report, or later by the clock when reports were
         # lost (the queue must not run dry because a report did not arrive)
-        now_slot = self.last_report.slot
+        now_slot = report.slot
         t_mcu = self.clock_fit.mcu_at(self.link.now())
         if t_mcu is not None:
             now_slot = max(now_slot, s0 + int((t_mcu - t0) // self.slot_s))
         # never more than the board can queue beyond the last slot it reported
-        last = min(now_slot + self.lead, self.last_report.slot + self.queue_slots - 1)
+        last = min(now_slot + self.lead, report.slot + self.queue_slots - 1)
         while self.planned_slot <= last:
             p = self.planned_slot
             self.planned_time = t0 + (p - s0) * self.slot_s
@@ -305,6 +306,7 @@ class HostedDevice:
     def service(self, timeout: float) -> None:
         """Talk to the board for up to ``timeout`` s (or until the logic printed something)."""
         clock = self.link.now  # read at the same points as ever, without the lookups
+        poll, window, fw = self.mcu.poll, self.window, self.fw
         end = clock() + max(0.0, timeout)
         while True:
             now = clock()
@@ -314,7 +316,7 @@ class HostedDevice:
                 self._clock_tags[tag] = now
                 self.mcu.send(F.msg_clock(tag))
                 self._next_query = now + self.clock_query_s
-            for msg in self.mcu.poll(max(0.0, min(0.005, end - now))):
+            for msg in poll(max(0.0, min(0.005, end - now))):
                 if isinstance(msg, F.Report):
                     self._on_report(msg)
                 elif isinstance(msg, F.ClockTime):
@@ -326,11 +328,11 @@ class HostedDevice:
                     self.refused.append(msg)
                 elif isinstance(msg, F.Gone):
                     self._on_gone(msg)
-            if self.window.asked:
-                for s in self.window.due(clock()):
+            if window.asked:
+                for s in window.due(clock()):
                     self.mcu.send(F.msg_resend(s))
             self._plan()
-            if self.fw.out or clock() >= end - 1e-9:
+            if fw.out or clock() >= end - 1e-9:
                 return
 
     def unwrap_clock(self, ticks: int) -> int:
@@ -360,7 +362,7 @@ class HostedDevice:
             except LinkLost as exc:
                 self._lost = exc
                 raise
-        return self.fw.take_output()
+        return self.fw.take_output() if self.fw.out else b""  # most reads: nothing printed
 
     def now(self) -> float:
         return self.link.now()

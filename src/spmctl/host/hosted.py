@@ -247,21 +247,15 @@ class HostedDevice:
                 self.lost_imu_words += gap
                 self.timeline.skip(gap)
         self._words_end = r.words
-        samples = self.timeline.add(t_dev, r.raw)
+        samples, rows = self.timeline.add_rows(t_dev, r.raw)
         if len(samples):
             self._imu.append(samples)
         if self._mcu_csv is not None:
             c0, c1, c2 = r.counts
             write_all(self._mcu_csv, b"%.6f,%d,%.6f,%d,%d,%d,%d,%d,%d,%d\r\n" % (
                 now, r.slot, t_dev, c0, c1, c2, r.flags, r.fault, r.queued, n_words))
-            if len(samples):
-                flat: list[float] = []  # every row's numbers, formatted by one %
-                for t, g, a in zip(samples.t_device.tolist(), samples.gyro.tolist(),
-                                   samples.accel.tolist()):
-                    flat.append(t)
-                    flat += g
-                    flat += a
-                write_all(self._imu_csv, _IMU_ROW * len(samples) % tuple(flat))
+            if len(samples):  # every row's numbers, formatted by one %
+                write_all(self._imu_csv, _IMU_ROW * len(samples) % tuple(rows))
 
     def _plan(self) -> None:
         """Run the control logic for every slot up to ``lead`` slots past the last report."""

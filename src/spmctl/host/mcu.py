@@ -124,7 +124,7 @@ class ImuTimeline:
 
     def _pair(self, raw: bytes) -> tuple[list, list]:
         """Each gyroscope word with the accelerometer word after it (across reports):
-        (gyro, accel) raw counts, as lists of (x, y, z)."""
+        (gyro, accel) raw counts, as flat lists (x, y, z of each sample in turn)."""
         if len(raw) % _FIFO_WORD.size:
             raise ValueError(f"{len(raw)} bytes of FIFO words: not a whole number of "
                              f"{_FIFO_WORD.size}-byte words")
@@ -138,8 +138,8 @@ class ImuTimeline:
                     self.unpaired += 1
                 held = (x, y, z)
             elif tag == tag_accel and held is not None:
-                gyro.append(held)
-                accel.append((x, y, z))
+                gyro += held
+                accel += (x, y, z)
                 held = None
             else:
                 self.unpaired += 1
@@ -147,8 +147,14 @@ class ImuTimeline:
         return gyro, accel
 
     def add(self, t_read: float, raw: bytes) -> ImuSamples:
+        return self.add_rows(t_read, raw)[0]
+
+    def add_rows(self, t_read: float, raw: bytes) -> tuple[ImuSamples, list[float]]:
+        """``add``, and the samples' values as plain floats, row after row (t_device, gyro x,
+        y, z, accel x, y, z per sample: imu.csv's numbers, without reading them back from the
+        arrays)."""
         gyro, accel = self._pair(raw)
-        n = len(gyro)
+        n = len(gyro) // 3
         first = self.count
         self.count += n
         last = self.count - 1
@@ -188,12 +194,22 @@ class ImuTimeline:
             elif new < self._offsets_min:
                 self._offsets_min = new
         if n == 0:
-            return ImuSamples.empty()
+            return ImuSamples.empty(), []
         a, period = self._offsets_min, self.period
-        # a + period * index on floats (numpy's per-call cost dominates at ~4 samples)
-        t = np.array([a + period * i for i in range(first, first + n)])
-        return ImuSamples(t, np.array(gyro, dtype=float) * self.g_scale,
-                          np.array(accel, dtype=float) * self.a_scale, np.array([math.nan] * n))
+        # a + period * index and the scaled counts on floats (numpy's per-call cost dominates
+        # at ~4 samples; the products are the ones numpy's would be)
+        t = [a + period * i for i in range(first, first + n)]
+        g_scale, a_scale = self.g_scale, self.a_scale
+        gyro = [v * g_scale for v in gyro]
+        accel = [v * a_scale for v in accel]
+        rows: list[float] = []
+        for k, tk in enumerate(t):
+            rows.append(tk)
+            rows += gyro[3 * k:3 * k + 3]
+            rows += accel[3 * k:3 * k + 3]
+        samples = ImuSamples(np.array(t), np.array(gyro).reshape(n, 3),
+                             np.array(accel).reshape(n, 3), np.array([math.nan] * n))
+        return samples, rows
 
     def skip(self, words: int) -> None:
         """``words`` FIFO words the host never got (reports lost for good): the samples after

@@ -161,11 +161,23 @@ class Field:
         if self.enum is not None:
             enum = self.enum
             return lambda value: value if type(value) is enum else enum(value)
+        lo, hi = self.lo, self.hi
         if self.count == 1:
-            lo, hi, what = self.lo, self.hi, self.what
+            what = self.what
             return lambda value: value if type(value) is int and lo <= value <= hi else \
                 check_int(value, lo, hi, what)
-        return self.check
+        count, check = self.count, self.check
+
+        def check_ints(value):
+            # a tuple of plain ints in range is what ``check`` returns for it
+            if type(value) is tuple and len(value) == count:
+                for c in value:
+                    if type(c) is not int or not lo <= c <= hi:
+                        return check(value)
+                return value
+            return check(value)
+
+        return check_ints
 
     def to_wire(self, value) -> tuple:
         """The wire integers (or the null token, or the text) of a checked value."""
@@ -253,8 +265,11 @@ def declare(spec: Message):
         checks = tuple((f.attr, f.checker()) for f in spec.fields)
 
         def __post_init__(self):
+            # the instance's dict, read and written directly: what getattr and
+            # object.__setattr__ do for these plain attributes (no slots, no descriptors)
+            values = self.__dict__
             for attr, check in checks:
-                object.__setattr__(self, attr, check(getattr(self, attr)))
+                values[attr] = check(values[attr])
             if hook is not None:
                 hook(self)
 

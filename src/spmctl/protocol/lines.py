@@ -121,6 +121,12 @@ class LineSplitter:
     def feed(self, data: bytes | bytearray | memoryview) -> list[SplitEvent]:
         """Take the next piece of the stream; return the events it completes, in order."""
         data = bytes(data)
+        if data.endswith(b"\n") and not (self._buf or self._overlong or self._after_cr) and \
+                len(data) <= self.max_line_bytes + 1 and \
+                self._pattern.search(data, 0, len(data) - 1) is None:
+            # one whole line and nothing else (what a device prints per tick): the event the
+            # loop below makes of it, without its steps
+            return [RawLine(data[:-1])]
         out: list[SplitEvent] = []
         pos = 0
         for m in self._pattern.finditer(data):

@@ -377,18 +377,21 @@ _LAYOUTS: dict[str, tuple] = {}
 def _template(spec) -> tuple | None:
     """For a message whose fields are all numbers that are always there: its text form as a
     %-template (each tag, then the integer) and (attr, count, scale) per field; else None."""
-    if spec.name not in _TEMPLATES:
-        lay = _layout(spec)
-        plan = None
-        if not any(optional or f.text or f.null is not None for _, f, _, optional in lay):
-            template = "".join(tag.replace("%", "%%") + "%s" for _, _, tags, _ in lay
-                               for tag in tags)
-            plan = (template, tuple((attr, f.count, f.scale) for attr, f, _, _ in lay))
-        _TEMPLATES[spec.name] = plan
-    return _TEMPLATES[spec.name]
+    plan = _TEMPLATES.get(spec.name, _UNPLANNED)
+    if plan is not _UNPLANNED:  # one lookup per message formatted
+        return plan
+    lay = _layout(spec)
+    plan = None
+    if not any(optional or f.text or f.null is not None for _, f, _, optional in lay):
+        template = "".join(tag.replace("%", "%%") + "%s" for _, _, tags, _ in lay
+                           for tag in tags)
+        plan = (template, tuple((attr, f.count, f.scale) for attr, f, _, _ in lay))
+    _TEMPLATES[spec.name] = plan
+    return plan
 
 
 _TEMPLATES: dict[str, tuple | None] = {}
+_UNPLANNED = object()
 
 
 def _format(spec, obj) -> str:
@@ -398,9 +401,12 @@ def _format(spec, obj) -> str:
         wire = []
         for attr, count, scale in fields:
             value = getattr(obj, attr)
-            values = (value,) if count == 1 else value
-            wire += [round(v * scale) for v in values] if scale is not None else \
-                [int(v) for v in values]
+            if count == 1:  # a scalar without a list of one
+                wire.append(int(value) if scale is None else round(value * scale))
+            elif scale is not None:
+                wire += [round(v * scale) for v in value]
+            else:
+                wire += map(int, value)
         return template % tuple(wire)
     out = []
     for attr, f, tags, optional in _layout(spec):
@@ -491,6 +497,12 @@ _REPLIES = {cls.spec.prefix: (cls, _reply_pattern(cls), _reply_slices(cls),
                               "_validate" not in vars(cls), _numeric_plan(cls))
             for cls in REPLY_TYPES}
 
+_NUMERIC_BYTES = {("#" + prefix).encode(): (cls, re.compile(pattern.pattern.encode()), numeric)
+                  for prefix, (cls, pattern, _, _, numeric) in _REPLIES.items()
+                  if numeric is not None}
+"""The numeric replies' patterns on bytes: a line of bytes that matches is ASCII digits and
+tags, which decoding and stripping (``parse_reply``'s first steps) would leave as they are."""
+
 
 def _numeric_reply(cls, plan: tuple, groups: tuple) -> Reply | None:
     """The reply of a numeric pattern's match when every value is one its checks pass (what
@@ -498,6 +510,18 @@ def _numeric_reply(cls, plan: tuple, groups: tuple) -> Reply | None:
     ints = list(map(int, groups))
     kwargs = {}
     for attr, a, b, scale, lo, hi, members, count in plan:
+        if count == 1:  # a scalar: the steps below on the value itself
+            v = ints[a]
+            if members is not None:
+                v = members.get(v)
+                if v is None:
+                    return None
+            elif not lo <= v <= hi:
+                return None
+            elif scale is not None:
+                v = v / scale
+            kwargs[attr] = v
+            continue
         items = ints[a:b]
         if members is not None:
             items = [members.get(v) for v in items]
@@ -507,7 +531,7 @@ def _numeric_reply(cls, plan: tuple, groups: tuple) -> Reply | None:
             return None
         elif scale is not None:
             items = [v / scale for v in items]
-        kwargs[attr] = items[0] if count == 1 else tuple(items)
+        kwargs[attr] = tuple(items)
     return _checked(cls, kwargs)
 
 
@@ -528,6 +552,16 @@ def parse_reply(line: bytes | bytearray | str) -> Reply:
     start with ``#`` are :class:`TextLine`; ``#`` lines that do not match a known reply are
     :class:`BadReply`. Bytes outside ASCII are kept as backslash escapes in the text.
     """
+    if type(line) is bytes:  # a numeric reply first (telemetry: one per tick), undecoded
+        data = _strip_terminator(line)
+        fast = _NUMERIC_BYTES.get(data[:2])
+        if fast is not None:
+            cls, pattern, numeric = fast
+            m = pattern.fullmatch(data)
+            if m is not None:
+                reply = _numeric_reply(cls, numeric, m.groups())
+                if reply is not None:
+                    return reply
     if isinstance(line, (bytes, bytearray, memoryview)):
         text = _strip_terminator(bytes(line)).decode("ascii", errors="backslashreplace")
     elif isinstance(line, str):

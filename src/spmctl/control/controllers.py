@@ -24,7 +24,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from spmctl.config import check_number
-from spmctl.control.limits import DEVICE_LIMITS, ActuatorLimits, saturate_rates
+from spmctl.control.limits import DEVICE_LIMITS, ActuatorLimits, saturate_floats
 from spmctl.control.pid import PID, TRAJECTORY_PID, PIDSettings, check_dt
 from spmctl.errors import ConfigError
 from spmctl.rotations import compose_quat_scalar
@@ -49,25 +49,27 @@ def _check_rotation(rot, name: str) -> Rotation:
     return rot
 
 
-def _check_vector(v, name: str) -> np.ndarray:
+def _check_vector(v, name: str) -> list[float]:
+    """A finite 3-vector as 3 plain floats (numpy's reductions cost ~15 us each here)."""
     arr = np.asarray(v, dtype=float)
     if arr.shape != (3,):
         raise ValueError(f"{name} must have shape (3,), got {arr.shape}")
-    x, y, z = arr.tolist()  # on plain floats: numpy's reductions cost ~15 us each here
+    x, y, z = vec = arr.tolist()
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
-    return arr
+        raise ValueError(f"{name} must be finite, got {vec}")
+    return vec
+
+
+def _error_floats(rot_ref: Rotation, rot_meas: Rotation) -> tuple[float, float, float]:
+    """``orientation_error`` as 3 plain floats (the quaternions' product: no Rotation built)."""
+    q_ref = quat_of(_check_rotation(rot_ref, "rot_ref"))
+    x, y, z, w = quat_of(_check_rotation(rot_meas, "rot_meas"))
+    return rotvec_from_quat_scalar(compose_quat_scalar(q_ref, (-x, -y, -z, w)))
 
 
 def orientation_error(rot_ref: Rotation, rot_meas: Rotation) -> np.ndarray:
     """Rotation-vector error rotvec(R_ref · R_meas⁻¹) (rad, base frame, shape (3,))."""
-    _check_rotation(rot_ref, "rot_ref")
-    _check_rotation(rot_meas, "rot_meas")
-    if rot_ref.single and rot_meas.single:  # on plain floats, no Rotation built
-        x, y, z, w = quat_of(rot_meas)
-        return np.array(rotvec_from_quat_scalar(compose_quat_scalar(quat_of(rot_ref),
-                                                                    (-x, -y, -z, w))))
-    return (rot_ref * rot_meas.inv()).as_rotvec()
+    return np.array(_error_floats(rot_ref, rot_meas))
 
 
 @dataclass(frozen=True)
@@ -102,13 +104,17 @@ class _Base:
     def last(self) -> ControlStep | None:
         """The latest ``ControlStep`` (None before the first update), built when read (a
         control loop that never reads it spares the frozen dataclass, ~2 us a tick)."""
-        return None if self._step is None else ControlStep(*self._step)
+        if self._step is None:
+            return None
+        error, omega, demand, rates, scale = self._step
+        return ControlStep(np.array(error, dtype=float), omega, demand, np.array(rates), scale)
 
-    def _finish(self, rot_jac: Rotation, omega: np.ndarray, error: np.ndarray) -> np.ndarray:
-        demand = self.spm.jacobian(rot_jac) @ omega
-        rates, scale = saturate_rates(demand, self.limits.max_rate)
+    def _finish(self, rot_jac: Rotation, omega: np.ndarray, error) -> np.ndarray:
+        """Rates J(rot_jac) omega, saturated; ``error`` (3 floats or (3,)) kept for ``last``."""
+        demand = self.spm.jacobian(rot_jac) @ omega  # numpy's product (its rounding) kept
+        rates, scale = saturate_floats(*demand.tolist(), self.limits.max_rate)
         self._step = (error, omega, demand, rates, scale)
-        return rates.copy()
+        return np.array(rates)
 
 
 # ---------------------------------------------------------------------- homing / POSITION
@@ -195,7 +201,7 @@ class OpenLoopController(_Base):
         """Actuator rates (rad/s, (3,)) for the reference pose and base-frame rate (rad/s)."""
         _check_rotation(rot_ref, "rot_ref")
         omega = _check_vector(omega_ref, "omega_ref")
-        return self._finish(rot_ref, omega.copy(), np.zeros(3))
+        return self._finish(rot_ref, np.array(omega), (0.0, 0.0, 0.0))
 
 
 class _PIDBase(_Base):
@@ -215,9 +221,10 @@ class _PIDBase(_Base):
 
     @staticmethod
     def _inputs(rot_ref, omega_ref, rot_meas, dt):
+        """(omega_ref, error) as 3 floats each and dt (s), checked."""
         if rot_meas is None or dt is None:
             raise ValueError("the closed loop needs the measured orientation and dt")
-        return (_check_vector(omega_ref, "omega_ref"), orientation_error(rot_ref, rot_meas),
+        return (_check_vector(omega_ref, "omega_ref"), _error_floats(rot_ref, rot_meas),
                 check_dt(dt))
 
 
@@ -236,7 +243,9 @@ class ClosedLoopController(_PIDBase):
                dt: float) -> np.ndarray:
         """Actuator rates (rad/s, (3,)) for one tick of ``dt`` seconds."""
         omega_ref, e, dt = self._inputs(rot_ref, omega_ref, rot_meas, dt)
-        omega = omega_ref + self.pid.update(e, dt)
+        # on plain floats: the sums numpy's would give, one array for the Jacobian's product
+        u = self.pid.update_floats(list(e), dt)
+        omega = np.array([w + c for w, c in zip(omega_ref, u)])
         return self._finish(rot_meas, omega, e)
 
 
@@ -256,6 +265,7 @@ class MagnitudePIDController(_PIDBase):
                dt: float) -> np.ndarray:
         """Actuator rates (rad/s, (3,)) for one tick of ``dt`` seconds."""
         omega_ref, e, dt = self._inputs(rot_ref, omega_ref, rot_meas, dt)
+        omega_ref, e = np.array(omega_ref), np.array(e)
         angle = float(np.linalg.norm(e))
         u = self.pid.update(angle, dt)
         omega = omega_ref + (u * e / angle if angle > 0.0 else np.zeros(3))

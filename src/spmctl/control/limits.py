@@ -11,7 +11,7 @@ import numpy as np
 from spmctl.config import check_number
 from spmctl.units import MAX_STEP_RATE, MICROSTEPS, PULLEY_RATIO, STEPS_PER_REV, step_angle
 
-__all__ = ["ActuatorLimits", "saturate_rates", "DEVICE_LIMITS"]
+__all__ = ["ActuatorLimits", "saturate_rates", "saturate_floats", "DEVICE_LIMITS"]
 
 
 @dataclass(frozen=True)
@@ -62,13 +62,19 @@ def saturate_rates(rates, max_rate: float) -> tuple[np.ndarray, float]:
     r = np.asarray(rates, dtype=float)
     if r.shape != (3,):
         raise ValueError(f"actuator rates must have shape (3,), got {r.shape}")
-    x, y, z = r.tolist()  # on plain floats: numpy's reductions cost ~15 us each here
+    out, scale = saturate_floats(*r.tolist(), max_rate)
+    return np.array(out), scale
+
+
+def saturate_floats(x: float, y: float, z: float, max_rate: float) -> tuple[list[float], float]:
+    """``saturate_rates`` of three plain floats (rad/s): ([x, y, z] scaled, scale), the same
+    products as numpy's (numpy's reductions cost ~15 us each here)."""
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-        raise ValueError(f"actuator rates must be finite, got {r.tolist()}")
+        raise ValueError(f"actuator rates must be finite, got {[x, y, z]}")
     if not (isinstance(max_rate, (int, float)) and max_rate > 0.0):
         raise ValueError(f"max_rate must be a number > 0 rad/s, got {max_rate!r}")
     peak = max(abs(x), abs(y), abs(z))
     if peak <= max_rate:
-        return r.copy(), 1.0
+        return [x, y, z], 1.0
     scale = max_rate / peak
-    return r * scale, scale
+    return [x * scale, y * scale, z * scale], scale

@@ -144,8 +144,13 @@ class PID:
                 raise ValueError(f"error must have shape {self._shape or 'scalar'}, got "
                                  f"{e.shape}")
             el = e.tolist() if self.size is not None else [float(e)]
+        return self._out(self.update_floats(el, dt))
+
+    def update_floats(self, el: list[float], dt: float) -> list[float]:
+        """``update`` on plain floats: the error as n floats (a list, kept as the previous
+        error), ``dt`` (s) already checked; the outputs as n floats (no array either way)."""
         if not all(map(math.isfinite, el)):
-            raise ValueError(f"error must be finite, got {error!r}")
+            raise ValueError(f"error must be finite, got {el!r}")
         s = self.settings
         if self._prev_error is not None:
             self._diffs.append([(x - p) / dt for x, p in zip(el, self._prev_error)])
@@ -174,4 +179,4 @@ class PID:
             integral.append(ik)
             saturated.append(sat)
         self._integral, self._saturated = integral, saturated
-        return self._out(out)
+        return out

@@ -285,7 +285,17 @@ class Firmware:
             self.print(err)
             return
         s = P.DeviceState
-        if isinstance(cmd, P.EnableMotors):
+        if isinstance(cmd, P.MoveTrajectory):  # first: the command of nearly every tick
+            _, peeked, rot = self._peeked
+            if cmd is not peeked:
+                rot = _pose_of_ypr(cmd.ypr)
+            if not self.variant.target_check.ok(self, rot):
+                self.out_of_bounds("trajectory pose outside the workspace")
+                return
+            self.ref_rot = rot
+            self.ref_omega = np.array(omega_from_ypr_rate_scalar(ypr_floats(cmd.ypr),
+                                                                 ypr_floats(cmd.ypr_rate)))
+        elif isinstance(cmd, P.EnableMotors):
             self.motors_on = True
             self.hw.enable_motors()
         elif isinstance(cmd, P.DisableMotors):
@@ -328,16 +338,6 @@ class Firmware:
             self.target = rot
             self.position_reported = False
             self.setpoint.reset()
-        elif isinstance(cmd, P.MoveTrajectory):
-            _, peeked, rot = self._peeked
-            if cmd is not peeked:
-                rot = _pose_of_ypr(cmd.ypr)
-            if not self.variant.target_check.ok(self, rot):
-                self.out_of_bounds("trajectory pose outside the workspace")
-                return
-            self.ref_rot = rot
-            self.ref_omega = np.array(omega_from_ypr_rate_scalar(ypr_floats(cmd.ypr),
-                                                                 ypr_floats(cmd.ypr_rate)))
         elif isinstance(cmd, P.TelemetryRequest):
             if cmd.period_ticks is None:
                 self._telemetry()

@@ -398,17 +398,17 @@ class Mekf(Estimator):
         t_prev = self._t_prev
         if t_prev is None:  # the first sample initialises: the general path
             return super().feed(t, gyro, accel, yaw)
-        fin = math.isfinite
         # rows of finite plain floats (a firmware's ``tolist``) pass the checks here, inline
         # (~2 us less a sample); anything else takes the general checks and their messages
         if type(t) is float and type(gyro) is list and type(accel) is list and \
                 len(gyro) == 3 and len(accel) == 3 and (yaw is None or type(yaw) is float):
             gx, gy, gz = gyro
             ax, ay, az = accel
-            plain = type(gx) is float and type(gy) is float and type(gz) is float and \
-                type(ax) is float and type(ay) is float and type(az) is float and \
-                fin(t) and fin(gx) and fin(gy) and fin(gz) and fin(ax) and fin(ay) and \
-                fin(az) and (yaw is None or not math.isinf(yaw))
+            # one test for all seven: a NaN or an infinity makes the sum one (so does an
+            # overflow of finite values, which the general checks then accept)
+            plain = float is type(gx) is type(gy) is type(gz) is type(ax) is type(ay) is \
+                type(az) and math.isfinite(t + gx + gy + gz + ax + ay + az) and \
+                (yaw is None or not math.isinf(yaw))
         else:
             plain = False
         if plain:
@@ -481,8 +481,10 @@ class Mekf(Estimator):
             hx, hy, hz = 0.5 * wx, 0.5 * wy, 0.5 * wz
             ax, ay, az = (ax - (hy * az - hz * ay), ay - (hz * ax - hx * az),
                           az - (hx * ay - hy * ax))
-        self._gyro_prev = (gx, gy, gz)
-        self._omega_prev = (ox, oy, oz)
+        if not self._interval:  # the previous sample, where the update reads it
+            self._gyro_prev = (gx, gy, gz)
+        if self._use_lever:
+            self._omega_prev = (ox, oy, oz)
         lam = min(1.0, dt / s.accel_adaptive_tau_s)
         if s.accel_norm_weight:
             # linear acceleration shows in the raw magnitude before the pre-filter hides it

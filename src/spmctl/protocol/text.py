@@ -34,6 +34,16 @@ from spmctl.protocol.messages import (
     TextLine,
     escape_text,
 )
+from spmctl.protocol.scanner import (
+    _COMMANDS,
+    _EXCERPT_CHARS,
+    _WS,
+    _err,
+    _excerpt,
+    _Fail,
+    _parse_fields,
+    _Scanner,
+)
 from spmctl.protocol.schema import WIRE_INT_MAX, WIRE_INT_MIN, Field
 
 __all__ = [
@@ -42,8 +52,6 @@ __all__ = [
     "out_of_bounds_error", "fifo_overflow_error", "command_from_event",
 ]
 
-_WS = " \t"
-_EXCERPT_CHARS = 24
 
 
 # --------------------------------------------------------------------------------------------
@@ -102,127 +110,6 @@ def fifo_overflow_error(line: bytes, held: int, capacity: int) -> ErrorReply:
 # --------------------------------------------------------------------------------------------
 # Parsing commands
 # --------------------------------------------------------------------------------------------
-
-
-def _excerpt(data: bytes | str) -> str:
-    """A short, quoted, printable rendering of (the start of) a line for error messages."""
-    text = data.decode("latin-1") if isinstance(data, (bytes, bytearray)) else data
-    cut = len(text) > _EXCERPT_CHARS
-    text = escape_text(text[:_EXCERPT_CHARS])
-    return f'"{text}..."' if cut else f'"{text}"'
-
-
-def _err(code: ErrorCode, detail: str, line) -> ErrorReply:
-    """``detail`` must be printable ASCII already; the excerpt of ``line`` is escaped here."""
-    return ErrorReply._fit(code, f"{detail} in {_excerpt(line)}")
-
-
-class _Fail(Exception):
-    """Internal: carries an ErrorReply out of nested parsing; never escapes parse_command."""
-
-    def __init__(self, reply: ErrorReply):
-        self.reply = reply
-
-
-class _Scanner:
-    """Cursor over a command's text after its prefix; ``line`` is quoted in its errors."""
-
-    def __init__(self, text: str, line: str):
-        self.text = text
-        self.line = line
-        self.pos = 0
-
-    def at_end(self) -> bool:
-        while self.pos < len(self.text) and self.text[self.pos] in _WS:
-            self.pos += 1
-        return self.pos >= len(self.text)
-
-    def peek(self) -> str:
-        return "" if self.at_end() else self.text[self.pos]
-
-    def fail(self, code: ErrorCode, detail: str):
-        raise _Fail(_err(code, detail, self.line))
-
-    def describe(self) -> str:
-        ch = self.peek()
-        return "end of line" if ch == "" else f"'{escape_text(ch)}'"
-
-    def tag(self, tag: str, or_end: bool = False) -> None:
-        if not tag:
-            return
-        if self.peek() == tag:
-            self.pos += 1
-            return
-        alt = " or end of line" if or_end else ""
-        self.fail(ErrorCode.MALFORMED, f"expected '{tag}'{alt}, got {self.describe()}")
-
-    def integer(self, field: Field, name: str) -> int:
-        """``[+-]?[0-9]+`` after optional whitespace, in the field's range."""
-        self.at_end()
-        m = _INT_AT.match(self.text, self.pos)
-        if m is None:
-            self.fail(ErrorCode.MALFORMED,
-                      f"expected an integer for {name}, got {self.describe()}")
-        self.pos = m.end()
-        value = int(m.group())
-        if not field.lo <= value <= field.hi:
-            unit = f" {field.unit}" if field.unit else ""
-            self.fail(ErrorCode.OUT_OF_RANGE,
-                      f"{name} = {value}{unit} outside [{field.lo}, {field.hi}]")
-        return value
-
-    def end(self) -> None:
-        if not self.at_end():
-            self.fail(ErrorCode.MALFORMED, f"unexpected {self.describe()}")
-
-
-_INT_AT = re.compile(r"[+-]?[0-9]+")
-
-
-def _by_prefix() -> dict[str, list[type[Command]]]:
-    out: dict[str, list[type[Command]]] = {}
-    for cls in COMMAND_TYPES:
-        for p in [cls.spec.prefix] + [a for a, _ in cls.spec.aliases]:
-            if cls not in out.setdefault(p, []):
-                out[p].append(cls)
-    for group in out.values():  # shortest first: a longer form extends a shorter one (M)
-        group.sort(key=lambda c: len(c.spec.components()))
-    return out
-
-
-_COMMANDS = _by_prefix()
-
-
-def _build(cls: type[Command], values: list[int], prefix: str) -> Command:
-    spec = cls.spec
-    kwargs, k = {}, 0
-    for f in spec.fields:
-        if f.attr == spec.alias_field:
-            kwargs[f.attr] = dict(spec.aliases)[prefix]
-            continue
-        items = values[k:k + f.count]
-        k += f.count
-        kwargs[f.attr] = f.from_wire(tuple(items)) if items else f.default
-    return cls(**kwargs)
-
-
-def _parse_fields(group: list[type[Command]], prefix: str, sc: _Scanner) -> Command:
-    values: list[int] = []
-    done = 0
-    for n, cls in enumerate(group):
-        comps = cls.spec.components()
-        if not comps and sc.peek():
-            sc.fail(ErrorCode.MALFORMED, f"command '{prefix}' takes no parameters")
-        for j, (f, _, tag, name) in enumerate(comps[done:]):
-            if f.optional and sc.at_end():
-                return _build(cls, values, prefix)
-            sc.tag(tag, or_end=(n > 0 and j == 0))
-            values.append(sc.integer(f, name))
-        done = len(comps)
-        if sc.at_end() or n == len(group) - 1:
-            sc.end()
-            return _build(cls, values, prefix)
-    raise AssertionError("unreachable")  # pragma: no cover
 
 
 _BAD_BYTE = re.compile(rb"[^\t\x20-\x7e]")
@@ -377,18 +264,21 @@ _LAYOUTS: dict[str, tuple] = {}
 def _template(spec) -> tuple | None:
     """For a message whose fields are all numbers that are always there: its text form as a
     %-template (each tag, then the integer) and (attr, count, scale) per field; else None."""
-    if spec.name not in _TEMPLATES:
-        lay = _layout(spec)
-        plan = None
-        if not any(optional or f.text or f.null is not None for _, f, _, optional in lay):
-            template = "".join(tag.replace("%", "%%") + "%s" for _, _, tags, _ in lay
-                               for tag in tags)
-            plan = (template, tuple((attr, f.count, f.scale) for attr, f, _, _ in lay))
-        _TEMPLATES[spec.name] = plan
-    return _TEMPLATES[spec.name]
+    plan = _TEMPLATES.get(spec.name, _UNPLANNED)
+    if plan is not _UNPLANNED:  # one lookup per message formatted
+        return plan
+    lay = _layout(spec)
+    plan = None
+    if not any(optional or f.text or f.null is not None for _, f, _, optional in lay):
+        template = "".join(tag.replace("%", "%%") + "%s" for _, _, tags, _ in lay
+                           for tag in tags)
+        plan = (template, tuple((attr, f.count, f.scale) for attr, f, _, _ in lay))
+    _TEMPLATES[spec.name] = plan
+    return plan
 
 
 _TEMPLATES: dict[str, tuple | None] = {}
+_UNPLANNED = object()
 
 
 def _format(spec, obj) -> str:
@@ -398,9 +288,12 @@ def _format(spec, obj) -> str:
         wire = []
         for attr, count, scale in fields:
             value = getattr(obj, attr)
-            values = (value,) if count == 1 else value
-            wire += [round(v * scale) for v in values] if scale is not None else \
-                [int(v) for v in values]
+            if count == 1:  # a scalar without a list of one
+                wire.append(int(value) if scale is None else round(value * scale))
+            elif scale is not None:
+                wire += [round(v * scale) for v in value]
+            else:
+                wire += map(int, value)
         return template % tuple(wire)
     out = []
     for attr, f, tags, optional in _layout(spec):
@@ -491,6 +384,12 @@ _REPLIES = {cls.spec.prefix: (cls, _reply_pattern(cls), _reply_slices(cls),
                               "_validate" not in vars(cls), _numeric_plan(cls))
             for cls in REPLY_TYPES}
 
+_NUMERIC_BYTES = {("#" + prefix).encode(): (cls, re.compile(pattern.pattern.encode()), numeric)
+                  for prefix, (cls, pattern, _, _, numeric) in _REPLIES.items()
+                  if numeric is not None}
+"""The numeric replies' patterns on bytes: a line of bytes that matches is ASCII digits and
+tags, which decoding and stripping (``parse_reply``'s first steps) would leave as they are."""
+
 
 def _numeric_reply(cls, plan: tuple, groups: tuple) -> Reply | None:
     """The reply of a numeric pattern's match when every value is one its checks pass (what
@@ -498,6 +397,18 @@ def _numeric_reply(cls, plan: tuple, groups: tuple) -> Reply | None:
     ints = list(map(int, groups))
     kwargs = {}
     for attr, a, b, scale, lo, hi, members, count in plan:
+        if count == 1:  # a scalar: the steps below on the value itself
+            v = ints[a]
+            if members is not None:
+                v = members.get(v)
+                if v is None:
+                    return None
+            elif not lo <= v <= hi:
+                return None
+            elif scale is not None:
+                v = v / scale
+            kwargs[attr] = v
+            continue
         items = ints[a:b]
         if members is not None:
             items = [members.get(v) for v in items]
@@ -507,7 +418,7 @@ def _numeric_reply(cls, plan: tuple, groups: tuple) -> Reply | None:
             return None
         elif scale is not None:
             items = [v / scale for v in items]
-        kwargs[attr] = items[0] if count == 1 else tuple(items)
+        kwargs[attr] = tuple(items)
     return _checked(cls, kwargs)
 
 
@@ -528,6 +439,16 @@ def parse_reply(line: bytes | bytearray | str) -> Reply:
     start with ``#`` are :class:`TextLine`; ``#`` lines that do not match a known reply are
     :class:`BadReply`. Bytes outside ASCII are kept as backslash escapes in the text.
     """
+    if type(line) is bytes:  # a numeric reply first (telemetry: one per tick), undecoded
+        data = _strip_terminator(line)
+        fast = _NUMERIC_BYTES.get(data[:2])
+        if fast is not None:
+            cls, pattern, numeric = fast
+            m = pattern.fullmatch(data)
+            if m is not None:
+                reply = _numeric_reply(cls, numeric, m.groups())
+                if reply is not None:
+                    return reply
     if isinstance(line, (bytes, bytearray, memoryview)):
         text = _strip_terminator(bytes(line)).decode("ascii", errors="backslashreplace")
     elif isinstance(line, str):

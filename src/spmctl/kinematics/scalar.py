@@ -118,28 +118,29 @@ def fpk_newton_scalar(s1, c1, c2, eta, vh, det_sign: float, theta, m,
                          m6 * a1 + m7 * b1 + m8 * e1)
         v2x, v2y, v2z = (m0 * a2 + m1 * b2 + m2 * e2, m3 * a2 + m4 * b2 + m5 * e2,
                          m6 * a2 + m7 * b2 + m8 * e2)
-        r = (w0x * v0x + w0y * v0y + w0z * v0z - k0, w1x * v1x + w1y * v1y + w1z * v1z - k1,
-             w2x * v2x + w2y * v2y + w2z * v2z - k2)
-        # rows of d r / d delta: v_i x w_i
-        j = ((v0y * w0z - v0z * w0y, v0z * w0x - v0x * w0z, v0x * w0y - v0y * w0x),
-             (v1y * w1z - v1z * w1y, v1z * w1x - v1x * w1z, v1x * w1y - v1y * w1x),
-             (v2y * w2z - v2z * w2y, v2z * w2x - v2x * w2z, v2x * w2y - v2y * w2x))
-        (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = j
+        r0 = w0x * v0x + w0y * v0y + w0z * v0z - k0
+        r1 = w1x * v1x + w1y * v1y + w1z * v1z - k1
+        r2 = w2x * v2x + w2y * v2y + w2z * v2z - k2
+        # rows of d r / d delta: v_i x w_i (locals; packed only for a step)
+        j00, j01, j02 = v0y * w0z - v0z * w0y, v0z * w0x - v0x * w0z, v0x * w0y - v0y * w0x
+        j10, j11, j12 = v1y * w1z - v1z * w1y, v1z * w1x - v1x * w1z, v1x * w1y - v1y * w1x
+        j20, j21, j22 = v2y * w2z - v2z * w2y, v2z * w2x - v2x * w2z, v2x * w2y - v2y * w2x
         det = (j00 * (j11 * j22 - j12 * j21) - j01 * (j10 * j22 - j12 * j20)
                + j02 * (j10 * j21 - j11 * j20))
         # chained comparisons, not max(abs()): builtin calls cost more than the tests
-        if -tol < r[0] < tol and -tol < r[1] < tol and -tol < r[2] < tol:
+        if -tol < r0 < tol and -tol < r1 < tol and -tol < r2 < tol:
             break
         if -1e-14 < det < 1e-14:
             return None
-        m, th2 = newton_update_scalar(j, r, det, m, max_step)
+        m, th2 = newton_update_scalar(((j00, j01, j02), (j10, j11, j12), (j20, j21, j22)),
+                                      (r0, r1, r2), det, m, max_step)
         if early and th2 < _EARLY:
-            r = (0.0, 0.0, 0.0)
+            r0 = r1 = r2 = 0.0
             break
     else:
         return None
     acc = RESIDUAL_ACCEPT
-    if not (-acc <= r[0] <= acc and -acc <= r[1] <= acc and -acc <= r[2] <= acc) or m[8] <= 0.0:
+    if not (-acc <= r0 <= acc and -acc <= r1 <= acc and -acc <= r2 <= acc) or m[8] <= 0.0:
         return None
     # working mode: B_i = (u x w_i) . v_i = w_y v_x - w_x v_y < 0
     if w0y * v0x - w0x * v0y >= 0.0 or w1y * v1x - w1x * v1y >= 0.0 or \

@@ -454,7 +454,7 @@ class CoaxialSPM:
         if type(theta) is np.ndarray and theta.shape == (3,) and theta.dtype == float:
             t3 = theta.tolist()  # the warm path: no (1, 3) view, one conversion
             if math.isfinite(t3[0]) and math.isfinite(t3[1]) and math.isfinite(t3[2]):
-                m1 = self._newton_single(t3, matrix_from_quat_scalar(guess))
+                m1 = fpk_newton_scalar(*self._newton_consts, t3, matrix_from_quat_scalar(guess))
                 if m1 is not None:  # the quaternion rotation_from_quat_scalar would hold
                     return held_quat_scalar(quat_xyzw_from_matrix_scalar(m1))
         t, single = self._check_theta(theta)

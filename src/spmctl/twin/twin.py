@@ -161,7 +161,9 @@ class DigitalTwin(LabView):
         self._pending = v
 
     def step_counts(self) -> np.ndarray:
-        return np.floor(np.array(self.steppers.phase) + 0.5).astype(np.int64)
+        p0, p1, p2 = self.steppers.phase  # floor(phase + 0.5) on floats: ints, no float array
+        return np.array((math.floor(p0 + 0.5), math.floor(p1 + 0.5), math.floor(p2 + 0.5)),
+                        dtype=np.int64)
 
     def read_imu(self) -> ImuSamples:
         fifo, self._imu_fifo = self._imu_fifo, []
@@ -174,10 +176,8 @@ class DigitalTwin(LabView):
 
     def mcu_time_s(self) -> float:
         # the firmware and the emulator ask many times per tick: remember the last answer
-        t, d = self._mcu_cache
-        if t == self._t:  # (NaN at the start: never equal)
-            return d
-        self._mcu_cache = (self._t, float(self.clock.device_from_true(self._t)))
+        if self._mcu_cache[0] != self._t:
+            self._mcu_cache = (self._t, float(self.clock.device_from_true(self._t)))
         return self._mcu_cache[1]
 
     # ------------------------------------------------------------------ lab side
@@ -263,16 +263,16 @@ class DigitalTwin(LabView):
         """The indices of the truth, IMU and mocap samples up to ``t_end`` not yet taken."""
         f = self.settings.physics_rate_hz
         if self._record:
-            k_hi = int(math.floor(t_end * f + 1e-9))
+            k_hi = math.floor(t_end * f + 1e-9)  # an int already
             phys_r = range(self._phys_k, k_hi + 1)
             self._phys_k = max(self._phys_k, k_hi + 1)
         else:
             phys_r = range(0)
-        k_imu_hi = int(math.floor((t_end - self._imu_t0) / self.imu.period_s + 1e-12))
+        k_imu_hi = math.floor((t_end - self._imu_t0) / self.imu.period_s + 1e-12)
         imu_r = range(self._imu_k, k_imu_hi + 1)
         self._imu_k = max(self._imu_k, k_imu_hi + 1)
         rate = self.settings.mocap.rate_hz
-        k_mo_hi = int(math.floor(self.mocap_clock.clock_from_true(t_end) * rate + 1e-9))
+        k_mo_hi = math.floor(self.mocap_clock.clock_from_true(t_end) * rate + 1e-9)
         mo_r = range(self._mocap_k, k_mo_hi + 1)
         self._mocap_k = max(self._mocap_k, k_mo_hi + 1)
         return phys_r, imu_r, mo_r

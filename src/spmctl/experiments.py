@@ -183,15 +183,17 @@ def sent_trajectory(serial: dict) -> np.ndarray:
 
 
 def session_errors(folder: Path, traj_name, loop: str, truth, mocap_path: Path | None,
-                   clock_true_from_device, modes: tuple[str, ...] | None = None
-                   ) -> tuple[dict, dict, dict]:
+                   clock_true_from_device, modes: tuple[str, ...] | None = None,
+                   rate_fit: bool = True) -> tuple[dict, dict, dict]:
     """Errors of one recorded session: standalone (device estimate vs the lines it executed, on
     the device clock), external (motion capture vs the reference on the host clock), and the
     twin's truth (only a twin has it) for checking the mocap analysis.
 
     ``modes``: the keys wanted ("standalone" or "standalone-open", "external-closed" or
     "external-open", "truth-external-..."); the others are not computed (a sweep keeps one).
-    Default all. Returns (errors, series, notes) keyed by mode.
+    Default all. ``rate_fit``: ``analysis.external.external_errors``' (False: the offset fit
+    alone, for a caller that keeps only the errors). Returns (errors, series, notes) keyed by
+    mode.
     """
     errors, series, notes = {}, {}, {}
     folder = check_run_folder(folder)
@@ -232,7 +234,8 @@ def session_errors(folder: Path, traj_name, loop: str, truth, mocap_path: Path |
         from spmctl.analysis.external import external_errors
 
         summary, frame, info = external_errors(traj, mocap_path, t0_true,
-                                               reference_rotation=ref_rotation)
+                                               reference_rotation=ref_rotation,
+                                               rate_fit=rate_fit)
         errors[ext] = summary
         series[ext] = frame
         notes[ext] = info
@@ -302,7 +305,8 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
                      calibration=None, duration_s: float | None = None, *,
                      faults=None, control: dict | None = None,
                      twin_files: tuple[str, ...] | None = None,
-                     modes: tuple[str, ...] | None = None) -> SessionOutcome:
+                     modes: tuple[str, ...] | None = None,
+                     rate_fit: bool = True) -> SessionOutcome:
     """One session of the suite, exactly as ``spmctl run`` runs it: ``firmware`` (a variant,
     or ``spmctl+cal`` with ``calibration``, a ``Calibration`` or its JSON path) on the twin of
     ``hardware`` (a preset name or ``TwinSettings``) built from ``seed``, in ``loop`` ("open"
@@ -313,7 +317,9 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
     (``device.variants.with_control``: PID gains, feedforward), for the device's firmware or
     the host's control alike. ``twin_files``: which files of the twin's recording go under
     ``twin/`` (``twin.recording.TWIN_FILES``; default all; the errors are read from
-    ``mocap.csv``). ``modes``: the errors computed (``session_errors``; default all)."""
+    ``mocap.csv``). ``modes``, ``rate_fit``: which errors are computed, and whether the
+    external ones are aligned through the offset-and-rate fit first (``session_errors``;
+    default all, and so)."""
     from spmctl.device.emulator import LoopbackLink, make_emulator
     from spmctl.device.variants import variant, with_control
     from spmctl.host.session import SessionSettings, run_session
@@ -363,7 +369,8 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
     else:
         errors, series, notes = session_errors(folder, traj, loop, rec.truth,
                                                folder / "twin" / "mocap.csv",
-                                               emu.twin.clock.true_from_device, modes)
+                                               emu.twin.clock.true_from_device, modes,
+                                               rate_fit)
     stalls = [e for e in rec.events if e.kind == "stall"]
     slips = [e for e in rec.events if e.kind == "slip"]
     notes["steps"] = {"stalls": len(stalls), "stalled_microsteps": float(sum(

@@ -75,6 +75,18 @@ def test_a_session_writing_only_the_motion_capture_gives_the_same_errors(tmp_pat
     assert set(one.errors) == {"external-closed"} and set(one.series) == {"external-closed"}
     assert one.errors["external-closed"] == full.errors["external-closed"]
     assert one.notes["external-closed"] == full.notes["external-closed"]
+    # without the offset-and-rate fit first, the offset fit starts from the cross-correlation
+    # and finds the same optimum (to rounding); the facts hold the offset alone
+    from spmctl.experiments import session_errors
+    from spmctl.trajectory import trial
+
+    errors, _, notes = session_errors(one.folder, trial("YT", duration_s=3.0), "closed", None,
+                                      one.folder / "twin" / "mocap.csv", lambda t: t,
+                                      modes=("external-closed",), rate_fit=False)
+    assert set(notes["external-closed"]) == {"offset_s"}
+    for axis, stats in full.errors["external-closed"].items():
+        for key, value in stats.items():
+            assert errors["external-closed"][axis][key] == pytest.approx(value, abs=1e-9)
     with pytest.raises(ValueError, match="unknown recording file"):
         run_twin_session("thesis", "spmctl", "closed", "YT", 2, tmp_path / "bad",
                          duration_s=1.0, twin_files=("truth.txt",))

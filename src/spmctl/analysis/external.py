@@ -26,28 +26,32 @@ __all__ = ["external_errors"]
 
 
 def external_errors(traj: Trajectory, mocap_path: Path, t0_hint_true: float | None = None,
-                    reference_rotation: Rotation | None = None):
+                    reference_rotation: Rotation | None = None, rate_fit: bool = True):
     """(error schema, per-sample DataFrame, alignment facts) of a mocap file against ``traj``.
 
     ``t0_hint_true`` is not used for the result (a lab does not know it); it is only reported
     beside the fitted offset when given. ``reference_rotation``: ``traj.rotation`` where the
-    caller has it already.
+    caller has it already. ``rate_fit``: also fit offset and rate (its rate and the p95 at it
+    go into the facts, and the offset fit starts from its offset); False: the offset fit alone,
+    from the cross-correlation (the same optimum, to rounding; for a caller that keeps only
+    the errors).
     """
     measured = orientation_from_markers(read_vicon_csv(mocap_path), vertical="lab")
-    # the fits' own RMS are left out: the comparisons below give the errors
-    rate_fit = align_time(traj, measured, fit_rate=True, rms=False)
-    offset_fit = align_time(traj, measured, fit_rate=False,
-                            coarse_offset_s=rate_fit.offset_s, rms=False)
     if reference_rotation is None:
         reference_rotation = traj.rotation
+    # the fits' own RMS are left out: the comparisons below give the errors
+    rate = align_time(traj, measured, fit_rate=True, rms=False) if rate_fit else None
+    offset_fit = align_time(traj, measured, fit_rate=False, rms=False,
+                            coarse_offset_s=None if rate is None else rate.offset_s)
     comp = compare(traj, measured, offset_fit, reference_rotation=reference_rotation)
-    rate_comp = compare(traj, measured, rate_fit, reference_rotation=reference_rotation)
     frame = comp.to_pandas()
     series = pd.DataFrame({
         "t": frame.t_ref, "ref_yaw": frame.yaw_ref, "ref_pitch": frame.pitch_ref,
         "ref_roll": frame.roll_ref, "yaw": frame.yaw_meas, "pitch": frame.pitch_meas,
         "roll": frame.roll_meas, "geodesic": frame.err_geodesic})
-    info = {"offset_s": offset_fit.offset_s, "fitted_rate": rate_fit.rate,
-            "fitted_rate_ppm": rate_fit.rate_ppm,
-            "geodesic_p95_with_rate_fit": rate_comp.summary["geodesic"]["p95"]}
+    info = {"offset_s": offset_fit.offset_s}
+    if rate is not None:
+        rate_comp = compare(traj, measured, rate, reference_rotation=reference_rotation)
+        info.update(fitted_rate=rate.rate, fitted_rate_ppm=rate.rate_ppm,
+                    geodesic_p95_with_rate_fit=rate_comp.summary["geodesic"]["p95"])
     return comp.summary, series, info

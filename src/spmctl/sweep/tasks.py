@@ -158,7 +158,7 @@ def _session_rows(task: SessionTask, calibration: dict | None) -> list[dict] | s
             res = run_twin_session(task.hardware, task.firmware, task.loop, task.trial,
                                    task.seed, Path(tmp) / "session", calibration=cal,
                                    duration_s=task.duration_s, control=dict(task.control),
-                                   twin_files=TWIN_FILES, modes=task.modes)
+                                   twin_files=TWIN_FILES, modes=task.modes, rate_fit=False)
         except Exception as exc:  # recorded with what the host saw of the session
             return _host_outcome(Path(tmp) / "session") + _message(exc)
     features = build_features(task.hardware, task.seed)

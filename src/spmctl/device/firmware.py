@@ -579,7 +579,7 @@ class Firmware:
         if self.ref_rot is None:
             self.halt()
             return
-        rot_ff, omega_ff = self.variant.reference.reference(self, got_line)
+        rot_ff, omega_ff = self.variant.reference.reference(self, got_line, self.state == _OPEN)
         if self.state == _OPEN:
             rates = self.open_loop.update(rot_ff, omega_ff)
         else:

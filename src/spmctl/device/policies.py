@@ -210,18 +210,20 @@ class HeldRate:
 
     name = "held-rate"
 
-    def reference(self, fw, got_line: bool) -> tuple[Rotation, object]:
+    def reference(self, fw, got_line: bool, pose: bool = True) -> tuple[Rotation, object]:
         return fw.ref_rot, fw.ref_omega
 
 
 @dataclass(frozen=True)
 class Lookahead:
     """Ours: the chord rate that carries this tick's pose to the next queued line's, with the
-    Jacobian at mid-tick; with no line this tick, the last pose held with zero rate."""
+    Jacobian at mid-tick; with no line this tick, the last pose held with zero rate. With
+    ``pose`` False (a caller that reads only the rate: the closed loop) the pose returned is
+    the line's own."""
 
     name = "lookahead"
 
-    def reference(self, fw, got_line: bool) -> tuple[Rotation, object]:
+    def reference(self, fw, got_line: bool, pose: bool = True) -> tuple[Rotation, object]:
         if not got_line:
             fw.ref_omega = np.zeros(3)
             return fw.ref_rot, fw.ref_omega
@@ -236,9 +238,11 @@ class Lookahead:
                 compose_quat_scalar(quat_of(nxt), q_inv, normalize=False)))
             wx, wy, wz = chord[0] / TICK_S, chord[1] / TICK_S, chord[2] / TICK_S
             omega_ff = np.array([wx, wy, wz])
-            h = 0.5 * TICK_S
-            half = quat_from_rotvec_scalar(h * wx, h * wy, h * wz)
-            rot_ff = rotation_from_quat_scalar(compose_quat_scalar(half, q_ref, normalize=False))
+            if pose:  # the mid-tick pose only where it is used (the open loop's Jacobian)
+                h = 0.5 * TICK_S
+                half = quat_from_rotvec_scalar(h * wx, h * wy, h * wz)
+                rot_ff = rotation_from_quat_scalar(compose_quat_scalar(half, q_ref,
+                                                                       normalize=False))
         return rot_ff, omega_ff
 
 
@@ -249,7 +253,7 @@ class NoFeedforward:
 
     name = "none"
 
-    def reference(self, fw, got_line: bool) -> tuple[Rotation, object]:
+    def reference(self, fw, got_line: bool, pose: bool = True) -> tuple[Rotation, object]:
         return fw.ref_rot, np.zeros(3)
 
 

@@ -512,7 +512,8 @@ class Mekf(Estimator):
         var = self._an2 + s.accel_adaptive * self._dyn + s.accel_norm_weight * self._mag
         sigma = math.sqrt(var)
         a_nis = math.nan
-        if abs(math.sqrt(ax * ax + ay * ay + az * az) - g) > s.accel_norm_gate:
+        gate = s.accel_norm_gate  # an infinite gate passes every sample (NaN too): no norm
+        if gate != math.inf and abs(math.sqrt(ax * ax + ay * ay + az * az) - g) > gate:
             a_status = "norm-gate"
         else:
             u, v, si = accel_terms(pc, g * h0, g * h1, g * h2, var)  # H = [g [h]x, 0]

@@ -39,7 +39,7 @@ from scipy.spatial.transform import Rotation
 from spmctl.config import check_number
 from spmctl.errors import ConfigError
 from spmctl.estimation.base import build_settings
-from spmctl.estimation.mekf_math import log_scalar, mat_mul, mat_tmul
+from spmctl.estimation.mekf_math import log_scalar, mat_mul, mat_tmul, mat_vec
 from spmctl.rotations import matrix_from_quat_scalar, matrix_from_rotvec_scalar
 from spmctl.rotations.fast import quat_of
 
@@ -230,11 +230,9 @@ class LostStepDetector:
         pm = matrix_from_quat_scalar(quat_of(pose))  # pose.as_matrix(), bit for bit
         kappa = log_scalar(mat_tmul(self._pm_prev, pm))
         gamma = log_scalar(g)
-        a = self._map_list()
-        r = [kappa[i] - (a[3 * i] * gamma[0] + a[3 * i + 1] * gamma[1] + a[3 * i + 2] * gamma[2])
-             for i in range(3)]
-        # minus the rotation the counts missed, world frame (rad)
-        w = [pm[3 * i] * r[0] + pm[3 * i + 1] * r[1] + pm[3 * i + 2] * r[2] for i in range(3)]
+        ag = mat_vec(self._map_list(), *gamma)  # A gamma
+        r = (kappa[0] - ag[0], kappa[1] - ag[1], kappa[2] - ag[2])
+        w = mat_vec(pm, *r)  # minus the rotation the counts missed, world frame (rad)
         step = self.step_rad
         d = [-(j0 * w[0] + j1 * w[1] + j2 * w[2]) / step
              for j0, j1, j2 in self._jacobian(pose).tolist()]

@@ -320,3 +320,16 @@ def test_step_engine_registers_hold_each_counts_prescaler_in_any_order():
         assert reg["PRESCALER"] == p
         assert reg["COUNTERTOP"] == (ticks_per_slot >> p) // abs(n)
         assert starts == [(k, abs(n), pytest.approx(reg["COUNTERTOP"] * 2 ** p / 16e6))]
+
+
+def test_ram_gives_easydma_the_bytes_of_the_buffer_at_an_address():
+    ram = Ram()
+    a = array.array("H", range(10))
+    b = bytearray(range(40, 52))
+    pa, pb = ram.addressof(a), ram.addressof(b)
+    assert pb >= pa + 20 and ram.addressof(a) == pa
+    assert ram.read_u16(pa + 4, 3) == (2, 3, 4)
+    assert ram.read_bytes(pb + 2, 4) == bytes([42, 43, 44, 45])
+    for address, nbytes in ((pa + 3, 2), (pa + 18, 4), (pb + 10, 4), (pb + 12, 2), (0x1000, 2)):
+        with pytest.raises(PeripheralError):
+            ram.read_bytes(address, nbytes)

@@ -45,6 +45,11 @@ _GPIO_REGS = {0x504: "OUT", 0x508: "OUTSET", 0x50C: "OUTCLR", 0x514: "DIR", 0x51
               0x51C: "DIRCLR"}
 
 
+def _past_buffer(address: int, nbytes: int) -> PeripheralError:
+    return PeripheralError(f"EasyDMA read of {nbytes // 2} values at {address:#x} runs past its "
+                           f"buffer (or is not 16-bit aligned)")
+
+
 class Ram:
     """Data RAM as EasyDMA sees it: ``addressof(buf)`` places a buffer at a fixed address."""
 
@@ -78,16 +83,16 @@ class Ram:
             base, buf = self._bufs[k]
             raw = memoryview(buf).cast("B")
             off = address - base
-            if off < len(raw) and not off % 2 and off + nbytes <= len(raw):
+            if off < len(raw):  # that buffer holds it: the usual case, no list walked
+                if off % 2 or off + nbytes > len(raw):
+                    raise _past_buffer(address, nbytes)
                 return raw[off:off + nbytes].tobytes()
         for base, buf in self._bufs:
             raw = memoryview(buf).cast("B")
             if base <= address < base + len(raw):
                 off = address - base
                 if off % 2 or off + nbytes > len(raw):
-                    raise PeripheralError(f"EasyDMA read of {nbytes // 2} values at "
-                                          f"{address:#x} runs past its buffer (or is not "
-                                          f"16-bit aligned)")
+                    raise _past_buffer(address, nbytes)
                 return raw[off:off + nbytes].tobytes()
         raise PeripheralError(f"SEQ.PTR {address:#x} is not a buffer in data RAM [PS 6.17]")
 

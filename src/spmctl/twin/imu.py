@@ -74,6 +74,13 @@ class NormalDraws:
         self._pos = end
         return self._buf[pos:end]
 
+    def array(self, n: int) -> np.ndarray:
+        """``floats(n)`` as an array (n,); many at once are drawn as an array, not as floats."""
+        if n <= self.block:
+            return np.array(self.floats(n), dtype=float)
+        head, self._buf, self._pos = self._buf[self._pos:], [], 0
+        return np.concatenate((head, self.rng.standard_normal(n - len(head))))
+
 
 class ImuModel:
     """Turns true platform motion into IMU samples; holds the bias walk state between chunks."""
@@ -234,7 +241,7 @@ class ImuModel:
                                                                                 np.ndarray]:
         """Sensor outputs (gyro rad/s, accel m/s^2, sensor frame) for true signals (N, 3)."""
         # gyro and accelerometer side by side, (N, 6): one product, one walk, one rounding
-        noise = np.array(self._normals.floats(12 * len(omega_body))).reshape(-1, 12)
+        noise = self._normals.array(12 * len(omega_body)).reshape(-1, 12)
         walk = np.array(self._walk) + np.cumsum(noise[:, 6:12], axis=0) * self._walk_step
         if len(walk):
             self._walk = walk[-1].tolist()

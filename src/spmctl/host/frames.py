@@ -244,9 +244,10 @@ def decode_payload(payload: bytes):
     mid = payload[0]
     name = _reply_ids().get(mid)
     try:
-        if name == "REPORT":
-            s, t, c0, c1, c2, flags, fault, queued, words, n = _unpack(name, payload)
-            raw = bytes(payload[_layout(name, "reply")[0].size:])
+        if name == "REPORT":  # _unpack's reading, the layout looked up once (one a slot)
+            packing = _layout(name, "reply")[0]
+            _, s, t, c0, c1, c2, flags, fault, queued, words, n = packing.unpack_from(payload)
+            raw = bytes(payload[packing.size:])
             if len(raw) != 7 * n:
                 raise ValueError(f"report says {n} FIFO words, carries {len(raw)} bytes")
             return Report(s, t, (c0, c1, c2), flags, fault, queued, words, raw)

@@ -69,7 +69,8 @@ class BoardHardware(HardwareInterface):
         return self.dev.enabled
 
     def set_speeds(self, steps_per_s) -> None:
-        self.dev.speeds = np.asarray(steps_per_s, dtype=float).copy()
+        # plain floats, a copy (the slot plan's arithmetic is on floats)
+        self.dev.speeds = np.asarray(steps_per_s, dtype=float).tolist()
 
     def step_counts(self) -> np.ndarray:
         return np.array(self.dev.planned_counts, dtype=np.int64)
@@ -125,7 +126,7 @@ class HostedDevice:
         self.clock_fit = ClockFit()
         self.timeline = ImuTimeline(i)
         self.enabled = False
-        self.speeds = np.zeros(3)
+        self.speeds = [0.0, 0.0, 0.0]
         # the slot plan on plain floats and ints (numpy's per-call cost dominates at 3)
         self._frac = [0.0, 0.0, 0.0]  # steps asked for and not yet sent, per motor
         self.planned_counts = [0, 0, 0]  # the counts after the slots planned
@@ -185,7 +186,7 @@ class HostedDevice:
             self._armed = False  # no slot sent since ENABLE: the board's queue is empty
         self.enabled = on
         self._frac = [0.0, 0.0, 0.0]
-        self.speeds = np.zeros(3)
+        self.speeds = [0.0, 0.0, 0.0]
 
     def counts_at(self, t: float) -> np.ndarray:
         for t0, before, steps in reversed(self._history):
@@ -284,7 +285,7 @@ class HostedDevice:
                     self._last_send = self.link.now()
                 self._armed = True
                 slot_s, m = self.slot_s, self.max_steps
-                frac = [f + v * slot_s for f, v in zip(self._frac, self.speeds.tolist())]
+                frac = [f + v * slot_s for f, v in zip(self._frac, self.speeds)]
                 # rounded ties to even (np.rint's rule) within np.clip's bounds; a NaN stays
                 # NaN (msg_slot refuses it)
                 n = [round(x) if x == x else x for x in (min(max(f, -m), m) for f in frac)]

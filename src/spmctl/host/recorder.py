@@ -13,6 +13,7 @@ so an earlier recording is never truncated. ``meta.json`` is replaced whole at e
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 from spmctl.files import check_folder, fresh_folder, write_all, write_text
@@ -24,6 +25,10 @@ __all__ = ["Recorder"]
 
 _PLAIN_DIRECTIONS = frozenset(("tx", "rx", "note", "xon", "xoff"))
 """The directions ``Session`` writes: words that need no quotes in a csv field."""
+
+_PLAIN_BYTES = re.compile(rb'[ !#-\[\]-~]*')
+"""Printable ASCII but a backslash and a double quote: text that ``escape_text`` leaves as it
+is and ``csv_field`` quotes only when it holds a comma."""
 
 RECORDING_FILES = (*FILES, META, REFERENCE[0])
 """A folder holding any of these holds a session's recording: it is never written into."""
@@ -85,6 +90,13 @@ class Recorder:
         write_all(self._files[name], data)
 
     def line(self, t_host: float, direction: str, text: str | bytes) -> None:
+        if type(text) is bytes and direction in _PLAIN_DIRECTIONS and \
+                _PLAIN_BYTES.fullmatch(text):
+            # printable ASCII without a backslash or a quote (what the link carries): its own
+            # escape, quoted only for its commas; the row below, without decoding
+            field = b'"' + text + b'"' if b"," in text else text
+            self._write("serial", b"%.6f,%s,%s\r\n" % (t_host, direction.encode(), field))
+            return
         if isinstance(text, (bytes, bytearray)):
             text = bytes(text).decode("latin-1")
         text = escape_text(text)
@@ -97,10 +109,11 @@ class Recorder:
     def telemetry(self, t_host: float, reply) -> None:
         w, x, y, z = reply.quat_wxyz
         n0, n1, n2 = reply.counts
-        # csv_row's text of these numbers (str of each: nothing to quote), in one format
-        self._write("telemetry", (
-            f"{t_host:.6f},{reply.t_device_us * 1e-6:.6f},{int(reply.state)},{w!s},{x!s},{y!s},"
-            f"{z!s},{n0!s},{n1!s},{n2!s},{reply.fifo_bytes!s}\r\n").encode())
+        # csv_row's text of these numbers (str of each: nothing to quote; a float's str is its
+        # repr, %r in bytes), in one format, as bytes
+        self._write("telemetry", b"%.6f,%.6f,%d,%r,%r,%r,%r,%d,%d,%d,%d\r\n" % (
+            t_host, reply.t_device_us * 1e-6, reply.state, w, x, y, z, n0, n1, n2,
+            reply.fifo_bytes))
 
     def clock(self, t_send: float, t_recv: float, tag: int, t_device: float) -> None:
         self._row("clock", [f"{t_send:.6f}", f"{t_recv:.6f}", tag, f"{t_device:.6f}"])

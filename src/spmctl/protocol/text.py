@@ -66,7 +66,8 @@ def is_valid_in(command: Command, state: DeviceState) -> bool:
 
 def check_state(command: Command, state: DeviceState) -> ErrorReply | None:
     """None when ``command`` is valid in ``state``, else the ``#E7`` error line to print."""
-    state = DeviceState(state)
+    if type(state) is not DeviceState:  # a member already is its own value (no enum call)
+        state = DeviceState(state)
     if state in VALID_STATES[type(command)]:
         return None
     allowed = ", ".join(s.name for s in sorted(VALID_STATES[type(command)]))

@@ -303,7 +303,8 @@ class Session:
         t_host = traj.t[0] + np.arange(n) * TICK_S / rate
         ypr, ypr_rate = traj.at(t_host)
         ypr_rate = ypr_rate / rate
-        return [P.MoveTrajectory(tuple(p), tuple(r)) for p, r in zip(ypr, ypr_rate)]
+        move = P.MoveTrajectory.of
+        return [move(tuple(p), tuple(r)) for p, r in zip(ypr, ypr_rate)]
 
     def run(self, traj: Trajectory) -> SessionResult:
         s = self.settings

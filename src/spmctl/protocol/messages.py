@@ -420,7 +420,7 @@ class Telemetry(Reply):
         # without its per-item path)
         if hasattr(counts, "dtype") and counts.dtype.kind in "iu":
             counts = counts.tolist()
-        return cls(t_device_us, state, (w, x, y, z), tuple(counts), fifo_bytes)
+        return cls.of(t_device_us, state, (w, x, y, z), tuple(counts), fifo_bytes)
 
     @property
     def rotation(self) -> Rotation:

@@ -278,6 +278,22 @@ def declare(spec: Message):
             if f.optional:
                 setattr(cls, f.attr, f.default)
         cls = dataclass(frozen=True)(cls)
+
+        def of(*values):
+            """``cls(*values)`` with every field given, in order: the same checks and the same
+            object, without the dataclass __init__'s object.__setattr__ per field (for the
+            messages built every tick)."""
+            if len(values) != len(checks):
+                return cls(*values)  # its TypeError
+            obj = object.__new__(cls)
+            d = obj.__dict__
+            for (attr, check), value in zip(checks, values):
+                d[attr] = check(value)
+            if hook is not None:
+                hook(obj)
+            return obj
+
+        cls.of = staticmethod(of)
         attrs = tuple(f.name for f in dataclasses.fields(cls))
         declared = tuple(f.attr for f in spec.fields)
         if attrs != declared:

@@ -280,3 +280,43 @@ def test_lsm6dso_words_round_half_even_and_clip_to_int16_in_every_batch():
         first = tags[0][1] if cnt is None else cnt
         assert tags == [(s, (first + k) & 3) for k in range(n) for s in (1, 2)]
         cnt = (first + n) & 3
+
+
+def test_native_link_table_is_the_firmwares():
+    """The start-up CRC table ``native_link`` gives: the firmware's own, value for value, as an
+    array of the same type, a fresh one per call."""
+    from spmctl.device.board_runtime import native_link
+
+    own = load_board({"micropython": micropython_module(), "time": ticks_module(lambda: 0.0)},
+                     names=("spm_link",))["spm_link"]
+    fast = load_board({"micropython": micropython_module(), "time": ticks_module(lambda: 0.0)},
+                      names=("spm_link",))["spm_link"]
+    native_link(fast)
+    want, got = own.crc_table(), fast.crc_table()
+    assert got.typecode == want.typecode and got == want
+    assert fast.crc_table() is not got
+
+
+def test_step_engine_registers_hold_each_counts_prescaler_in_any_order():
+    """Step counts in random order (idle slots and re-setups between): after every start the
+    PWM's PRESCALER is the smallest that fits the slot's period in COUNTERTOP's 15 bits, and
+    the sequence gives the slot's pulses, whichever registers the engine rewrote."""
+    eng, mem, clock, starts, board = _engine()
+    ticks_per_slot = 16 * board.SLOT_US
+    rng = np.random.default_rng(3)
+    for j in range(400):
+        k = int(rng.integers(0, 3))
+        n = int(rng.integers(-board.MAX_STEPS_PER_SLOT, board.MAX_STEPS_PER_SLOT + 1))
+        if j % 97 == 96:
+            eng.setup()
+        del starts[:]
+        eng.start(k, n, 0)
+        clock.t += board.SLOT_US * 1e-6
+        if n == 0:
+            assert starts == []
+            continue
+        p = next(p for p in range(8) if (ticks_per_slot >> p) // abs(n) <= 32767)
+        reg = mem.pwm[k].reg
+        assert reg["PRESCALER"] == p
+        assert reg["COUNTERTOP"] == (ticks_per_slot >> p) // abs(n)
+        assert starts == [(k, abs(n), pytest.approx(reg["COUNTERTOP"] * 2 ** p / 16e6))]

@@ -73,7 +73,15 @@ class BoardHardware(HardwareInterface):
         self.dev.speeds = np.asarray(steps_per_s, dtype=float).tolist()
 
     def step_counts(self) -> np.ndarray:
-        return np.array(self.dev.planned_counts, dtype=np.int64)
+        # the logic asks ~3 times a tick: the array of the list planned (a new list each
+        # slot, never changed in place) made once, a copy of it handed out each time
+        dev = self.dev
+        counts, array = dev._counts_array
+        if counts is not dev.planned_counts:
+            counts = dev.planned_counts
+            array = np.array(counts, dtype=np.int64)
+            dev._counts_array = (counts, array)
+        return array.copy()
 
     def read_imu(self) -> ImuSamples:
         return self.dev.take_imu()
@@ -130,6 +138,7 @@ class HostedDevice:
         # the slot plan on plain floats and ints (numpy's per-call cost dominates at 3)
         self._frac = [0.0, 0.0, 0.0]  # steps asked for and not yet sent, per motor
         self.planned_counts = [0, 0, 0]  # the counts after the slots planned
+        self._counts_array: tuple = (None, None)  # (planned_counts, as an array)
         self.planned_slot: int | None = None
         self.planned_time = 0.0
         self._anchor: tuple[int, float] | None = None

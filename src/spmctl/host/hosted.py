@@ -143,7 +143,7 @@ class HostedDevice:
         self.planned_time = 0.0
         self._anchor: tuple[int, float] | None = None
         self._imu: list[ImuSamples] = []
-        # (t_start, counts before, steps) per slot, as floats
+        # (t_start, counts before, steps) per slot: the plan's lists of ints
         self._history: deque = deque(maxlen=64)
         self._clock_tags: dict[int, float] = {}
         self._next_tag = 1
@@ -201,7 +201,7 @@ class HostedDevice:
         for t0, before, steps in reversed(self._history):
             if t >= t0:
                 w = min(1.0, (t - t0) / self.slot_s)
-                return np.array([b + s * w for b, s in zip(before, steps)])
+                return np.array([b + s * w for b, s in zip(before, steps)], dtype=float)
         return np.array(self._history[0][1] if self._history else self.planned_counts,
                         dtype=float)
 
@@ -297,12 +297,13 @@ class HostedDevice:
                 frac = [f + v * slot_s for f, v in zip(self._frac, self.speeds)]
                 # rounded ties to even (np.rint's rule) within np.clip's bounds; a NaN stays
                 # NaN (msg_slot refuses it)
-                n = [round(x) if x == x else x for x in (min(max(f, -m), m) for f in frac)]
+                n = [round(x) if x == x else x for x in [min(max(f, -m), m) for f in frac]]
                 self._frac = [f - k for f, k in zip(frac, n)]
                 self.mcu.send(F.msg_slot(p, n))
                 counts = self.planned_counts
-                self._history.append((self.planned_time, [float(c) for c in counts],
-                                      [float(k) for k in n]))
+                # the lists as they are (neither is changed later): counts_at's arithmetic
+                # turns their ints into floats as float() did
+                self._history.append((self.planned_time, counts, n))
                 self.planned_counts = [c + k for c, k in zip(counts, n)]
                 self.slots_sent += 1
             self.planned_slot = p + 1

@@ -73,7 +73,15 @@ class BoardHardware(HardwareInterface):
         self.dev.speeds = np.asarray(steps_per_s, dtype=float).tolist()
 
     def step_counts(self) -> np.ndarray:
-        return np.array(self.dev.planned_counts, dtype=np.int64)
+        # the logic asks ~3 times a tick: the array of the list planned (a new list each
+        # slot, never changed in place) made once, a copy of it handed out each time
+        dev = self.dev
+        counts, array = dev._counts_array
+        if counts is not dev.planned_counts:
+            counts = dev.planned_counts
+            array = np.array(counts, dtype=np.int64)
+            dev._counts_array = (counts, array)
+        return array.copy()
 
     def read_imu(self) -> ImuSamples:
         return self.dev.take_imu()
@@ -130,11 +138,12 @@ class HostedDevice:
         # the slot plan on plain floats and ints (numpy's per-call cost dominates at 3)
         self._frac = [0.0, 0.0, 0.0]  # steps asked for and not yet sent, per motor
         self.planned_counts = [0, 0, 0]  # the counts after the slots planned
+        self._counts_array: tuple = (None, None)  # (planned_counts, as an array)
         self.planned_slot: int | None = None
         self.planned_time = 0.0
         self._anchor: tuple[int, float] | None = None
         self._imu: list[ImuSamples] = []
-        # (t_start, counts before, steps) per slot, as floats
+        # (t_start, counts before, steps) per slot: the plan's lists of ints
         self._history: deque = deque(maxlen=64)
         self._clock_tags: dict[int, float] = {}
         self._next_tag = 1
@@ -192,7 +201,7 @@ class HostedDevice:
         for t0, before, steps in reversed(self._history):
             if t >= t0:
                 w = min(1.0, (t - t0) / self.slot_s)
-                return np.array([b + s * w for b, s in zip(before, steps)])
+                return np.array([b + s * w for b, s in zip(before, steps)], dtype=float)
         return np.array(self._history[0][1] if self._history else self.planned_counts,
                         dtype=float)
 
@@ -288,12 +297,13 @@ class HostedDevice:
                 frac = [f + v * slot_s for f, v in zip(self._frac, self.speeds)]
                 # rounded ties to even (np.rint's rule) within np.clip's bounds; a NaN stays
                 # NaN (msg_slot refuses it)
-                n = [round(x) if x == x else x for x in (min(max(f, -m), m) for f in frac)]
+                n = [round(x) if x == x else x for x in [min(max(f, -m), m) for f in frac]]
                 self._frac = [f - k for f, k in zip(frac, n)]
                 self.mcu.send(F.msg_slot(p, n))
                 counts = self.planned_counts
-                self._history.append((self.planned_time, [float(c) for c in counts],
-                                      [float(k) for k in n]))
+                # the lists as they are (neither is changed later): counts_at's arithmetic
+                # turns their ints into floats as float() did
+                self._history.append((self.planned_time, counts, n))
                 self.planned_counts = [c + k for c, k in zip(counts, n)]
                 self.slots_sent += 1
             self.planned_slot = p + 1

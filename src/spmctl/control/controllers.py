@@ -111,7 +111,8 @@ class _Base:
 
     def _finish(self, rot_jac: Rotation, omega: np.ndarray, error) -> np.ndarray:
         """Rates J(rot_jac) omega, saturated; ``error`` (3 floats or (3,)) kept for ``last``."""
-        demand = self.spm.jacobian(rot_jac) @ omega  # numpy's product (its rounding) kept
+        # np.dot: the BLAS product of ``@`` (its rounding kept) without matmul's ufunc dispatch
+        demand = np.dot(self.spm.jacobian(rot_jac), omega)
         rates, scale = saturate_floats(*demand.tolist(), self.limits.max_rate)
         self._step = (error, omega, demand, rates, scale)
         return np.array(rates)

@@ -377,10 +377,10 @@ class Firmware:
 
     def _telemetry(self) -> None:
         # counts since homing on plain ints; the quaternion as held (quat_of ~1 µs, as_quat ~5)
-        counts = [c - f for c, f in zip(np.asarray(self.hw.step_counts(), dtype=np.int64).tolist(),
-                                        self.count_offset.tolist())]
-        self.print(P.Telemetry.from_quat(int(self.hw.mcu_time_s() * 1e6), self.state,
-                                         quat_of(self.estimate), counts, self.fifo.size_bytes))
+        (c0, c1, c2), (f0, f1, f2) = (np.asarray(self.hw.step_counts(), dtype=np.int64).tolist(),
+                                      self.count_offset.tolist())  # unpacked: no zip, no listcomp
+        self.print(P.Telemetry.from_quat(int(self.hw.mcu_time_s() * 1e6), self.state, quat_of(
+            self.estimate), [c0 - f0, c1 - f1, c2 - f2], self.fifo.size_bytes))
 
     # ------------------------------------------------------------------ the 50 Hz loop
     def tick(self) -> None:

@@ -261,7 +261,8 @@ def accel_terms(pc, e0: float, e1: float, e2: float, var: float) -> tuple:
     """(U, V, Si) of the accelerometer: H = [[e]x, 0] (e = g R^T e_z, m/s^2), noise variance
     var per axis. Rows of U = A H_a^T are e x (rows of A), rows of V = B^T H_a^T are
     e x (columns of B), and H_a U is e x (columns of U)."""
-    a00, a01, a02, a11, a12, a22, b00, b01, b02, b10, b11, b12, b20, b21, b22 = pc[:15]
+    a00, a01, a02, a11, a12, a22, b00, b01, b02, b10, b11, b12, b20, b21, b22, \
+        _, _, _, _, _, _ = pc  # unpacked whole: cheaper than a slice
     u00, u01, u02 = e1 * a02 - e2 * a01, e2 * a00 - e0 * a02, e0 * a01 - e1 * a00
     u10, u11, u12 = e1 * a12 - e2 * a11, e2 * a01 - e0 * a12, e0 * a11 - e1 * a01
     u20, u21, u22 = e1 * a22 - e2 * a12, e2 * a02 - e0 * a22, e0 * a12 - e1 * a02
@@ -281,7 +282,9 @@ def inject(r, b, pc, dx) -> tuple:
     r = mat_mul(r, matrix_from_rotvec_scalar(x, y, z))
     b = (b[0] + d0, b[1] + d1, b[2] + d2)
     hx, hy, hz = 0.5 * x, 0.5 * y, 0.5 * z
-    a00, a01, a02, a11, a12, a22, b00, b01, b02, b10, b11, b12, b20, b21, b22 = pc[:15]
+    # all 21 unpacked and one tuple built: a slice and a concatenation cost more
+    a00, a01, a02, a11, a12, a22, b00, b01, b02, b10, b11, b12, b20, b21, b22, \
+        c00, c01, c02, c11, c12, c22 = pc
     # T = G A
     t00, t01, t02 = a00 + hz * a01 - hy * a02, a01 + hz * a11 - hy * a12, \
         a02 + hz * a12 - hy * a22
@@ -297,4 +300,4 @@ def inject(r, b, pc, dx) -> tuple:
                   b02 + hz * b12 - hy * b22, b10 - hz * b00 + hx * b20,
                   b11 - hz * b01 + hx * b21, b12 - hz * b02 + hx * b22,
                   b20 + hy * b00 - hx * b10, b21 + hy * b01 - hx * b11,
-                  b22 + hy * b02 - hx * b12) + pc[15:]
+                  b22 + hy * b02 - hx * b12, c00, c01, c02, c11, c12, c22)

@@ -45,8 +45,6 @@ from spmctl.estimation.mekf_math import (
     log_scalar,
     mat_mul,
     mat_tmul,
-    mat_tvec,
-    mat_vec,
     orthonormalise,
     pose_terms,
     predict,
@@ -356,7 +354,9 @@ class Mekf(Estimator):
         """Second-order Butterworth low-pass (cut-off hz) of f (body, m/s^2) in the strapdown
         frame."""
         rs = self._rs = mat_mul(self._rs, phi)
-        x0, x1, x2 = mat_vec(rs, fx, fy, fz)
+        r0, r1, r2, r3, r4, r5, r6, r7, r8 = rs  # mat_vec and mat_tvec written out (per sample)
+        x0, x1, x2 = r0 * fx + r1 * fy + r2 * fz, r3 * fx + r4 * fy + r5 * fz, \
+            r6 * fx + r7 * fy + r8 * fz
         if self.settings.accel_prefilter_rate_hz:
             # a varying cut-off: the state-variable form (output and rate), whose steady
             # state does not depend on the cut-off, so changing it leaves no transient
@@ -370,7 +370,8 @@ class Mekf(Estimator):
                           v2 + k1 * (x2 - y2) - k2 * v2)
             y0, y1, y2 = y0 + dt * v0, y1 + dt * v1, y2 + dt * v2
             self._z1, self._z2 = (y0, y1, y2), (v0, v1, v2)
-            return mat_tvec(rs, y0, y1, y2)
+            return (r0 * y0 + r3 * y1 + r6 * y2, r1 * y0 + r4 * y1 + r7 * y2,
+                    r2 * y0 + r5 * y1 + r8 * y2)
         bdt = self._biquad_dt  # ``_biquad``'s cache test inline: a call less a sample
         if bdt is not None and abs(dt - bdt) <= 1e-9 * dt and hz == self._biquad_hz:
             b0, b1, b2, a1, a2 = self._coef
@@ -383,7 +384,8 @@ class Mekf(Estimator):
         y0, y1, y2 = b0 * x0 + p0, b0 * x1 + p1, b0 * x2 + p2
         self._z1 = (b1 * x0 - a1 * y0 + q0, b1 * x1 - a1 * y1 + q1, b1 * x2 - a1 * y2 + q2)
         self._z2 = (b2 * x0 - a2 * y0, b2 * x1 - a2 * y1, b2 * x2 - a2 * y2)
-        return mat_tvec(rs, y0, y1, y2)
+        return (r0 * y0 + r3 * y1 + r6 * y2, r1 * y0 + r4 * y1 + r7 * y2,
+                r2 * y0 + r5 * y1 + r8 * y2)
 
     def _record(self, *args):
         step = tuple.__new__(MekfStep, (*args, self._pc, self._b, _NAN3, math.nan, "absent"))

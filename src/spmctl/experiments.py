@@ -35,7 +35,7 @@ from spmctl.runfolder import (
     write_estimation,
 )
 from spmctl.trajectory import SEED_TRIALS, TRIALS, trial
-from spmctl.twin.recording import check_files, write_recording
+from spmctl.twin.recording import needs_truth, write_recording
 from spmctl.twin.settings import TwinSettings
 from spmctl.units import TICK_S
 
@@ -317,7 +317,8 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
     (``device.variants.with_control``: PID gains, feedforward), for the device's firmware or
     the host's control alike. ``twin_files``: which files of the twin's recording go under
     ``twin/`` (``twin.recording.TWIN_FILES``; default all; the errors are read from
-    ``mocap.csv``). ``modes``, ``rate_fit``: which errors are computed, and whether the
+    ``mocap.csv``); the twin keeps its truth record only where a file
+    (``twin.recording.TRUTH_FILES``) or a mode ("truth-...") reads it. ``modes``, ``rate_fit``: which errors are computed, and whether the
     external ones are aligned through the offset-and-rate fit first (``session_errors``;
     default all, and so)."""
     from spmctl.device.emulator import LoopbackLink, make_emulator
@@ -325,7 +326,9 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
     from spmctl.host.session import SessionSettings, run_session
     from spmctl.trajectory import calibration_sweep
 
-    check_files(twin_files)
+    # the twin keeps its truth record only for a file or an error that reads it
+    truth = needs_truth(twin_files) or (name != CALIBRATION_TRIAL and (
+        modes is None or any(m.startswith("truth-") for m in modes)))
     folder = fresh_folder(folder)  # reserved before the hosted device records into it
     try:
         choice = FIRMWARES[firmware]
@@ -338,7 +341,7 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
         faults.draw(float(traj.t[-1]), f"{firmware}/{loop}/{name}", seed)
     fw_variant = with_control(variant(choice.variant), control)
     emu = make_emulator(hardware, fw_variant, seed=seed, calibration=calibration,
-                        faults=drawn)
+                        faults=drawn, truth=truth)
     settings = SessionSettings(mode=loop, clock_correction=choice.clock_correction,
                                telemetry_period_ticks=1)
     preset_name = hardware if isinstance(hardware, str) else hardware.name
@@ -367,7 +370,8 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
     if name == CALIBRATION_TRIAL:
         errors, series, notes = {}, {}, {}
     else:
-        errors, series, notes = session_errors(folder, traj, loop, rec.truth,
+        errors, series, notes = session_errors(folder, traj, loop,
+                                               rec.truth if rec.has_truth else None,
                                                folder / "twin" / "mocap.csv",
                                                emu.twin.clock.true_from_device, modes,
                                                rate_fit)

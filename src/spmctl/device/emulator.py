@@ -138,13 +138,16 @@ class Emulator:
 def make_emulator(preset_name: str | TwinSettings = "realistic",
                   firmware: str | FirmwareVariant = "spmctl", seed: int = 0,
                   record: bool = True, start: str = "power_up",
-                  calibration=None, board: bool = True, faults=()) -> Emulator:
+                  calibration=None, board: bool = True, faults=(),
+                  truth: bool = True) -> Emulator:
     """An emulated device: a twin of the hardware preset running a firmware variant.
 
     The firmware variant decides the step generator's behaviour (the seed's faulty one or not);
     everything else about the hardware comes from the preset. ``calibration`` (a
     ``Calibration`` or the path of its JSON file) is loaded into the firmware. ``faults``
     (``spmctl.twin.faults.Fault``) are injected at their times after the trajectory starts.
+    ``record``, ``truth``: what the twin records (``DigitalTwin``; ``truth=False`` keeps only
+    what is measured, not the truth record and the speed updates).
 
     ``spmctl`` is the board firmware (framed link, ``spmctl.device.board_runtime``) unless
     ``board=False``: then the device runs our firmware logic itself behind the text protocol
@@ -160,7 +163,7 @@ def make_emulator(preset_name: str | TwinSettings = "realistic",
         # our firmware is built knowing where its IMU sits (the design's lever arm); the
         # mounting *error* of the real part stays unknown to it
         fw = dataclasses.replace(fw, lever_arm_body_m=tuple(settings.imu.lever_arm_m))
-    twin = DigitalTwin(settings, seed=seed, start=start, record=record)
+    twin = DigitalTwin(settings, seed=seed, start=start, record=record, truth=truth)
     if fw.name == "spmctl" and board:
         # our firmware: the board's MicroPython source runs here; its control logic runs on
         # the host (``spmctl.host.hosted``), which therefore takes the calibration

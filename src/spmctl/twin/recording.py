@@ -15,7 +15,8 @@ Files (CSV with a header line; SI units named in each column):
 
 ``write_recording(..., files=...)`` writes only some of them (``TWIN_FILES`` names them all):
 the sweep keeps what its analysis reads back (``mocap.csv``) and the small ones, not the
-truth, steps and IMU tables that nobody reads before its temporary folder goes.
+truth, steps and IMU tables that nobody reads before its temporary folder goes. The truth and
+steps tables need a twin that kept its truth (``DigitalTwin(truth=True)``, ``needs_truth``).
 """
 
 from __future__ import annotations
@@ -32,11 +33,15 @@ from spmctl.twin.mocap import write_vicon_csv
 from spmctl.twin.settings import TwinSettings, settings_to_dict
 from spmctl.twin.twin import Recording
 
-__all__ = ["TWIN_FILES", "check_files", "write_recording"]
+__all__ = ["TRUTH_FILES", "TWIN_FILES", "check_files", "needs_truth", "write_recording"]
 
 TWIN_FILES = ("truth.csv", "steps.csv", "imu.csv", "mocap.csv", "events.csv",
               "settings.json")
 """The files of a twin's recording, in the order ``write_recording`` writes them."""
+
+TRUTH_FILES = ("truth.csv", "steps.csv")
+"""The files written from the truth record and the speed updates (``Recording.truth``,
+``.updates``): a twin built with ``truth=False`` has neither."""
 
 
 def _save(path: Path, header: list[str], cols: list[np.ndarray], fmt: list[str]) -> None:
@@ -52,6 +57,11 @@ def check_files(files: tuple[str, ...] | None) -> set[str]:
         raise ValueError(f"unknown recording file(s) {sorted(want - set(TWIN_FILES))}; "
                          f"choose from {', '.join(TWIN_FILES)}")
     return want
+
+
+def needs_truth(files: tuple[str, ...] | None) -> bool:
+    """Whether writing ``files`` (default all of ``TWIN_FILES``) needs the truth record."""
+    return bool(check_files(files) & set(TRUTH_FILES))
 
 
 def write_recording(rec: Recording, out_dir: str | Path, settings: TwinSettings,

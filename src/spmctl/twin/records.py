@@ -52,13 +52,39 @@ class UpdateRecord:
 
 @dataclass(frozen=True)
 class Recording:
-    """Everything the twin recorded: truth, updates, IMU samples, mocap frames, step events."""
+    """Everything the twin recorded: truth, updates, IMU samples, mocap frames, step events.
 
-    truth: TruthRecord
-    updates: UpdateRecord
+    A twin built with ``truth=False`` records only what is measured: its ``truth`` and
+    ``updates`` raise (``has_truth`` is False)."""
+
+    truth_record: TruthRecord | None
+    update_record: UpdateRecord | None
     imu: ImuSamples
     mocap: MocapFrames
     events: tuple[StepEvent, ...]
+
+    @property
+    def has_truth(self) -> bool:
+        """Whether the truth record and the updates were kept."""
+        return self.truth_record is not None
+
+    @property
+    def truth(self) -> TruthRecord:
+        """The truth at ``physics_rate_hz`` (RuntimeError if it was not kept)."""
+        if self.truth_record is None:
+            raise RuntimeError(_NO_TRUTH.format("truth record (truth.csv)"))
+        return self.truth_record
+
+    @property
+    def updates(self) -> UpdateRecord:
+        """The speed updates (RuntimeError if they were not kept)."""
+        if self.update_record is None:
+            raise RuntimeError(_NO_TRUTH.format("speed updates (steps.csv)"))
+        return self.update_record
+
+
+_NO_TRUTH = ("this recording has no {}: its twin was built with truth=False, which keeps only "
+             "what is measured (IMU samples, mocap frames, step events)")
 
 
 def _rot(quat_xyzw: np.ndarray) -> Rotation:
@@ -76,27 +102,29 @@ def cat_frames(parts: list[MocapFrames]) -> MocapFrames:
                        np.concatenate([p.position for p in parts]))
 
 
-def assemble(rec: dict[str, list], mats: dict[str, list], events: tuple) -> Recording:
+def assemble(rec: dict[str, list], mats: dict[str, list], events: tuple,
+             truth: bool = True) -> Recording:
     """The ``Recording`` of the twin's record lists (``rec``: arrays per chunk, by field) and
     of its solved poses (``mats``: matrices per chunk for "rot" and "u_rot", turned into
-    quaternions here in one batch, row by row: the same bits as per chunk; emptied)."""
+    quaternions here in one batch, row by row: the same bits as per chunk; emptied);
+    ``truth``: whether the truth and update records were kept."""
     r = rec
     for key, ms in mats.items():
         if ms:
             r[key].append(quat_xyzw_from_matrix(np.concatenate(ms)))
             ms.clear()
+    imu, mocap = ImuSamples.concatenate(r["imu"]), cat_frames(r["mocap"])
+    if not truth:
+        return Recording(None, None, imu, mocap, events)
     cat = lambda key, shape: (np.concatenate(r[key]) if r[key]  # noqa: E731
                               else np.empty(shape))
-    truth = TruthRecord(cat("t", (0,)), cat("td", (0,)), _rot(cat("rot", (0, 4))),
+    tr = TruthRecord(cat("t", (0,)), cat("td", (0,)), _rot(cat("rot", (0, 4))),
                         cat("theta", (0, 3)), cat("counts", (0, 3)).astype(np.int64),
                         cat("rotor", (0, 3)))
     updates = UpdateRecord(cat("u_td", (0,)), cat("u_t", (0,)), cat("u_cmd", (0, 3)),
                            cat("u_eff", (0, 3)), _rot(cat("u_rot", (0, 4))),
                            cat("u_counts", (0, 3)).astype(np.int64))
-    return Recording(truth, updates, ImuSamples.concatenate(r["imu"]), cat_frames(r["mocap"]),
-                     events)
-
-
+    return Recording(tr, updates, imu, mocap, events)
 
 
 def _ks(ranges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -26,6 +26,7 @@ from spmctl.twin.imu import ImuModel
 from spmctl.kinematics.general import TrueMechanism
 from spmctl.rotations import quat_xyzw_from_matrix
 from spmctl.twin.mocap import MocapFrames, MocapModel
+from spmctl.twin.predictor import cayley_starts, omega_since, predictor
 from spmctl.twin.records import Recording, TickLog, assemble, cat_frames
 from spmctl.twin.settings import TwinSettings, preset
 from spmctl.twin.stepper import StepperBank, TickMotion
@@ -43,11 +44,15 @@ class DigitalTwin(LabView):
     start: "home" (level, with the yaw that the power-up actuator positions give, as after the
         firmware's homing), "power_up" (actuators where the build left them: nominal origin plus
         the zero offsets), or a Rotation (the true pose at count 0).
-    record: keep the truth record and everything measured (``recording()``).
+    record: keep what is recorded (``recording()``).
+    truth: with ``record``, keep the truth record at ``physics_rate_hz`` and the speed updates
+        as well (default); False keeps only what is measured (IMU samples, mocap frames, step
+        events): the poses of the truth and of the updates are then never solved (a sweep's
+        session reads neither). What the twin does and measures is the same.
     """
 
     def __init__(self, settings: TwinSettings | str = "realistic", seed: int = 0,
-                 start: str | Rotation = "home", record: bool = True):
+                 start: str | Rotation = "home", record: bool = True, truth: bool = True):
         if isinstance(settings, str):
             settings = preset(settings)
         if not isinstance(settings, TwinSettings):
@@ -73,6 +78,7 @@ class DigitalTwin(LabView):
         self.mocap_clock = LinearClock(s.mocap.clock_error_ppm, s.mocap.start_offset_s)
         self._rad_per_step = s.stepper.rad_per_step
         self._record = record
+        self._truth = record and truth  # the truth and update records (and their poses)
 
         origin = self.nominal.actuator_origin
         power_up = origin + self.mechanism.zero_offset
@@ -124,7 +130,7 @@ class DigitalTwin(LabView):
         # poses are kept as matrices and turned into quaternions in one batch when the
         # recording is read (the same bits as per chunk: the conversion is row by row)
         self._mats: dict[str, list] = {"rot": [], "u_rot": []}
-        if record:
+        if self._truth:
             self._append_truth(np.array([0.0]), np.array([0.0]), self._pose_m[None],
                                self._theta0[None], np.zeros((1, 3), np.int64), np.zeros((1, 3)))
 
@@ -262,7 +268,7 @@ class DigitalTwin(LabView):
     def _sample_ranges(self, t_end: float) -> tuple[range, range, range]:
         """The indices of the truth, IMU and mocap samples up to ``t_end`` not yet taken."""
         f = self.settings.physics_rate_hz
-        if self._record:
+        if self._truth:
             k_hi = math.floor(t_end * f + 1e-9)  # an int already
             phys_r = range(self._phys_k, k_hi + 1)
             self._phys_k = max(self._phys_k, k_hi + 1)
@@ -292,7 +298,7 @@ class DigitalTwin(LabView):
             return False
         t0, t_end = self._t, self.clock.true_from_device(d_end)
         ranges = phys_r, imu_r, mo_r = self._sample_ranges(t_end)
-        n_upd = 1 if sp is not None and self._record else 0
+        n_upd = 1 if sp is not None and self._truth else 0
         pred = None
         if len(phys_r) + len(imu_r) + len(mo_r) + n_upd < 32 and len(imu_r) <= 8:
             pred = self._tick_imu(motion, imu_r, t_end)
@@ -339,7 +345,7 @@ class DigitalTwin(LabView):
         f, per, rate = s.physics_rate_hz, self.imu.period_s, s.mocap.rate_hz
         phys_r, imu_r, mo_r = ranges
         mo_k = np.arange(mo_r.start, mo_r.stop)
-        n_upd = len(updates) if self._record else 0
+        n_upd = len(updates) if self._truth else 0
         phys_t = np.arange(phys_r.start, phys_r.stop) / f
         imu_t = self._imu_t0 + np.arange(imu_r.start, imu_r.stop) * per
         mo_t = self.mocap_clock.true_from_clock(mo_k / rate)
@@ -409,7 +415,7 @@ class DigitalTwin(LabView):
             if self._record:
                 self._rec["imu"].append(samples)
         if deferred:  # the poses of the mocap, truth and update samples wait, in that order
-            parts = [(sl["mo"], 0)] + ([(sl["phys"], 1), (sl["upd"], 2)] if self._record else [])
+            parts = [(sl["mo"], 0)] + ([(sl["phys"], 1), (sl["upd"], 2)] if self._truth else [])
             kinds = np.concatenate([np.full(len(uniq[i]), k, np.int8) for i, k in parts])
             n = len(kinds)
             self._deferred.append((
@@ -419,7 +425,7 @@ class DigitalTwin(LabView):
                 mo_k, mo_t))
         elif len(mo_t):
             self._mocap_todo.append((mo_k, mo_t, mats[sl["mo"]]))
-        if self._record:
+        if self._truth:
             counts = np.floor(phase + 0.5).astype(np.int64)
             ip = sl["phys"]
             if len(phys_t):
@@ -438,24 +444,13 @@ class DigitalTwin(LabView):
 
     def _tick_poses(self, times: list[float], thetas: list[list[float]]
                     ) -> tuple[tuple, list | None]:
-        """A control tick's poses at the IMU samples' ``times`` (true s) and actuator angles. The predictor: the anchor A rotated by the Cayley map of
-        (t - t_anchor) omega (a rotation; only a start), cay(s w) A = A + ka (s W A + s W W A
-        / 2), ka = s / (1 + s^2 |w|^2 / 4), as (t_anchor, A, W A, W W A, |w|^2 / 4) (floats);
-        and the IMU samples' poses (9 floats each) solved on floats from it (None where one
-        does not converge: the caller solves the chunk as a batch)."""
-        a = self._anchor_f
-        t_a = self._anchor_t
-        ox, oy, oz = self._omega_base
+        """A control tick's poses at the IMU samples' ``times`` (true s) and actuator angles,
+        solved on floats from the predictor (``twin.predictor``: the anchor carried forward by
+        the last rate): returns the predictor (t_anchor, A, W A, W W A, |w|^2 / 4) and the poses
+        (9 floats each; None where one does not converge: the caller solves a batch)."""
+        pred = t_a, a, w1, w2, q = predictor(self._anchor_t, self._anchor_f, self._omega_base)
         a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
-        w1 = (oy * a6 - oz * a3, oy * a7 - oz * a4, oy * a8 - oz * a5,
-              oz * a0 - ox * a6, oz * a1 - ox * a7, oz * a2 - ox * a8,
-              ox * a3 - oy * a0, ox * a4 - oy * a1, ox * a5 - oy * a2)
         b0, b1, b2, b3, b4, b5, b6, b7, b8 = w1
-        w2 = (oy * b6 - oz * b3, oy * b7 - oz * b4, oy * b8 - oz * b5,
-              oz * b0 - ox * b6, oz * b1 - ox * b7, oz * b2 - ox * b8,
-              ox * b3 - oy * b0, ox * b4 - oy * b1, ox * b5 - oy * b2)
-        q = 0.25 * (ox * ox + oy * oy + oz * oz)
-        pred = (t_a, a, w1, w2, q)
         solve = self.mechanism.newton_floats
         rows, t_new = [], t_a
         c0, c1, c2, c3, c4, c5, c6, c7, c8 = w2
@@ -470,15 +465,11 @@ class DigitalTwin(LabView):
                 return pred, None
             rows.append(m)
         if rows:
-            # the last sample is the new anchor; omega: the small-angle log of M A^T since
+            # the last sample is the new anchor; omega: the rate since the old one
             m = rows[-1]
             span = t_new - t_a
             if span > 0:
-                h = 0.5 / span
-                self._omega_base = (
-                    h * ((m[6] * a3 + m[7] * a4 + m[8] * a5) - (m[3] * a6 + m[4] * a7 + m[5] * a8)),
-                    h * ((m[0] * a6 + m[1] * a7 + m[2] * a8) - (m[6] * a0 + m[7] * a1 + m[8] * a2)),
-                    h * ((m[3] * a0 + m[4] * a1 + m[5] * a2) - (m[0] * a3 + m[1] * a4 + m[2] * a5)))
+                self._omega_base = omega_since(m, a, span)
             self._anchor_t, self._anchor_f = t_new, m
         return pred, rows
 
@@ -492,10 +483,8 @@ class DigitalTwin(LabView):
         if len(uniq) <= 32 and (ox or oy or oz):  # the predictor of ``_tick_poses``, from t0
             wm = np.array([[0.0, -oz, oy], [oz, 0.0, -ox], [-oy, ox, 0.0]])
             w1 = wm @ pose
-            w2 = wm @ w1
-            sd = uniq - t0
-            ka = sd / (1.0 + (0.25 * (ox * ox + oy * oy + oz * oz)) * sd * sd)
-            guess = pose + ka[:, None, None] * w1 + (0.5 * ka * sd)[:, None, None] * w2
+            guess = cayley_starts(uniq - t0, 0.25 * (ox * ox + oy * oy + oz * oz),
+                                  pose.ravel(), w1.ravel(), (wm @ w1).ravel()).reshape(-1, 3, 3)
         try:
             mats = self.mechanism.fpk_matrices(theta, guess=guess)
         except KinematicsError as exc:
@@ -548,9 +537,7 @@ class DigitalTwin(LabView):
             np.concatenate([x[i] for x in todo]) if len(todo) > 1 else todo[0][i]
             for i in range(6))
         # the predicted starts (``_tick_poses``), all at once
-        sd = times - t_a
-        ka = sd / (1.0 + q * sd * sd)
-        guess = start[:, 0] + ka[:, None] * start[:, 1] + (0.5 * ka * sd)[:, None] * start[:, 2]
+        guess = cayley_starts(times - t_a, q, start[:, 0], start[:, 1], start[:, 2])
         try:
             mats = self.mechanism.solve_from(theta, guess.reshape(-1, 3, 3))
         except KinematicsError as exc:
@@ -593,8 +580,9 @@ class DigitalTwin(LabView):
 
     # ------------------------------------------------------------------ recording
     def recording(self) -> Recording:
-        """Everything recorded so far (raises if the twin was built with ``record=False``)."""
+        """Everything recorded so far (raises if the twin was built with ``record=False``;
+        without the truth record and the updates if it was built with ``truth=False``)."""
         if not self._record:
             raise RuntimeError("this twin was built with record=False")
         self._observe_mocap()  # and the deferred poses
-        return assemble(self._rec, self._mats, tuple(self.steppers.events))
+        return assemble(self._rec, self._mats, tuple(self.steppers.events), self._truth)

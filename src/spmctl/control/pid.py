@@ -152,30 +152,42 @@ class PID:
         if not all(map(math.isfinite, el)):
             raise ValueError(f"error must be finite, got {el!r}")
         s = self.settings
-        if self._prev_error is not None:
-            self._diffs.append([(x - p) / dt for x, p in zip(el, self._prev_error)])
-        self._prev_error = el
         diffs = self._diffs
-        deriv = [0.0] * len(el)
-        if diffs:  # the mean of the window, summed in order as numpy's mean sums it
-            n = len(diffs)
-            deriv = []
-            for column in zip(*diffs):  # one loop's differences, oldest first
-                acc = 0.0
-                for d in column:
-                    acc += d
-                deriv.append(acc / n)
+        if self._prev_error is not None:
+            diffs.append([(x - p) / dt for x, p in zip(el, self._prev_error)])
+        self._prev_error = el
+        n = len(diffs)
+        if n:  # the mean of the window, summed in order (oldest first) as numpy's mean sums it
+            acc = [0.0] * len(el)
+            for row in diffs:
+                acc = [a + d for a, d in zip(acc, row)]
+            deriv = [a / n for a in acc]
+        else:
+            deriv = [0.0] * len(el)
         self._derivative = deriv
         kp, ki, kd = s.kp, s.ki, s.kd
         lim_i, lim_o = s.integrator_limit, s.output_limit
+        low_i, low_o = -lim_i, -lim_o
         out, integral, saturated = [], [], []
+        # min(max(x, low), lim) and abs() as comparisons (low <= lim): the same values, no
+        # builtin calls
         for ek, dk, ik in zip(el, deriv, self._integral):
             base = kp * ek + kd * dk
-            candidate = min(max(ik + ki * ek * dt, -lim_i), lim_i)
-            sat = abs(base + candidate) > lim_o
+            candidate = ik + ki * ek * dt
+            if candidate < low_i:
+                candidate = low_i
+            elif candidate > lim_i:
+                candidate = lim_i
+            total = base + candidate
+            sat = total > lim_o or total < low_o
             # anti-windup: on a saturating tick the integrator keeps its old value
             ik = ik if sat else candidate
-            out.append(min(max(base + ik, -lim_o), lim_o))
+            u = base + ik
+            if u < low_o:
+                u = low_o
+            elif u > lim_o:
+                u = lim_o
+            out.append(u)
             integral.append(ik)
             saturated.append(sat)
         self._integral, self._saturated = integral, saturated

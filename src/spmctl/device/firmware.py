@@ -60,8 +60,7 @@ _HOME, _POSITION, _OPEN, _CLOSED, _TEST = (P.DeviceState[n] for n in (
 
 
 def _pose_of_ypr(ypr) -> Rotation:
-    """``rotation_from_ypr`` of one yaw-pitch-roll (rad), on plain floats (a trajectory line's
-    pose, every tick)."""
+    """``rotation_from_ypr`` of one yaw-pitch-roll (rad) on plain floats (a line's pose)."""
     return rotation_from_quat_scalar(quat_from_ypr_scalar(*ypr_floats(ypr)))
 
 
@@ -140,6 +139,8 @@ class Firmware:
         self.estimation_log: list[tuple] = []
         """With a calibration: per IMU sample (t_device, accel innovation (3), accel status,
         pose innovation (3) (NaN except on a tick's last sample), pose NIS, pose status)."""
+        self.log_estimation = True
+        """Whether that log is kept (the fused filter serves it alone; a sweep turns it off)."""
         self._reset_estimator(Rotation.identity())
 
     # ------------------------------------------------------------------ host I/O
@@ -404,8 +405,7 @@ class Firmware:
             # homing measures the gyro bias at rest, before the filter runs
             self._home_step(t_now)
         else:
-            if self.calibration is not None and self.homed and \
-                    self.state != _HOME:
+            if self.calibration is not None and self.homed and self.state != _HOME:
                 # the calibrated model of the actuator angles is the pose; the filter rests
                 # (homing restarts it) and its samples are only taken off the sensor
                 ok = self._calibrated_estimate(t_now)
@@ -553,7 +553,7 @@ class Firmware:
         """The filter over the tick's samples, the pose at the last (``pose``, else the
         model's at the angles then) fused there, each sample's innovations logged."""
         est = self.estimator
-        if not isinstance(est, Mekf):  # only our filter fuses a whole pose
+        if not (self.log_estimation and isinstance(est, Mekf)):  # only ours fuses a pose
             return
         n = len(imu)
         gyro, accel, log = imu.gyro.tolist(), imu.accel.tolist(), self.estimation_log

@@ -490,3 +490,30 @@ def test_clock_query_answered_at_once_behind_a_full_fifo(dev):
     dev.receive(b"Q9\n")
     out = lines(dev.take_output())  # before any tick
     assert [x.split(b",")[0] for x in out] == [b"#Q9"]
+
+
+def test_calibrated_firmware_without_its_estimation_log_acts_the_same():
+    """The fused filter beside the calibrated model serves its log alone: turned off
+    (``log_estimation``, as a sweep does) the device prints, steps and moves the same."""
+    from spmctl.calibration import Calibration
+
+    twin = make_emulator("realistic", "spmctl", seed=3, board=False).twin
+    cal = Calibration.from_mechanism(twin.mechanism, twin.nominal)
+    emu = make_emulator("realistic", "spmctl", seed=3, board=False, calibration=cal)
+    emu.receive(b"E\nH\n")
+    assert run_until(emu, b"#F", 15.0, 0.1)[0] is not None
+    quiet = copy.deepcopy(emu)
+    quiet.firmware.log_estimation = False
+    logged = len(emu.firmware.estimation_log)
+    outs = []
+    for dev in (emu, quiet):
+        out = send(dev, b"S1\nC\n")  # a telemetry line (pose, counts) every tick
+        for k in range(40):  # a slow yaw-pitch sweep, one line a tick
+            y, p = 200 * math.sin(0.05 * k), 100 * math.sin(0.03 * k)
+            out += send(dev, b"MY%dP%dR0y%dp%dr0\n" % (y, p, 10 * math.cos(0.05 * k),
+                                                      3 * math.cos(0.03 * k)), 0.02)
+        outs.append((out, dev.twin.true_actuator_angles().tolist(),
+                     dev.firmware.estimate.as_quat().tolist(), dev.firmware.state))
+    assert outs[0] == outs[1] and outs[0][3] == CLOSED_LOOP and outs[0][0].count(b"#S") > 40
+    assert len(emu.firmware.estimation_log) > logged + 100
+    assert len(quiet.firmware.estimation_log) == logged

@@ -10,7 +10,8 @@ Usage::
 Prints the wall time of the whole command (start-up, cluster, every session, the report;
 target: under 10 minutes for 200 builds on this 2-core machine), the CPU seconds per build and
 per kind of session (from the sweep's ``timings.csv``), the machine's load average before and
-after, and the report's yield and sensitivity tables. Without ``--builds`` the spec runs as
+after, its speed before and after (``machine_speed``: CPU seconds of a fixed pure-Python loop,
+~1 s on a quiet, fast moment of this machine; the sessions' CPU scales with it), and the report's yield and sensitivity tables. Without ``--builds`` the spec runs as
 ``examples/thesis_yield.toml`` has it, byte for byte, and its figures replace those in
 ``docs/figures/sweep/``; ``--builds N`` runs a smaller study from the same spec (the first N
 builds: the same devices) and copies figures only where ``--figures`` says.
@@ -30,6 +31,16 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 YIELD_SPEC = ROOT / "examples" / "thesis_yield.toml"
+
+
+def machine_speed() -> float:
+    """CPU seconds of 10^7 additions in a Python loop: this virtual machine's speed drifts by
+    +-20 % within an hour, and a sweep's wall time with it."""
+    t0 = time.process_time()
+    total = 0
+    for i in range(10_000_000):
+        total += i
+    return time.process_time() - t0
 
 
 def main() -> int:
@@ -65,13 +76,16 @@ def main() -> int:
            str(args.out)]
     if args.workers is not None:
         cmd += ["--workers", str(args.workers)]
+    speed0 = machine_speed()
     load0 = os.getloadavg()
     t0 = time.perf_counter()
     rc = subprocess.call(cmd, cwd=ROOT)
     wall = time.perf_counter() - t0
     load1 = os.getloadavg()
+    speed1 = machine_speed()
     print(f"wall {wall:.0f} s ({wall / 60:.1f} min), exit {rc}; load average "
-          f"{load0[0]:.1f}/{load0[1]:.1f} -> {load1[0]:.1f}/{load1[1]:.1f} (1/5 min)")
+          f"{load0[0]:.1f}/{load0[1]:.1f} -> {load1[0]:.1f}/{load1[1]:.1f} (1/5 min); "
+          f"machine speed {speed0:.2f} -> {speed1:.2f} s per 10^7 additions")
     report = args.out / "report"
     timings = args.out / "timings.csv"
     if timings.exists():

@@ -45,7 +45,7 @@ from spmctl.rotations import (
     quat_xyzw_from_matrix_scalar,
     wrap_angle,
 )
-from spmctl.rotations.fast import quat_of, rotation_from_quat_scalar
+from spmctl.rotations.fast import held_quat_scalar, quat_of, rotation_from_quat_scalar
 from spmctl.units import STEP_RAD
 
 __all__ = ["STEP_RAD", "FORMAT", "VERSION", "Calibration", "theta_from_counts"]
@@ -72,6 +72,11 @@ def _check_rotation(rot, name: str) -> Rotation:
     if not isinstance(rot, Rotation):
         raise TypeError(f"{name} must be a scipy Rotation, got {type(rot).__name__}")
     return rot
+
+
+def _single(rot: Rotation) -> Rotation:
+    """A single Rotation from a model that may answer with a stack of one."""
+    return rot if rot.single else rot[0]
 
 
 def _vec3(x, name: str) -> np.ndarray:
@@ -180,30 +185,47 @@ class Calibration:
         return (quat_of(self.mocap_from_base), quat_of(self.platform_from_markers),
                 quat_of(f_inv), quat_of(g_inv))
 
-    def _base_quat(self, rot: Rotation) -> tuple:
-        """``_base_of(rot)``'s quaternion for a single rotation, on plain floats (the same
-        bits as the two ``Rotation`` compositions)."""
+    def _base_quat(self, q) -> tuple:
+        """``_base_of``'s quaternion for the rotation that holds ``q`` (x, y, z, w), on plain
+        floats (the same bits as the two ``Rotation`` compositions)."""
         _, _, f_inv, g_inv = self._frame_quats
-        return compose_quat_scalar(compose_quat_scalar(f_inv, quat_of(rot)), g_inv)
+        return compose_quat_scalar(compose_quat_scalar(f_inv, q), g_inv)
 
-    def _model_single(self, theta_fw, guess: Rotation) -> Rotation | None:
-        """``model`` for one set of angles warm-started from a single ``guess``, composed on
-        plain floats with one ``Rotation`` built at the end: the same bits as the general
-        path (tests/calibration), a fraction of its cost. None where the warm start fails
-        (the general path then solves it)."""
+    def _model_product(self, theta_fw, q_guess) -> tuple | None:
+        """``model`` for one set of angles warm-started from the pose whose quaternion (as
+        held) is ``q_guess``, composed on plain floats: the product before scipy's
+        normalisation (a ``Rotation`` of it has the general path's bits, tests/calibration),
+        or None where the warm start fails (the general path then solves it)."""
         t = np.asarray(theta_fw, dtype=float)
         if t.shape != (3,):
             return None
         a, b, c = t.tolist()
         z0, z1, z2 = self._zero_list  # t + zero_offset on plain floats
         m = _newton_scalar(self._scalar, [a + z0, b + z1, c + z2],
-                           matrix_from_quat_scalar(self._base_quat(guess)))
+                           matrix_from_quat_scalar(self._base_quat(q_guess)))
         if m is None:
             return None
         qb = normalize_quat_scalar(quat_xyzw_from_matrix_scalar(m))
         f, g, _, _ = self._frame_quats
-        return rotation_from_quat_scalar(compose_quat_scalar(compose_quat_scalar(f, qb), g,
-                                                             normalize=False))
+        return compose_quat_scalar(compose_quat_scalar(f, qb), g, normalize=False)
+
+    def _model_single(self, theta_fw, guess: Rotation) -> Rotation | None:
+        """``model`` for one set of angles warm-started from a single ``guess`` (one
+        ``Rotation`` built at the end), or None where the warm start fails."""
+        q = self._model_product(theta_fw, quat_of(guess))
+        return None if q is None else rotation_from_quat_scalar(q)
+
+    def model_quat(self, theta_fw, guess=None) -> list[float]:
+        """``quat_of(model(theta_fw, guess))`` for one set of angles (rad, (3,)) with ``guess``
+        (or None) given as the quaternion (x, y, z, w) its ``Rotation`` holds: no ``Rotation``
+        built or read on the warm path (a per-tick watch). Where the warm start fails, the
+        general path from ``Rotation.from_quat(guess)``."""
+        if guess is not None:
+            q = self._model_product(theta_fw, guess)
+            if q is not None:
+                return held_quat_scalar(q)
+            guess = rotation_from_quat_scalar(guess)
+        return quat_of(_single(self.model(theta_fw, guess)))
 
     def _base_of(self, rot: Rotation) -> Rotation:
         """``F^-1 . rot . G^-1``: a motion-capture pose as the mechanism's own."""
@@ -281,16 +303,7 @@ class Calibration:
         ``omega_base = F^T omega``. Raises ``UnreachableError`` outside the workspace."""
         mech = self.mechanism
         if _check_rotation(rot, "rot").single:  # on plain floats: the frames, the rows
-            s1, c1, c2, _, vh, _ = self._scalar
-            m = matrix_from_quat_scalar(self._base_quat(rot))
-            try:
-                rows = jacobian_rows_scalar(s1, c1, c2, vh, m, singular=0.0)
-            except UnreachableError as err:  # the general path's words
-                raise UnreachableError(f"pose 0: limb {err.limb} of the built mechanism cannot "
-                                       "close", limb=err.limb, index=0) from None
-            f = self._fmat_list  # J_base F^T: each row r -> F r
-            return np.array([[f[0] * a + f[1] * b + f[2] * c, f[3] * a + f[4] * b + f[5] * c,
-                              f[6] * a + f[7] * b + f[8] * c] for a, b, c in rows])
+            return np.array(self.jacobian_rows(quat_of(rot)))
         base = self._base_of(rot)
         theta = np.asarray(self._ipk_base(base), dtype=float).reshape(-1, 3)
         m = base.as_matrix().reshape(-1, 3, 3)
@@ -300,6 +313,20 @@ class Calibration:
         b = w[..., 1] * v[..., 0] - w[..., 0] * v[..., 1]  # (u x w) . v with u = -z
         j = a / b[..., None] @ self._fmat.T
         return j
+
+    def jacobian_rows(self, q) -> list[list[float]]:
+        """``jacobian`` of the one rotation that holds the quaternion ``q`` (x, y, z, w), as
+        3 rows of 3 floats (the array's values)."""
+        s1, c1, c2, _, vh, _ = self._scalar
+        m = matrix_from_quat_scalar(self._base_quat(q))
+        try:
+            rows = jacobian_rows_scalar(s1, c1, c2, vh, m, singular=0.0)
+        except UnreachableError as err:  # the general path's words
+            raise UnreachableError(f"pose 0: limb {err.limb} of the built mechanism cannot "
+                                   "close", limb=err.limb, index=0) from None
+        f = self._fmat_list  # J_base F^T: each row r -> F r
+        return [[f[0] * a + f[1] * b + f[2] * c, f[3] * a + f[4] * b + f[5] * c,
+                 f[6] * a + f[7] * b + f[8] * c] for a, b, c in rows]
 
     def residuals(self, theta_fw, rot_mocap: Rotation) -> np.ndarray:
         """Rotation vectors (N, 3) of ``R_mocap^-1 . model(theta_fw)`` (rad), body frame."""

@@ -549,9 +549,9 @@ class Firmware:
             return False
         return True
 
-    def _fuse(self, imu, t_now: float, pose: Rotation | None) -> None:
-        """The filter over the tick's samples, the pose at the last (``pose``, else the
-        model's at the angles then) fused there, each sample's innovations logged."""
+    def _fuse(self, imu, t_now: float, pose: list | None) -> None:
+        """The filter over the tick's samples, the pose at the last (``pose``'s quaternion,
+        else the model's at the angles then) fused there, each sample's innovations logged."""
         est = self.estimator
         if not (self.log_estimation and isinstance(est, Mekf)):  # only ours fuses a pose
             return
@@ -563,8 +563,8 @@ class Firmware:
             est.feed(t, gyro[k], accel[k])  # rows of plain floats: no array per sample
             self._last_t = t
             if k == n - 1:
-                est.feed_pose(pose if pose is not None else self.calibration.model(
-                    self._angles_at(t, t_now), guess=self.estimate))
+                est.feed_pose_quat(pose if pose is not None else quat_of(self.calibration.model(
+                    self._angles_at(t, t_now), guess=self.estimate)))
             log.append((t, *est.last.log_fields()))
 
     def _position_step(self) -> None:

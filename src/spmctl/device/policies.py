@@ -296,8 +296,9 @@ class GyroWatch:
     name = "gyro"
 
     def detector(self, fw, cal) -> LostStepDetector | None:
-        return LostStepDetector(lambda th, g: cal.model(th, guess=g), cal.jacobian,
-                                fw.step_angle)
+        # on the quaternions the model's rotations hold: no Rotation built or read a tick
+        return LostStepDetector(cal.model_quat, cal.jacobian_rows, fw.step_angle,
+                                quaternions=True)
 
 
 POLICIES: dict[str, dict[str, object]] = {

@@ -144,16 +144,20 @@ class LostStepDetector:
     ``jacobian(rotation) -> (3, 3)`` with theta_dot = J omega (omega in that world frame);
     step_rad: actuator angle (rad) per microstep. ``record=True`` keeps one row per tick in
     ``history`` (t, window sum (3,) microsteps, saturated, kappa (3,), gamma (3,), the tick's
-    own residual (3,) microsteps).
+    own residual (3,) microsteps). ``quaternions=True``: the model works on the quaternions
+    (x, y, z, w) its rotations hold, ``pose(theta, guess) -> quaternion`` and
+    ``jacobian(quaternion) -> 3 rows of 3 floats`` (``Calibration.model_quat`` and
+    ``jacobian_rows``: no ``Rotation`` built or read a tick), and ``last_pose`` is one.
     """
 
     def __init__(self, pose, jacobian, step_rad: float, settings: LostStepSettings | None = None,
-                 record: bool = False, **overrides):
+                 record: bool = False, quaternions: bool = False, **overrides):
         if not (isinstance(step_rad, (int, float)) and step_rad > 0):
             raise ConfigError(f"step_rad must be a positive angle (rad), got {step_rad!r}")
         self.settings = build_settings(LostStepSettings, settings, **overrides)
         self._pose = pose
         self._jacobian = jacobian
+        self._quats = bool(quaternions)
         self.step_rad = float(step_rad)
         self.record = bool(record)
         self.reset()
@@ -164,8 +168,9 @@ class LostStepDetector:
         self._theta_prev: np.ndarray | None = None
         self._pose_prev: Rotation | None = None
         self._pm_prev: np.ndarray | None = None
-        self.last_pose: Rotation | None = None
-        """The kinematic pose of the latest ``update``'s angles (a caller may reuse it)."""
+        self.last_pose = None
+        """The kinematic pose of the latest ``update``'s angles (a caller may reuse it; its
+        quaternion with ``quaternions``)."""
         self._window: deque = deque()   # (t, d (3,) microsteps, saturated)
         self._pending: deque = deque()  # (t, kappa, gamma) not yet in the map fit
         self._s_kg: tuple[float, ...] = (0.0,) * 9  # the map's sums, 9 floats (row-major)
@@ -226,8 +231,8 @@ class LostStepDetector:
             t_prev = tk
         t_now = t[-1]
         dt_tick = t_now - self._t_last
-        pose = _single(self._pose(theta, self._pose_prev))
-        pm = matrix_from_quat_scalar(quat_of(pose))  # pose.as_matrix(), bit for bit
+        pose = self._pose_at(theta, self._pose_prev)
+        pm = self._matrix(pose)
         kappa = log_scalar(mat_tmul(self._pm_prev, pm))
         gamma = log_scalar(g)
         ag = mat_vec(self._map_list(), *gamma)  # A gamma
@@ -235,7 +240,7 @@ class LostStepDetector:
         w = mat_vec(pm, *r)  # minus the rotation the counts missed, world frame (rad)
         step = self.step_rad
         d = [-(j0 * w[0] + j1 * w[1] + j2 * w[2]) / step
-             for j0, j1, j2 in self._jacobian(pose).tolist()]
+             for j0, j1, j2 in self._rows(pose)]
         self._t_last, self._theta_prev, self._pose_prev, self._pm_prev = (
             t_now, theta, pose, pm)
         self.last_pose = pose
@@ -271,19 +276,33 @@ class LostStepDetector:
         mid = self._theta_prev.copy()
         mid[i] += 0.5 * total[i] * self.step_rad
         try:
-            p_mid = _single(self._pose(mid, self._pose_prev))
-            total = -(self._jacobian(p_mid) @ np.array(_sum3(e[3] for e in span))) / \
+            p_mid = self._pose_at(mid, self._pose_prev)  # numpy's product: an array of J
+            total = -(np.asarray(self._jacobian(p_mid)) @ np.array(_sum3(e[3] for e in span))) / \
                 self.step_rad
         except ValueError:  # no pose there (KinematicsError is a ValueError): keep the first
             pass
         return self._conclude(t_now, total, any(e[2] for e in span))
 
     # ------------------------------------------------------------------ internals
+    def _pose_at(self, theta, guess):
+        """The model's pose (a single ``Rotation``, or its quaternion) at ``theta``."""
+        pose = self._pose(theta, guess)
+        return pose if self._quats else _single(pose)
+
+    def _matrix(self, pose) -> list[float]:
+        """The pose's matrix (9 floats), ``as_matrix()`` bit for bit."""
+        return matrix_from_quat_scalar(pose if self._quats else quat_of(pose))
+
+    def _rows(self, pose) -> list:
+        """The model's Jacobian at the pose as 3 rows of 3 floats."""
+        j = self._jacobian(pose)
+        return j if self._quats else j.tolist()
+
     def _init(self, t: float, theta: np.ndarray) -> None:
         self._t_last = float(t)
         self._theta_prev = theta.copy()
-        self._pose_prev = self.last_pose = _single(self._pose(theta, None))
-        self._pm_prev = matrix_from_quat_scalar(quat_of(self._pose_prev))
+        self._pose_prev = self.last_pose = self._pose_at(theta, None)
+        self._pm_prev = self._matrix(self._pose_prev)
 
     def _conclude(self, t_now: float, total: np.ndarray, saturated: bool) -> LostStepEvent:
         s = self.settings
@@ -312,7 +331,6 @@ class LostStepDetector:
             # the caller's angles move by the correction from the next call on
             self._theta_prev = self._theta_prev.copy()
             self._theta_prev[i] += n * self.step_rad
-            self._pose_prev = self.last_pose = _single(self._pose(self._theta_prev,
-                                                                  self._pose_prev))
-            self._pm_prev = matrix_from_quat_scalar(quat_of(self._pose_prev))
+            self._pose_prev = self.last_pose = self._pose_at(self._theta_prev, self._pose_prev)
+            self._pm_prev = self._matrix(self._pose_prev)
         return ev

@@ -254,8 +254,14 @@ class Mekf(Estimator):
             rotation = rotation[0]
         if not isinstance(rotation, Rotation) or not rotation.single:
             raise ValueError("fuse_pose needs a single Rotation")
+        self.feed_pose_quat(quat_of(rotation))
+
+    def feed_pose_quat(self, q) -> None:
+        """``feed_pose`` of the rotation that holds the unit quaternion ``q`` (x, y, z, w)."""
+        if self._r is None:
+            raise ValueError("fuse_pose needs a sample first (call update)")
         s = self.settings
-        nu = log_scalar(mat_tmul(self._r, matrix_from_quat_scalar(quat_of(rotation))))
+        nu = log_scalar(mat_tmul(self._r, matrix_from_quat_scalar(q)))
         u, v, si = pose_terms(self._pc, self._pose_var)
         nis = quad_sym3(si, *nu)
         t = self._t_prev

@@ -132,7 +132,7 @@ def fpk_newton_scalar(s1, c1, c2, eta, vh, det_sign: float, theta, m,
             break
         if -1e-14 < det < 1e-14:
             return None
-        m, th2 = newton_update_scalar(((j00, j01, j02), (j10, j11, j12), (j20, j21, j22)),
+        m, th2 = newton_update_scalar((j00, j01, j02, j10, j11, j12, j20, j21, j22),
                                       (r0, r1, r2), det, m, max_step)
         if early and th2 < _EARLY:
             r0 = r1 = r2 = 0.0

@@ -5,7 +5,9 @@ A task never raises: an exception becomes a row with ``status = "failed"`` and i
 the sweep goes on. Recordings go to a temporary folder on the worker and are removed; the rows
 are what a sweep keeps. Of the twin's recording only ``TWIN_FILES`` are written: the motion
 capture the errors are read back from, the events and the settings (the truth, steps and IMU
-tables, megabytes a session that nobody reads before the folder goes, are left out).
+tables, megabytes a session that nobody reads before the folder goes, are left out), and as no
+file or error of a sweep reads the twin's truth, its twin keeps none (``DigitalTwin(truth=False)``:
+the truth and update poses are never solved).
 """
 
 from __future__ import annotations
@@ -57,7 +59,8 @@ def build_features(hardware, seed: int) -> dict:
     """The realised errors of the build ``seed`` of ``hardware``: RMS over the limbs of the
     link-angle, joint-azimuth and zero-offset errors (deg), the IMU mount error (deg), the
     gyro (deg/s) and accelerometer (mg) bias magnitudes, the MCU clock's period error (ppm)."""
-    twin = DigitalTwin(hardware, seed=seed, record=False)
+    # the build's draws do not depend on the start: "power_up" spares the home pose's solves
+    twin = DigitalTwin(hardware, seed=seed, record=False, start="power_up")
     m, nom = twin.mechanism, twin.nominal
     links = np.concatenate([m.alpha1 - nom.alpha1, m.alpha2 - nom.alpha2, m.beta - nom.beta])
     eta0 = 2 * np.pi * np.arange(3) / 3

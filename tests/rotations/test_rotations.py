@@ -134,11 +134,11 @@ def test_the_scalar_newton_step_solves_and_rotates():
     r = RNG.normal(size=3)
     m = ROTS.as_matrix()[5]
     delta = np.linalg.solve(j, -r)
-    m_new, th2 = R.newton_update_scalar(j.ravel().tolist(), r.tolist(), float(np.linalg.det(j)),
+    m_new, th2 = R.newton_update_scalar(j.tolist(), r.tolist(), float(np.linalg.det(j)),
                                         m.ravel().tolist(), max_step=10.0)
     np.testing.assert_allclose(np.reshape(m_new, (3, 3)), R.matrix_from_rotvec(delta) @ m,
                                atol=1e-12)
     assert th2 == pytest.approx(float(delta @ delta))
-    _, capped = R.newton_update_scalar(j.ravel().tolist(), r.tolist(), float(np.linalg.det(j)),
+    _, capped = R.newton_update_scalar(j.tolist(), r.tolist(), float(np.linalg.det(j)),
                                        m.ravel().tolist(), max_step=1e-3)
     assert capped == pytest.approx(1e-6)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 
 from spmctl.errors import UnreachableError
-from spmctl.rotations import newton_update_scalar
+from spmctl.rotations.so3 import EXP_SERIES_TH2
 
 __all__ = ["fpk_newton_scalar", "ipk_scalar", "jacobian_rows_scalar"]
 
@@ -109,9 +109,9 @@ def fpk_newton_scalar(s1, c1, c2, eta, vh, det_sign: float, theta, m,
     w1x, w1y, w1z = s11 * math.cos(p1), s11 * math.sin(p1), -c11
     w2x, w2y, w2z = s12 * math.cos(p2), s12 * math.sin(p2), -c12
     (a0, b0, e0), (a1, b1, e1), (a2, b2, e2) = vh
-    tol = NEWTON_TOL * 10
+    tol, cap2 = NEWTON_TOL * 10, max_step * max_step
+    m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
     for _ in range(max_iter + 1):  # unrolled over the limbs: Python's per-op cost dominates
-        m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
         v0x, v0y, v0z = (m0 * a0 + m1 * b0 + m2 * e0, m3 * a0 + m4 * b0 + m5 * e0,
                          m6 * a0 + m7 * b0 + m8 * e0)
         v1x, v1y, v1z = (m0 * a1 + m1 * b1 + m2 * e1, m3 * a1 + m4 * b1 + m5 * e1,
@@ -121,26 +121,52 @@ def fpk_newton_scalar(s1, c1, c2, eta, vh, det_sign: float, theta, m,
         r0 = w0x * v0x + w0y * v0y + w0z * v0z - k0
         r1 = w1x * v1x + w1y * v1y + w1z * v1z - k1
         r2 = w2x * v2x + w2y * v2y + w2z * v2z - k2
-        # rows of d r / d delta: v_i x w_i (locals; packed only for a step)
+        # rows of d r / d delta: v_i x w_i, and the cofactors of the first (det J by them)
         j00, j01, j02 = v0y * w0z - v0z * w0y, v0z * w0x - v0x * w0z, v0x * w0y - v0y * w0x
         j10, j11, j12 = v1y * w1z - v1z * w1y, v1z * w1x - v1x * w1z, v1x * w1y - v1y * w1x
         j20, j21, j22 = v2y * w2z - v2z * w2y, v2z * w2x - v2x * w2z, v2x * w2y - v2y * w2x
-        det = (j00 * (j11 * j22 - j12 * j21) - j01 * (j10 * j22 - j12 * j20)
-               + j02 * (j10 * j21 - j11 * j20))
+        g0, g1, g2 = j11 * j22 - j12 * j21, j12 * j20 - j10 * j22, j10 * j21 - j11 * j20
+        det = j00 * g0 + j01 * g1 + j02 * g2
         # chained comparisons, not max(abs()): builtin calls cost more than the tests
         if -tol < r0 < tol and -tol < r1 < tol and -tol < r2 < tol:
             break
         if -1e-14 < det < 1e-14:
             return None
-        m, th2 = newton_update_scalar((j00, j01, j02, j10, j11, j12, j20, j21, j22),
-                                      (r0, r1, r2), det, m, max_step)
+        # the step inline (``rotations.newton_update_scalar``'s operations; a call per step and
+        # its tuples cost more than its arithmetic): delta = -J^-1 r by the adjugate, at most
+        # ``max_step``, then m <- exp(hat(delta)) m (``matrix_from_rotvec_scalar``'s exp)
+        h0, h1, h2 = j02 * j21 - j01 * j22, j00 * j22 - j02 * j20, j01 * j20 - j00 * j21
+        l0, l1, l2 = j01 * j12 - j02 * j11, j02 * j10 - j00 * j12, j00 * j11 - j01 * j10
+        dx = -(g0 * r0 + h0 * r1 + l0 * r2) / det
+        dy = -(g1 * r0 + h1 * r1 + l1 * r2) / det
+        dz = -(g2 * r0 + h2 * r1 + l2 * r2) / det
+        xx, yy, zz = dx * dx, dy * dy, dz * dz
+        th2 = t2 = xx + yy + zz  # |delta|^2, and the exponential's
+        if th2 > cap2:
+            sc = max_step / math.sqrt(th2)
+            dx, dy, dz, th2 = dx * sc, dy * sc, dz * sc, cap2
+            xx, yy, zz = dx * dx, dy * dy, dz * dz
+            t2 = xx + yy + zz
+        if t2 < EXP_SERIES_TH2:
+            a, b = 1.0 - t2 / 6.0, 0.5 - t2 / 24.0
+        else:
+            th = math.sqrt(t2)
+            a, b = math.sin(th) / th, (1.0 - math.cos(th)) / t2
+        bx, ax, ay, az = b * dx, a * dx, a * dy, a * dz
+        xy, xz, yz = bx * dy, bx * dz, b * dy * dz
+        f0, f1, f2, f3 = 1.0 - b * (yy + zz), xy - az, xz + ay, xy + az
+        f4, f5, f6, f7, f8 = 1.0 - b * (xx + zz), yz - ax, xz - ay, yz + ax, 1.0 - b * (xx + yy)
+        m0, m1, m2, m3, m4, m5, m6, m7, m8 = (
+            f0 * m0 + f1 * m3 + f2 * m6, f0 * m1 + f1 * m4 + f2 * m7, f0 * m2 + f1 * m5 + f2 * m8,
+            f3 * m0 + f4 * m3 + f5 * m6, f3 * m1 + f4 * m4 + f5 * m7, f3 * m2 + f4 * m5 + f5 * m8,
+            f6 * m0 + f7 * m3 + f8 * m6, f6 * m1 + f7 * m4 + f8 * m7, f6 * m2 + f7 * m5 + f8 * m8)
         if early and th2 < _EARLY:
             r0 = r1 = r2 = 0.0
             break
     else:
         return None
     acc = RESIDUAL_ACCEPT
-    if not (-acc <= r0 <= acc and -acc <= r1 <= acc and -acc <= r2 <= acc) or m[8] <= 0.0:
+    if not (-acc <= r0 <= acc and -acc <= r1 <= acc and -acc <= r2 <= acc) or m8 <= 0.0:
         return None
     # working mode: B_i = (u x w_i) . v_i = w_y v_x - w_x v_y < 0
     if w0y * v0x - w0x * v0y >= 0.0 or w1y * v1x - w1x * v1y >= 0.0 or \
@@ -149,4 +175,4 @@ def fpk_newton_scalar(s1, c1, c2, eta, vh, det_sign: float, theta, m,
     # det A = det(w_i x v_i) = -det(v_i x w_i)
     if math.copysign(1.0, -det) != det_sign:
         return None
-    return m
+    return [m0, m1, m2, m3, m4, m5, m6, m7, m8]

@@ -16,9 +16,11 @@ from scipy.spatial.transform import Rotation
 from spmctl.rotations.quaternion import quat_xyzw_from_matrix
 
 __all__ = ["check_rotvec", "hat", "matrix_from_rotvec", "matrix_from_rotvec_scalar",
-           "rotvec_from_matrix", "rotvec_from_matrix_scalar", "left_jacobian", "left_jacobian_inv", "newton_update_scalar"]
+           "rotvec_from_matrix", "rotvec_from_matrix_scalar", "left_jacobian", "left_jacobian_inv", "newton_update_scalar", "EXP_SERIES_TH2"]
 
-_SMALL = 1e-12
+EXP_SERIES_TH2 = 1e-12
+"""|v|^2 (rad^2) under which the exponential's coefficients are taken from their series."""
+_SMALL = EXP_SERIES_TH2
 
 
 def check_rotvec(v) -> np.ndarray:
@@ -117,13 +119,11 @@ def left_jacobian_inv(v) -> np.ndarray:
     return np.eye(3) - 0.5 * k + c[..., None, None] * (k @ k)
 
 
-def newton_update_scalar(j, r, det: float, m, max_step: float) -> tuple[list, float]:
-    """One Newton step on SO(3) in plain floats: solve ``J delta = -r`` (3x3, ``j`` its 9
-    floats row-major, determinant ``det``) by Cramer's rule, cap ``|delta|`` at ``max_step``
-    (rad) and return ``exp(hat(delta)) R`` (9 floats, row-major, from ``m``) and ``|delta|^2``.
-    The exponential is ``matrix_from_rotvec_scalar``'s, inlined (a per-iteration call and its
-    tuples cost more than the arithmetic): the same operations, the same bits."""
-    j00, j01, j02, j10, j11, j12, j20, j21, j22 = j
+def newton_update_scalar(j, r, det: float, m: list, max_step: float) -> tuple[list, float]:
+    """One Newton step on SO(3) in plain floats: solve ``J delta = -r`` (3x3, rows ``j``,
+    determinant ``det``) by Cramer's rule, cap ``|delta|`` at ``max_step`` (rad) and return
+    ``exp(hat(delta)) R`` (9 floats, row-major, from ``m``) and ``|delta|^2``."""
+    (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = j
     r0, r1, r2 = r
     dx = -((j11 * j22 - j12 * j21) * r0 + (j02 * j21 - j01 * j22) * r1
            + (j01 * j12 - j02 * j11) * r2) / det
@@ -131,26 +131,13 @@ def newton_update_scalar(j, r, det: float, m, max_step: float) -> tuple[list, fl
            + (j02 * j10 - j00 * j12) * r2) / det
     dz = -((j10 * j21 - j11 * j20) * r0 + (j01 * j20 - j00 * j21) * r1
            + (j00 * j11 - j01 * j10) * r2) / det
-    xx, yy, zz = dx * dx, dy * dy, dz * dz
-    th2 = e2 = xx + yy + zz  # |delta|^2, and the exponential's
+    th2 = dx * dx + dy * dy + dz * dz
     if th2 > max_step * max_step:
         sc = max_step / math.sqrt(th2)
         dx, dy, dz, th2 = dx * sc, dy * sc, dz * sc, max_step * max_step
-        xx, yy, zz = dx * dx, dy * dy, dz * dz
-        e2 = xx + yy + zz
-    if e2 < _SMALL:
-        a, b = 1.0 - e2 / 6.0, 0.5 - e2 / 24.0
-    else:
-        th = math.sqrt(e2)
-        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / e2
-    bx = b * dx
-    xy, xz, yz = bx * dy, bx * dz, b * dy * dz
-    ax, ay, az = a * dx, a * dy, a * dz
-    # exp(hat(delta)) = f, then f m
-    f0, f1, f2, f3, f4 = 1.0 - b * (yy + zz), xy - az, xz + ay, xy + az, 1.0 - b * (xx + zz)
-    f5, f6, f7, f8 = yz - ax, xz - ay, yz + ax, 1.0 - b * (xx + yy)
+    e0, e1, e2, e3, e4, e5, e6, e7, e8 = matrix_from_rotvec_scalar(dx, dy, dz)
     m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
-    m = [f0 * m0 + f1 * m3 + f2 * m6, f0 * m1 + f1 * m4 + f2 * m7, f0 * m2 + f1 * m5 + f2 * m8,
-         f3 * m0 + f4 * m3 + f5 * m6, f3 * m1 + f4 * m4 + f5 * m7, f3 * m2 + f4 * m5 + f5 * m8,
-         f6 * m0 + f7 * m3 + f8 * m6, f6 * m1 + f7 * m4 + f8 * m7, f6 * m2 + f7 * m5 + f8 * m8]
+    m = [e0 * m0 + e1 * m3 + e2 * m6, e0 * m1 + e1 * m4 + e2 * m7, e0 * m2 + e1 * m5 + e2 * m8,
+         e3 * m0 + e4 * m3 + e5 * m6, e3 * m1 + e4 * m4 + e5 * m7, e3 * m2 + e4 * m5 + e5 * m8,
+         e6 * m0 + e7 * m3 + e8 * m6, e6 * m1 + e7 * m4 + e8 * m7, e6 * m2 + e7 * m5 + e8 * m8]
     return m, th2

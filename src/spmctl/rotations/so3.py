@@ -16,9 +16,11 @@ from scipy.spatial.transform import Rotation
 from spmctl.rotations.quaternion import quat_xyzw_from_matrix
 
 __all__ = ["check_rotvec", "hat", "matrix_from_rotvec", "matrix_from_rotvec_scalar",
-           "rotvec_from_matrix", "rotvec_from_matrix_scalar", "left_jacobian", "left_jacobian_inv", "newton_update_scalar"]
+           "rotvec_from_matrix", "rotvec_from_matrix_scalar", "left_jacobian", "left_jacobian_inv", "newton_update_scalar", "EXP_SERIES_TH2"]
 
-_SMALL = 1e-12
+EXP_SERIES_TH2 = 1e-12
+"""|v|^2 (rad^2) under which the exponential's coefficients are taken from their series."""
+_SMALL = EXP_SERIES_TH2
 
 
 def check_rotvec(v) -> np.ndarray:

@@ -68,13 +68,15 @@ def _svd_rotation(h: np.ndarray) -> np.ndarray:
     return np.einsum("nji,nj,nkj->nik", vt, fix, u)  # V diag(1, 1, d) U^T
 
 
-_NEXT, _AFTER = [1, 2, 0], [2, 0, 1]
+_WRAP = np.ix_([0, 1, 2, 0, 1], [0, 1, 2, 0, 1])  # rows and columns 0, 1, 2, then 0, 1 again
 
 
 def _cofactor(m: np.ndarray) -> np.ndarray:
-    """Cofactor matrices of matrices stored component-first (3, 3, N): det(x) x^-T."""
-    a, b = m[_NEXT], m[_AFTER]
-    return a[:, _NEXT] * b[:, _AFTER] - a[:, _AFTER] * b[:, _NEXT]
+    """Cofactor matrices of matrices stored component-first (3, 3, N): det(x) x^-T,
+    cof[i, j] = m[i+1, j+1] m[i+2, j+2] - m[i+1, j+2] m[i+2, j+1] (indices mod 3)."""
+    # one gather of the wrapped rows and columns, then the four shifted factors are views
+    e = m[_WRAP]
+    return e[1:4, 1:4] * e[2:5, 2:5] - e[1:4, 2:5] * e[2:5, 1:4]
 
 
 def _nearest_rotation(h: np.ndarray) -> np.ndarray:

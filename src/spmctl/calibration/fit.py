@@ -31,6 +31,7 @@ from spmctl.calibration.stacks import (
     const_left,
     const_right,
     rotvec_from_small_matrix,
+    stack_cross,
     stack_inv,
     stack_mul,
     stack_mul_t,
@@ -262,7 +263,7 @@ class FitProblem:
         v0 = np.concatenate([mech.v_home, dv0_b, dv0_e])  # (9, 3)
         rv = (rb.reshape(-1, 3) @ v0.T).reshape(len(rb), 3, 9)  # [sample, component, kind x limb]
         v = np.swapaxes(rv[:, :, 0:3], 1, 2)  # (N, limb, 3)
-        kmat = -stack_mul(a_left, stack_inv(np.cross(v, w)))  # de = K[:, :, i] * (d r_i / d p_i)
+        kmat = -stack_mul(a_left, stack_inv(stack_cross(v, w)))  # de = K[:, :, i] * (d r_i / d p_i)
         s1, c1 = np.sin(a1), np.cos(a1)
         dw_a1 = np.stack([c1 * cos_phi, c1 * sin_phi, np.broadcast_to(s1, phi.shape)], -1)
         dw_z = np.stack([s1 * sin_phi, -s1 * cos_phi, np.zeros_like(phi)], -1)

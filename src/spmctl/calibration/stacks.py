@@ -10,8 +10,8 @@ import numpy as np
 
 from spmctl.rotations import rotvec_from_matrix
 
-__all__ = ["const_left", "const_right", "rotvec_from_small_matrix", "stack_inv", "stack_mul",
-           "stack_mul_t"]
+__all__ = ["const_left", "const_right", "rotvec_from_small_matrix", "stack_cross", "stack_inv",
+           "stack_mul", "stack_mul_t"]
 
 
 def stack_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -37,10 +37,18 @@ def const_right(b: np.ndarray, c: np.ndarray) -> np.ndarray:
     return (b.reshape(-1, 3) @ c).reshape(-1, 3, 3)
 
 
+def stack_cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of vectors (..., 3): its products and differences, in its order (the same
+    bits), without its set-up (axis moves, dtype casts: half its cost on a fit's stacks)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -1)
+
+
 def stack_inv(j: np.ndarray) -> np.ndarray:
     """Inverses of a stack (N, 3, 3) from the adjugate (the rows' cross products over the
     determinant): numpy's inv runs one LAPACK solve per matrix."""
-    adj = np.swapaxes(np.cross(j[:, [1, 2, 0]], j[:, [2, 0, 1]]), 1, 2)
+    adj = np.swapaxes(stack_cross(j[:, [1, 2, 0]], j[:, [2, 0, 1]]), 1, 2)
     return adj / np.einsum("ni,ni->n", j[:, 0], adj[:, :, 0])[:, None, None]
 
 

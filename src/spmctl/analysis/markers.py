@@ -100,7 +100,8 @@ def _nearest_rotation(h: np.ndarray) -> np.ndarray:
     newton &= (cof2 > 9e-6) & ((det > 0) | (9.0 * np.abs(det) < 0.5 * cof2))
     out = np.empty_like(x)
     todo = np.flatnonzero(newton)
-    y = x[:, :, todo] + cof[:, :, todo]
+    # every frame on the Newton path (the usual case): the whole stacks, no gather
+    y = x + cof if len(todo) == len(newton) else x[:, :, todo] + cof[:, :, todo]
     for _ in range(30):
         cof_y = _cofactor(y)
         det_y = (y[0] * cof_y[0]).sum(axis=0)
@@ -109,6 +110,9 @@ def _nearest_rotation(h: np.ndarray) -> np.ndarray:
         # quadratic convergence: a step under 1e-8 leaves the new iterate ~1e-16 from the
         # limit (one more step would only confirm it)
         done = np.abs(new - y).max(axis=(0, 1)) < 1e-8
+        if not done.any():  # none settled at this step (the first few): nothing to gather
+            y = new
+            continue
         out[:, :, todo[done]] = new[:, :, done]
         todo, y = todo[~done], new[:, :, ~done]
         if not len(todo):

@@ -258,14 +258,14 @@ class HostedDevice:
                 self.timeline.skip(gap)
         self._words_end = r.words
         samples, rows = self.timeline.add_rows(t_dev, r.raw)
-        if len(samples):
+        if rows:  # (seven numbers a sample: no ImuSamples.__len__ call)
             self._imu.append(samples)
         if self._mcu_csv is not None:
             c0, c1, c2 = r.counts
             write_all(self._mcu_csv, b"%.6f,%d,%.6f,%d,%d,%d,%d,%d,%d,%d\r\n" % (
                 now, r.slot, t_dev, c0, c1, c2, r.flags, r.fault, r.queued, n_words))
-            if len(samples):  # every row's numbers, formatted by one %
-                write_all(self._imu_csv, _IMU_ROW * len(samples) % tuple(rows))
+            if rows:  # every row's numbers, formatted by one %
+                write_all(self._imu_csv, _IMU_ROW * (len(rows) // 7) % tuple(rows))
 
     def _plan(self) -> None:
         """Run the control logic for every slot up to ``lead`` slots past the last report."""

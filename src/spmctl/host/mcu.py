@@ -22,6 +22,7 @@ import math
 import struct
 from collections import deque
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 
@@ -97,6 +98,12 @@ class ClockFit:
 _FIFO_WORD = struct.Struct("<B3h")
 """One LSM6DSO FIFO word as the board forwards it: the tag byte (tag in bits 7-3), then x, y, z
 as little-endian int16."""
+_new_samples = object.__new__
+
+_SENSOR_OF_TAG = bytes(b >> 3 for b in range(256))
+"""A FIFO word's tag byte -> its sensor tag (``bytes.translate``'s table)."""
+FIFO_WORDS_MAX = 512
+"""The LSM6DSO's FIFO holds at most this many words (a burst never brings more)."""
 
 
 class ImuTimeline:
@@ -121,10 +128,21 @@ class ImuTimeline:
         self._offsets = [math.nan] * window
         self._offsets_period: float | None = None
         self._offsets_min = math.inf  # their minimum (the earliest start)
+        # the sensor tags of a burst of words in turn (``_pair``), and its unpackers by length
+        tags = (self.tag_gyro, self.tag_accel)
+        self._in_turn = bytes(tags) * FIFO_WORDS_MAX if all(0 <= t < 32 for t in tags) else b""
+        self._layouts: dict[int, tuple] = {}
 
-    def _pair(self, raw: bytes) -> tuple[list, list]:
+    def _pair(self, raw: bytes) -> tuple:
         """Each gyroscope word with the accelerometer word after it (across reports):
-        (gyro, accel) raw counts, as flat lists (x, y, z of each sample in turn)."""
+        (gyro, accel) raw counts, as flat sequences (x, y, z of each sample in turn)."""
+        words = len(raw) // _FIFO_WORD.size
+        # the usual burst (words of the two sensors in turn, none held from the report
+        # before): the tags checked in one comparison, each sensor's counts unpacked in one call
+        if self._gyro is None and not words & 1 and not len(raw) % _FIFO_WORD.size and \
+                raw[::_FIFO_WORD.size].translate(_SENSOR_OF_TAG) == self._in_turn[:words]:
+            gyro_of, accel_of = self._unpackers(words // 2)
+            return gyro_of(raw), accel_of(raw)
         if len(raw) % _FIFO_WORD.size:
             raise ValueError(f"{len(raw)} bytes of FIFO words: not a whole number of "
                              f"{_FIFO_WORD.size}-byte words")
@@ -145,6 +163,16 @@ class ImuTimeline:
                 self.unpaired += 1
         self._gyro = held
         return gyro, accel
+
+    def _unpackers(self, pairs: int) -> tuple:
+        """The unpacking of ``pairs`` (gyroscope word, accelerometer word) pairs into the
+        gyroscope's counts and into the accelerometer's (the tag bytes and the other sensor's
+        words skipped)."""
+        both = self._layouts.get(pairs)
+        if both is None:
+            both = self._layouts[pairs] = (struct.Struct("<" + "x3h7x" * pairs).unpack,
+                                           struct.Struct("<" + "7xx3h" * pairs).unpack)
+        return both
 
     def add(self, t_read: float, raw: bytes) -> ImuSamples:
         return self.add_rows(t_read, raw)[0]
@@ -202,13 +230,15 @@ class ImuTimeline:
         g_scale, a_scale = self.g_scale, self.a_scale
         gyro = [v * g_scale for v in gyro]
         accel = [v * a_scale for v in accel]
-        rows: list[float] = []
-        for k, tk in enumerate(t):
-            rows.append(tk)
-            rows += gyro[3 * k:3 * k + 3]
-            rows += accel[3 * k:3 * k + 3]
-        samples = ImuSamples(np.array(t), np.array(gyro).reshape(n, 3),
-                             np.array(accel).reshape(n, 3), np.array([math.nan] * n))
+        # each sample's row (t, gyroscope x, y, z, accelerometer x, y, z), interleaved in C
+        rows = list(chain.from_iterable(zip(t, gyro[0::3], gyro[1::3], gyro[2::3],
+                                            accel[0::3], accel[1::3], accel[2::3])))
+        # the frozen dataclass's fields set in one update (its __init__ sets each through
+        # object.__setattr__, a third of the arrays' cost again)
+        samples = _new_samples(ImuSamples)
+        samples.__dict__.update(t_device=np.array(t), gyro=np.array(gyro).reshape(n, 3),
+                                accel=np.array(accel).reshape(n, 3),
+                                t_true=np.array([math.nan] * n))
         return samples, rows
 
     def skip(self, words: int) -> None:

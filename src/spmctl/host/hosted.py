@@ -276,11 +276,16 @@ class HostedDevice:
         # the slot the board is in: its last report, or later by the clock when reports were
         # lost (the queue must not run dry because a report did not arrive)
         now_slot = report.slot
-        t_mcu = self.clock_fit.mcu_at(self.link.now())
-        if t_mcu is not None:
-            now_slot = max(now_slot, s0 + int((t_mcu - t0) // self.slot_s))
+        fit = self.clock_fit  # ClockFit.mcu_at, and max and min below, inline: ~5 calls a slot
+        if fit.offset is not None:
+            t_mcu = fit.offset + fit.rate * (self.link.now() - fit._mid0)
+            by_clock = s0 + int((t_mcu - t0) // self.slot_s)
+            if by_clock > now_slot:
+                now_slot = by_clock
         # never more than the board can queue beyond the last slot it reported
-        last = min(now_slot + self.lead, report.slot + self.queue_slots - 1)
+        last = now_slot + self.lead
+        if last > report.slot + self.queue_slots - 1:
+            last = report.slot + self.queue_slots - 1
         while self.planned_slot <= last:
             p = self.planned_slot
             self.planned_time = t0 + (p - s0) * self.slot_s
@@ -321,7 +326,8 @@ class HostedDevice:
                 self._clock_tags[tag] = now
                 self.mcu.send(F.msg_clock(tag))
                 self._next_query = now + self.clock_query_s
-            for msg in poll(max(0.0, min(0.005, end - now))):
+            wait = end - now  # max(0.0, min(0.005, end - now)) without the two calls
+            for msg in poll(0.005 if wait > 0.005 else wait if wait > 0.0 else 0.0):
                 if isinstance(msg, F.Report):
                     self._on_report(msg)
                 elif isinstance(msg, F.ClockTime):

@@ -280,11 +280,11 @@ class HostedDevice:
         if fit.offset is not None:
             t_mcu = fit.offset + fit.rate * (self.link.now() - fit._mid0)
             by_clock = s0 + int((t_mcu - t0) // self.slot_s)
-            if by_clock > now_slot:
+            if by_clock > now_slot:  # noqa: PLR1730 - max without the call
                 now_slot = by_clock
         # never more than the board can queue beyond the last slot it reported
         last = now_slot + self.lead
-        if last > report.slot + self.queue_slots - 1:
+        if last > report.slot + self.queue_slots - 1:  # noqa: PLR1730 - min without the call
             last = report.slot + self.queue_slots - 1
         while self.planned_slot <= last:
             p = self.planned_slot
@@ -326,8 +326,10 @@ class HostedDevice:
                 self._clock_tags[tag] = now
                 self.mcu.send(F.msg_clock(tag))
                 self._next_query = now + self.clock_query_s
-            wait = end - now  # max(0.0, min(0.005, end - now)) without the two calls
-            for msg in poll(0.005 if wait > 0.005 else wait if wait > 0.0 else 0.0):
+            # max(0.0, min(0.005, end - now)) without the two calls
+            wait = end - now
+            wait = 0.005 if wait > 0.005 else wait if wait > 0.0 else 0.0  # noqa: FURB136
+            for msg in poll(wait):
                 if isinstance(msg, F.Report):
                     self._on_report(msg)
                 elif isinstance(msg, F.ClockTime):

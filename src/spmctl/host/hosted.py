@@ -167,6 +167,7 @@ class HostedDevice:
         self.fw = Firmware(BoardHardware(self), v, spm=spm, limits=limits,
                            calibration=calibration)
         self.fw.clock = self.mcu_now
+        self.now = link.now  # the link's clock itself: the session reads it ~5 times a slot
 
     # ------------------------------------------------------------------ records
     def _open_records(self, folder: Path) -> None:
@@ -315,11 +316,12 @@ class HostedDevice:
 
     def service(self, timeout: float) -> None:
         """Talk to the board for up to ``timeout`` s (or until the logic printed something)."""
-        clock = self.link.now  # read at the same points as ever, without the lookups
+        # the clock read once where it may have moved (after a poll), without the lookups
+        clock = self.link.now
         poll, window, fw = self.mcu.poll, self.window, self.fw
-        end = clock() + max(0.0, timeout)
+        now = clock()
+        end = now + max(0.0, timeout)
         while True:
-            now = clock()
             if now >= self._next_query:
                 tag = self._next_tag
                 self._next_tag = tag % 0x3FFFFFFF + 1
@@ -345,7 +347,8 @@ class HostedDevice:
                 for s in window.due(clock()):
                     self.mcu.send(F.msg_resend(s))
             self._plan()
-            if fw.out or clock() >= end - 1e-9:
+            now = clock()
+            if fw.out or now >= end - 1e-9:
                 return
 
     def unwrap_clock(self, ticks: int) -> int:

@@ -237,6 +237,9 @@ def _reply_ids() -> dict[int, str]:
     return {int(m.prefix, 16): m.name for m in FRAME_MESSAGES if m.direction == "reply"}
 
 
+_new = object.__new__
+
+
 def decode_payload(payload: bytes):
     """The message in a frame's payload; ValueError for one that does not parse."""
     if not payload:
@@ -250,7 +253,12 @@ def decode_payload(payload: bytes):
             raw = bytes(payload[packing.size:])
             if len(raw) != 7 * n:
                 raise ValueError(f"report says {n} FIFO words, carries {len(raw)} bytes")
-            return Report(s, t, (c0, c1, c2), flags, fault, queued, words, raw)
+            # the frozen dataclass's fields set in one update (its __init__ sets each of the
+            # eight through object.__setattr__)
+            report = _new(Report)
+            report.__dict__.update(slot=s, t_us=t, counts=(c0, c1, c2), flags=flags,
+                                   fault=fault, queued=queued, words=words, raw=raw)
+            return report
         if name == "IDENTITY":
             off, total = _unpack(name, payload)
             return Identity(off, total, bytes(payload[5:]))

@@ -411,3 +411,21 @@ def test_single_pose_paths_agree_with_the_stacked_rotation_path():
         one = cal.model(th[k], guess=near)
         assert one.single and (one.inv() * rot[k]).magnitude() < 1e-10
         assert np.allclose(cal.ipk(one), th[k], atol=1e-10)
+
+
+def test_quaternion_paths_give_the_rotation_paths_bits():
+    # model_quat and jacobian_rows (a per-tick watch's) hold what model and jacobian give
+    from spmctl.rotations.fast import quat_of
+
+    cal = _truth_cal(_built())
+    rng = np.random.default_rng(8)
+    rot = Rotation.from_euler("ZYX", np.column_stack([rng.uniform(-3, 3, 30),
+                                                      rng.uniform(-0.4, 0.4, 30),
+                                                      rng.uniform(-0.4, 0.4, 30)]))
+    th = cal.ipk(rot)
+    for k in range(len(rot)):
+        near = rot[k] * Rotation.from_rotvec(rng.standard_normal(3) * 0.01)
+        assert cal.model_quat(th[k], quat_of(near)) == quat_of(cal.model(th[k], guess=near))
+        assert cal.model_quat(th[k]) == quat_of(cal.model(th[k]))
+        assert np.array_equal(np.array(cal.jacobian_rows(quat_of(rot[k]))),
+                              cal.jacobian(rot[k]))

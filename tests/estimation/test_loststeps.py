@@ -24,7 +24,7 @@ TICK = 0.02
 
 
 def _session(loss=None, seconds=4.0, amp=0.25, gyro_scale=1.0, seed=0, makeup_s=None,
-             amps=None, **settings):
+             amps=None, detector=None, **settings):
     """Feed a detector one synthetic session; loss = (t_s, actuator, microsteps); makeup_s:
     when (s) the firmware steps that rotor back by the loss (counts and rotor together, at
     1000 microsteps/s, as after a repair); amps: per-actuator amplitudes (rad)."""
@@ -55,7 +55,8 @@ def _session(loss=None, seconds=4.0, amp=0.25, gyro_scale=1.0, seed=0, makeup_s=
     rel = Rotation.from_matrix(np.einsum("nji,njk->nik", mats[:-1], mats[1:]))
     omega_body = rel.as_rotvec() * ODR
     gyro = (mount.inv().apply(omega_body)) @ scale.T + 1e-4 * rng.standard_normal((len(t) - 1, 3))
-    det = LostStepDetector(lambda th, g: spm.fpk(th, guess=g), spm.jacobian, STEP, **settings)
+    det = detector or LostStepDetector(lambda th, g: spm.fpk(th, guess=g), spm.jacobian, STEP,
+                                       **settings)
     events = []
     tick_ends = np.arange(TICK, t[-1], TICK)
     k0 = 1
@@ -137,3 +138,20 @@ def test_settings_checked():
         LostStepSettings(window_s=0.02, settle_s=0.04)
     with pytest.raises(ConfigError, match="unknown"):
         LostStepDetector(None, None, STEP, windw_s=1.0)
+
+
+def test_quaternion_model_gives_the_rotation_models_history_and_events():
+    # the firmware's watch runs on the quaternions the model's rotations hold
+    # (Calibration.model_quat, jacobian_rows): the same sums, maps and events, bit for bit
+    from spmctl.calibration import Calibration
+
+    cal = Calibration.from_nominal(CoaxialSPM.device())
+    runs = [_session(loss=(2.013, 1, 37), detector=LostStepDetector(
+        pose, jac, STEP, record=True, quaternions=quats)) for pose, jac, quats in (
+            (lambda th, g: cal.model(th, guess=g), cal.jacobian, False),
+            (cal.model_quat, cal.jacobian_rows, True))]
+    (ev_r, off_r, det_r), (ev_q, off_q, det_q) = runs
+    assert len(ev_r) == 1 and ev_r[0].repaired
+    assert [e.to_dict() for e in ev_r] == [e.to_dict() for e in ev_q]
+    assert np.array_equal(off_r, off_q) and repr(det_r.history) == repr(det_q.history)
+    assert det_q.last_pose == det_r.last_pose.as_quat(canonical=False).tolist()

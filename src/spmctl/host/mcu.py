@@ -395,6 +395,12 @@ class ReportWindow:
 
     def add(self, report) -> list:
         s = report.slot
+        if s == self.next and not self.held and not self.asked and s == self.newest + 1:
+            # the next report in order, nothing missing (one a slot): what the steps below
+            # give it, at once
+            self.newest = s
+            self.next = s + 1
+            return [report]
         if self.next is None:
             self.next = self.newest = s
         if s < self.next or s in self.held:

@@ -306,7 +306,7 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
                      faults=None, control: dict | None = None,
                      twin_files: tuple[str, ...] | None = None,
                      modes: tuple[str, ...] | None = None,
-                     rate_fit: bool = True) -> SessionOutcome:
+                     rate_fit: bool = True, estimation_log: bool = True) -> SessionOutcome:
     """One session of the suite, exactly as ``spmctl run`` runs it: ``firmware`` (a variant,
     or ``spmctl+cal`` with ``calibration``, a ``Calibration`` or its JSON path) on the twin of
     ``hardware`` (a preset name or ``TwinSettings``) built from ``seed``, in ``loop`` ("open"
@@ -318,9 +318,12 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
     the host's control alike. ``twin_files``: which files of the twin's recording go under
     ``twin/`` (``twin.recording.TWIN_FILES``; default all; the errors are read from
     ``mocap.csv``); the twin keeps its truth record only where a file
-    (``twin.recording.TRUTH_FILES``) or a mode ("truth-...") reads it. ``modes``, ``rate_fit``: which errors are computed, and whether the
-    external ones are aligned through the offset-and-rate fit first (``session_errors``;
-    default all, and so)."""
+    (``twin.recording.TRUTH_FILES``) or a mode ("truth-...") reads it. ``modes``,
+    ``rate_fit``: which errors are computed, and whether the external ones are aligned
+    through the offset-and-rate fit first (``session_errors``; default all, and so).
+    ``estimation_log``: whether a calibrated firmware runs its fused filter beside the model
+    to write ``device/estimation.csv`` (False: the same session, no such file; the filter
+    serves that file alone)."""
     from spmctl.device.emulator import LoopbackLink, make_emulator
     from spmctl.device.variants import variant, with_control
     from spmctl.host.session import SessionSettings, run_session
@@ -357,6 +360,8 @@ def run_twin_session(hardware, firmware: str, loop: str, name: str, seed: int, f
         link = HostedDevice(link, fw_variant, spm=emu.twin.nominal, calibration=cal,
                             lever_arm_m=emu.twin.settings.imu.lever_arm_m, record_dir=folder)
         hosted = link
+        # the fused filter beside a calibrated model serves device/estimation.csv alone
+        link.fw.log_estimation = estimation_log
         emu.arm_when = lambda: hosted.fw.state in (3, 4)
     res = run_session(link, traj, folder, settings,
                       meta={"firmware": firmware, "preset": preset_name, "seed": seed,

@@ -7,7 +7,9 @@ are what a sweep keeps. Of the twin's recording only ``TWIN_FILES`` are written:
 capture the errors are read back from, the events and the settings (the truth, steps and IMU
 tables, megabytes a session that nobody reads before the folder goes, are left out), and as no
 file or error of a sweep reads the twin's truth, its twin keeps none (``DigitalTwin(truth=False)``:
-the truth and update poses are never solved).
+the truth and update poses are never solved). Likewise a calibrated firmware's estimation log
+(``device/estimation.csv``, the innovations of the filter it runs beside its calibrated model)
+is not kept, and that filter, which serves the log alone, does not run.
 """
 
 from __future__ import annotations
@@ -161,7 +163,8 @@ def _session_rows(task: SessionTask, calibration: dict | None) -> list[dict] | s
             res = run_twin_session(task.hardware, task.firmware, task.loop, task.trial,
                                    task.seed, Path(tmp) / "session", calibration=cal,
                                    duration_s=task.duration_s, control=dict(task.control),
-                                   twin_files=TWIN_FILES, modes=task.modes, rate_fit=False)
+                                   twin_files=TWIN_FILES, modes=task.modes, rate_fit=False,
+                                   estimation_log=False)  # device/estimation.csv: read by none
         except Exception as exc:  # recorded with what the host saw of the session
             return _host_outcome(Path(tmp) / "session") + _message(exc)
     features = build_features(task.hardware, task.seed)

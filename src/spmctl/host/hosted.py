@@ -167,6 +167,7 @@ class HostedDevice:
         self.fw = Firmware(BoardHardware(self), v, spm=spm, limits=limits,
                            calibration=calibration)
         self.fw.clock = self.mcu_now
+        self.now = link.now  # the link's clock itself: the session reads it ~5 times a slot
 
     # ------------------------------------------------------------------ records
     def _open_records(self, folder: Path) -> None:
@@ -258,14 +259,14 @@ class HostedDevice:
                 self.timeline.skip(gap)
         self._words_end = r.words
         samples, rows = self.timeline.add_rows(t_dev, r.raw)
-        if len(samples):
+        if rows:  # (seven numbers a sample: no ImuSamples.__len__ call)
             self._imu.append(samples)
         if self._mcu_csv is not None:
             c0, c1, c2 = r.counts
             write_all(self._mcu_csv, b"%.6f,%d,%.6f,%d,%d,%d,%d,%d,%d,%d\r\n" % (
                 now, r.slot, t_dev, c0, c1, c2, r.flags, r.fault, r.queued, n_words))
-            if len(samples):  # every row's numbers, formatted by one %
-                write_all(self._imu_csv, _IMU_ROW * len(samples) % tuple(rows))
+            if rows:  # every row's numbers, formatted by one %
+                write_all(self._imu_csv, _IMU_ROW * (len(rows) // 7) % tuple(rows))
 
     def _plan(self) -> None:
         """Run the control logic for every slot up to ``lead`` slots past the last report."""
@@ -276,11 +277,16 @@ class HostedDevice:
         # the slot the board is in: its last report, or later by the clock when reports were
         # lost (the queue must not run dry because a report did not arrive)
         now_slot = report.slot
-        t_mcu = self.clock_fit.mcu_at(self.link.now())
-        if t_mcu is not None:
-            now_slot = max(now_slot, s0 + int((t_mcu - t0) // self.slot_s))
+        fit = self.clock_fit  # ClockFit.mcu_at, and max and min below, inline: ~5 calls a slot
+        if fit.offset is not None:
+            t_mcu = fit.offset + fit.rate * (self.link.now() - fit._mid0)
+            by_clock = s0 + int((t_mcu - t0) // self.slot_s)
+            if by_clock > now_slot:  # noqa: PLR1730 - max without the call
+                now_slot = by_clock
         # never more than the board can queue beyond the last slot it reported
-        last = min(now_slot + self.lead, report.slot + self.queue_slots - 1)
+        last = now_slot + self.lead
+        if last > report.slot + self.queue_slots - 1:  # noqa: PLR1730 - min without the call
+            last = report.slot + self.queue_slots - 1
         while self.planned_slot <= last:
             p = self.planned_slot
             self.planned_time = t0 + (p - s0) * self.slot_s
@@ -310,18 +316,22 @@ class HostedDevice:
 
     def service(self, timeout: float) -> None:
         """Talk to the board for up to ``timeout`` s (or until the logic printed something)."""
-        clock = self.link.now  # read at the same points as ever, without the lookups
+        # the clock read once where it may have moved (after a poll), without the lookups
+        clock = self.link.now
         poll, window, fw = self.mcu.poll, self.window, self.fw
-        end = clock() + max(0.0, timeout)
+        now = clock()
+        end = now + max(0.0, timeout)
         while True:
-            now = clock()
             if now >= self._next_query:
                 tag = self._next_tag
                 self._next_tag = tag % 0x3FFFFFFF + 1
                 self._clock_tags[tag] = now
                 self.mcu.send(F.msg_clock(tag))
                 self._next_query = now + self.clock_query_s
-            for msg in poll(max(0.0, min(0.005, end - now))):
+            # max(0.0, min(0.005, end - now)) without the two calls
+            wait = end - now
+            wait = 0.005 if wait > 0.005 else wait if wait > 0.0 else 0.0  # noqa: FURB136
+            for msg in poll(wait):
                 if isinstance(msg, F.Report):
                     self._on_report(msg)
                 elif isinstance(msg, F.ClockTime):
@@ -337,7 +347,8 @@ class HostedDevice:
                 for s in window.due(clock()):
                     self.mcu.send(F.msg_resend(s))
             self._plan()
-            if fw.out or clock() >= end - 1e-9:
+            now = clock()
+            if fw.out or now >= end - 1e-9:
                 return
 
     def unwrap_clock(self, ticks: int) -> int:

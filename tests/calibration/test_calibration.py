@@ -396,13 +396,18 @@ def test_cli_calibrate(twin_sessions, tmp_path):
     assert res.exit_code == 2
 
 
+def _random_poses(rng, n: int) -> Rotation:
+    """``n`` poses of any yaw and pitch and roll within 0.4 rad."""
+    return Rotation.from_euler("ZYX", np.column_stack([rng.uniform(-3, 3, n),
+                                                       rng.uniform(-0.4, 0.4, n),
+                                                       rng.uniform(-0.4, 0.4, n)]))
+
+
 def test_single_pose_paths_agree_with_the_stacked_rotation_path():
     # model/jacobian of one pose compose F, G on plain floats; the stacked path uses Rotation
     cal = _truth_cal(_built())
     rng = np.random.default_rng(7)
-    rot = Rotation.from_euler("ZYX", np.column_stack([rng.uniform(-3, 3, 40),
-                                                      rng.uniform(-0.4, 0.4, 40),
-                                                      rng.uniform(-0.4, 0.4, 40)]))
+    rot = _random_poses(rng, 40)
     th = cal.ipk(rot)
     jac = cal.jacobian(rot)
     for k in range(len(rot)):
@@ -419,9 +424,7 @@ def test_quaternion_paths_give_the_rotation_paths_bits():
 
     cal = _truth_cal(_built())
     rng = np.random.default_rng(8)
-    rot = Rotation.from_euler("ZYX", np.column_stack([rng.uniform(-3, 3, 30),
-                                                      rng.uniform(-0.4, 0.4, 30),
-                                                      rng.uniform(-0.4, 0.4, 30)]))
+    rot = _random_poses(rng, 30)
     th = cal.ipk(rot)
     for k in range(len(rot)):
         near = rot[k] * Rotation.from_rotvec(rng.standard_normal(3) * 0.01)

@@ -14,6 +14,8 @@ the vqf package's default settings on the same samples.
         [--third]                  # the third round (THIRD), A trials only
         [--fourth]                 # the fourth round (FOURTH_B, FOURTH_C, or --candidates)
                                    # on the split TUNE4 / HELD4
+        [--fifth]                  # the fifth round (FIFTH or --candidates) on the split
+                                   # TUNE5 / HELD5; --data: the dataset's data_mat folder
         [--tune-only]              # score the tuning trials only (no held-out figures)
         [--vqf-cache FILE.json]    # VQF's figures, read if present, else computed and written
 
@@ -165,6 +167,28 @@ commit b75754f: ``--candidates`` there). The winner on TUNE4 ("rate 5e-3, lp
 (docs/estimation.md)."""
 
 
+TUNE5 = ("01", "02", "04", "08", "10", "14", "16", "18", "25", "26",
+         "06", "12", "24", "28", "30", "32", "34", "36")
+HELD5 = ("03", "05", "07", "09", "11", "15", "21", "27", "29", "31", "33", "35")
+"""The fifth round's split (fixed 2026-12-21 before any of these trials was scored;
+docs/estimation.md): the ten trials shipped in ``shared/data/broad`` have all been seen
+(rounds 1-4), so they are all tuning trials, with the even-numbered of the twenty further
+BROAD trials of the dataset's public repository that no estimator of ours had been run on;
+the odd-numbered twelve are held out and scored once, with the chosen setting, at the end.
+(Trials 13, 17, 19, 20, 22, 23, 37, 38, 39 are not in the stored snapshot and are not used.)"""
+FIFTH = {
+    "rate 5e-3, lp 1 s": dict(FOURTH_C["rate 5e-3, lp 1 s"]),
+    "rate 3e-3, lp 1 s": dict(FOURTH_B["rate 3e-3, lp 1 s"]),
+    "rate 1e-2, lp 1 s": dict(FOURTH_C["rate 1e-2, lp 1 s"]),
+    "norm 0.2 arm 1.2": dict(THIRD["norm 0.2 arm 1.2"]),
+    "adaptive 3": dict(LATER["adaptive 3"]),
+    "1.5e-3 + rate 1e-3": dict(CANDIDATES["1.5e-3 + rate 1e-3"]),
+    "2e-3 + rate 2e-3": dict(CANDIDATES["2e-3 + rate 2e-3"]),
+}
+"""Fifth round: the round-1 choice (the defaults) against the earlier rounds' winners and
+runners-up, existing settings only, scored on TUNE5 (criterion unchanged)."""
+
+
 def rmse_deg(trial, method: str, **settings) -> float:
     mask = trial.movement & trial.valid
     est = estimate(trial.t, trial.gyro, trial.accel, None, method=method, **settings)
@@ -183,6 +207,9 @@ def main(argv=None) -> int:
                     help="score the third round (THIRD) beside the round-1 choice")
     ap.add_argument("--fourth", action="store_true",
                     help="score the fourth round (FOURTH) on TUNE4, report HELD4")
+    ap.add_argument("--fifth", action="store_true",
+                    help="score the fifth round (FIFTH or --candidates) on TUNE5, report HELD5;"
+                         " --data must hold the dataset's data_mat trials")
     ap.add_argument("--tune-only", action="store_true", help="no held-out figures")
     ap.add_argument("--vqf-cache", type=Path, default=None)
     a = ap.parse_args(argv)
@@ -192,16 +219,25 @@ def main(argv=None) -> int:
     if a.third:
         cands = {"2e-3 + rate 1e-3": dict(_CHOSEN), **THIRD}
     tune_set, held_set = (TUNE4, HELD4) if a.fourth else (TUNE, HELD_OUT)
+    if a.fifth:
+        tune_set, held_set = TUNE5, HELD5
+        more = json.loads(a.candidates.read_text()) if a.candidates else FIFTH
+        cands = {"2e-3 + rate 1e-3": dict(_CHOSEN), **more}
     if a.fourth:
         more = json.loads(a.candidates.read_text()) if a.candidates else {**FOURTH_B, **FOURTH_C}
         cands = {"2e-3 + rate 1e-3": dict(_CHOSEN), **more}
     paths = {p.stem[:2]: p for p in find_trials(a.data)}
-    missing = [k for k in TUNE + HELD_OUT if k not in paths]
+    wanted = tuple(dict.fromkeys(TUNE + HELD_OUT + tune_set + held_set))
+    if a.tune_only:
+        wanted = tuple(k for k in wanted if k in tune_set)
+    missing = [k for k in wanted if k not in paths]
     if missing:
-        print(f"BROAD trials {missing} not found in {a.data}", file=sys.stderr)
+        print(f"BROAD trials {missing} not found in {a.data}"
+              + (" (--fifth needs the dataset's data_mat folder: git clone "
+                 "https://github.com/dlaidig/broad)" if a.fifth else ""), file=sys.stderr)
         return 2
     cands = {name: {**_OFF, **s} for name, s in cands.items()}
-    trials = {k: load_trial(paths[k]) for k in TUNE + HELD_OUT}
+    trials = {k: load_trial(paths[k]) for k in wanted}
     cached = json.loads(a.vqf_cache.read_text()) if a.vqf_cache and a.vqf_cache.exists() else {}
     vqf = {k: cached[k] if k in cached else rmse_deg(trials[k], "vqf") for k in trials}
     if a.vqf_cache:

@@ -18,6 +18,7 @@ the vqf package's default settings on the same samples.
                                    # TUNE5 / HELD5; --data: the dataset's data_mat folder
         [--tune-only]              # score the tuning trials only (no held-out figures)
         [--vqf-cache FILE.json]    # VQF's figures, read if present, else computed and written
+        [--figure FILE.png]        # the chosen setting's ratio to VQF per trial
 
 Prints one table per set; exit status 0 when ours <= VQF on every held-out trial and the
 held-out mean is below VQF's.
@@ -186,7 +187,10 @@ FIFTH = {
     "2e-3 + rate 2e-3": dict(CANDIDATES["2e-3 + rate 2e-3"]),
 }
 """Fifth round: the round-1 choice (the defaults) against the earlier rounds' winners and
-runners-up, existing settings only, scored on TUNE5 (criterion unchanged)."""
+runners-up, existing settings only, scored on TUNE5 (criterion unchanged). Chosen: "rate
+5e-3, lp 1 s" (worst ratio 1.041, trial 18). Held out, scored once (2026-12-21): mean
+0.7261° against VQF's 0.7591°, but 03, 09, 15, 27, 29 above VQF (15 and 29 by ~25 %), so
+the point is not met and the defaults stay (docs/estimation.md)."""
 
 
 def rmse_deg(trial, method: str, **settings) -> float:
@@ -212,6 +216,8 @@ def main(argv=None) -> int:
                          " --data must hold the dataset's data_mat trials")
     ap.add_argument("--tune-only", action="store_true", help="no held-out figures")
     ap.add_argument("--vqf-cache", type=Path, default=None)
+    ap.add_argument("--figure", type=Path, default=None,
+                    help="write the chosen setting's ratio to VQF per trial (PNG)")
     a = ap.parse_args(argv)
     cands = json.loads(a.candidates.read_text()) if a.candidates else CANDIDATES
     if a.later:
@@ -261,6 +267,14 @@ def main(argv=None) -> int:
         np.mean(list(held.values())) < np.mean([vqf[k] for k in held_set])
     out = {"chosen": best, "settings": cands[best], "tune": tune, "held_out": held,
            "vqf": vqf, "ok": bool(ok)}
+    if a.figure:
+        from spmctl.estimation.plots import ratio_figure
+
+        keys = sorted(tune_set + held_set)
+        ours = [held[k] if k in held_set else tune[best][k] for k in keys]
+        ratio_figure([trials[k].name for k in keys], ours, [vqf[k] for k in keys],
+                     [k in held_set for k in keys], a.figure,
+                     title=f"BROAD 6-D, mekf ({best}) against VQF (default settings)")
     if a.json:
         print(json.dumps(out, indent=1))
     else:

@@ -34,3 +34,30 @@ def broad_figure(trials: list, results: list[dict], path: str | Path) -> Path:
         ax.legend(fontsize=8, loc="upper left")
     fig.tight_layout()
     return save_figure(fig, path, dpi=110)
+
+
+def ratio_figure(names: list[str], ours: list[float], reference: list[float],
+                 held_out: list[bool], path: str | Path, title: str = "") -> Path:
+    """One bar per trial: our inclination RMSE over the reference's (1 = parity), tuning and
+    held-out trials told apart; the held-out mean ratio of the means as a line."""
+    from matplotlib.figure import Figure
+
+    ratio = np.asarray(ours, float) / np.asarray(reference, float)
+    held = np.asarray(held_out, bool)
+    fig = Figure(figsize=(10, 4.2))
+    ax = fig.subplots()
+    x = np.arange(len(names))
+    ax.bar(x[~held], ratio[~held], color="0.7", label="tuning trial")
+    ax.bar(x[held], ratio[held], color="tab:blue", label="held-out trial")
+    ax.axhline(1.0, color="k", lw=0.8)
+    if held.any():
+        m = np.mean(np.asarray(ours)[held]) / np.mean(np.asarray(reference)[held])
+        ax.axhline(m, color="tab:blue", ls="--", lw=0.8,
+                   label=f"held-out mean ratio {m:.3f}")
+    ax.set_xticks(x, [n[:2] for n in names])
+    ax.set_xlabel("BROAD trial")
+    ax.set_ylabel("inclination RMSE, ours / VQF")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=110)

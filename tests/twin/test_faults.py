@@ -39,6 +39,11 @@ def test_fault_file_draws_reproducible_and_in_range(tmp_path):
     ("[step_loss]\nactuators = [3]\n", "actuators"),
     ("[step_loss]\nat = [[1.0, 0, 0]]\n", "at"),
     ("[step_loss\n", "not valid TOML"),
+    ("[step_loss]\nat = 5\n", "at must be a list"),
+    ("[step_loss]\nat = [[1.0, true, 5]]\n", "at"),
+    ("[step_loss]\nat = [[1.0, 1, 1000000000000]]\n", "at"),
+    ("[step_loss]\nmicrosteps = [1, 1000000000000]\n", "microsteps"),
+    ("[knock]\ncycles = 1000000000\n", "cycles"),
 ])
 def test_bad_fault_file_is_one_config_error(tmp_path, text, match):
     path = tmp_path / "bad.toml"

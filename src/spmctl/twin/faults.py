@@ -48,6 +48,9 @@ from spmctl.errors import ConfigError
 __all__ = ["Fault", "FaultKind", "FaultSpec", "load_faults", "faults_from_dict"]
 
 _KINDS = ("step_loss", "knock")
+# the largest fault size a file may give, in its own unit (microsteps or cycles): a loss is
+# injected one microstep at a time, so a size of 10^12 would never finish
+_MAX_SIZE = 10_000
 
 
 @dataclass(frozen=True)
@@ -116,9 +119,9 @@ def _int_pair(value, where: str) -> tuple[int, int]:
         value = [value, value]
     if (not isinstance(value, list) or len(value) != 2 or
             not all(isinstance(v, int) and not isinstance(v, bool) for v in value) or
-            not 0 < value[0] <= value[1]):
-        raise ConfigError(f"{where} must be [low, high], whole numbers with 0 < low <= high, "
-                          f"got {value!r}")
+            not 0 < value[0] <= value[1] <= _MAX_SIZE):
+        raise ConfigError(f"{where} must be [low, high], whole numbers with 0 < low <= high "
+                          f"<= {_MAX_SIZE}, got {value!r}")
     return int(value[0]), int(value[1])
 
 
@@ -156,13 +159,19 @@ def _kind(table, name: str) -> FaultKind:
     if sign not in ("either", "lag", "lead"):
         raise ConfigError(f"[{name}] sign must be 'either', 'lag' or 'lead', got {sign!r}")
     at = []
-    for item in table.get("at", []):
+    items = table.get("at", [])
+    if not isinstance(items, list):
+        raise ConfigError(f"[{name}] at must be a list of [t_s, actuator, {size_key}], got "
+                          f"{items!r}")
+    for item in items:
         if (not isinstance(item, list) or len(item) != 3 or
                 not isinstance(item[0], (int, float)) or isinstance(item[0], bool) or
                 not math.isfinite(item[0]) or item[0] < 0 or item[1] not in (0, 1, 2) or
-                not isinstance(item[2], int) or isinstance(item[2], bool) or item[2] == 0):
+                isinstance(item[1], bool) or
+                not isinstance(item[2], int) or isinstance(item[2], bool) or
+                not 0 < abs(item[2]) <= _MAX_SIZE):
             raise ConfigError(f"[{name}] at: each item must be [t_s >= 0, actuator 0|1|2, "
-                              f"non-zero whole {size_key}], got {item!r}")
+                              f"non-zero whole {size_key} within ±{_MAX_SIZE}], got {item!r}")
         at.append((float(item[0]), int(item[1]), int(item[2])))
     return FaultKind(per, size, seed, tuple(int(a) for a in acts), float(margin), sign,
                      tuple(at), float(dur))

@@ -248,6 +248,10 @@ def from_csv(path: str | Path) -> Trajectory:
     data = np.frombuffer(values, dtype=float).reshape(-1, len(cols)).copy()
     if len(data) < 2:
         raise TrajectoryError(f"{path}: needs at least 2 samples, found {len(data)}")
+    bad = np.flatnonzero(~np.all(np.isfinite(data), axis=1))
+    if bad.size:  # before np.unwrap, which warns on stderr about an inf
+        raise TrajectoryError(f"{path}: line {bad[0] + 2} holds a NaN or infinite value",
+                              index=int(bad[0]))
     t = data[:, 0]
     ypr = data[:, 1:4]
     if has_rates:

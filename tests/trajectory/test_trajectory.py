@@ -148,3 +148,18 @@ def test_csv_that_is_not_text_is_one_clear_error(tmp_path):
     p.write_bytes(b"t,yaw,pitch,roll\n0,\xe9,0,0\n")
     with pytest.raises(TrajectoryError, match="UTF-8"):
         from_csv(p)
+
+
+@pytest.mark.parametrize("cell", ["inf", "-inf", "nan"])
+def test_csv_with_a_non_finite_value_is_one_error_without_warnings(tmp_path, cell):
+    """An ``inf`` position once reached np.unwrap first: a RuntimeWarning on stderr before the
+    error, so the user saw three lines instead of one."""
+    import warnings
+
+    p = tmp_path / "inf.csv"
+    p.write_text(f"t,yaw,pitch,roll\n0,0,0,0\n0.02,0,{cell},0\n0.04,0,0,0\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(TrajectoryError, match="line 3") as exc:
+            from_csv(p)
+    assert str(p) in str(exc.value)

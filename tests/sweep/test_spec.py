@@ -31,6 +31,11 @@ BASE = {"name": "t", "seed": 5, "builds": 3, "trials": ["YPRT", "yt"],
     ({"draw": {"clock.period_error_ppm": {"triangle": [1, 2, 3]}}}, "not a valid"),
     ({"draw": {"imu.odr_error": {"uniform": [-0.1, 0.9]}}}, "imu.odr_error"),
     ({"settings": {"clock": {"warmup_tau_s": -1}}}, "clock.warmup_tau_s"),
+    # once accepted: a plan of 10^11 builds that never started, and sessions of 10^9 s that
+    # each failed on a 373 GiB array
+    ({"builds": 99999999999}, "builds must be <= 100000"),
+    ({"duration_s": 1e9}, "duration_s must be <= 3600"),
+    ({"calibration_duration_s": 1e9}, "calibration_duration_s must be <= 3600"),
 ])
 def test_bad_specs_fail_with_one_line_naming_the_problem(change, words):
     with pytest.raises(ConfigError) as info:

@@ -49,6 +49,9 @@ from spmctl.twin.settings import PRESETS, TwinSettings, preset, settings_from_di
 
 __all__ = ["Distribution", "SweepSpec", "load_spec", "spec_from_dict"]
 
+# bounds far above any study, below what cannot be planned or held in memory
+_MAX_BUILDS = 100_000
+_MAX_DURATION_S = 3600.0
 _KEYS = {"name", "seed", "builds", "preset", "trials", "modes", "firmwares", "duration_s",
          "calibration_duration_s", "threshold_rad", "settings", "vary", "draw"}
 _FIRMWARES = ("seed", "spmctl", CALIBRATED)
@@ -163,7 +166,8 @@ def _names(data: dict, key: str, allowed, default) -> tuple[str, ...]:
     return tuple(value)
 
 
-def _number(data: dict, key: str, default, *, integer=False, positive=True, minimum=None):
+def _number(data: dict, key: str, default, *, integer=False, positive=True, minimum=None,
+            maximum=None):
     value = data.get(key, default)
     if value is None:
         return None
@@ -174,6 +178,8 @@ def _number(data: dict, key: str, default, *, integer=False, positive=True, mini
                                                                  and value < minimum):
         bound = f">= {minimum}" if minimum is not None else "positive"
         raise ConfigError(f"{key} must be {bound}, got {value!r}")
+    if maximum is not None and value > maximum:
+        raise ConfigError(f"{key} must be <= {maximum}, got {value!r}")
     return value if integer else float(value)
 
 
@@ -207,15 +213,15 @@ def spec_from_dict(data: dict) -> SweepSpec:
     if not isinstance(name, str) or not name.strip():
         raise ConfigError(f"name must be a non-empty string, got {name!r}")
     seed = _number(data, "seed", 0, integer=True, positive=False, minimum=0)
-    builds = _number(data, "builds", 10, integer=True)
+    builds = _number(data, "builds", 10, integer=True, maximum=_MAX_BUILDS)
     hw = data.get("preset", "thesis")
     if not isinstance(hw, str) or hw.lower() not in PRESETS:
         raise ConfigError(f"unknown preset {hw!r}; choose from {', '.join(PRESETS)}")
     trials = _names(data, "trials", tuple(TRIALS), ["YPRT"])
     modes = _names(data, "modes", MODES, ["external-closed"])
     firmwares = _names(data, "firmwares", _FIRMWARES, ["spmctl", CALIBRATED])
-    duration = _number(data, "duration_s", None)
-    cal_duration = _number(data, "calibration_duration_s", None)
+    duration = _number(data, "duration_s", None, maximum=_MAX_DURATION_S)
+    cal_duration = _number(data, "calibration_duration_s", None, maximum=_MAX_DURATION_S)
     threshold = _number(data, "threshold_rad", 0.01)
     settings = data.get("settings", {})
     if not isinstance(settings, dict):

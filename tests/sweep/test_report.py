@@ -105,3 +105,17 @@ def test_geometry_table_against_the_closed_form_tilt_limit(tmp_path):
     expected = geo.beta_deg - (180.0 - geo.alpha1_deg - geo.alpha2_deg)
     np.testing.assert_allclose(geo.workspace_deg, expected, atol=0.06)
     assert (geo.dexterous_deg <= geo.workspace_deg + 1e-9).all()
+
+
+def test_geometry_report_of_a_sweep_whose_every_session_failed(tmp_path):
+    """Every row failed (a spec's duration_s of 10^9 s once did that): the geometry figure's
+    log axis had no positive value and the report ended in an internal ValueError."""
+    spec = spec_from_dict({**SPEC, "builds": 2, "vary": {"mechanism.alpha1_deg": [45.0, 55.0]}})
+    rows = [{"key": f"p{p}-b{b}-{fw}-{trial}", "point": p, "build": b, "firmware": fw,
+             "trial": trial, "mode": "external-closed", "status": "failed",
+             "mechanism.alpha1_deg": a, "geodesic_p95": np.nan,
+             **{f: np.nan for f in FEATURES}}
+            for p, a in enumerate([45.0, 55.0]) for b in range(2)
+            for fw in ("spmctl", "spmctl+cal") for trial in ("YPRT", "YT")]
+    write_sweep_report(pd.DataFrame(rows), spec, tmp_path)
+    assert (tmp_path / "report" / "summary.md").stat().st_size > 0

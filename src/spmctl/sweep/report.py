@@ -272,7 +272,8 @@ def plot_geometry(geo: pd.DataFrame, ytab: pd.DataFrame, path: Path) -> Path:
                      transform=ax2.get_xaxis_transform(), ms=8,
                      label=f"{' '.join(fw_mode)}: most builds failed (results.csv says why)")
     ax2.set_xticks(x, labels, rotation=45, fontsize=7)
-    ax2.set_yscale("log")
+    if (ytab.p95_median.to_numpy(float) > 0).any():  # a log axis needs one value to show
+        ax2.set_yscale("log")
     ax2.set_ylabel("median p95 over builds (rad)")
     ax2.set_title("tracking with the same tolerances", fontsize=10)
     ax2.legend(fontsize=7)

@@ -79,6 +79,10 @@ def test_orientation_log_gives_gravity_and_rate(tmp_path):
     ("t,ax,ay,az,wx", [[0, 0, 0, 9.8, 0], [0.01, 0, 0, 9.8, 0]], "missing wy, wz"),
     ("t,speed", [[0, 1], [0.01, 1]], "no motion columns"),
     ("t,lin_ax,lin_ay,lin_az", [[0, 0, 0, 0], [0.01, 0, 0, 0]], "needs the orientation"),
+    # times in nanoseconds once reached the filters as an internal LinAlgError; one gap of
+    # 10^7 s was resampled at the cue rate and never finished
+    ("t,ax,ay,az", [[0, 0, 0, 9.8], [1e-11, 0, 0, 9.8], [2e-11, 0, 0, 9.8]], "unit mix-up"),
+    ("t,ax,ay,az", [[0.01 * i, 0, 0, 9.8] for i in range(5)] + [[1e7, 0, 0, 9.8]], "gap of"),
 ])
 def test_bad_files_one_line(tmp_path, header, rows, fragment):
     p = _write(tmp_path / "bad.csv", header, rows)

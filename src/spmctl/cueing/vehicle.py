@@ -28,6 +28,10 @@ MAX_SPECIFIC_FORCE = 5.0 * GRAVITY
 """Largest |specific force| (m/s²) accepted from a recording: more is a unit mix-up or a crash."""
 MAX_RATE = 10.0
 """Largest |angular rate| (rad/s) accepted from a recording."""
+MIN_STEP_S = 1e-5
+"""Smallest median sample spacing (s) accepted (100 kHz): less is a time in ms, us or ns."""
+MAX_GAP_S = 60.0
+"""Longest gap (s) between two samples accepted: across more, the logger stopped."""
 
 _TIME = ("t", "time", "t_s", "time_s")
 FORMS = {
@@ -146,6 +150,14 @@ def _check_values(name: str, t: np.ndarray, f: np.ndarray, w: np.ndarray) -> Non
     if float(np.median(steps)) > 0.5:
         raise CueingError(f"vehicle recording '{name}': samples are {np.median(steps):.3g} s "
                           "apart; motion cueing needs at least 2 samples per second")
+    if float(np.median(steps)) < MIN_STEP_S:
+        raise CueingError(f"vehicle recording '{name}': samples are {np.median(steps):.3g} s "
+                          "apart (a unit mix-up? times are in seconds)")
+    if float(steps.max()) > MAX_GAP_S:
+        i = int(np.argmax(steps)) + 1
+        raise CueingError(f"vehicle recording '{name}': a gap of {steps[i - 1]:.3g} s before "
+                          f"sample {i} (more than {MAX_GAP_S:g} s): cue each continuous part "
+                          "on its own")
     fn = np.linalg.norm(f, axis=1)
     if np.any(fn > MAX_SPECIFIC_FORCE):
         i = int(np.argmax(fn > MAX_SPECIFIC_FORCE))

@@ -61,3 +61,14 @@ def test_cue_bad_input_one_line_and_old_output_kept(tmp_path):
         lines = [x for x in r.output.splitlines() if x.strip()]
         assert len(lines) == 1 and lines[0].startswith("Error:"), (args, r.output)
         assert out.read_text() == "old\n"
+
+
+def test_cue_with_a_report_folder_it_cannot_write_writes_nothing(tmp_path):
+    """``--report /proc/x`` once failed (exit 2) only after the trajectory was written: a
+    failed command left its output behind. Both targets are checked before the work."""
+    out = tmp_path / "traj.csv"
+    r = runner.invoke(app, ["cue", "--manoeuvre", "lane-change", "--out", str(out),
+                            "--report", "/proc/spmctl-x"])
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert r.exit_code == 2 and len(lines) == 1 and "--report" in lines[0], r.output
+    assert list(tmp_path.iterdir()) == []

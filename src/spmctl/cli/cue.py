@@ -8,6 +8,7 @@ from pathlib import Path
 import typer
 
 from spmctl.cli.app import app
+from spmctl.cli.common import output_file, output_folder
 from spmctl.errors import SpmError
 from spmctl.units import STANDARD_GRAVITY
 
@@ -55,6 +56,10 @@ def cue_cmd(
         fail(f"--out {out} is a folder; give a file name")
     if report is not None and report.exists() and not report.is_dir():
         fail(f"--report {report} exists and is not a folder")
+    output_file(out)
+    if report is not None:  # checked before the work: a failed report leaves no trajectory
+        with output_folder(report, "--report"):
+            pass
     try:
         prof = profile(profile_name)
         if profile_file is not None:

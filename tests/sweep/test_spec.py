@@ -33,6 +33,9 @@ BASE = {"name": "t", "seed": 5, "builds": 3, "trials": ["YPRT", "yt"],
     ({"settings": {"clock": {"warmup_tau_s": -1}}}, "clock.warmup_tau_s"),
     # once accepted: a plan of 10^11 builds that never started, and sessions of 10^9 s that
     # each failed on a 373 GiB array
+    # the name is the default folder runs/sweep/NAME: "/etc/x" or "../.." once led out of it
+    ({"name": "/etc/x"}, "name must be a plain folder name"),
+    ({"name": "../.."}, "name must be a plain folder name"),
     ({"builds": 99999999999}, "builds must be <= 100000"),
     ({"duration_s": 1e9}, "duration_s must be <= 3600"),
     ({"calibration_duration_s": 1e9}, "calibration_duration_s must be <= 3600"),

@@ -212,6 +212,9 @@ def spec_from_dict(data: dict) -> SweepSpec:
     name = data.get("name", "sweep")
     if not isinstance(name, str) or not name.strip():
         raise ConfigError(f"name must be a non-empty string, got {name!r}")
+    if "/" in name or "\\" in name or name.strip() in (".", ".."):
+        raise ConfigError(f"name must be a plain folder name (the default --out is "
+                          f"runs/sweep/NAME), got {name!r}")
     seed = _number(data, "seed", 0, integer=True, positive=False, minimum=0)
     builds = _number(data, "builds", 10, integer=True, maximum=_MAX_BUILDS)
     hw = data.get("preset", "thesis")

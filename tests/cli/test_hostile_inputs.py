@@ -137,6 +137,10 @@ CASES = [
     ("stream --port loop:// --out /dev/null", "/dev/null"),
     ("stream --port loop:// --mode sideways", "--mode"),
     ("stream --port loop:// --trial NOPE", "NOPE"),
+    # a bad calibration file was read only once a board said it runs our firmware: with any
+    # other device the session ran (and left its recording) as if none was given
+    ("stream --port loop:// --home-timeout 1 --calibration {not_utf8}", "--calibration"),
+    ("stream --port loop:// --home-timeout 1 --calibration {a_folder}", "--calibration"),
     ("console --port /dev/spmctl-no-such-port", "spmctl-no-such-port"),
     ("console --port loop:// --log /proc/log", "/proc"),
     ("console --port loop:// --log /dev/null", "/dev/null"),

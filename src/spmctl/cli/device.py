@@ -142,6 +142,9 @@ def stream_cmd(
         check_trajectory(traj, CoaxialSPM.device(), max_actuator_rate=DEVICE_LIMITS.max_rate)
     except SpmError as exc:
         raise typer.BadParameter(str(exc), param_hint="--trajectory/--trial") from None
+    from spmctl.cli.board import hosted_options
+
+    hosted = hosted_options(calibration)  # read before anything opens, whatever the device
     try:
         link = open_link(port, baud)
     except LinkLost as exc:
@@ -155,11 +158,11 @@ def stream_cmd(
 
     ident = probe_board(link)
     if ident is not None:  # our firmware: estimation and control run here, on the host
-        from spmctl.cli.board import hosted_options
-
-        link = HostedDevice(link, record_dir=run_dir, lead_slots=REALTIME_LEAD_SLOTS,
-                            **hosted_options(calibration))
+        link = HostedDevice(link, record_dir=run_dir, lead_slots=REALTIME_LEAD_SLOTS, **hosted)
         _err.print(f"spmfw {ident.get('version')} on {port}: control runs on this computer")
+    elif calibration is not None:
+        _err.print(f"note: --calibration {calibration} is not used: the device on {port} does "
+                   "not run our firmware (its control runs on the device)")
     settings = SessionSettings(mode=mode, clock_correction=clock_correction,
                                telemetry_period_ticks=telemetry or None,
                                home_timeout_s=home_timeout)

@@ -66,6 +66,9 @@ def files(tmp_path_factory):
     f["ns_times"] = d / "ns.csv"
     np.savetxt(f["ns_times"], np.column_stack([t * 1e-9, ypr]), delimiter=",",
                header="t,yaw,pitch,roll", comments="")
+    f["us_times"] = d / "us.csv"  # times in microseconds: simulate plays one sample per tick
+    np.savetxt(f["us_times"], np.column_stack([t * 1e6, ypr]), delimiter=",",
+               header="t,yaw,pitch,roll", comments="")
     f["run_dir"] = d / "not_a_run"
     f["run_dir"].mkdir()
     f["a_folder"] = d / "a_folder"
@@ -162,6 +165,7 @@ CASES = [
     ("simulate --out sim --config {not_utf8}", "UTF-8"),
     ("simulate --out sim --trajectory {not_utf8}", "UTF-8"),
     ("simulate --out sim --trial NOPE", "NOPE"),
+    ("simulate --out sim --trajectory {us_times}", "20 ms"),
     # flash
     ("flash", "--port"),
     ("flash --baud 0", "--baud"),

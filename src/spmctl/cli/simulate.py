@@ -38,10 +38,12 @@ def simulate(
 ) -> None:
     """Open-loop velocity feedforward through the nominal Jacobian on the twin; writes
     truth.csv, steps.csv, imu.csv, mocap.csv (VICON-style), events.csv and summary.json."""
+    import numpy as np
+
     from spmctl.analysis.metrics import error_summary
     from spmctl.files import write_text
     from spmctl.trajectory import TRIALS, from_csv, trial
-    from spmctl.twin.driver import run_open_loop
+    from spmctl.twin.driver import CONTROL_RATE_HZ, run_open_loop
     from spmctl.twin.recording import write_recording
     from spmctl.twin.twin import DigitalTwin
 
@@ -58,6 +60,14 @@ def simulate(
         traj = from_csv(trajectory) if trajectory is not None else trial(trial_name)
     except SpmError as exc:
         raise typer.BadParameter(str(exc), param_hint="--trajectory") from None
+    tick = 1.0 / CONTROL_RATE_HZ
+    off = np.flatnonzero(np.abs(np.diff(traj.t) - tick) > 0.01 * tick)
+    if trajectory is not None and off.size:  # played one sample per tick, not by its times
+        i = int(off[0]) + 1
+        raise typer.BadParameter(f"{trajectory}: samples must be {tick * 1e3:g} ms apart (one "
+                                 f"per control tick); sample {i} is "
+                                 f"{traj.t[i] - traj.t[i - 1]:.6g} s after the one before",
+                                 param_hint="--trajectory")
     out = fresh_run_folder(out)
     try:
         wall0 = time.perf_counter()

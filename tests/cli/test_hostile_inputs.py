@@ -73,6 +73,7 @@ def files(tmp_path_factory):
     f["run_dir"].mkdir()
     f["a_folder"] = d / "a_folder"
     f["a_folder"].mkdir()
+    (f["a_folder"] / "telemetry.csv").write_text("t_host_s\n")  # a run folder's recording
     f["sweep_spec"] = Path(__file__).resolve().parents[2] / "examples" / "geometry.toml"
     f["vehicle_text"] = d / "vehicle.csv"
     f["vehicle_text"].write_text("time,speed\nabc,def\n")
@@ -104,6 +105,10 @@ CASES = [
     ("calibrate --run {a_folder}/nope --mocap {vicon_jump}", "nope"),
     ("calibrate --run {run_dir} --mocap {vicon_jump} --out /proc/x.json", "/proc"),
     ("calibrate --run {run_dir} --mocap {vicon_jump} --vertical plane", "vertical"),
+    # the calibration file was written over whatever --out named, the recordings included
+    ("calibrate --run {run_dir} --mocap {vicon_jump} --out {vicon_jump}", "overwrite"),
+    ("calibrate --run {a_folder} --mocap {vicon_jump} --out {a_folder}/telemetry.csv",
+     "overwrite"),
     # cue
     ("cue {not_utf8} --out {a_folder}/trajectory.csv", "not_utf8"),
     ("cue {vehicle_text} --out {a_folder}/trajectory.csv", "vehicle"),

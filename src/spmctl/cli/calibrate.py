@@ -64,6 +64,13 @@ def calibrate(
     out = out if out is not None else run / "calibration.json"
     if out.exists() and out.is_dir():
         raise typer.BadParameter(f"{out} is a folder", param_hint="--out")
+    inputs = [p for p in (mocap, check_mocap) if p is not None]
+    recorded = out.is_file() and (any(out.resolve() == p.resolve() for p in inputs) or (
+        out.parent.resolve() in {d.resolve() for d in (run, check_run) if d is not None}
+        and (out.suffix.lower() != ".json" or out.name == "meta.json")))
+    if recorded:  # a session's recording is never written over
+        raise typer.BadParameter(f"{out} would overwrite a recording; name another file",
+                                 param_hint="--out")
     if out is not None and run.is_dir():
         output_file(out)  # before the fit, not after it
     try:

@@ -87,6 +87,11 @@ def test_load_spec_errors_name_the_file(tmp_path):
         load_spec(bad)
     with pytest.raises(ConfigError, match="cannot read spec"):
         load_spec(tmp_path / "missing.toml")
+    # an empty file (a save cut short) once ran a default sweep of 20 sessions, exit 0
+    for text in ("", "# only a comment\n"):
+        bad.write_text(text)
+        with pytest.raises(ConfigError, match="bad.toml: the spec is empty"):
+            load_spec(bad)
 
 
 def test_examples_parse():

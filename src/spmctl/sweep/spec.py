@@ -280,7 +280,10 @@ def load_spec(path: str | Path) -> SweepSpec:
     file."""
     path = Path(path)
     try:
-        return spec_from_dict(tomllib.loads(path.read_text(encoding="utf-8")))
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        if not data:
+            raise ConfigError("the spec is empty (no key set); see docs/sweep.md")
+        return spec_from_dict(data)
     except OSError as exc:
         raise ConfigError(f"cannot read spec {path}: {exc.strerror}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:

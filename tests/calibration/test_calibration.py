@@ -171,6 +171,9 @@ def test_bad_calibration_files_raise_clearly(tmp_path):
     p.write_text("{not json")
     with pytest.raises(CalibrationError, match="not JSON"):
         Calibration.load(p)
+    p.write_bytes(b"{\"format\": \"\xff\xfe\"}")  # not UTF-8: once a bare codec error
+    with pytest.raises(CalibrationError, match="c.json: not JSON"):
+        Calibration.load(p)
     p.write_text(json.dumps({"format": "something-else"}))
     with pytest.raises(CalibrationError, match="not a spmctl-calibration file"):
         Calibration.load(p)

@@ -401,7 +401,7 @@ class Calibration:
             d = json.loads(path.read_text(encoding="utf-8"))
         except OSError as exc:
             raise CalibrationError(f"cannot read {path}: {exc.strerror}") from None
-        except json.JSONDecodeError as exc:
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise CalibrationError(f"{path}: not JSON ({exc})") from None
         return cls.from_dict(d, str(path))
 

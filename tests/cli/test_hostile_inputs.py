@@ -122,6 +122,7 @@ CASES = [
     ("workspace --out plot.txt", "must end in"),
     ("workspace --out /proc/w.png", "/proc"),
     ("workspace --directions 2", "--directions"),
+    ("workspace --max-cond inf --json", "--max-cond"),  # once "Infinity": --json was not JSON
     ("workspace --alpha1-deg 170 --out w.png", "alpha"),
     ("fpk-table --step-deg 0.1", "--step-deg"),
     ("fpk-table --step-deg 7", "divide"),

@@ -66,6 +66,8 @@ def workspace_cmd(
     from spmctl.kinematics.workspace import analyse_workspace
 
     spm = _geometry(alpha1_deg, alpha2_deg, beta_deg)
+    if not math.isfinite(max_cond):  # inf would print "Infinity": --json is then not JSON
+        raise typer.BadParameter(f"{max_cond} is not a finite number", param_hint="--max-cond")
     _check_out(out, ".png", ".pdf", ".svg")
     result = analyse_workspace(spm, directions=directions, yaws=yaws, max_cond=max_cond,
                                min_gap_deg=min_gap_deg)

@@ -9,10 +9,15 @@ settings dataclass of spmctl validates its fields with these in ``__post_init__`
 from __future__ import annotations
 
 import math
+import os
 
 from spmctl.errors import ConfigError
 
-__all__ = ["check_number", "check_choice"]
+__all__ = ["check_choice", "check_number", "check_workers"]
+
+WORKERS_PER_CORE = 4
+"""Most local worker processes per core a command starts: each is a Python process of ~0.1-0.2
+GB that shares the cores, so more only fills the memory (500 on 2 cores would take ~75 GB)."""
 
 
 def check_number(owner: str, name: str, value, *, unit: str = "", minval=None, maxval=None,
@@ -51,3 +56,18 @@ def check_choice(owner: str, name: str, value, choices) -> str:
         return value
     raise ConfigError(f"{owner}.{name} must be one of {', '.join(map(str, choices))}, "
                       f"got {value!r}")
+
+
+def check_workers(label: str, value):
+    """``value`` (worker processes on this machine; 0 or None: the command's default) if it is
+    an integer from 0 to ``WORKERS_PER_CORE`` per usable core, else ConfigError naming
+    ``label`` (a setting or a flag)."""
+    if value is None:
+        return None
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
+        os.cpu_count() or 1)
+    top = WORKERS_PER_CORE * cores
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= top:
+        raise ConfigError(f"{label} must be a whole number of processes from 0 to {top} "
+                          f"({WORKERS_PER_CORE} per core of the {cores} here), got {value!r}")
+    return value

@@ -24,6 +24,7 @@ import pandas as pd
 from scipy.spatial.transform import Rotation
 
 from spmctl.analysis.metrics import error_summary, geodesic_series
+from spmctl.config import check_workers
 from spmctl.errors import ConfigError
 from spmctl.files import fresh_folder, write_text
 from spmctl.rotations import rotation_from_ypr
@@ -110,6 +111,7 @@ class SuiteSettings:
                               f"{', '.join(PRESETS)}")
         if not self.trials or not self.modes or not self.firmwares:
             raise ConfigError("choose at least one trial, one mode and one firmware")
+        check_workers("SuiteSettings.workers", self.workers)
 
 
 @dataclass

@@ -165,6 +165,7 @@ CASES = [
     ("run --out /proc/suite", "/proc"),
     ("run --out /dev/null", "/dev/null"),
     ("run --modes sideways", "sideways"),
+    ("run --workers 100000", "workers"),
     ("simulate --out /proc/sim", "/proc"),
     ("simulate --out /dev/null", "/dev/null"),
     ("simulate --out sim --preset {bad_toml}", "TOML"),
@@ -182,6 +183,8 @@ CASES = [
     ("sweep {sweep_spec} --out /proc/sweep", "/proc"),
     ("sweep {sweep_spec} --out /dev/null", "/dev/null"),
     ("sweep {sweep_spec} --scheduler nowhere", "--scheduler"),
+    # 500 LocalCluster (or pool) processes on 2 cores: ~75 GB before the first session
+    ("sweep {sweep_spec} --workers 100000", "workers"),
     ("nope", "nope"),
 ]
 

@@ -11,6 +11,7 @@ from rich.console import Console
 
 from spmctl.cli.app import app
 from spmctl.cli.common import fail, output_file
+from spmctl.config import check_workers
 from spmctl.errors import ConfigError, SpmError
 
 _err = Console(stderr=True)
@@ -44,6 +45,7 @@ def sweep_cmd(
     from spmctl.sweep import ResultStore, load_spec, plan_sweep, run_sweep, write_sweep_report
 
     try:
+        check_workers("--workers", workers)
         spec = load_spec(spec_path)
         plan = plan_sweep(spec)
         out = out or Path("runs/sweep") / spec.name

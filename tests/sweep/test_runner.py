@@ -9,6 +9,7 @@ import signal
 import socket
 import subprocess
 import sys
+import time
 import urllib.error
 import urllib.request
 
@@ -188,3 +189,33 @@ def test_hand_started_cluster_same_table_even_when_a_worker_is_killed(baseline, 
     pd.testing.assert_frame_equal(table, baseline)
     rows = pd.read_csv(tmp_path / "killed" / "results.csv")
     assert len(rows) == len(plan.row_keys) and rows.key.is_unique
+
+
+def test_a_stop_signal_in_process_stores_no_interrupted_row(plan, tmp_path, monkeypatch):
+    """SIGTERM while a task runs in this process: its session stops and returns (as
+    ``interrupted``), which is no measurement; the sweep stores the rows before it, not that
+    one, and raises ``Interrupted`` (the CLI says so in one line; ``--resume`` runs it again).
+    Before, the sweep went on and journaled the interrupted session as a result."""
+    from spmctl.errors import Interrupted
+    from spmctl.host.session import stop_on_signals
+    from spmctl.sweep import runner
+
+    real = runner.run_session_task
+    calls = []
+
+    def signalled_second(task, cal):
+        calls.append(task)
+        if len(calls) == 2:
+            try:  # what a session does with the signal: stop the device, return
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(1.0)  # the handler raises here
+            except Interrupted:
+                pass
+        return real(task, cal)
+
+    monkeypatch.setattr(runner, "run_session_task", signalled_second)
+    with stop_on_signals(), pytest.raises(Interrupted, match="SIGTERM"):
+        _sweep(plan, tmp_path / "out", workers=0)
+    assert len(calls) == 2
+    lines = (tmp_path / "out" / "results.csv").read_text().splitlines()
+    assert len(lines) == 1 + 1  # the header and the first task's row only

@@ -42,6 +42,7 @@ def sweep_cmd(
     sensitivity with confidence intervals, figures) into OUT/report."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from spmctl.host.session import stop_on_signals
     from spmctl.sweep import ResultStore, load_spec, plan_sweep, run_sweep, write_sweep_report
 
     try:
@@ -76,11 +77,16 @@ def sweep_cmd(
             bar.update(task, completed=done, description=f"b{r['build']:<4} {r['firmware']} "
                                                          f"{r['trial']} {r['status']}")
 
-        try:
-            result = run_sweep(store, scheduler=scheduler, workers=workers, progress=progress,
-                               on_start=started)
-        except SpmError as exc:
-            fail(str(exc))
+        with stop_on_signals():  # SIGTERM/SIGHUP too (they killed it without a word)
+            try:
+                result = run_sweep(store, scheduler=scheduler, workers=workers,
+                                   progress=progress, on_start=started)
+            except SpmError as exc:
+                fail(str(exc))
+            except KeyboardInterrupt as exc:
+                fail(f"stopped by {getattr(exc, 'signal_name', 'SIGINT')}; the "
+                     f"{len(store.done)} rows done so far are in {out / 'results.csv'} "
+                     f"(--resume finishes the sweep)", code=1)
         table = store.table()
     wall = time.perf_counter() - t0
     header = (f"{result.written} rows written in {wall:.0f} s on {result.scheduler} "

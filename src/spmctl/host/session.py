@@ -42,7 +42,7 @@ from spmctl.units import TICK_S
 _log = logging.getLogger("spmctl.host")
 
 __all__ = ["SessionSettings", "SessionResult", "SessionError", "run_session", "Session",
-           "fit_clock_rate", "stop_on_signals", "STOP_SIGNALS"]
+           "fit_clock_rate", "stop_on_signals", "stop_requested", "STOP_SIGNALS"]
 
 
 STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP")
@@ -82,6 +82,13 @@ def stop_on_signals():
             _ARMED.clear()
         for s, h in old.items():
             signal.signal(s, h)
+
+
+def stop_requested() -> str | None:
+    """The name of the first stop signal received in the innermost ``stop_on_signals`` block
+    in force, or None: what a loop over sessions in this process checks between them, since
+    the session a signal stopped returns (as ``interrupted``) instead of raising."""
+    return _ACTIVE[-1][0] if _ACTIVE and _ACTIVE[-1] else None
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,8 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-from spmctl.errors import ConfigError
+from spmctl.errors import ConfigError, Interrupted
+from spmctl.host.session import stop_requested
 from spmctl.sweep.store import ResultStore
 from spmctl.sweep.tasks import run_calibration_task, run_session_task
 
@@ -67,12 +68,23 @@ def _in_process(store: ResultStore, sessions, progress) -> int:
     for cal in store.plan.calibrations:
         if cal.key in cal_needed and cal.key not in store.calibrations:
             res = run_calibration_task(cal)
+            _stop_if_signalled()
             store.add_calibration(res)
             store.add_timing(res)
     for task in sessions:
         res = run_session_task(task, store.calibrations.get(task.calibration))
+        _stop_if_signalled()
         failed += _take(store, res, progress)
     return failed
+
+
+def _stop_if_signalled() -> None:
+    """A stop signal during a task in this process stopped its session, which returned
+    ``interrupted``: that is no measurement, so it is not stored (``--resume`` runs it again),
+    and the sweep stops."""
+    name = stop_requested()
+    if name is not None:
+        raise Interrupted(name)
 
 
 def _take(store: ResultStore, res: dict, progress) -> int:

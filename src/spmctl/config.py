@@ -13,7 +13,7 @@ import os
 
 from spmctl.errors import ConfigError
 
-__all__ = ["check_choice", "check_number", "check_workers"]
+__all__ = ["check_choice", "check_number", "check_workers", "usable_cores"]
 
 WORKERS_PER_CORE = 4
 """Most local worker processes per core a command starts: each is a Python process of ~0.1-0.2
@@ -58,14 +58,19 @@ def check_choice(owner: str, name: str, value, choices) -> str:
                       f"got {value!r}")
 
 
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity where the OS tells it)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
+        os.cpu_count() or 1)
+
+
 def check_workers(label: str, value):
     """``value`` (worker processes on this machine; 0 or None: the command's default) if it is
     an integer from 0 to ``WORKERS_PER_CORE`` per usable core, else ConfigError naming
     ``label`` (a setting or a flag)."""
     if value is None:
         return None
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
-        os.cpu_count() or 1)
+    cores = usable_cores()
     top = WORKERS_PER_CORE * cores
     if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= top:
         raise ConfigError(f"{label} must be a whole number of processes from 0 to {top} "

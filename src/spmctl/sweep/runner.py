@@ -11,9 +11,9 @@ it: the scheduler re-runs its tasks elsewhere (``retries`` and the scheduler's
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
+from spmctl.config import usable_cores
 from spmctl.errors import ConfigError, Interrupted
 from spmctl.host.session import stop_requested
 from spmctl.sweep.store import ResultStore
@@ -58,8 +58,7 @@ class SweepRun:
 
 def local_workers() -> int:
     """One worker per core of this machine."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
-        os.cpu_count() or 1)
+    return usable_cores()
 
 
 def _in_process(store: ResultStore, sessions, progress) -> int:
